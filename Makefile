@@ -1,0 +1,29 @@
+# Quick start (README): `make demo` and `make test`. Both bootstrap .venv, the CMake fix and the
+# colcon build on first use (tools/bootstrap.sh; a no-op when current).
+SHELL := /bin/bash
+ENV := set -eo pipefail; . ./env.sh
+PYTEST_ARGS ?=
+
+.PHONY: bootstrap demo test test-python test-firmware bench clean
+
+bootstrap:
+	@tools/bootstrap.sh
+
+demo: bootstrap
+	@$(ENV); peltier-chamber run
+
+# pytest exit 5 ("no tests collected") is a failure here, like any other non-zero status.
+test: bootstrap test-firmware test-python
+
+test-python: bootstrap
+	@$(ENV); python -m pytest -q $(PYTEST_ARGS); rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; exit $$rc
+
+test-firmware:
+	@if [ -f firmware/Makefile ]; then $(MAKE) --no-print-directory -C firmware test; fi
+
+bench: bootstrap
+	@$(ENV); for b in bench/bench_*.py; do echo "== $$b"; python "$$b"; done
+
+clean:
+	rm -rf build install log .venv

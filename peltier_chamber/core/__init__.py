@@ -1,0 +1,1 @@
+"""Pure algorithms of peltier_chamber: no rclpy, pyserial or message imports here."""

@@ -1,0 +1,436 @@
+"""The cascade of SPEC.md section 4: outer air loop C_T, inner face loops C_Dh / C_Dc.
+
+* :class:`AirLoop` (outer, the ``air_loop`` node): chamber air temperature -> module-face
+  temperature reference, limited to the face limits (the paper's -15...165 degC). When the inner
+  loop saturates, the outer loop is back-calculated from the face temperature actually reached,
+  not the one it asked for, and its Smith predictor is fed that face temperature.
+* :class:`FaceLoop` (inner, the ``face_loop`` node): face reference -> signed duty in [-1, 1]
+  (+ heats), with a heating controller C_Dh (duty in [0, 1]) and a cooling controller C_Dc
+  (duty in [-1, 0]) sharing one Smith predictor whose model switches with the branch.
+* :class:`CascadeController` composes both with one ``step(t_s, reference_c, air_c, face_c)``
+  per sample, for the offline engine.
+
+Branch switching
+----------------
+The signal is the face reference relative to the *neutral* face temperature, the one the face
+settles to at zero duty (the ambient temperature on the heatsink side: Table 5's inner models
+are referred to that D = 0 state), first-order filtered over ``switch_filter_s``:
+``s = LPF(face_ref - neutral)``. Its sign is the sign of the steady-state duty the reference
+needs, so it says which branch has authority; it is built from the outer loop's output, which
+the Smith filter has already smoothed, and not from the face measurement, the noisiest signal of
+the chamber (NTC through a 12-bit ADC). A change heating -> cooling needs all of
+
+1. ``s < -hysteresis_c/2`` (the 0.5 degC band, centred on neutral),
+2. the active controller requesting action of the other sign (unclipped output <= 0), so the
+   applied duty is already 0 and the new branch starts from 0: bumpless,
+3. at least ``min_dwell_s`` since the last change (bounds the switching rate under any noise),
+
+and symmetrically cooling -> heating. The inactive controller tracks the applied output every
+sample (:meth:`TwoDofPid.reset`), so at a switch the duty moves by the new law's own increment.
+
+Bad numbers
+-----------
+A non-finite or stale (older than ``max_age_s``) measurement or reference gives zero duty and a
+fault flag on that step (STYLE.md, 7); no controller state is updated from it, the Smith model
+records the zero input that was applied, and the loop re-initialises bumplessly when valid data
+returns. Time that does not increase is refused with :class:`ValueError`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from ..errors import require
+from ..fopdt import FopdtModel
+from .pid import PidParams, TwoDofPid
+from .smith import SmithPredictor
+
+
+class Branch(Enum):
+    """Active inner controller."""
+
+    HEATING = 'heating'
+    COOLING = 'cooling'
+
+
+@dataclass(frozen=True)
+class LoopTuning:
+    """One column of Tables 6 / 8 in SI units (the loader converts the paper's minutes).
+
+    ``kb_per_s`` is the back-calculation gain K_b = 1/T_t; ``nu`` the Smith filter ratio.
+    """
+
+    kp: float
+    ti_s: float
+    td_s: float
+    lam: float
+    mu: float
+    eta: float
+    kb_per_s: float
+    nu: float
+
+    def __post_init__(self) -> None:
+        # PidParams validates the PID fields with their names; nu is the predictor's.
+        self.pid_params(-1.0, 1.0)
+        require(isinstance(self.nu, (int, float)) and math.isfinite(self.nu) and self.nu > 0,
+                'LoopTuning', 'nu', self.nu, 'a finite number > 0')
+
+    @classmethod
+    def from_minutes(cls, kp: float, ti_min: float, td_min: float, lam: float, mu: float,
+                     eta: float, kb_per_min: float, nu: float) -> 'LoopTuning':
+        """Build from the paper's units: T_i, T_d in minutes, K_b in 1/min."""
+        return cls(kp=kp, ti_s=ti_min * 60.0, td_s=td_min * 60.0, lam=lam, mu=mu, eta=eta,
+                   kb_per_s=kb_per_min / 60.0, nu=nu)
+
+    def pid_params(self, u_min: float, u_max: float) -> PidParams:
+        return PidParams(kp=self.kp, ti_s=self.ti_s, td_s=self.td_s, lam=self.lam, mu=self.mu,
+                         eta=self.eta, kb_per_s=self.kb_per_s, u_min=u_min, u_max=u_max)
+
+
+def _positive(owner: str, field: str, value: float) -> None:
+    require(isinstance(value, (int, float)) and math.isfinite(value) and value > 0,
+            owner, field, value, 'a finite number > 0')
+
+
+@dataclass(frozen=True)
+class AirLoopParams:
+    """Outer loop C_T: tuning, Smith model G_T (face -> air, Table 5), face limits in degC."""
+
+    tuning: LoopTuning
+    model: FopdtModel
+    dt_s: float = 1.0
+    face_min_c: float = -15.0
+    face_max_c: float = 165.0
+    max_age_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        _positive('AirLoopParams', 'dt_s', self.dt_s)
+        _positive('AirLoopParams', 'max_age_s', self.max_age_s)
+        require(math.isfinite(self.face_min_c) and math.isfinite(self.face_max_c)
+                and self.face_min_c < self.face_max_c, 'AirLoopParams', 'face_min_c',
+                (self.face_min_c, self.face_max_c), 'finite and below face_max_c')
+
+
+@dataclass(frozen=True)
+class FaceLoopParams:
+    """Inner loops C_Dh / C_Dc, their models G_D (duty -> face, Table 5) and the switch."""
+
+    heating: LoopTuning
+    cooling: LoopTuning
+    heating_model: FopdtModel
+    cooling_model: FopdtModel
+    dt_s: float = 1.0
+    duty_max: float = 1.0
+    hysteresis_c: float = 0.5
+    min_dwell_s: float = 120.0
+    switch_filter_s: float = 30.0
+    neutral_face_c: float = 20.0
+    max_age_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        owner = 'FaceLoopParams'
+        _positive(owner, 'dt_s', self.dt_s)
+        _positive(owner, 'max_age_s', self.max_age_s)
+        require(math.isfinite(self.duty_max) and 0 < self.duty_max <= 1, owner, 'duty_max',
+                self.duty_max, 'in (0, 1]')
+        require(math.isfinite(self.hysteresis_c) and self.hysteresis_c >= 0, owner,
+                'hysteresis_c', self.hysteresis_c, 'a finite number >= 0 degC')
+        require(math.isfinite(self.min_dwell_s) and self.min_dwell_s >= 0, owner, 'min_dwell_s',
+                self.min_dwell_s, 'a finite number >= 0 s')
+        require(math.isfinite(self.switch_filter_s) and self.switch_filter_s >= 0, owner,
+                'switch_filter_s', self.switch_filter_s, 'a finite number >= 0 s')
+        require(math.isfinite(self.neutral_face_c), owner, 'neutral_face_c',
+                self.neutral_face_c, 'finite (degC)')
+        require(self.heating_model.gain > 0 and self.cooling_model.gain > 0, owner,
+                'heating_model.gain', (self.heating_model.gain, self.cooling_model.gain),
+                '> 0 for both models (degC of face per unit of signed duty)')
+
+
+@dataclass(frozen=True)
+class CascadeParams:
+    air: AirLoopParams
+    face: FaceLoopParams
+    name: str = ''
+
+
+@dataclass(frozen=True)
+class LoopSnapshot:
+    """One sample of a loop, the fields of peltier_chamber_msgs/LoopState."""
+
+    loop: str
+    branch: str
+    reference: float
+    measurement: float
+    prediction: float
+    p_term: float
+    i_term: float
+    d_term: float
+    output_unclipped: float
+    output: float
+    saturated: bool
+    fault: bool
+    fault_reason: str
+
+
+def _check_time(owner: str, t_prev: float | None, t_s: float) -> None:
+    if not math.isfinite(t_s):
+        raise ValueError(f'{owner}.step: t_s = {t_s!r} is not finite')
+    if t_prev is not None and t_s <= t_prev:
+        raise ValueError(f'{owner}.step: t_s = {t_s!r} s does not increase (last sample at '
+                         f'{t_prev!r} s); dt must be > 0')
+
+
+def _bad_input(name: str, value: float, t_s: float, stamp_s: float | None,
+               max_age_s: float) -> str:
+    """Empty string when the input is usable, else the reason."""
+    if not math.isfinite(value):
+        return f'{name} is not finite ({value!r})'
+    if stamp_s is not None and t_s - stamp_s > max_age_s:
+        return f'{name} is stale ({t_s - stamp_s:.3f} s old > {max_age_s} s)'
+    return ''
+
+
+class AirLoop:
+    """Outer loop C_T: air temperature -> face reference (degC)."""
+
+    def __init__(self, params: AirLoopParams) -> None:
+        self._params = params
+        self._pid = TwoDofPid(params.tuning.pid_params(params.face_min_c, params.face_max_c))
+        self._smith = SmithPredictor(params.model, params.tuning.nu, params.dt_s)
+        self._t = None
+        self._need_init = True
+        self._output = math.nan
+        self._fault = ''
+
+    @property
+    def params(self) -> AirLoopParams:
+        return self._params
+
+    @property
+    def fault(self) -> str:
+        """Reason of this sample's fault, empty when the sample was valid."""
+        return self._fault
+
+    @property
+    def output(self) -> float:
+        return self._output
+
+    def retune(self, tuning: LoopTuning) -> None:
+        """New gains without a bump (STYLE.md, 5); invalid tunings raise before anything changes."""
+        p = self._params
+        new_pid = tuning.pid_params(p.face_min_c, p.face_max_c)
+        self._pid.retune(new_pid)
+        if tuning.nu != self._smith.nu:
+            self._smith.set_model(p.model, tuning.nu)
+        self._params = AirLoopParams(tuning, p.model, p.dt_s, p.face_min_c, p.face_max_c,
+                                     p.max_age_s)
+
+    def step(self, t_s: float, reference_c: float, air_c: float, *, face_c: float = math.nan,
+             inner_saturated: bool = False, air_stamp_s: float | None = None) -> float:
+        """Face reference for this sample; NaN with :attr:`fault` set when the sample is bad."""
+        _check_time('AirLoop', self._t, t_s)
+        self._t = t_s
+        p = self._params
+        reason = (_bad_input('reference', reference_c, t_s, None, p.max_age_s)
+                  or _bad_input('air temperature', air_c, t_s, air_stamp_s, p.max_age_s))
+        face_ok = math.isfinite(face_c)
+        if reason:
+            self._fault = reason
+            self._need_init = True
+            self._output = math.nan
+            return math.nan
+        self._fault = ''
+        if self._need_init:
+            start = face_c if face_ok else air_c
+            start = min(max(start, p.face_min_c), p.face_max_c)
+            self._smith.reset(start, air_c)
+            self._pid.reset(start, reference_c, air_c)
+            self._need_init = False
+        y_hat = self._smith.predict(air_c)
+        u = self._pid.update(reference_c, y_hat, p.dt_s)
+        applied = u
+        if inner_saturated and face_ok:
+            applied = min(max(face_c, p.face_min_c), p.face_max_c)
+            self._pid.set_applied(applied)
+        self._smith.advance(applied)
+        self._output = u
+        return u
+
+    @property
+    def state(self) -> LoopSnapshot:
+        t = self._pid.terms
+        return LoopSnapshot('C_T', '', t.reference, self._smith.measurement, self._smith.prediction,
+                            t.p, t.i, t.d, t.unclipped, t.output, t.output != t.unclipped,
+                            bool(self._fault), self._fault)
+
+
+class FaceLoop:
+    """Inner loops C_Dh / C_Dc: face reference -> signed duty, with the branch switch."""
+
+    def __init__(self, params: FaceLoopParams) -> None:
+        self._params = params
+        dm = params.duty_max
+        self._pids = {Branch.HEATING: TwoDofPid(params.heating.pid_params(0.0, dm)),
+                      Branch.COOLING: TwoDofPid(params.cooling.pid_params(-dm, 0.0))}
+        longest = max(params.heating_model.dead_time_s, params.cooling_model.dead_time_s)
+        self._branch = Branch.HEATING
+        self._smith = SmithPredictor(params.heating_model, params.heating.nu, params.dt_s,
+                                     max_dead_time_s=longest)
+        self._neutral_c = params.neutral_face_c
+        self._signal = 0.0
+        self._t = None
+        self._t_switch = -math.inf
+        self._need_init = True
+        self._duty = 0.0
+        self._fault = ''
+        self._switches = 0
+
+    @property
+    def params(self) -> FaceLoopParams:
+        return self._params
+
+    @property
+    def branch(self) -> Branch:
+        return self._branch
+
+    @property
+    def switch_count(self) -> int:
+        return self._switches
+
+    @property
+    def fault(self) -> str:
+        return self._fault
+
+    @property
+    def duty(self) -> float:
+        return self._duty
+
+    @property
+    def saturated(self) -> bool:
+        """True when the active controller's output is clipped (face cannot follow its ref)."""
+        t = self._pids[self._branch].terms
+        return not self._fault and t.output != t.unclipped
+
+    def set_neutral(self, neutral_face_c: float) -> None:
+        """Update the zero-duty face temperature (the ambient), e.g. from an ambient sensor."""
+        if math.isfinite(neutral_face_c):
+            self._neutral_c = neutral_face_c
+
+    def _model(self, branch: Branch) -> tuple[FopdtModel, float]:
+        p = self._params
+        if branch is Branch.HEATING:
+            return p.heating_model, p.heating.nu
+        return p.cooling_model, p.cooling.nu
+
+    def retune(self, heating: LoopTuning | None = None, cooling: LoopTuning | None = None) -> None:
+        """New inner gains without a bump; invalid tunings raise before anything changes."""
+        p = self._params
+        heating = heating or p.heating
+        cooling = cooling or p.cooling
+        new_h = heating.pid_params(0.0, p.duty_max)
+        new_c = cooling.pid_params(-p.duty_max, 0.0)
+        self._pids[Branch.HEATING].retune(new_h)
+        self._pids[Branch.COOLING].retune(new_c)
+        self._params = FaceLoopParams(heating, cooling, p.heating_model, p.cooling_model,
+                                      p.dt_s, p.duty_max, p.hysteresis_c, p.min_dwell_s,
+                                      p.switch_filter_s, p.neutral_face_c, p.max_age_s)
+        model, nu = self._model(self._branch)
+        if nu != self._smith.nu:
+            self._smith.set_model(model, nu)
+
+    def _choose_branch(self, t_s: float, active_unclipped: float) -> Branch:
+        p = self._params
+        half = 0.5 * p.hysteresis_c
+        if t_s - self._t_switch < p.min_dwell_s:
+            return self._branch
+        if self._branch is Branch.HEATING:
+            if self._signal < -half and active_unclipped <= 0.0:
+                return Branch.COOLING
+        elif self._signal > half and active_unclipped >= 0.0:
+            return Branch.HEATING
+        return self._branch
+
+    def step(self, t_s: float, face_ref_c: float, face_c: float, *,
+             face_stamp_s: float | None = None, ref_stamp_s: float | None = None) -> float:
+        """Signed duty in [-duty_max, duty_max] for this sample (0 on a fault)."""
+        _check_time('FaceLoop', self._t, t_s)
+        self._t = t_s
+        p = self._params
+        reason = (_bad_input('face reference', face_ref_c, t_s, ref_stamp_s, p.max_age_s)
+                  or _bad_input('face temperature', face_c, t_s, face_stamp_s, p.max_age_s))
+        if reason:
+            self._fault = reason
+            self._need_init = True
+            self._duty = 0.0
+            self._smith.advance(0.0)
+            return 0.0
+        self._fault = ''
+        h = p.dt_s
+        target = face_ref_c - self._neutral_c
+        if self._need_init:
+            self._signal = target
+            branch = Branch.HEATING if target >= 0 else Branch.COOLING
+            if branch is not self._branch:
+                self._branch = branch
+                self._smith.set_model(*self._model(branch))
+            self._smith.reset(0.0, face_c)
+            for pid in self._pids.values():
+                pid.reset(0.0, face_ref_c, face_c)
+            self._need_init = False
+        else:
+            alpha = h / (p.switch_filter_s + h)  # backward Euler low-pass of the switch signal
+            self._signal += alpha * (target - self._signal)
+            branch = self._choose_branch(t_s, self._pids[self._branch].terms.unclipped)
+            if branch is not self._branch:
+                self._branch = branch
+                self._t_switch = t_s
+                self._switches += 1
+                self._smith.set_model(*self._model(branch))
+        y_hat = self._smith.predict(face_c)
+        active = self._pids[self._branch]
+        duty = active.update(face_ref_c, y_hat, h)
+        other = Branch.COOLING if self._branch is Branch.HEATING else Branch.HEATING
+        self._pids[other].reset(duty, face_ref_c, y_hat)  # track: bumpless at the next switch
+        self._smith.advance(duty)
+        self._duty = duty
+        return duty
+
+    def pid(self, branch: Branch) -> TwoDofPid:
+        """The controller of one branch (read-only use: introspection and tests)."""
+        return self._pids[branch]
+
+    @property
+    def state(self) -> LoopSnapshot:
+        t = self._pids[self._branch].terms
+        name = 'C_Dh' if self._branch is Branch.HEATING else 'C_Dc'
+        return LoopSnapshot(name, self._branch.value, t.reference, self._smith.measurement,
+                            self._smith.prediction, t.p, t.i, t.d, t.unclipped, self._duty,
+                            t.output != t.unclipped, bool(self._fault), self._fault)
+
+
+class CascadeController:
+    """Outer and inner loop composed, one :meth:`step` per sample (the offline engine's view)."""
+
+    def __init__(self, params: CascadeParams) -> None:
+        self.params = params
+        self.air = AirLoop(params.air)
+        self.face = FaceLoop(params.face)
+
+    def set_ambient(self, ambient_c: float) -> None:
+        self.face.set_neutral(ambient_c)
+
+    def step(self, t_s: float, reference_c: float, air_c: float, face_c: float, *,
+             air_stamp_s: float | None = None, face_stamp_s: float | None = None) -> float:
+        """Signed duty for this sample; zero when any input is bad (see :attr:`fault`)."""
+        face_ref = self.air.step(t_s, reference_c, air_c, face_c=face_c,
+                                 inner_saturated=self.face.saturated, air_stamp_s=air_stamp_s)
+        return self.face.step(t_s, face_ref, face_c, face_stamp_s=face_stamp_s)
+
+    @property
+    def fault(self) -> str:
+        return self.air.fault or self.face.fault
+
+    @property
+    def face_reference_c(self) -> float:
+        return self.air.output

@@ -1,0 +1,80 @@
+"""First-order-plus-dead-time model G(s) = kappa e^(-theta s)/(T s + 1) (SPEC.md sections 3, 5).
+
+Shared by the Smith predictor, the tuning rules, identification and the identified plant.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import require
+
+
+@dataclass(frozen=True)
+class FopdtModel:
+    """kappa e^(-theta s)/(T s + 1), times in seconds.
+
+    Parameters
+    ----------
+    gain : float
+        Static gain kappa (output units per input unit), finite and non-zero.
+    tau_s : float
+        Time constant T in seconds, > 0.
+    dead_time_s : float
+        Dead time theta in seconds, > 0.
+
+    Examples
+    --------
+    Table 5's face -> air model, given in minutes:
+
+    >>> FopdtModel.from_minutes(0.5441, 26.85, 1.17).tau_s
+    1611.0
+    >>> FopdtModel(gain=0.0, tau_s=1.0, dead_time_s=1.0)
+    Traceback (most recent call last):
+    ...
+    peltier_chamber.core.errors.ConfigError: FopdtModel.gain = 0.0: must be finite and non-zero
+    """
+
+    gain: float
+    tau_s: float
+    dead_time_s: float
+
+    def __post_init__(self) -> None:
+        require(_finite(self.gain) and self.gain != 0, 'FopdtModel', 'gain', self.gain,
+                'finite and non-zero')
+        require(_finite(self.tau_s) and self.tau_s > 0, 'FopdtModel', 'tau_s', self.tau_s,
+                'a finite time constant > 0 s')
+        require(_finite(self.dead_time_s) and self.dead_time_s > 0, 'FopdtModel', 'dead_time_s',
+                self.dead_time_s, 'a finite dead time > 0 s')
+
+    @classmethod
+    def from_minutes(cls, gain: float, tau_min: float, dead_time_min: float) -> 'FopdtModel':
+        """Build from the paper's minutes (Table 5)."""
+        return cls(gain=gain, tau_s=tau_min * 60.0, dead_time_s=dead_time_min * 60.0)
+
+    @property
+    def tau_min(self) -> float:
+        return self.tau_s / 60.0
+
+    @property
+    def dead_time_min(self) -> float:
+        return self.dead_time_s / 60.0
+
+    def step_response(self, t_s, amplitude: float = 1.0):
+        """Response to a step of ``amplitude`` at t = 0 (numpy array in, array out)."""
+        import numpy as np
+        t = np.asarray(t_s, dtype=float) - self.dead_time_s
+        return np.where(t > 0, self.gain * amplitude * (1.0 - np.exp(-np.maximum(t, 0) / self.tau_s)), 0.0)
+
+    def transfer_function(self, pade_order: int = 0):
+        """python-control ``TransferFunction`` in seconds (dead time by Pade if ``pade_order``)."""
+        import control
+        g = control.tf([self.gain], [self.tau_s, 1.0])
+        if pade_order:
+            num, den = control.pade(self.dead_time_s, pade_order)
+            g = g * control.tf(num, den)
+        return g
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)

@@ -1,0 +1,30 @@
+"""ament_python package ``peltier_chamber`` (see DESIGN.md, "Repository layout")."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'peltier_chamber'
+
+# Console scripts: one per node executable (each added with the node it runs) and the CLI.
+CONSOLE_SCRIPTS = [
+    'peltier-chamber = peltier_chamber.cli:main',
+]
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(include=[PACKAGE, PACKAGE + '.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/config/profiles', glob('config/profiles/*.csv')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='peltier_chamber maintainers',
+    maintainer_email='maintainers@peltier-chamber.org',
+    description='Cascade control of a Peltier climate chamber replaying cold-chain traces.',
+    license='Apache-2.0',
+    entry_points={'console_scripts': CONSOLE_SCRIPTS},
+)
