@@ -10,10 +10,14 @@
       face_max_c: 165.0
       duty_max: 1.0
       hysteresis_c: 0.5          # section 2.5: heating/cooling hysteresis band (full width)
-      min_dwell_s: 120.0         # shortest time between two branch changes
+      min_dwell_s: 600.0         # shortest time between two polarity changes: each reversal
+                                 # thermally cycles the TEC modules; 10 min < 0.4 tau_air
       switch_filter_s: 30.0      # low-pass of the switching signal (face_ref - neutral)
       neutral_face_c: 20.0       # face temperature at zero duty (ambient)
       max_measurement_age_s: 5.0 # older measurements are stale: zero duty and a fault flag
+      air_filter_s: 20.0         # first-order filter on the air measurement before C_T: without
+                                 # it, sensor noise through C_T's derivative (HF gain Kp/eta ~ 370)
+                                 # makes the duty chatter and rectify into a warm bias (SPEC 7)
     sets:
       # Table 8: final settings, hardware-refined from SIMC.
       optimized:

@@ -50,9 +50,13 @@ if [ ! -f "$VENV_STAMP" ] || [ requirements/base.txt -nt "$VENV_STAMP" ] \
 fi
 
 # 2. colcon build of both packages (symlink install: source edits need no rebuild)
+# Rebuild when the package definitions change or files are added/removed under config/ (edits of
+# existing files need no rebuild: the install tree links to them).
 BUILD_STAMP=$ROOT/install/.stamp-build
+CONFIG_LIST=$(find config -type f 2>/dev/null | sort | md5sum | cut -d' ' -f1)
 if [ ! -f "$BUILD_STAMP" ] || [ "$VENV_STAMP" -nt "$BUILD_STAMP" ] \
-        || [ -n "$(find package.xml setup.py setup.cfg peltier_chamber_msgs config -newer "$BUILD_STAMP" -print -quit)" ]; then
+        || [ "$(cat "$BUILD_STAMP")" != "$CONFIG_LIST" ] \
+        || [ -n "$(find package.xml setup.py setup.cfg peltier_chamber_msgs -newer "$BUILD_STAMP" -print -quit)" ]; then
     say "colcon build of peltier_chamber and peltier_chamber_msgs"
     (
         export PATH=$VENV/bin:$PATH
@@ -62,6 +66,6 @@ if [ ! -f "$BUILD_STAMP" ] || [ "$VENV_STAMP" -nt "$BUILD_STAMP" ] \
             --event-handlers console_cohesion- summary+ \
             --cmake-args -DPython3_EXECUTABLE="$PY" -DBUILD_TESTING=OFF
     ) >>"$LOG" 2>&1 || { tail -n 40 "$LOG" >&2; echo "bootstrap: colcon build failed (log/bootstrap.log)" >&2; exit 1; }
-    touch "$BUILD_STAMP"
+    echo "$CONFIG_LIST" > "$BUILD_STAMP"
 fi
 say "ready: . ./env.sh"

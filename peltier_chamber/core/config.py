@@ -147,7 +147,7 @@ def cascade_params(set_name: str | None = None, *, tunings: Mapping[str, LoopTun
     dt = s['sample_time_s']
     air = _wrap(cpath, 'cascade', lambda: AirLoopParams(
         tunings['C_T'], models['G_T'], dt, s['face_min_c'], s['face_max_c'],
-        s['max_measurement_age_s']))
+        s['max_measurement_age_s'], s['air_filter_s']))
     face = _wrap(cpath, 'cascade', lambda: FaceLoopParams(
         tunings['C_Dh'], tunings['C_Dc'], models['G_Dh'], models['G_Dc'], dt, s['duty_max'],
         s['hysteresis_c'], s['min_dwell_s'], s['switch_filter_s'], s['neutral_face_c'],

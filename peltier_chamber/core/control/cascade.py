@@ -38,7 +38,7 @@ returns. Time that does not increase is refused with :class:`ValueError`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 from ..errors import require
@@ -103,9 +103,13 @@ class AirLoopParams:
     face_min_c: float = -15.0
     face_max_c: float = 165.0
     max_age_s: float = 5.0
+    measurement_filter_s: float = 20.0
 
     def __post_init__(self) -> None:
         _positive('AirLoopParams', 'dt_s', self.dt_s)
+        require(math.isfinite(self.measurement_filter_s) and self.measurement_filter_s >= 0,
+                'AirLoopParams', 'measurement_filter_s', self.measurement_filter_s,
+                'a finite number >= 0 s (0: no filter)')
         _positive('AirLoopParams', 'max_age_s', self.max_age_s)
         require(math.isfinite(self.face_min_c) and math.isfinite(self.face_max_c)
                 and self.face_min_c < self.face_max_c, 'AirLoopParams', 'face_min_c',
@@ -123,7 +127,7 @@ class FaceLoopParams:
     dt_s: float = 1.0
     duty_max: float = 1.0
     hysteresis_c: float = 0.5
-    min_dwell_s: float = 120.0
+    min_dwell_s: float = 600.0
     switch_filter_s: float = 30.0
     neutral_face_c: float = 20.0
     max_age_s: float = 5.0
@@ -202,6 +206,9 @@ class AirLoop:
         self._need_init = True
         self._output = math.nan
         self._fault = ''
+        tf = params.measurement_filter_s
+        self._filter_keep = math.exp(-params.dt_s / tf) if tf > 0 else 0.0
+        self._air_filtered = math.nan
 
     @property
     def params(self) -> AirLoopParams:
@@ -223,8 +230,7 @@ class AirLoop:
         self._pid.retune(new_pid)
         if tuning.nu != self._smith.nu:
             self._smith.set_model(p.model, tuning.nu)
-        self._params = AirLoopParams(tuning, p.model, p.dt_s, p.face_min_c, p.face_max_c,
-                                     p.max_age_s)
+        self._params = replace(p, tuning=tuning)
 
     def step(self, t_s: float, reference_c: float, air_c: float, *, face_c: float = math.nan,
              inner_saturated: bool = False, air_stamp_s: float | None = None) -> float:
@@ -246,8 +252,11 @@ class AirLoop:
             start = min(max(start, p.face_min_c), p.face_max_c)
             self._smith.reset(start, air_c)
             self._pid.reset(start, reference_c, air_c)
+            self._air_filtered = air_c
             self._need_init = False
-        y_hat = self._smith.predict(air_c)
+        keep = self._filter_keep
+        self._air_filtered = keep * self._air_filtered + (1.0 - keep) * air_c
+        y_hat = self._smith.predict(self._air_filtered)
         u = self._pid.update(reference_c, y_hat, p.dt_s)
         applied = u
         if inner_saturated and face_ok:
@@ -332,9 +341,7 @@ class FaceLoop:
         new_c = cooling.pid_params(-p.duty_max, 0.0)
         self._pids[Branch.HEATING].retune(new_h)
         self._pids[Branch.COOLING].retune(new_c)
-        self._params = FaceLoopParams(heating, cooling, p.heating_model, p.cooling_model,
-                                      p.dt_s, p.duty_max, p.hysteresis_c, p.min_dwell_s,
-                                      p.switch_filter_s, p.neutral_face_c, p.max_age_s)
+        self._params = replace(p, heating=heating, cooling=cooling)
         model, nu = self._model(self._branch)
         if nu != self._smith.nu:
             self._smith.set_model(model, nu)
@@ -370,6 +377,7 @@ class FaceLoop:
         target = face_ref_c - self._neutral_c
         if self._need_init:
             self._signal = target
+            self._t_switch = t_s  # the dwell also runs from (re-)initialisation
             branch = Branch.HEATING if target >= 0 else Branch.COOLING
             if branch is not self._branch:
                 self._branch = branch

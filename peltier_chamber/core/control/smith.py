@@ -133,7 +133,10 @@ class SmithPredictor:
         the new model over the inputs still in flight (the last m inputs), so the prediction
         reflects exactly what has been applied but not yet seen.
         """
+        same_model = model == self._model
         self._configure(model, self._nu if nu is None else nu)
+        if same_model:
+            return  # only the filter changed: the model branches stay as they are
         x = self._xd
         for k in range(self._m - 1, -1, -1):
             x = self._a * x + self._b * self._past(k)
