@@ -377,7 +377,7 @@ class FaceLoop:
         target = face_ref_c - self._neutral_c
         if self._need_init:
             self._signal = target
-            self._t_switch = t_s  # the dwell also runs from (re-)initialisation
+            self._t_switch = -math.inf  # the first change after (re-)initialisation is free
             branch = Branch.HEATING if target >= 0 else Branch.COOLING
             if branch is not self._branch:
                 self._branch = branch

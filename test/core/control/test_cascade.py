@@ -71,7 +71,9 @@ def test_noise_at_the_switching_point_changes_branch_at_most_every_10_minutes():
     switches = []
     last = {'branch': None}
 
-    def watch(k, ctrl):
+    def watch(k, ctrl):   # called before sample k: from k = 1 on, the branch chosen at start
+        if k == 0:
+            return
         if last['branch'] is not None and ctrl.face.branch is not last['branch']:
             switches.append(k)
         last['branch'] = ctrl.face.branch

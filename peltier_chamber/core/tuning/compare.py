@@ -1,0 +1,58 @@
+"""Table 7: every candidate tuning simulated on the paper's two step tests.
+
+Heating: air reference +40 degC from the ambient rest state; cooling: -10 degC; 2 h each at a 1 s
+sample time, on the identified switched-FOPDT plant of Table 5 (or on the nonlinear plant). The
+indices (eqs 23-26) are summed over the two tests, time in minutes; TV is the sum of |delta duty|
+with duty in percent.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..control.cascade import CascadeController, CascadeParams
+from ..metrics import performance_indices
+
+STEP_TESTS_C = (('heating', 40.0), ('cooling', -10.0))
+TEST_DURATION_S = 2 * 3600.0
+
+# Table 7 (initial tunings) and section 3.4's final indices (Table 8 set), for side-by-side.
+PAPER_TABLE7 = {
+    'ZN': {'ise': 24041.48, 'iae': 1215.30, 'itae': 31680.38, 'tv': 3462.21},
+    'CC': {'ise': 23895.09, 'iae': 1184.06, 'itae': 29363.43, 'tv': 3875.00},
+    'CHR': {'ise': 28697.20, 'iae': 1492.31, 'itae': 37997.72, 'tv': 820.81},
+    'AMIGO': {'ise': 23484.53, 'iae': 1040.11, 'itae': 17875.05, 'tv': 1213.74},
+    'SIMC': {'ise': 23583.20, 'iae': 979.87, 'itae': 13136.75, 'tv': 851.85},
+    'MDPM': {'ise': 23983.11, 'iae': 1200.79, 'itae': 31059.62, 'tv': 6190.95},
+    'FINAL': {'ise': 22148.04, 'iae': 921.33, 'itae': 12128.27, 'tv': 314.52},
+}
+
+
+def step_test(params: CascadeParams, plant, step_c: float, ambient_c: float = 20.0,
+              duration_s: float = TEST_DURATION_S) -> dict[str, np.ndarray]:
+    """One closed-loop step of the air reference from rest at ambient; returns the series."""
+    ctrl = CascadeController(params)
+    ctrl.set_ambient(ambient_c)
+    plant.reset(ambient_c)
+    h = params.air.dt_s
+    n = int(round(duration_s / h))
+    t = np.arange(n) * h
+    air = np.empty(n)
+    duty = np.empty(n)
+    ref = ambient_c + step_c
+    for k in range(n):
+        d = ctrl.step(t[k], ref, plant.air_c, plant.face_c)
+        air[k] = plant.air_c  # value measured at this sample
+        duty[k] = d
+        plant.step(d)
+    return {'t_s': t, 'air_c': air, 'duty': duty, 'reference_c': np.full(n, ref)}
+
+
+def indices_for(params: CascadeParams, plant_factory) -> dict[str, float]:
+    """Table 7's indices for one parameter set, summed over the heating and cooling tests."""
+    total = dict.fromkeys(('ise', 'iae', 'itae', 'tv'), 0.0)
+    for _, step_c in STEP_TESTS_C:
+        r = step_test(params, plant_factory(), step_c)
+        idx = performance_indices(r['t_s'], r['air_c'], r['reference_c'], 100.0 * r['duty'])
+        for k in total:
+            total[k] += idx[k]
+    return total
