@@ -1,1 +1,185 @@
-"""Command-line interface placeholder, replaced below."""
+"""``peltier-chamber`` command line (DESIGN.md "CLI"; also ``python -m peltier_chamber``).
+
+Subcommands available so far: ``simulate``, ``tune``, ``compare``, ``check-profile`` and
+``profile`` (the generator of the bundled traces). ``run``, ``identify``, ``step-test`` and
+``report`` come with the node graph, identification and recording.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .core.errors import PeltierChamberError
+
+METRIC_LABELS = (('mae', 'MAE', 'degC'), ('medae', 'MedAE', 'degC'), ('mse', 'MSE', 'degC^2'),
+                 ('rmse', 'RMSE', 'degC'), ('bias', 'Bias', 'degC'), ('sd', 'SD', 'degC'),
+                 ('r2', 'R^2', ''))
+
+
+def default_profile() -> Path:
+    from .core.config import config_dir
+    return config_dir() / 'profiles' / 'cold_chain_24h.csv'
+
+
+def _write_json(obj, target) -> None:
+    text = json.dumps(obj, indent=2, sort_keys=False)
+    if target in (None, '-'):
+        print(text)
+    else:
+        Path(target).write_text(text + '\n')
+
+
+def cmd_simulate(args) -> int:
+    from .core.engine import TrialConfig, simulate
+    from .core.profiles import load_profile
+    profile = load_profile(args.profile or default_profile())
+    cfg = TrialConfig(profile, controller_set=args.controller, plant=args.plant,
+                      ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
+                      duration_s=args.duration_h * 3600.0 if args.duration_h else None)
+    result = simulate(cfg, progress=not args.json and sys.stderr.isatty())
+    if args.json:
+        _write_json(result.metrics, '-')
+    else:
+        print(f'simulate: profile {profile.source} ({result.t_s[-1] / 3600:.1f} h), controller '
+              f'{args.controller}, plant {args.plant}, ambient {args.ambient} degC, seed {args.seed}')
+        print(f'  {result.t_s.size} samples in {result.wall_s:.2f} s '
+              f'({result.steps_per_s:,.0f} steps/s, {result.t_s[-1] / result.wall_s:,.0f}x real time)')
+        for key, label, unit in METRIC_LABELS:
+            print(f'  {label:6s} {result.metrics[key]:10.4f} {unit}')
+    if args.metrics_json:
+        _write_json(result.metrics, args.metrics_json)
+    return 0
+
+
+def cmd_tune(args) -> int:
+    from .core.config import load_models
+    from .core.tuning.rules import METHODS, tune_all
+    table = tune_all(load_models(args.models))
+    if args.json:
+        _write_json({loop: {m: t.as_json() for m, t in methods.items()}
+                     for loop, methods in table.items()}, '-')
+        return 0
+    print('Table 6: initial settings from config/models.yaml (times in minutes)')
+    print(f'{"loop":5s} {"method":6s} ' + ' '.join(f'{k:>8s}' for k in
+          ('kp', 'ti', 'td', 'lambda', 'mu', 'eta', 'kb', 'nu')))
+    for loop, methods in table.items():
+        for m in METHODS:
+            vals = methods[m].as_json().values()
+            print(f'{loop:5s} {m:6s} ' + ' '.join(f'{v:8.3f}' for v in vals))
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .core.config import cascade_params, load_models
+    from .core.engine import make_plant
+    from .core.tuning.compare import PAPER_TABLE7, indices_for
+    models = load_models(args.models)
+    sets = [('ZN', 'baseline-zn'), ('CC', 'baseline-cc'), ('CHR', 'baseline-chr'),
+            ('AMIGO', 'baseline-amigo'), ('SIMC', 'baseline-simc'), ('MDPM', 'baseline-mdpm'),
+            ('FINAL', 'optimized')]
+    # Table 7 was computed on the noise-free identified model: no measurement pre-filter.
+    out = {}
+    for key, name in sets:
+        params = cascade_params(name, models=models, air_filter_s=args.air_filter_s)
+        out[key] = indices_for(params, lambda: make_plant(args.plant, params.air.dt_s, 20.0))
+    if args.json:
+        _write_json({k: {'ours': v, 'paper': PAPER_TABLE7[k]} for k, v in out.items()}, '-')
+        return 0
+    print('Table 7: +40 degC and -10 degC air steps, 2 h each, summed (time in min, TV in % duty)')
+    print(f'{"set":6s}' + ''.join(f'{k:>22s}' for k in ('ISE ours/paper', 'IAE ours/paper',
+                                                       'ITAE ours/paper', 'TV ours/paper')))
+    for key, v in out.items():
+        p = PAPER_TABLE7[key]
+        print(f'{key:6s}' + ''.join(f'{v[k]:11.1f}/{p[k]:10.1f}' for k in ('ise', 'iae', 'itae', 'tv')))
+    return 0
+
+
+def cmd_check_profile(args) -> int:
+    from .core.profiles import ProfileLimits, load_profile
+    limits = ProfileLimits(min_c=args.min_c, max_c=args.max_c, max_gap_s=args.max_gap_s)
+    p = load_profile(args.csv, limits)
+    print(f'{args.csv}: OK, {p.t_s.size} samples over {p.duration_s / 3600:.2f} h, '
+          f'{p.temperature_c.min():.2f} .. {p.temperature_c.max():.2f} degC')
+    # authority on the identified model (SPEC.md 3): lowest holdable air at this ambient
+    from .core.config import load_models
+    m = load_models()
+    lowest = args.ambient - m['G_T'].gain * m['G_Dc'].gain
+    if p.temperature_c.min() < lowest + 0.5:
+        print(f'  warning: holds below {lowest + 0.5:.1f} degC are at or past the cooling authority '
+              f'of the identified chamber at {args.ambient} degC ambient (lowest ~{lowest:.1f} degC)')
+    return 0
+
+
+def cmd_profile(args) -> int:
+    from .core.profiles import generate_cold_chain, write_profile
+    t, v, header = generate_cold_chain(args.duration_h, seed=args.seed,
+                                       interval_min=args.interval_min, hold_c=args.hold_c,
+                                       ambient_c=args.ambient)
+    write_profile(args.out, t, v, header)
+    print(f'profile: wrote {args.out} ({t.size} samples, {args.duration_h} h)')
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='peltier-chamber', description=__doc__.split('\n')[0])
+    sub = ap.add_subparsers(dest='command', required=True)
+
+    s = sub.add_parser('simulate', help='the trial in the offline engine')
+    s.add_argument('--profile', help='profile CSV (default: bundled 24-h cold-chain trace)')
+    s.add_argument('--controller', default='optimized', help='parameter set of '
+                   'config/controllers.yaml: optimized (Table 8), baseline-zn, baseline-simc, ...')
+    s.add_argument('--plant', default='fopdt', choices=['fopdt'],
+                   help='fopdt: the identified switched FOPDT plant of Table 5')
+    s.add_argument('--ambient', type=float, default=20.0, help='ambient temperature, degC')
+    s.add_argument('--seed', type=int, default=0)
+    s.add_argument('--interpolation', default='linear', choices=['linear', 'hold'])
+    s.add_argument('--duration-h', type=float, help='stop after this many hours')
+    s.add_argument('--json', action='store_true', help='print the metrics as JSON')
+    s.add_argument('--metrics-json', help='also write the metrics JSON to this file')
+    s.set_defaults(func=cmd_simulate)
+
+    t = sub.add_parser('tune', help='Table 6 from config/models.yaml')
+    t.add_argument('--models', help='models YAML (default config/models.yaml)')
+    t.add_argument('--json', action='store_true')
+    t.set_defaults(func=cmd_tune)
+
+    c = sub.add_parser('compare', help='Table 7: every tuning on the paper\'s step tests')
+    c.add_argument('--models', help='models YAML (default config/models.yaml)')
+    c.add_argument('--plant', default='fopdt', choices=['fopdt'])
+    c.add_argument('--air-filter-s', type=float, default=0.0,
+                   help='air measurement filter (default 0: the paper\'s noise-free setting)')
+    c.add_argument('--json', action='store_true')
+    c.set_defaults(func=cmd_compare)
+
+    k = sub.add_parser('check-profile', help='validate a profile CSV')
+    k.add_argument('csv')
+    k.add_argument('--min-c', type=float, default=-10.0)
+    k.add_argument('--max-c', type=float, default=60.0)
+    k.add_argument('--max-gap-s', type=float, default=6 * 3600.0)
+    k.add_argument('--ambient', type=float, default=20.0)
+    k.set_defaults(func=cmd_check_profile)
+
+    g = sub.add_parser('profile', help='generate a cold-chain trace (seeded)')
+    g.add_argument('--out', required=True)
+    g.add_argument('--duration-h', type=float, default=24.0)
+    g.add_argument('--seed', type=int, default=0)
+    g.add_argument('--interval-min', type=float, default=5.0)
+    g.add_argument('--hold-c', type=float, default=4.0)
+    g.add_argument('--ambient', type=float, default=20.0)
+    g.set_defaults(func=cmd_profile)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except PeltierChamberError as exc:
+        print(f'peltier-chamber {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

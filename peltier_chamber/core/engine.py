@@ -1,0 +1,103 @@
+"""Offline engine: controller + plant + sensors + reference in one loop, far faster than real time.
+
+It uses the same :class:`~peltier_chamber.core.control.CascadeController` the nodes hold, so an
+offline trial and a ROS trial run one implementation of the algorithm. Each sample k (time k h):
+read the sensors, compute the reference, step the controller, apply the duty for one sample.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import cascade_params, load_models
+from .control import CascadeController, CascadeParams
+from .metrics import tracking_metrics
+from .plant.fopdt_plant import FopdtPlant, FopdtPlantParams
+from .plant.sensors import AIR_SHTC3, FACE_NTC, Sensor, SensorParams
+from .profiles import Profile
+
+PLANTS = ('fopdt',)
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    profile: Profile
+    controller_set: str = 'optimized'
+    plant: str = 'fopdt'
+    ambient_c: float = 20.0
+    seed: int = 0
+    interpolation: str = 'linear'
+    air_sensor: SensorParams = AIR_SHTC3
+    face_sensor: SensorParams = FACE_NTC
+    duration_s: float | None = None
+    overrides: dict = field(default_factory=dict)
+
+
+@dataclass
+class TrialResult:
+    t_s: np.ndarray
+    reference_c: np.ndarray
+    air_measured_c: np.ndarray
+    air_true_c: np.ndarray
+    face_measured_c: np.ndarray
+    face_reference_c: np.ndarray
+    duty: np.ndarray
+    metrics: dict
+    wall_s: float
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.t_s.size / self.wall_s if self.wall_s > 0 else float('inf')
+
+
+def make_plant(name: str, dt_s: float, ambient_c: float):
+    if name == 'fopdt':
+        return FopdtPlant(FopdtPlantParams.from_models(load_models(), dt_s), ambient_c)
+    raise ValueError(f'plant {name!r}: must be one of {PLANTS}')
+
+
+def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bool = False
+             ) -> TrialResult:
+    """Run one trial; metrics compare the *measured* air with the reference (as a bag would)."""
+    params = params or cascade_params(cfg.controller_set, **cfg.overrides)
+    h = params.air.dt_s
+    duration = cfg.duration_s if cfg.duration_s is not None else cfg.profile.duration_s
+    n = int(duration // h) + 1
+    t = np.arange(n) * h
+    ref = np.asarray(cfg.profile.at(t, cfg.interpolation), dtype=float)
+    plant = make_plant(cfg.plant, h, cfg.ambient_c)
+    plant.reset(cfg.ambient_c, face_c=cfg.ambient_c, air_c=float(ref[0]))
+    ctrl = CascadeController(params)
+    ctrl.set_ambient(cfg.ambient_c)
+    air_s = Sensor(cfg.air_sensor, seed=cfg.seed * 2 + 1)
+    face_s = Sensor(cfg.face_sensor, seed=cfg.seed * 2 + 2)
+    air_m = np.empty(n)
+    air_t = np.empty(n)
+    face_m = np.empty(n)
+    face_r = np.empty(n)
+    duty = np.empty(n)
+    step = ctrl.step
+    ref_l = ref.tolist()
+    t_l = t.tolist()
+    report_every = max(n // 100, 1)
+    start = time.perf_counter()
+    for k in range(n):
+        ya = air_s.measure(plant.air_c)
+        yf = face_s.measure(plant.face_c)
+        air_t[k] = plant.air_c
+        d = step(t_l[k], ref_l[k], ya, yf)
+        air_m[k] = ya
+        face_m[k] = yf
+        face_r[k] = ctrl.face_reference_c
+        duty[k] = d
+        plant.step(d)
+        if progress and k % report_every == 0:
+            sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_l[k] / 3600:.1f} h)')
+    wall = time.perf_counter() - start
+    if progress:
+        sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 20 + '\n')
+    return TrialResult(t, ref, air_m, air_t, face_m, face_r, duty,
+                       tracking_metrics(air_m, ref), wall)

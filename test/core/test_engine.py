@@ -1,0 +1,24 @@
+"""Offline engine: deterministic, same classes as the nodes, metrics of the recorded series."""
+import numpy as np
+
+from peltier_chamber.core.engine import TrialConfig, simulate
+from peltier_chamber.core.metrics import tracking_metrics
+from peltier_chamber.core.profiles import parse_profile
+
+PROFILE = parse_profile('time_s,temperature_c\n0,20\n3600,20\n3601,8\n14400,8\n')
+
+
+def test_same_seed_bit_identical_other_seed_differs():
+    a = simulate(TrialConfig(PROFILE, seed=5, duration_s=7200))
+    b = simulate(TrialConfig(PROFILE, seed=5, duration_s=7200))
+    c = simulate(TrialConfig(PROFILE, seed=6, duration_s=7200))
+    assert np.array_equal(a.duty, b.duty) and np.array_equal(a.air_measured_c, b.air_measured_c)
+    assert not np.array_equal(a.duty, c.duty)
+
+
+def test_trial_tracks_a_chilled_hold_and_reports_its_metrics():
+    r = simulate(TrialConfig(PROFILE))
+    hold = r.t_s > 3 * 3600
+    assert abs(np.mean(r.air_true_c[hold]) - 8.0) < 0.1
+    assert np.all(np.isfinite(r.duty)) and np.abs(r.duty).max() <= 1.0
+    assert r.metrics == tracking_metrics(r.air_measured_c, r.reference_c)

@@ -1,0 +1,37 @@
+"""The ``peltier-chamber`` command: JSON keys fixed by DESIGN.md, errors with exit status 2."""
+import json
+import subprocess
+import sys
+
+from peltier_chamber.cli import main
+
+TRACKING = ['mae', 'medae', 'mse', 'rmse', 'bias', 'sd', 'r2']
+
+
+def test_tune_json_shape(capsys):
+    assert main(['tune', '--json']) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert sorted(data) == ['C_Dc', 'C_Dh', 'C_T']
+    assert sorted(data['C_T']) == sorted(['ZN', 'CC', 'CHR', 'AMIGO', 'SIMC', 'MDPM'])
+    assert list(data['C_Dh']['MDPM']) == ['kp', 'ti', 'td', 'lambda', 'mu', 'eta', 'kb', 'nu']
+    assert abs(data['C_T']['SIMC']['kp'] - 21.55) < 0.01
+
+
+def test_simulate_json_metrics(tmp_path, capsys):
+    prof = tmp_path / 'p.csv'
+    prof.write_text('time_s,temperature_c\n0,20\n1800,25\n3600,25\n')
+    assert main(['simulate', '--profile', str(prof), '--json',
+                 '--metrics-json', str(tmp_path / 'm.json')]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out) == TRACKING
+    assert json.loads((tmp_path / 'm.json').read_text()) == out
+    assert 0.0 < out['mae'] < 1.0   # a 30-min ramp: the lag of a type-1 loop (~3 min)
+
+
+def test_bad_profile_is_refused_with_line_and_exit_2(tmp_path):
+    prof = tmp_path / 'bad.csv'
+    prof.write_text('time_s,temperature_c\n0,4\n60,x\n')
+    out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'simulate', '--profile',
+                          str(prof)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert f'{prof}:3: temperature_c' in out.stderr and 'Traceback' not in out.stderr
