@@ -9,8 +9,13 @@ PYTEST_ARGS ?=
 bootstrap:
 	@tools/bootstrap.sh
 
+# Until the node graph lands (`peltier-chamber run`), the demo is the same trial in the offline
+# engine: the bundled 24-h cold-chain trace on the simulated chamber, metrics in out/demo/.
 demo: bootstrap
-	@$(ENV); peltier-chamber run
+	@mkdir -p out/demo
+	@$(ENV); echo "demo: peltier-chamber simulate (offline engine; the ROS graph 'run' is not built yet)"; \
+	  peltier-chamber simulate --metrics-json out/demo/metrics.json; \
+	  echo "demo: metrics written to out/demo/metrics.json"
 
 # pytest exit 5 ("no tests collected") is a failure here, like any other non-zero status.
 test: bootstrap test-firmware test-python
