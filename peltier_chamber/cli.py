@@ -1,8 +1,8 @@
 """``peltier-chamber`` command line (DESIGN.md "CLI"; also ``python -m peltier_chamber``).
 
-Subcommands available so far: ``simulate``, ``tune``, ``compare``, ``check-profile`` and
-``profile`` (the generator of the bundled traces). ``run``, ``identify``, ``step-test`` and
-``report`` come with the node graph, identification and recording.
+Subcommands available so far: ``simulate``, ``tune``, ``compare``, ``step-test`` (simulated
+plant), ``identify``, ``check-profile`` and ``profile`` (the generator of the bundled traces).
+``run`` and ``report`` come with the node graph and recording.
 """
 from __future__ import annotations
 
@@ -122,6 +122,64 @@ def cmd_profile(args) -> int:
     return 0
 
 
+def cmd_step_test(args) -> int:
+    import numpy as np
+    from .core.engine import make_plant
+    from .core.plant.sensors import AIR_SHTC3, FACE_NTC, Sensor
+    from .core.tuning.identification import step_test_on_plant
+    a, b = (-1.0, 1.0) if args.direction == 'heating' else (1.0, -1.0)
+    a, b = a * args.amplitude, b * args.amplitude
+    plant = make_plant(args.plant, 1.0, args.ambient)
+    t, d, f, air = step_test_on_plant(plant, duty_from=a, duty_to=b, settle_s=args.settle_h * 3600,
+                                      record_s=args.record_h * 3600,
+                                      air_sensor=Sensor(AIR_SHTC3, 2 * args.seed + 1),
+                                      face_sensor=Sensor(FACE_NTC, 2 * args.seed + 2))
+    header = (f'# step test on the simulated {args.plant} plant: duty {a:+.2f} -> {b:+.2f} '
+              f'after {args.settle_h} h settling, ambient {args.ambient} degC, seed {args.seed}\n'
+              'time_s,duty,face_c,air_c')
+    np.savetxt(args.out, np.column_stack([t, d, f, air]), delimiter=',', header=header,
+               comments='', fmt=['%.1f', '%.4f', '%.4f', '%.4f'])
+    print(f'step-test: wrote {args.out} ({t.size} samples)')
+    return 0
+
+
+def cmd_identify(args) -> int:
+    import numpy as np
+    from .core.errors import DataError
+    from .core.tuning.identification import identify_step_test
+    path = Path(args.data)
+    lines = [ln for ln in path.read_text().splitlines() if ln and not ln.startswith('#')]
+    header = [c.strip() for c in lines[0].split(',')]
+    missing = [c for c in ('time_s', 'duty', 'face_c', 'air_c') if c not in header]
+    if missing:
+        raise DataError(f'{path}: missing column(s) {missing}; header is {header}')
+    try:
+        data = np.array([[float(c) for c in ln.split(',')] for ln in lines[1:]])
+    except ValueError as exc:
+        raise DataError(f'{path}: non-numeric cell ({exc})') from None
+    col = {name: data[:, header.index(name)] for name in ('time_s', 'duty', 'face_c', 'air_c')}
+    fits = identify_step_test(col['time_s'], col['duty'], col['face_c'], col['air_c'])
+    out = {}
+    for model, by_method in fits.items():
+        for method, fit in by_method.items():
+            row = {'gain': fit.model.gain, 'tau_min': fit.model.tau_min,
+                   'dead_time_min': fit.model.dead_time_min, 'rmse': fit.rmse}
+            if model == 'G_D' and args.ambient is not None:
+                # the paper's Omega: degC of face per unit duty from the D = 0 (ambient) state
+                tail = col['face_c'][-max(len(data) // 10, 3):].mean()
+                row['omega_from_d0'] = (tail - args.ambient) / col['duty'][-1]
+            out.setdefault(model, {})[method] = row
+    if args.json:
+        _write_json(out, '-')
+        return 0
+    for model, by_method in out.items():
+        for method, row in by_method.items():
+            extra = f", Omega from D=0 {row['omega_from_d0']:.2f}" if 'omega_from_d0' in row else ''
+            print(f"{model} {method:13s} gain {row['gain']:9.4f}  tau {row['tau_min']:7.2f} min  "
+                  f"L {row['dead_time_min']:5.2f} min  rmse {row['rmse']:.3f}{extra}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='peltier-chamber', description=__doc__.split('\n')[0])
     sub = ap.add_subparsers(dest='command', required=True)
@@ -160,6 +218,24 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument('--max-gap-s', type=float, default=6 * 3600.0)
     k.add_argument('--ambient', type=float, default=20.0)
     k.set_defaults(func=cmd_check_profile)
+
+    st = sub.add_parser('step-test', help='the identification experiment (simulated plant)')
+    st.add_argument('--out', required=True, help='CSV to write (time_s,duty,face_c,air_c)')
+    st.add_argument('--direction', choices=['heating', 'cooling'], default='heating',
+                    help='heating: duty -A -> +A; cooling: +A -> -A (the paper: A = 100 %%)')
+    st.add_argument('--amplitude', type=float, default=1.0)
+    st.add_argument('--plant', default='fopdt', choices=['fopdt'])
+    st.add_argument('--settle-h', type=float, default=6.0)
+    st.add_argument('--record-h', type=float, default=3.0)
+    st.add_argument('--ambient', type=float, default=20.0)
+    st.add_argument('--seed', type=int, default=0)
+    st.set_defaults(func=cmd_step_test)
+
+    i = sub.add_parser('identify', help='FOPDT models from a step-test CSV')
+    i.add_argument('data')
+    i.add_argument('--ambient', type=float, help='ambient degC: also report Omega from D = 0')
+    i.add_argument('--json', action='store_true')
+    i.set_defaults(func=cmd_identify)
 
     g = sub.add_parser('profile', help='generate a cold-chain trace (seeded)')
     g.add_argument('--out', required=True)

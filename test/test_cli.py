@@ -35,3 +35,24 @@ def test_bad_profile_is_refused_with_line_and_exit_2(tmp_path):
                           str(prof)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert f'{prof}:3: temperature_c' in out.stderr and 'Traceback' not in out.stderr
+
+
+def test_step_test_then_identify_recovers_table5(tmp_path, capsys):
+    csv = tmp_path / 'heat.csv'
+    assert main(['step-test', '--out', str(csv), '--direction', 'heating', '--settle-h', '4',
+                 '--record-h', '2']) == 0
+    capsys.readouterr()
+    assert main(['identify', str(csv), '--ambient', '20', '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    ls = out['G_D']['least-squares']
+    assert abs(ls['omega_from_d0'] - 144.93) < 0.02 * 144.93
+    assert abs(ls['tau_min'] - 8.84) < 0.02 * 8.84
+    assert abs(ls['dead_time_min'] - 0.83) < 0.05
+    assert abs(out['G_T']['least-squares']['gain'] - 0.5441) < 0.01
+
+
+def test_identify_refuses_missing_columns(tmp_path, capsys):
+    csv = tmp_path / 'x.csv'
+    csv.write_text('time_s,duty\n0,1\n')
+    assert main(['identify', str(csv)]) == 2
+    assert "missing column(s) ['face_c', 'air_c']" in capsys.readouterr().err
