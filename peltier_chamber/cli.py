@@ -73,7 +73,6 @@ def cmd_tune(args) -> int:
 
 def cmd_compare(args) -> int:
     from .core.config import cascade_params, load_models
-    from .core.engine import make_plant
     from .core.tuning.compare import PAPER_TABLE7, indices_for
     models = load_models(args.models)
     sets = [('ZN', 'baseline-zn'), ('CC', 'baseline-cc'), ('CHR', 'baseline-chr'),
@@ -83,7 +82,7 @@ def cmd_compare(args) -> int:
     out = {}
     for key, name in sets:
         params = cascade_params(name, models=models, air_filter_s=args.air_filter_s)
-        out[key] = indices_for(params, lambda: make_plant(args.plant, params.air.dt_s, 20.0))
+        out[key] = indices_for(params, args.plant)
     if args.json:
         _write_json({k: {'ours': v, 'paper': PAPER_TABLE7[k]} for k, v in out.items()}, '-')
         return 0

@@ -33,6 +33,7 @@ class TrialConfig:
     air_sensor: SensorParams = AIR_SHTC3
     face_sensor: SensorParams = FACE_NTC
     duration_s: float | None = None
+    initial_air_c: float | None = None   # default: the reference at t = 0
     overrides: dict = field(default_factory=dict)
 
 
@@ -69,7 +70,8 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     t = np.arange(n) * h
     ref = np.asarray(cfg.profile.at(t, cfg.interpolation), dtype=float)
     plant = make_plant(cfg.plant, h, cfg.ambient_c)
-    plant.reset(cfg.ambient_c, face_c=cfg.ambient_c, air_c=float(ref[0]))
+    air0 = float(ref[0]) if cfg.initial_air_c is None else cfg.initial_air_c
+    plant.reset(cfg.ambient_c, face_c=cfg.ambient_c, air_c=air0)
     ctrl = CascadeController(params)
     ctrl.set_ambient(cfg.ambient_c)
     air_s = Sensor(cfg.air_sensor, seed=cfg.seed * 2 + 1)

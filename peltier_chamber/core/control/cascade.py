@@ -209,6 +209,7 @@ class AirLoop:
         tf = params.measurement_filter_s
         self._filter_keep = math.exp(-params.dt_s / tf) if tf > 0 else 0.0
         self._air_filtered = math.nan
+        self._air_raw = math.nan
 
     @property
     def params(self) -> AirLoopParams:
@@ -254,6 +255,7 @@ class AirLoop:
             self._pid.reset(start, reference_c, air_c)
             self._air_filtered = air_c
             self._need_init = False
+        self._air_raw = air_c
         keep = self._filter_keep
         self._air_filtered = keep * self._air_filtered + (1.0 - keep) * air_c
         y_hat = self._smith.predict(self._air_filtered)
@@ -269,7 +271,7 @@ class AirLoop:
     @property
     def state(self) -> LoopSnapshot:
         t = self._pid.terms
-        return LoopSnapshot('C_T', '', t.reference, self._smith.measurement, self._smith.prediction,
+        return LoopSnapshot('C_T', '', t.reference, self._air_raw, self._smith.prediction,
                             t.p, t.i, t.d, t.unclipped, t.output, t.output != t.unclipped,
                             bool(self._fault), self._fault)
 

@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.cascade import CascadeController, CascadeParams
+from ..control.cascade import CascadeParams
+from ..engine import TrialConfig, TrialResult, simulate
 from ..metrics import performance_indices
+from ..plant.sensors import SensorParams
+from ..profiles import Profile
 
 STEP_TESTS_C = (('heating', 40.0), ('cooling', -10.0))
 TEST_DURATION_S = 2 * 3600.0
@@ -27,32 +30,23 @@ PAPER_TABLE7 = {
 }
 
 
-def step_test(params: CascadeParams, plant, step_c: float, ambient_c: float = 20.0,
-              duration_s: float = TEST_DURATION_S) -> dict[str, np.ndarray]:
-    """One closed-loop step of the air reference from rest at ambient; returns the series."""
-    ctrl = CascadeController(params)
-    ctrl.set_ambient(ambient_c)
-    plant.reset(ambient_c)
-    h = params.air.dt_s
-    n = int(round(duration_s / h))
-    t = np.arange(n) * h
-    air = np.empty(n)
-    duty = np.empty(n)
+def step_test(params: CascadeParams, plant: str, step_c: float, ambient_c: float = 20.0,
+              duration_s: float = TEST_DURATION_S) -> TrialResult:
+    """One closed-loop, noise-free step of the air reference from rest at ambient."""
     ref = ambient_c + step_c
-    for k in range(n):
-        d = ctrl.step(t[k], ref, plant.air_c, plant.face_c)
-        air[k] = plant.air_c  # value measured at this sample
-        duty[k] = d
-        plant.step(d)
-    return {'t_s': t, 'air_c': air, 'duty': duty, 'reference_c': np.full(n, ref)}
+    profile = Profile(np.array([0.0, duration_s]), np.array([ref, ref]), 'step test')
+    exact = SensorParams()
+    return simulate(TrialConfig(profile, plant=plant, ambient_c=ambient_c, air_sensor=exact,
+                                face_sensor=exact, duration_s=duration_s - params.air.dt_s,
+                                initial_air_c=ambient_c), params)
 
 
-def indices_for(params: CascadeParams, plant_factory) -> dict[str, float]:
+def indices_for(params: CascadeParams, plant: str = 'fopdt') -> dict[str, float]:
     """Table 7's indices for one parameter set, summed over the heating and cooling tests."""
     total = dict.fromkeys(('ise', 'iae', 'itae', 'tv'), 0.0)
     for _, step_c in STEP_TESTS_C:
-        r = step_test(params, plant_factory(), step_c)
-        idx = performance_indices(r['t_s'], r['air_c'], r['reference_c'], 100.0 * r['duty'])
+        r = step_test(params, plant, step_c)
+        idx = performance_indices(r.t_s, r.air_measured_c, r.reference_c, 100.0 * r.duty)
         for k in total:
             total[k] += idx[k]
     return total

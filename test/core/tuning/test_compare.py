@@ -2,7 +2,6 @@
 import pytest
 
 from peltier_chamber.core.config import cascade_params, load_models
-from peltier_chamber.core.engine import make_plant
 from peltier_chamber.core.tuning.compare import PAPER_TABLE7, indices_for
 
 SETS = {'ZN': 'baseline-zn', 'CC': 'baseline-cc', 'CHR': 'baseline-chr', 'AMIGO': 'baseline-amigo',
@@ -12,8 +11,8 @@ SETS = {'ZN': 'baseline-zn', 'CC': 'baseline-cc', 'CHR': 'baseline-chr', 'AMIGO'
 @pytest.fixture(scope='module')
 def results():
     models = load_models()
-    return {k: indices_for(cascade_params(name, models=models, air_filter_s=0.0),
-                           lambda: make_plant('fopdt', 1.0, 20.0)) for k, name in SETS.items()}
+    return {k: indices_for(cascade_params(name, models=models, air_filter_s=0.0), 'fopdt')
+            for k, name in SETS.items()}
 
 
 @pytest.mark.parametrize('method', ['ZN', 'CC', 'CHR', 'AMIGO', 'SIMC', 'MDPM'])
