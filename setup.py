@@ -8,6 +8,11 @@ PACKAGE = 'peltier_chamber'
 # Console scripts: one per node executable (each added with the node it runs) and the CLI.
 CONSOLE_SCRIPTS = [
     'peltier-chamber = peltier_chamber.cli:main',
+    'reference_player = peltier_chamber.nodes.reference_player:main',
+    'air_loop = peltier_chamber.nodes.air_loop:main',
+    'face_loop = peltier_chamber.nodes.face_loop:main',
+    'plant_sim = peltier_chamber.nodes.plant_sim:main',
+    'chamber_bringup = peltier_chamber.nodes.bringup:main',
 ]
 
 setup(

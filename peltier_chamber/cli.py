@@ -53,6 +53,36 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from .nodes.bringup import specs_from_args
+    from .nodes.trial import run_graph
+    specs = specs_from_args(args)
+    try:
+        trials = run_graph(specs, processes=args.processes,
+                           progress=not args.json and sys.stderr.isatty())
+    except KeyboardInterrupt:
+        print('run: interrupted, every node stopped', file=sys.stderr)
+        return 130
+    for tr in trials:
+        if args.json:
+            continue
+        s = tr.spec
+        print(f'run: {s.namespace}: profile {s.profile} ({s.duration_s / 3600:.1f} h), controller '
+              f'{s.controller_set}, plant {s.plant}, ambient {s.ambient_c} degC, seed {s.seed}'
+              f'{", one process per node" if args.processes else ""}')
+        print(f'  {tr.samples} samples in {tr.wall_s:.2f} s ({tr.steps_per_s:,.0f} steps/s, '
+              f'{s.duration_s / tr.wall_s:,.0f}x real time)')
+        for key, label, unit in METRIC_LABELS:
+            print(f'  {label:6s} {tr.metrics[key]:10.4f} {unit}')
+    metrics = trials[0].metrics if len(trials) == 1 else {
+        tr.spec.namespace: tr.metrics for tr in trials}
+    if args.json:
+        _write_json(metrics, '-')
+    if args.metrics_json:
+        _write_json(metrics, args.metrics_json)
+    return 0
+
+
 def cmd_tune(args) -> int:
     from .core.config import load_models
     from .core.tuning.rules import METHODS, tune_all
@@ -196,6 +226,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--json', action='store_true', help='print the metrics as JSON')
     s.add_argument('--metrics-json', help='also write the metrics JSON to this file')
     s.set_defaults(func=cmd_simulate)
+
+    r = sub.add_parser('run', help='the main job: the ROS graph plays a profile to its end')
+    from .nodes.bringup import add_chamber_arguments
+    add_chamber_arguments(r)
+    r.add_argument('--json', action='store_true', help='print the metrics as JSON')
+    r.add_argument('--metrics-json', help='also write the metrics JSON to this file')
+    r.set_defaults(func=cmd_run)
 
     t = sub.add_parser('tune', help='Table 6 from config/models.yaml')
     t.add_argument('--models', help='models YAML (default config/models.yaml)')

@@ -12,14 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import cascade_params, load_models
+from .config import cascade_params
 from .control import CascadeController, CascadeParams
 from .metrics import tracking_metrics
-from .plant.fopdt_plant import FopdtPlant, FopdtPlantParams
-from .plant.sensors import AIR_SHTC3, FACE_NTC, Sensor, SensorParams
+from .chamber_sim import PLANTS, ChamberSim, make_plant  # noqa: F401  (re-exported)
+from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams
 from .profiles import Profile
-
-PLANTS = ('fopdt',)
 
 
 @dataclass(frozen=True)
@@ -54,12 +52,6 @@ class TrialResult:
         return self.t_s.size / self.wall_s if self.wall_s > 0 else float('inf')
 
 
-def make_plant(name: str, dt_s: float, ambient_c: float):
-    if name == 'fopdt':
-        return FopdtPlant(FopdtPlantParams.from_models(load_models(), dt_s), ambient_c)
-    raise ValueError(f'plant {name!r}: must be one of {PLANTS}')
-
-
 def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bool = False
              ) -> TrialResult:
     """Run one trial; metrics compare the *measured* air with the reference (as a bag would)."""
@@ -69,13 +61,11 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     n = int(duration // h) + 1
     t = np.arange(n) * h
     ref = np.asarray(cfg.profile.at(t, cfg.interpolation), dtype=float)
-    plant = make_plant(cfg.plant, h, cfg.ambient_c)
     air0 = float(ref[0]) if cfg.initial_air_c is None else cfg.initial_air_c
-    plant.reset(cfg.ambient_c, face_c=cfg.ambient_c, air_c=air0)
+    sim = ChamberSim(cfg.plant, dt_s=h, ambient_c=cfg.ambient_c, seed=cfg.seed,
+                     initial_air_c=air0, air_sensor=cfg.air_sensor, face_sensor=cfg.face_sensor)
     ctrl = CascadeController(params)
     ctrl.set_ambient(cfg.ambient_c)
-    air_s = Sensor(cfg.air_sensor, seed=cfg.seed * 2 + 1)
-    face_s = Sensor(cfg.face_sensor, seed=cfg.seed * 2 + 2)
     air_m = np.empty(n)
     air_t = np.empty(n)
     face_m = np.empty(n)
@@ -86,16 +76,19 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     t_l = t.tolist()
     report_every = max(n // 100, 1)
     start = time.perf_counter()
+    sample = sim.sample
+    apply = sim.apply
     for k in range(n):
-        ya = air_s.measure(plant.air_c)
-        yf = face_s.measure(plant.face_c)
-        air_t[k] = plant.air_c
+        s = sample()
+        ya = s.air_c
+        yf = s.face_c
+        air_t[k] = s.air_true_c
         d = step(t_l[k], ref_l[k], ya, yf)
         air_m[k] = ya
         face_m[k] = yf
         face_r[k] = ctrl.face_reference_c
         duty[k] = d
-        plant.step(d)
+        apply(d)
         if progress and k % report_every == 0:
             sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_l[k] / 3600:.1f} h)')
     wall = time.perf_counter() - start

@@ -1,0 +1,73 @@
+"""The simulated chamber as the controllers see it: plant + sensors + sample clock.
+
+One object is shared by the offline engine (:mod:`peltier_chamber.core.engine`) and the
+``plant_sim`` node, so both produce the same samples from the same seed: at sample k (time
+k * dt_s) :meth:`ChamberSim.sample` reads the sensors (air first, then face: the order of the
+random draws is part of the determinism contract), and :meth:`ChamberSim.apply` holds the duty
+for one sample and advances the plant to sample k + 1.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .plant.sensors import AIR_SHTC3, FACE_NTC, Sensor, SensorParams
+
+PLANTS = ('fopdt',)
+
+
+def make_plant(name: str, dt_s: float, ambient_c: float):
+    """A plant by name ('fopdt': the identified switched FOPDT cascade of Table 5)."""
+    if name == 'fopdt':
+        from .config import load_models
+        from .plant.fopdt_plant import FopdtPlant, FopdtPlantParams
+        return FopdtPlant(FopdtPlantParams.from_models(load_models(), dt_s), ambient_c)
+    raise ValueError(f'plant {name!r}: must be one of {PLANTS}')
+
+
+@dataclass(frozen=True)
+class Sample:
+    """Sample k: measured values as published, true values for the record."""
+
+    k: int
+    t_s: float
+    air_c: float
+    face_c: float
+    air_true_c: float
+    face_true_c: float
+
+
+class ChamberSim:
+    """Plant + seeded sensors on a fixed sample grid."""
+
+    def __init__(self, plant: str = 'fopdt', *, dt_s: float = 1.0, ambient_c: float = 20.0,
+                 seed: int = 0, initial_air_c: float | None = None,
+                 air_sensor: SensorParams = AIR_SHTC3,
+                 face_sensor: SensorParams = FACE_NTC) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f'ChamberSim.dt_s = {dt_s!r}: must be a finite number > 0')
+        self.dt_s = dt_s
+        self.ambient_c = ambient_c
+        self.plant_name = plant
+        self.plant = make_plant(plant, dt_s, ambient_c)
+        air0 = ambient_c if initial_air_c is None else initial_air_c
+        self.plant.reset(ambient_c, face_c=ambient_c, air_c=air0)
+        self._air = Sensor(air_sensor, seed=seed * 2 + 1)
+        self._face = Sensor(face_sensor, seed=seed * 2 + 2)
+        self.k = 0
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.dt_s
+
+    def sample(self) -> Sample:
+        """Sensor readings at the current sample (call once per sample)."""
+        p = self.plant
+        air = self._air.measure(p.air_c)
+        face = self._face.measure(p.face_c)
+        return Sample(self.k, self.k * self.dt_s, air, face, p.air_c, p.face_c)
+
+    def apply(self, duty: float) -> None:
+        """Hold ``duty`` (signed, + heats; NaN counts as 0) for one sample and advance."""
+        self.plant.step(duty if math.isfinite(duty) else 0.0)
+        self.k += 1

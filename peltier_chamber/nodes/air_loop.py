@@ -1,0 +1,83 @@
+"""``air_loop``: the outer loop C_T (:class:`~peltier_chamber.core.control.AirLoop`).
+
+Subscribes ``reference``, ``air_temperature`` (the trigger: one computation per air sample),
+``cell_temperature`` and the inner loop's ``face_loop/state`` (its saturation flag of the
+previous sample, for the back-calculation from the face temperature actually reached);
+publishes ``cell_reference`` stamped with the air sample's time and ``~/state``
+(peltier_chamber_msgs/LoopState).
+"""
+from __future__ import annotations
+
+from sensor_msgs.msg import Temperature
+
+from peltier_chamber_msgs.msg import LoopState
+
+from ..core.config import cascade_params
+from ..core.control import AirLoop, AirLoopParams
+from .common import DATA_QOS, Param, declare, spin_node, to_stamp
+from .loop_node import GATE_PARAMS, LoopNode
+from .loop_params import Retuner, model_from, model_params, tuning_from, tuning_params
+
+
+def air_params(controller_set: str) -> list[Param]:
+    a = cascade_params(controller_set).air
+    return (tuning_params('', a.tuning, 'C_T') + model_params('model.', a.model, 'G_T face -> air')
+            + [Param('dt_s', a.dt_s, 'sample time, s', 1e-3, 3600.0, read_only=True),
+               Param('face_min_c', a.face_min_c, 'lowest face reference, degC', -100.0, 300.0,
+                     read_only=True),
+               Param('face_max_c', a.face_max_c, 'highest face reference, degC', -100.0, 300.0,
+                     read_only=True),
+               Param('max_age_s', a.max_age_s, 'older inputs are stale: fault, zero duty',
+                     1e-3, 3600.0, read_only=True),
+               Param('measurement_filter_s', a.measurement_filter_s,
+                     'first-order filter on the air measurement before C_T, s (0: none)',
+                     0.0, 3600.0, read_only=True)]
+            + GATE_PARAMS)
+
+
+class AirLoopNode(LoopNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__('air_loop', **kwargs)
+        cset = self.declare_parameter('controller_set', 'optimized').value
+        specs = air_params(cset)
+        v = declare(self, specs)
+        self._params = AirLoopParams(tuning_from(v, ''), model_from(v, 'model.'), v['dt_s'],
+                                     v['face_min_c'], v['face_max_c'], v['max_age_s'],
+                                     v['measurement_filter_s'])
+        self.loop = AirLoop(self._params)
+        self.setup_gate(v)
+        self.add_input(Temperature, 'air_temperature', 'air', trigger=True,
+                       value=lambda m: m.temperature)
+        self.add_input(Temperature, 'reference', 'reference', value=lambda m: m.temperature)
+        self.add_input(Temperature, 'cell_temperature', 'cell', value=lambda m: m.temperature)
+        self.add_input(LoopState, 'face_loop/state', 'inner', lag_s=self._params.dt_s,
+                       required=False, value=lambda m: m.saturated and not m.fault)
+        self._pub = self.create_publisher(Temperature, 'cell_reference', DATA_QOS)
+        self._inner_seen = False
+        names = [p.name for p in specs if not p.read_only]
+        Retuner(self, names, lambda values, _: self.loop.retune(tuning_from(values, '')))
+        self.diag.set('OK', 'waiting for the first air sample', controller_set=cset)
+
+    def compute(self, t_s: float) -> None:
+        age = self._params.max_age_s
+        ref = self.fresh('reference', t_s, age)
+        face = self.fresh('cell', t_s, age)
+        inner = self.gate.value('inner')
+        out = self.loop.step(t_s, ref, self.gate.value('air'), face_c=face,
+                             inner_saturated=bool(inner) if inner is not None else False)
+        msg = Temperature(temperature=out, variance=0.0)
+        msg.header.stamp = to_stamp(t_s)
+        msg.header.frame_id = 'module_face'
+        self._pub.publish(msg)
+        snap = self.loop.state
+        self.publish_state(t_s, snap)
+        self.report(t_s, snap, face_reference_c=out)
+        # from the next sample on, await the inner loop's state of this one if it is on the graph
+        if not self._inner_seen:
+            self._inner_seen = (self.gate.stamp('inner') > float('-inf')
+                                or self.count_publishers('face_loop/state') > 0)
+            self.gate.set_required('inner', self._inner_seen)
+
+
+def main(args=None) -> int:
+    return spin_node(AirLoopNode, args)

@@ -1,0 +1,270 @@
+"""``chamber_bringup``: start a whole chamber (or several) without ``launch``.
+
+In one process (default) every node of a chamber is created in this process and spun by one
+executor; with ``--processes`` each node runs in its own OS process (``python -m
+peltier_chamber.nodes NODE --ros-args ...``) and this process supervises them. Ctrl-C (SIGINT) or
+SIGTERM stops every node cleanly in either mode; children that do not exit within 5 s are
+terminated, then killed, so no process is left behind.
+
+Several chambers: repeat ``--namespace``; each simulated chamber then gets its own clock topic
+(``<ns>/clock``, remapped for every node of that chamber), so the chambers neither see each
+other's topics nor share simulated time.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field, replace
+
+NODE_MODULES = {
+    'reference_player': 'reference_player',
+    'air_loop': 'air_loop',
+    'face_loop': 'face_loop',
+    'plant_sim': 'plant_sim',
+}
+
+
+def _lazy_main(module: str):
+    def main(args=None):
+        return importlib.import_module(f'peltier_chamber.nodes.{module}').main(args)
+    return main
+
+
+NODE_MAINS = {name: _lazy_main(mod) for name, mod in NODE_MODULES.items()}
+
+
+@dataclass(frozen=True)
+class ChamberSpec:
+    """What one simulated chamber runs; defaults are those shared by ``run`` and ``simulate``."""
+
+    namespace: str = '/chamber'
+    profile: str = ''                 # empty: the bundled 24-h trace
+    controller_set: str = 'optimized'
+    plant: str = 'fopdt'
+    ambient_c: float = 20.0
+    seed: int = 0
+    interpolation: str = 'linear'
+    real_time_factor: float = 0.0
+    duration_s: float | None = None   # default: the profile's duration
+    initial_air_c: float | None = None  # default: the reference at t = 0
+    clock_topic: str = '/clock'
+    extra: dict = field(default_factory=dict)   # node -> {param: value} overrides
+
+    def resolved(self) -> 'ChamberSpec':
+        """Validate the profile (refused before anything starts) and fill the defaults."""
+        from ..core.profiles import load_profile
+        from .reference_player import default_profile_path
+        path = self.profile or default_profile_path()
+        prof = load_profile(path)
+        duration = prof.duration_s if self.duration_s is None else self.duration_s
+        air0 = float(prof.at(0.0, self.interpolation)) if self.initial_air_c is None \
+            else self.initial_air_c
+        return replace(self, profile=str(path), duration_s=duration, initial_air_c=air0)
+
+    def parameters(self) -> dict[str, dict]:
+        s = self.resolved() if self.duration_s is None or self.initial_air_c is None else self
+        sim = {'use_sim_time': True}
+        loops = dict(sim, controller_set=s.controller_set)
+        out = {
+            'reference_player': dict(sim, profile=s.profile, interpolation=s.interpolation),
+            'air_loop': dict(loops),
+            'face_loop': dict(loops, neutral_face_c=float(s.ambient_c)),
+            'plant_sim': {'plant': s.plant, 'ambient_c': float(s.ambient_c), 'seed': int(s.seed),
+                          'initial_air_c': float(s.initial_air_c),
+                          'real_time_factor': float(s.real_time_factor),
+                          'duration_s': float(s.duration_s)},
+        }
+        for node, values in s.extra.items():
+            out[node].update(values)
+        return out
+
+    def remaps(self) -> list[str]:
+        return [] if self.clock_topic == '/clock' else ['-r', f'/clock:={self.clock_topic}']
+
+
+def with_clock_topics(specs: list[ChamberSpec]) -> list[ChamberSpec]:
+    """Several chambers in one graph: each gets ``<ns>/clock``."""
+    if len(specs) < 2:
+        return specs
+    names = [s.namespace for s in specs]
+    if len(set(names)) != len(names):
+        raise ValueError(f'--namespace: each chamber needs its own namespace, got {names}')
+    return [replace(s, clock_topic=s.namespace.rstrip('/') + '/clock') for s in specs]
+
+
+def _ros_value(v) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        if math.isnan(v):
+            return '.nan'
+        return repr(v)
+    return str(v)
+
+
+class InProcessChamber:
+    """Every node of one chamber, created in this process (add them to one executor)."""
+
+    def __init__(self, spec: ChamberSpec, context=None) -> None:
+        from rclpy.parameter import Parameter
+        from .air_loop import AirLoopNode
+        from .face_loop import FaceLoopNode
+        from .plant_sim import PlantSim
+        from .reference_player import ReferencePlayer
+        classes = {'reference_player': ReferencePlayer, 'air_loop': AirLoopNode,
+                   'face_loop': FaceLoopNode, 'plant_sim': PlantSim}
+        self.spec = spec
+        self.nodes = []
+        try:
+            for name, values in spec.parameters().items():
+                overrides = [Parameter(k, value=v) for k, v in values.items()]
+                cli = ['--ros-args', *spec.remaps()] if spec.remaps() else None
+                self.nodes.append(classes[name](namespace=spec.namespace, context=context,
+                                                parameter_overrides=overrides, cli_args=cli))
+        except BaseException:
+            self.destroy()
+            raise
+
+    def destroy(self) -> None:
+        for n in self.nodes:
+            n.destroy_node()
+        self.nodes = []
+
+
+class ProcessChamber:
+    """One OS process per node of one chamber."""
+
+    def __init__(self, spec: ChamberSpec) -> None:
+        self.spec = spec
+        self.procs: list[subprocess.Popen] = []
+        params = spec.parameters()
+        params['plant_sim'].setdefault('start_delay_s', 1.0)
+        env = dict(os.environ)
+        try:
+            for name, values in params.items():
+                cmd = [sys.executable, '-m', 'peltier_chamber.nodes', name, '--ros-args',
+                       '-r', f'__ns:={spec.namespace}', *spec.remaps()]
+                for k, v in values.items():
+                    cmd += ['-p', f'{k}:={_ros_value(v)}']
+                self.procs.append(subprocess.Popen(cmd, env=env))
+        except BaseException:
+            self.stop()
+            raise
+
+    def failed(self) -> list[str]:
+        return [f'{p.args[3]} exited with {p.returncode}' for p in self.procs
+                if p.poll() is not None and p.returncode != 0]
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout_s
+        for p in self.procs:
+            try:
+                p.wait(max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                p.terminate()
+                try:
+                    p.wait(2.0)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+
+def make_executor(context=None):
+    """The executor of an in-process graph: rclpy's EventsExecutor when present (several times
+    less overhead per callback), else the single-threaded one."""
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    except ImportError:  # pragma: no cover - older rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+
+
+def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description='start a whole simulated chamber')
+    add_chamber_arguments(ap)
+    return ap
+
+
+def add_chamber_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument('--namespace', action='append', help='chamber namespace (default /chamber);'
+                    ' repeat to run several chambers at once')
+    ap.add_argument('--profile', default='', help='profile CSV (default: bundled 24-h trace)')
+    ap.add_argument('--controller', default='optimized', help='set of config/controllers.yaml')
+    ap.add_argument('--plant', default='fopdt', choices=['fopdt'], help='simulated plant model')
+    ap.add_argument('--ambient', type=float, default=20.0, help='ambient temperature, degC')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--interpolation', default='linear', choices=['linear', 'hold'])
+    ap.add_argument('--real-time-factor', type=float, default=0.0,
+                    help='0: as fast as possible (default); F > 0: F times real time')
+    ap.add_argument('--duration-h', type=float, help='stop after this many hours')
+    ap.add_argument('--processes', action='store_true', help='one OS process per node')
+
+
+def specs_from_args(args) -> list[ChamberSpec]:
+    names = args.namespace or ['/chamber']
+    base = ChamberSpec(profile=args.profile, controller_set=args.controller, plant=args.plant,
+                       ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
+                       real_time_factor=args.real_time_factor,
+                       duration_s=args.duration_h * 3600.0 if args.duration_h else None)
+    specs = [replace(base, namespace=n if n.startswith('/') else '/' + n).resolved()
+             for n in names]
+    return with_clock_topics(specs)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from ..core.errors import PeltierChamberError
+    try:
+        specs = specs_from_args(args)
+    except (PeltierChamberError, ValueError) as exc:
+        print(f'chamber_bringup: error: {exc}', file=sys.stderr)
+        return 2
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    if args.processes:
+        chambers = []
+        stop = {'now': False}
+        signal.signal(signal.SIGTERM, lambda *a: stop.update(now=True))
+        try:
+            chambers = [ProcessChamber(s) for s in specs]
+            while not stop['now']:
+                bad = [f for c in chambers for f in c.failed()]
+                if bad:
+                    print(f'chamber_bringup: {"; ".join(bad)}', file=sys.stderr)
+                    return 1
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            for c in chambers:
+                c.stop()
+        return 0
+    rclpy.init()
+    chambers = []
+    try:
+        chambers = [InProcessChamber(s) for s in specs]
+        ex = make_executor()
+        for c in chambers:
+            for n in c.nodes:
+                ex.add_node(n)
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (PeltierChamberError, ValueError) as exc:
+        print(f'chamber_bringup: error: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        for c in chambers:
+            c.destroy()
+        rclpy.try_shutdown()
+    return 0

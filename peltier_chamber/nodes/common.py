@@ -1,0 +1,131 @@
+"""Shared rclpy plumbing: QoS, stamps, declared parameters, diagnostics, the node main."""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+# Chamber data and commands: reliable, so the lockstep graph never loses a sample; the depth
+# covers a burst when a subscriber is slow for a moment.
+DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=50, durability=DurabilityPolicy.VOLATILE)
+# Announcements a late joiner must still see (end of profile, trial state).
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                         depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# /clock: reliable keep-last 1 from plant_sim. rclpy's own time source subscribes best effort,
+# which matches a reliable publisher; the reference player subscribes reliably, because a lost
+# clock message would stall a lockstep sample until its timeout.
+CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                       depth=1)
+
+NS_PER_S = 1_000_000_000
+
+
+def to_stamp(t_s: float) -> Time:
+    ns = round(t_s * NS_PER_S)
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def from_stamp(stamp) -> float:
+    return (stamp.sec * NS_PER_S + stamp.nanosec) / NS_PER_S
+
+
+def wall_s() -> float:
+    return time.monotonic()
+
+
+@dataclass(frozen=True)
+class Param:
+    """One declared parameter: default, description, range, unit in the name."""
+
+    name: str
+    default: object
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    read_only: bool = False
+
+
+def declare(node, params: list[Param]) -> dict:
+    """Declare every parameter with a descriptor; returns name -> value (after overrides)."""
+    out = {}
+    for p in params:
+        d = ParameterDescriptor(description=p.description, read_only=p.read_only)
+        if p.lo is not None and isinstance(p.default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(p.lo),
+                                                         to_value=float(p.hi), step=0.0)]
+        elif p.lo is not None and isinstance(p.default, int) and not isinstance(p.default, bool):
+            d.integer_range = [IntegerRange(from_value=int(p.lo), to_value=int(p.hi), step=0)]
+        out[p.name] = node.declare_parameter(p.name, p.default, d).value
+    return out
+
+
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus for the node on /diagnostics about once a second of wall
+    time (steady clock: simulated time may run thousands of times faster, or stand still)."""
+
+    def __init__(self, node, period_s: float = 1.0) -> None:
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._name = f'{node.get_namespace().rstrip("/")}/{node.get_name()}'
+        self.level = 'STALE'
+        self.message = 'starting'
+        self.values: dict[str, object] = {}
+        self._timer = node.create_timer(period_s, self.publish,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def set(self, level: str, message: str, **values) -> None:
+        self.level = level
+        self.message = message
+        self.values.update(values)
+
+    def publish(self) -> None:
+        status = DiagnosticStatus(level=LEVELS[self.level], name=self._name,
+                                  message=self.message, hardware_id=self._name)
+        status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in self.values.items()]
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self._node.get_clock().now().to_msg()
+        self._pub.publish(arr)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f'{v:.6g}' if math.isfinite(v) else str(v)
+    return str(v)
+
+
+def spin_node(node_factory, args=None) -> int:
+    """The ``main`` of every node executable: init, spin until Ctrl-C or SIGTERM, clean up."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # a configuration error: one clear line, not a traceback
+        from ..core.errors import PeltierChamberError
+        if isinstance(exc, (PeltierChamberError, ValueError)):
+            print(f'{getattr(node, "name", "node")}: error: {exc}', file=sys.stderr)
+            return 2
+        raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,113 @@
+"""Common shape of ``air_loop`` and ``face_loop``: gated sampling, state, diagnostics.
+
+A loop computes sample k when its trigger measurement (stamp t_k) and every other input of that
+sample have arrived (:class:`~.sync.SampleGate`); inputs older than ``max_age_s`` of ROS time
+reach the core as NaN, so the core's fault handling (zero output, fault flag, bumpless restart)
+is the only one. ``sync_timeout_s`` of wall time bounds the wait when a peer is missing.
+"""
+from __future__ import annotations
+
+import math
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from peltier_chamber_msgs.msg import LoopState
+
+from .common import DATA_QOS, Diagnostics, Param, from_stamp, to_stamp, wall_s
+from .sync import SampleGate
+
+GATE_PARAMS = [
+    Param('lockstep', True, 'wait until every input of a sample has arrived (simulation); '
+          'false: compute on each trigger with the latest inputs (hardware)', read_only=True),
+    Param('sync_timeout_s', 1.0, 'longest wall-time wait for a late input before computing '
+          'with the latest values (and a WARN)', 0.001, 60.0),
+]
+
+
+class LoopNode(Node):
+    """Base class: subclasses add inputs, then implement :meth:`compute`."""
+
+    def __init__(self, name: str, **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self.gate = SampleGate()
+        self._trigger: str | None = None
+        self._last_t: float | None = None
+        self.samples = 0
+        self.late_samples = 0
+        self.state_pub = self.create_publisher(LoopState, '~/state', DATA_QOS)
+        self.diag = Diagnostics(self)
+        self._last_input_wall = wall_s()
+
+    def setup_gate(self, values: dict) -> None:
+        self._lockstep = bool(values['lockstep'])
+        self._timeout_s = float(values['sync_timeout_s'])
+        self.create_timer(min(self._timeout_s / 4, 0.25), self._on_watch,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def add_input(self, msg_type, topic: str, name: str, *, trigger: bool = False,
+                  lag_s: float = 0.0, required: bool = True, value=None) -> None:
+        """Subscribe ``topic``; ``value(msg)`` extracts what the loop needs (default: the msg)."""
+        self.gate.add_input(name, lag_s, required and not trigger)
+        get = value or (lambda m: m)
+
+        def callback(msg, name=name, get=get):
+            self._last_input_wall = wall_s()
+            self.gate.update(name, from_stamp(msg.header.stamp), get(msg))
+            if trigger or self.gate.pending is not None:
+                self._try()
+        if trigger:
+            self._trigger = name
+        self.create_subscription(msg_type, topic, callback, DATA_QOS)
+
+    def _try(self, force: bool = False) -> None:
+        t = self.gate.stamp(self._trigger)
+        if not math.isfinite(t) or (self._last_t is not None and t <= self._last_t):
+            return
+        ready = self.gate.offer(t, wall_s()) or not self._lockstep
+        if not ready and not force:
+            return
+        if not ready:
+            self.late_samples += 1
+            self.diag.set('WARN', f'inputs late at t = {t:.1f} s: {self.gate.missing(t)}; '
+                          'computed with the latest values')
+        self.gate.done()
+        self._last_t = t
+        self.compute(t)
+        self.samples += 1
+
+    def _on_watch(self) -> None:
+        if self.gate.pending is not None and self.gate.timed_out(wall_s(), self._timeout_s):
+            self._try(force=True)
+        if self.samples and wall_s() - self._last_input_wall > 5.0:
+            self.diag.set('STALE', 'no input for more than 5 s of wall time')
+
+    def fresh(self, name: str, t_s: float, max_age_s: float) -> float:
+        """The input's value at sample ``t_s``, NaN when missing or older than ``max_age_s``."""
+        v = self.gate.value(name)
+        if v is None or t_s - self.gate.stamp(name) > max_age_s:
+            return math.nan
+        return v
+
+    def publish_state(self, t_s: float, snap) -> None:
+        m = LoopState(loop=snap.loop, branch=snap.branch, reference=snap.reference,
+                      measurement=snap.measurement, prediction=snap.prediction,
+                      p_term=snap.p_term, i_term=snap.i_term, d_term=snap.d_term,
+                      output_unclipped=snap.output_unclipped, output=snap.output,
+                      saturated=bool(snap.saturated), fault=bool(snap.fault),
+                      fault_reason=snap.fault_reason)
+        m.header.stamp = to_stamp(t_s)
+        m.header.frame_id = snap.loop
+        self.state_pub.publish(m)
+
+    def report(self, t_s: float, snap, **values) -> None:
+        if snap.fault:
+            self.diag.set('ERROR', f'fault: {snap.fault_reason}', **values)
+        elif snap.saturated:
+            self.diag.set('WARN', f'output saturated at {snap.output:.4g}', **values)
+        elif self.diag.level != 'WARN' or self.samples % 1000 == 0:
+            self.diag.set('OK', f'running, t = {t_s:.0f} s', **values)
+        self.diag.values.update(samples=self.samples, late_samples=self.late_samples)
+
+    def compute(self, t_s: float) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError

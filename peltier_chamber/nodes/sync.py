@@ -1,0 +1,71 @@
+"""Lockstep sample gate (pure Python, no rclpy): when may a loop compute sample k?
+
+In simulation the plant advances only after the duty of the current sample arrived, so every
+input of sample k eventually arrives, but over DDS in no guaranteed order across topics. A loop
+therefore computes sample k (time t_k, from the trigger message's stamp) only when every
+required input carries a stamp >= t_k - lag (lag 0: the same sample; lag dt: the previous one,
+e.g. the inner loop's state). With ``timeout_s`` of wall time and still incomplete, the sample is
+computed with the latest values and the gate reports which inputs were late: a missing node
+degrades the loop (and shows in diagnostics), it never deadlocks the graph.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass
+class _Input:
+    lag_s: float
+    required: bool = True
+    stamp_s: float = -math.inf
+    value: object = None
+
+
+@dataclass
+class SampleGate:
+    """Collects the latest value and stamp of each input and decides when a sample is complete."""
+
+    tolerance_s: float = 1e-6
+    _inputs: dict = field(default_factory=dict)
+    _pending: float | None = None
+    _pending_since: float = 0.0
+
+    def add_input(self, name: str, lag_s: float = 0.0, required: bool = True) -> None:
+        self._inputs[name] = _Input(lag_s, required)
+
+    def set_required(self, name: str, required: bool) -> None:
+        self._inputs[name].required = required
+
+    def update(self, name: str, stamp_s: float, value) -> None:
+        inp = self._inputs[name]
+        inp.stamp_s = stamp_s
+        inp.value = value
+
+    def value(self, name: str):
+        return self._inputs[name].value
+
+    def stamp(self, name: str) -> float:
+        return self._inputs[name].stamp_s
+
+    def missing(self, t_s: float) -> list[str]:
+        """Required inputs not yet at sample ``t_s``."""
+        return [n for n, i in self._inputs.items()
+                if i.required and i.stamp_s < t_s - i.lag_s - self.tolerance_s]
+
+    def offer(self, t_s: float, now_wall_s: float) -> bool:
+        """Sample ``t_s`` is wanted; True when it may be computed now."""
+        if self._pending is None or t_s > self._pending:
+            self._pending = t_s
+            self._pending_since = now_wall_s
+        return not self.missing(t_s)
+
+    @property
+    def pending(self) -> float | None:
+        return self._pending
+
+    def timed_out(self, now_wall_s: float, timeout_s: float) -> bool:
+        return self._pending is not None and now_wall_s - self._pending_since >= timeout_s
+
+    def done(self) -> None:
+        self._pending = None

@@ -1,0 +1,93 @@
+"""The main job, ``peltier-chamber run``: bring up the graph, play the profile to its end, stop
+every node, return what went over the graph (aligned samples and the tracking metrics)."""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.metrics import tracking_metrics
+from .bringup import ChamberSpec, InProcessChamber, ProcessChamber, make_executor
+
+
+@dataclass
+class GraphTrial:
+    spec: ChamberSpec
+    series: dict[str, np.ndarray]
+    metrics: dict
+    wall_s: float
+    samples: int
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.samples / self.wall_s if self.wall_s > 0 else float('inf')
+
+
+def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bool = False,
+              timeout_s: float | None = None) -> list[GraphTrial]:
+    """Run every chamber to its end; Ctrl-C stops all nodes cleanly and re-raises."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from .monitor import TrialMonitor
+    specs = [s.resolved() for s in specs]
+    expected = [int(s.duration_s // 1.0) + 1 for s in specs]  # refined below from dt_s
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    chambers, monitors = [], []
+    try:
+        ex = make_executor(context)
+        for s in specs:
+            cli = ['--ros-args', *s.remaps()] if s.remaps() else None
+            mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli,
+                               parameter_overrides=[Parameter('use_sim_time', value=True)])
+            monitors.append(mon)
+            ex.add_node(mon)
+        for s in specs:
+            c = ProcessChamber(s) if processes else InProcessChamber(s, context)
+            chambers.append(c)
+            for n in getattr(c, 'nodes', []):
+                ex.add_node(n)
+        dt = [c.nodes[-1].sim.dt_s if not processes else 1.0 for c in chambers]
+        expected = [int(s.duration_s // h) + 1 for s, h in zip(specs, dt)]
+        start = time.perf_counter()
+        last_report = start
+        while True:
+            ex.spin_once(timeout_sec=0.05)
+            now = time.perf_counter()
+            if all(m.complete and m.count() >= n for m, n in zip(monitors, expected)):
+                # the last sample's face reference / duty may still be in flight
+                settle = now + 0.5
+                while (now < settle and not all(
+                        len(m.duty) >= n and m.count('cell_reference') >= n
+                        for m, n in zip(monitors, expected))):
+                    ex.spin_once(timeout_sec=0.01)
+                    now = time.perf_counter()
+                break
+            if processes:
+                bad = [f for c in chambers for f in c.failed()]
+                if bad:
+                    raise RuntimeError('; '.join(bad))
+            if timeout_s is not None and now - start > timeout_s:
+                raise TimeoutError(f'trial did not finish within {timeout_s} s of wall time '
+                                   f'({[m.count() for m in monitors]} of {expected} samples)')
+            if progress and now - last_report > 1.0:
+                last_report = now
+                done = sum(m.count() for m in monitors) / sum(expected)
+                sys.stderr.write(f'\rrun: {100 * done:5.1f} %')
+        wall = time.perf_counter() - start
+        if progress:
+            sys.stderr.write('\rrun: 100.0 %\n')
+        out = []
+        for s, m, n in zip(specs, monitors, expected):
+            a = m.arrays()
+            out.append(GraphTrial(s, a, tracking_metrics(a['air_temperature'], a['reference']),
+                                  wall, len(a['t_s'])))
+        return out
+    finally:
+        for c in chambers:
+            (c.stop if processes else c.destroy)()
+        for m in monitors:
+            m.destroy_node()
+        rclpy.try_shutdown(context=context)
