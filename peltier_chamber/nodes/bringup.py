@@ -67,6 +67,16 @@ class ChamberSpec:
             else self.initial_air_c
         return replace(self, profile=str(path), duration_s=duration, initial_air_c=air0)
 
+    @property
+    def dt_s(self) -> float:
+        from ..core.config import cascade_params
+        return cascade_params(self.controller_set).air.dt_s
+
+    @property
+    def samples(self) -> int:
+        """Samples of the whole trial (as the offline engine counts them)."""
+        return int(self.duration_s // self.dt_s) + 1
+
     def parameters(self) -> dict[str, dict]:
         s = self.resolved() if self.duration_s is None or self.initial_air_c is None else self
         sim = {'use_sim_time': True}
@@ -75,7 +85,7 @@ class ChamberSpec:
             'reference_player': dict(sim, profile=s.profile, interpolation=s.interpolation),
             'air_loop': dict(loops),
             'face_loop': dict(loops, neutral_face_c=float(s.ambient_c)),
-            'plant_sim': {'plant': s.plant, 'ambient_c': float(s.ambient_c), 'seed': int(s.seed),
+            'plant_sim': {'plant': s.plant, 'dt_s': s.dt_s, 'ambient_c': float(s.ambient_c), 'seed': int(s.seed),
                           'initial_air_c': float(s.initial_air_c),
                           'real_time_factor': float(s.real_time_factor),
                           'duration_s': float(s.duration_s)},
@@ -137,6 +147,16 @@ class InProcessChamber:
         self.nodes = []
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGTERM if the supervising process dies (Linux), so even a
+    SIGKILL of the supervisor leaves no node behind."""
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:  # pragma: no cover - not Linux
+        pass
+
+
 class ProcessChamber:
     """One OS process per node of one chamber."""
 
@@ -152,7 +172,7 @@ class ProcessChamber:
                        '-r', f'__ns:={spec.namespace}', *spec.remaps()]
                 for k, v in values.items():
                     cmd += ['-p', f'{k}:={_ros_value(v)}']
-                self.procs.append(subprocess.Popen(cmd, env=env))
+                self.procs.append(subprocess.Popen(cmd, env=env, preexec_fn=_die_with_parent))
         except BaseException:
             self.stop()
             raise
@@ -231,6 +251,7 @@ def main(argv=None) -> int:
         return 2
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from .common import spin
     if args.processes:
         chambers = []
         stop = {'now': False}
@@ -257,7 +278,7 @@ def main(argv=None) -> int:
         for c in chambers:
             for n in c.nodes:
                 ex.add_node(n)
-        ex.spin()
+        spin(ex)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (PeltierChamberError, ValueError) as exc:

@@ -11,7 +11,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 # Chamber data and commands: reliable, so the lockstep graph never loses a sample; the depth
@@ -84,8 +84,11 @@ class Diagnostics:
         self.level = 'STALE'
         self.message = 'starting'
         self.values: dict[str, object] = {}
-        self._timer = node.create_timer(period_s, self.publish,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = node.create_timer(period_s, self.publish, clock=steady)
+        # heartbeat: rclpy's EventsExecutor only returns from spin_once on an event, so a steady
+        # 10 Hz event keeps Ctrl-C / SIGTERM handling prompt while the graph is idle
+        self._heartbeat = node.create_timer(0.1, _noop, clock=steady)
 
     def set(self, level: str, message: str, **values) -> None:
         self.level = level
@@ -101,6 +104,17 @@ class Diagnostics:
         self._pub.publish(arr)
 
 
+def _noop() -> None:
+    pass
+
+
+def spin(executor, context=None) -> None:
+    """Spin until the context shuts down (SIGINT / SIGTERM raise ExternalShutdownException)."""
+    ok = context.ok if context is not None else rclpy.ok
+    while ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f'{v:.6g}' if math.isfinite(v) else str(v)
@@ -113,9 +127,10 @@ def spin_node(node_factory, args=None) -> int:
     node = None
     try:
         node = node_factory()
-        executor = SingleThreadedExecutor()
+        from .bringup import make_executor
+        executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a configuration error: one clear line, not a traceback

@@ -7,9 +7,11 @@ computed from exactly what went over the graph.
 from __future__ import annotations
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
 from std_msgs.msg import Bool, Float64
+from std_srvs.srv import Trigger
 
 from .common import DATA_QOS, LATCHED_QOS
 
@@ -22,10 +24,16 @@ class TrialMonitor(Node):
         self.series = {name: {} for name in STAMPED}
         self.duty: list[float] = []
         self.complete = False
-        for name in STAMPED:
-            self.create_subscription(Temperature, name, self._store(name), DATA_QOS)
-        self.create_subscription(Float64, 'duty', lambda m: self.duty.append(m.data), DATA_QOS)
-        self.create_subscription(Bool, 'trial_complete', self._on_complete, LATCHED_QOS)
+        self._subs = [self.create_subscription(Temperature, name, self._store(name), DATA_QOS)
+                      for name in STAMPED]
+        self._subs.append(self.create_subscription(
+            Float64, 'duty', lambda m: self.duty.append(m.data), DATA_QOS))
+        self._subs.append(self.create_subscription(Bool, 'trial_complete', self._on_complete,
+                                                   LATCHED_QOS))
+        self._start = self.create_client(Trigger, 'plant_sim/start')
+        # a steady heartbeat: rclpy's EventsExecutor.spin_once(timeout) does not return on its
+        # timeout when nothing happens, so the supervisor's loop always gets an event
+        self.create_timer(0.02, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _store(self, name):
         table = self.series[name]
@@ -34,6 +42,15 @@ class TrialMonitor(Node):
             table[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = \
                 msg.temperature
         return callback
+
+    def matched(self) -> bool:
+        """Every topic of the chamber has a matched publisher and the plant can be started."""
+        return (all(s.get_publisher_count() >= 1 for s in self._subs)
+                and self._start.service_is_ready())
+
+    def start_trial(self):
+        """Ask plant_sim to start (a future)."""
+        return self._start.call_async(Trigger.Request())
 
     def _on_complete(self, msg: Bool) -> None:
         self.complete = self.complete or msg.data

@@ -26,6 +26,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Temperature
 from std_msgs.msg import Bool, Float64
+from std_srvs.srv import Trigger
 
 from ..core.chamber_sim import PLANTS, ChamberSim
 from ..core.errors import PeltierChamberError
@@ -48,6 +49,8 @@ PARAMS = [
           0.001, 600.0),
     Param('wait_cell_subscribers', 2, 'start once cell_temperature has this many subscribers',
           0, 100, read_only=True),
+    Param('autostart', True, 'start as soon as the graph is ready; false: wait for ~/start',
+          read_only=True),
     Param('wait_reference', True, 'also wait until reference has a publisher and a subscriber',
           read_only=True),
     Param('start_delay_s', 0.0, 'wall time between the graph being ready and sample 0 (lets '
@@ -77,6 +80,8 @@ class PlantSim(Node):
         self._wait_ref = v['wait_reference']
         self._start_delay = v['start_delay_s']
         self._ready_since = None
+        self._start_requested = v['autostart']
+        self.create_service(Trigger, '~/start', self._on_start)
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
         self._air_pub = self.create_publisher(Temperature, 'air_temperature', DATA_QOS)
         self._cell_pub = self.create_publisher(Temperature, 'cell_temperature', DATA_QOS)
@@ -95,6 +100,12 @@ class PlantSim(Node):
         self.bad_duties = 0
         self._timer = self.create_timer(0.005, self._on_tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_start(self, request, response):
+        self._start_requested = True
+        response.success = True
+        response.message = f'{self.state}: the trial starts once the controllers are matched'
+        return response
 
     # --- parameters ---------------------------------------------------------------------------
     def _on_params(self, params) -> SetParametersResult:
@@ -132,7 +143,7 @@ class PlantSim(Node):
     def _on_tick(self) -> None:
         now = wall_s()
         if self.state == 'waiting':
-            if self._ready():
+            if self._start_requested and self._ready():
                 self.state = 'running'
                 self.get_logger().info('controllers matched: trial starts')
                 self._publish_sample()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -25,14 +25,29 @@ class GraphTrial:
         return self.samples / self.wall_s if self.wall_s > 0 else float('inf')
 
 
+def _spin(ex, timeout_s: float = 0.05) -> None:
+    from rclpy.executors import ExternalShutdownException
+    try:
+        ex.spin_once(timeout_sec=timeout_s)
+    except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy shut the context down
+        raise KeyboardInterrupt from None
+
+
+def _check(chambers) -> None:
+    bad = [f for c in chambers for f in c.failed()]
+    if bad:
+        raise RuntimeError('; '.join(bad))
+
+
 def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bool = False,
-              timeout_s: float | None = None) -> list[GraphTrial]:
+              timeout_s: float | None = None, discovery_timeout_s: float = 30.0
+              ) -> list[GraphTrial]:
     """Run every chamber to its end; Ctrl-C stops all nodes cleanly and re-raises."""
     import rclpy
     from rclpy.parameter import Parameter
     from .monitor import TrialMonitor
     specs = [s.resolved() for s in specs]
-    expected = [int(s.duration_s // 1.0) + 1 for s in specs]  # refined below from dt_s
+    expected = [s.samples for s in specs]
     context = rclpy.Context()
     rclpy.init(context=context)
     chambers, monitors = [], []
@@ -44,17 +59,28 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
                                parameter_overrides=[Parameter('use_sim_time', value=True)])
             monitors.append(mon)
             ex.add_node(mon)
+        specs = [replace(s, extra={**s.extra, 'plant_sim': {
+            **s.extra.get('plant_sim', {}), 'autostart': False}}) for s in specs]
         for s in specs:
             c = ProcessChamber(s) if processes else InProcessChamber(s, context)
             chambers.append(c)
             for n in getattr(c, 'nodes', []):
                 ex.add_node(n)
-        dt = [c.nodes[-1].sim.dt_s if not processes else 1.0 for c in chambers]
-        expected = [int(s.duration_s // h) + 1 for s, h in zip(specs, dt)]
+        # discovery: every node of every chamber is matched with this supervisor's monitor
+        t0 = time.perf_counter()
+        while not all(m.matched() for m in monitors):
+            _spin(ex)
+            if time.perf_counter() - t0 > discovery_timeout_s:
+                raise TimeoutError(f'the chamber nodes were not discovered within '
+                                   f'{discovery_timeout_s} s')
+            if processes:
+                _check(chambers)
+        for m in monitors:
+            m.start_trial()
         start = time.perf_counter()
         last_report = start
         while True:
-            ex.spin_once(timeout_sec=0.05)
+            _spin(ex)
             now = time.perf_counter()
             if all(m.complete and m.count() >= n for m, n in zip(monitors, expected)):
                 # the last sample's face reference / duty may still be in flight
@@ -62,13 +88,11 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
                 while (now < settle and not all(
                         len(m.duty) >= n and m.count('cell_reference') >= n
                         for m, n in zip(monitors, expected))):
-                    ex.spin_once(timeout_sec=0.01)
+                    _spin(ex, 0.01)
                     now = time.perf_counter()
                 break
             if processes:
-                bad = [f for c in chambers for f in c.failed()]
-                if bad:
-                    raise RuntimeError('; '.join(bad))
+                _check(chambers)
             if timeout_s is not None and now - start > timeout_s:
                 raise TimeoutError(f'trial did not finish within {timeout_s} s of wall time '
                                    f'({[m.count() for m in monitors]} of {expected} samples)')
