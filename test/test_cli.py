@@ -23,7 +23,8 @@ def test_simulate_json_metrics(tmp_path, capsys):
     assert main(['simulate', '--profile', str(prof), '--json',
                  '--metrics-json', str(tmp_path / 'm.json')]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == TRACKING
+    assert list(out) == TRACKING + ['samples', 'invalid_samples']
+    assert out['samples'] == 3601 and out['invalid_samples'] == 0
     assert json.loads((tmp_path / 'm.json').read_text()) == out
     assert 0.0 < out['mae'] < 1.0   # a 30-min ramp: the lag of a type-1 loop (~3 min)
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from .config import cascade_params
 from .control import CascadeController, CascadeParams
-from .metrics import tracking_metrics
+from .metrics import trial_metrics
 from .chamber_sim import PLANTS, ChamberSim, make_plant  # noqa: F401  (re-exported)
 from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams
 from .profiles import Profile
@@ -95,4 +95,4 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     if progress:
         sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 20 + '\n')
     return TrialResult(t, ref, air_m, air_t, face_m, face_r, duty,
-                       tracking_metrics(air_m, ref), wall)
+                       trial_metrics(air_m, ref), wall)

@@ -47,6 +47,23 @@ def tracking_metrics(measured, reference) -> dict[str, float]:
     }
 
 
+def trial_metrics(measured, reference) -> dict[str, float]:
+    """Tracking metrics of a recorded trial: samples whose measurement or reference is not
+    finite (a sensor fault, a missing sample) are left out and counted in ``invalid_samples``;
+    with fewer than 2 valid samples every metric is NaN."""
+    y = np.asarray(measured, dtype=float)
+    r = np.asarray(reference, dtype=float)
+    if y.shape != r.shape or y.ndim != 1:
+        raise DataError(f'trial_metrics: measured {y.shape} and reference {r.shape} must be '
+                        'equal-length 1-D series')
+    ok = np.isfinite(y) & np.isfinite(r)
+    n_ok = int(ok.sum())
+    m = tracking_metrics(y[ok], r[ok]) if n_ok >= 2 else dict.fromkeys(TRACKING_KEYS, math.nan)
+    m['samples'] = int(y.size)
+    m['invalid_samples'] = int(y.size - n_ok)
+    return m
+
+
 def performance_indices(t_s, measured, reference, control, *, time_unit_s: float = 60.0,
                         t0_s: float | None = None) -> dict[str, float]:
     """ISE, IAE, ITAE (eqs 23-25) and TV = sum |delta u| (eq. 26).

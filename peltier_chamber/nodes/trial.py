@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..core.metrics import tracking_metrics
+from ..core.metrics import trial_metrics
 from .bringup import ChamberSpec, InProcessChamber, ProcessChamber, make_executor
 
 
@@ -106,7 +106,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
         out = []
         for s, m, n in zip(specs, monitors, expected):
             a = m.arrays()
-            out.append(GraphTrial(s, a, tracking_metrics(a['air_temperature'], a['reference']),
+            out.append(GraphTrial(s, a, trial_metrics(a['air_temperature'], a['reference']),
                                   wall, len(a['t_s'])))
         return out
     finally:

@@ -21,4 +21,5 @@ def test_trial_tracks_a_chilled_hold_and_reports_its_metrics():
     hold = r.t_s > 3 * 3600
     assert abs(np.mean(r.air_true_c[hold]) - 8.0) < 0.1
     assert np.all(np.isfinite(r.duty)) and np.abs(r.duty).max() <= 1.0
-    assert r.metrics == tracking_metrics(r.air_measured_c, r.reference_c)
+    assert r.metrics == {**tracking_metrics(r.air_measured_c, r.reference_c),
+                         'samples': r.t_s.size, 'invalid_samples': 0}

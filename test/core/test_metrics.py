@@ -30,3 +30,12 @@ def test_refuses_mismatched_or_non_finite():
         tracking_metrics([1.0, 2.0], [1.0])
     with pytest.raises(DataError):
         tracking_metrics([1.0, float('nan')], [1.0, 2.0])
+
+
+def test_trial_metrics_leave_out_and_count_invalid_samples():
+    from peltier_chamber.core.metrics import trial_metrics
+    m = trial_metrics([1.0, float('nan'), 2.0, 4.0], [1.0, 5.0, 2.0, 3.0])
+    assert m['invalid_samples'] == 1 and m['samples'] == 4
+    assert m['mae'] == pytest.approx(1 / 3, abs=1e-15)
+    dead = trial_metrics([float('nan')] * 3, [1.0, 2.0, 3.0])
+    assert dead["invalid_samples"] == 3 and math.isnan(dead["mae"])

@@ -1,0 +1,91 @@
+"""The node graph with real rclpy in isolated domains: determinism against the offline engine,
+closed-loop behaviour, namespaces, faults. Every test ends every node it started."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+from peltier_chamber.core.engine import TrialConfig, simulate
+from peltier_chamber.core.profiles import load_profile
+from peltier_chamber.nodes.bringup import ChamberSpec
+from peltier_chamber.nodes.trial import run_graph
+from test.nodes.graph_helpers import isolated_env, write_profile
+
+SERIES = {'air_temperature': 'air_measured_c', 'reference': 'reference_c',
+          'cell_temperature': 'face_measured_c', 'cell_reference': 'face_reference_c',
+          'duty': 'duty'}
+
+
+@pytest.fixture(autouse=True)
+def domain(monkeypatch):
+    for k, v in isolated_env(offset=17).items():
+        if k.startswith('ROS_'):
+            monkeypatch.setenv(k, v)
+
+
+def assert_equal_to_engine(trial, profile_path, **cfg):
+    eng = simulate(TrialConfig(load_profile(profile_path), **cfg))
+    assert trial.samples == eng.t_s.size
+    np.testing.assert_array_equal(trial.series['t_s'], eng.t_s)
+    for topic, field in SERIES.items():
+        got, want = trial.series[topic], getattr(eng, field)
+        assert got.shape == want.shape, topic
+        assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
+    assert trial.metrics == pytest.approx(eng.metrics, abs=1e-12, nan_ok=True)
+    return eng
+
+
+def test_two_runs_are_identical_and_equal_the_offline_engine(tmp_path):
+    # a 25-min trial with a heating step and a cooling step: both branches and a switch
+    prof = write_profile(tmp_path / 'p.csv', [(0, 20), (300, 20), (301, 28), (900, 28),
+                                              (901, 14), (1500, 14)])
+    first = run_graph([ChamberSpec(profile=prof)], timeout_s=120)[0]
+    second = run_graph([ChamberSpec(profile=prof)], timeout_s=120)[0]
+    for topic in SERIES:
+        np.testing.assert_array_equal(first.series[topic], second.series[topic])
+    eng = assert_equal_to_engine(first, prof)
+    assert np.any(eng.duty > 0.05) and np.any(eng.duty < -0.05)   # both branches were used
+
+
+def test_one_process_per_node_equals_the_offline_engine(tmp_path):
+    prof = write_profile(tmp_path / 'p.csv', [(0, 12), (240, 12)])
+    trial = run_graph([ChamberSpec(profile=prof)], processes=True, timeout_s=120)[0]
+    assert_equal_to_engine(trial, prof)
+
+
+def test_closed_loop_reaches_and_holds_a_setpoint(tmp_path):
+    # 20 degC -> 8 degC at t = 60 s, then a 3-h hold (inside the cooling authority, SPEC 3)
+    prof = write_profile(tmp_path / 'p.csv', [(0, 20), (60, 20), (61, 8), (3 * 3600, 8)])
+    trial = run_graph([ChamberSpec(profile=prof)], timeout_s=240)[0]
+    s = trial.series
+    last = s['t_s'] >= s['t_s'][-1] - 1800            # the last 30 min
+    err = s['air_temperature'][last] - s['reference'][last]
+    assert abs(np.mean(err)) < 0.05
+    assert np.max(np.abs(err)) < 0.5                   # 0.1 degC sensor noise included
+    assert np.all(np.abs(s['duty']) <= 1.0) and np.all(np.isfinite(s['duty']))
+
+
+def test_two_namespaced_chambers_do_not_see_each_other(tmp_path):
+    pa = write_profile(tmp_path / 'a.csv', [(0, 6), (600, 6)])
+    pb = write_profile(tmp_path / 'b.csv', [(0, 15), (300, 15), (301, 25), (600, 25)])
+    specs = [ChamberSpec(namespace='/chamber_a', profile=pa),
+             ChamberSpec(namespace='/chamber_b', profile=pb, seed=3)]
+    from peltier_chamber.nodes.bringup import with_clock_topics
+    a, b = run_graph(with_clock_topics(specs), timeout_s=120)
+    assert a.spec.clock_topic == '/chamber_a/clock' and b.spec.clock_topic == '/chamber_b/clock'
+    assert np.all(a.series['reference'] == 6.0)
+    assert set(np.unique(b.series['reference'])) >= {15.0, 25.0}
+    assert_equal_to_engine(a, pa)
+    assert_equal_to_engine(b, pb, seed=3)
+
+
+def test_a_dead_air_sensor_gives_zero_duty_and_faults(tmp_path):
+    prof = write_profile(tmp_path / 'p.csv', [(0, 10), (120, 10)])
+    spec = ChamberSpec(profile=prof, extra={'plant_sim': {'fault_air': 'nan'}})
+    trial = run_graph([spec], timeout_s=60)[0]
+    assert trial.samples == 121
+    assert np.all(np.isnan(trial.series['air_temperature']))
+    assert np.all(np.isnan(trial.series['cell_reference']))   # the outer loop refuses to act
+    assert np.all(trial.series['duty'] == 0.0)                   # and the modules get zero
+    assert math.isnan(trial.metrics['mae'])

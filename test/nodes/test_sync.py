@@ -1,0 +1,42 @@
+"""The lockstep sample gate: when a loop may compute a sample (pure Python)."""
+from peltier_chamber.nodes.sync import SampleGate
+
+
+def make_gate():
+    g = SampleGate()
+    g.add_input('air', required=False)       # the trigger
+    g.add_input('reference')
+    g.add_input('inner', lag_s=1.0, required=False)
+    return g
+
+
+def test_waits_for_every_required_input_of_the_same_sample():
+    g = make_gate()
+    g.update('air', 5.0, 20.1)
+    assert not g.offer(5.0, now_wall_s=0.0)
+    assert g.missing(5.0) == ['reference']
+    g.update('reference', 4.0, 4.0)          # the previous sample's reference is not enough
+    assert g.missing(5.0) == ['reference']
+    g.update('reference', 5.0, 4.5)
+    assert g.offer(5.0, now_wall_s=0.1)
+    assert g.value('reference') == 4.5
+
+
+def test_lagged_input_accepts_the_previous_sample():
+    g = make_gate()
+    g.set_required('inner', True)
+    g.update('reference', 5.0, 4.0)
+    g.update('inner', 3.0, False)
+    assert g.missing(5.0) == ['inner']
+    g.update('inner', 4.0, True)
+    assert g.missing(5.0) == []
+
+
+def test_timeout_counts_from_the_first_offer_of_a_sample():
+    g = make_gate()
+    assert not g.offer(7.0, now_wall_s=10.0)
+    assert not g.timed_out(10.5, timeout_s=1.0)
+    assert not g.offer(7.0, now_wall_s=10.8)  # the same sample again: the clock keeps running
+    assert g.timed_out(11.0, timeout_s=1.0)
+    g.done()
+    assert g.pending is None and not g.timed_out(99.0, timeout_s=1.0)
