@@ -112,7 +112,20 @@ def spin(executor, context=None) -> None:
     """Spin until the context shuts down (SIGINT / SIGTERM raise ExternalShutdownException)."""
     ok = context.ok if context is not None else rclpy.ok
     while ok():
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(executor, 0.1, ok)
+
+
+def spin_once(executor, timeout_s: float, ok) -> None:
+    """One executor turn; a shutdown by signal surfaces as ExternalShutdownException.
+
+    (rclpy 7.1's EventsExecutor may raise a pybind11 RuntimeError instead when the context is
+    shut down under it by SIGINT; that is the same shutdown.)"""
+    try:
+        executor.spin_once(timeout_sec=timeout_s)
+    except RuntimeError:
+        if ok():
+            raise
+        raise ExternalShutdownException() from None
 
 
 def _fmt(v) -> str:

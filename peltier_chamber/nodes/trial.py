@@ -25,10 +25,11 @@ class GraphTrial:
         return self.samples / self.wall_s if self.wall_s > 0 else float('inf')
 
 
-def _spin(ex, timeout_s: float = 0.05) -> None:
+def _spin(ex, context, timeout_s: float = 0.05) -> None:
     from rclpy.executors import ExternalShutdownException
+    from .common import spin_once
     try:
-        ex.spin_once(timeout_sec=timeout_s)
+        spin_once(ex, timeout_s, context.ok)
     except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy shut the context down
         raise KeyboardInterrupt from None
 
@@ -69,7 +70,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
         # discovery: every node of every chamber is matched with this supervisor's monitor
         t0 = time.perf_counter()
         while not all(m.matched() for m in monitors):
-            _spin(ex)
+            _spin(ex, context)
             if time.perf_counter() - t0 > discovery_timeout_s:
                 raise TimeoutError(f'the chamber nodes were not discovered within '
                                    f'{discovery_timeout_s} s')
@@ -80,7 +81,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
         start = time.perf_counter()
         last_report = start
         while True:
-            _spin(ex)
+            _spin(ex, context)
             now = time.perf_counter()
             if all(m.complete and m.count() >= n for m, n in zip(monitors, expected)):
                 # the last sample's face reference / duty may still be in flight
@@ -88,7 +89,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
                 while (now < settle and not all(
                         len(m.duty) >= n and m.count('cell_reference') >= n
                         for m, n in zip(monitors, expected))):
-                    _spin(ex, 0.01)
+                    _spin(ex, context, 0.01)
                     now = time.perf_counter()
                 break
             if processes:
