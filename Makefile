@@ -9,12 +9,13 @@ PYTEST_ARGS ?=
 bootstrap:
 	@tools/bootstrap.sh
 
-# Until the node graph lands (`peltier-chamber run`), the demo is the same trial in the offline
-# engine: the bundled 24-h cold-chain trace on the simulated chamber, metrics in out/demo/.
+# The main job on the embedded default: the ROS graph plays the bundled 24-h cold-chain trace on
+# the simulated chamber as fast as it can go (about a minute), metrics in out/demo/.
 demo: bootstrap
 	@mkdir -p out/demo
-	@$(ENV); echo "demo: peltier-chamber simulate (offline engine; the ROS graph 'run' is not built yet)"; \
-	  peltier-chamber simulate --metrics-json out/demo/metrics.json; \
+	@$(ENV); export ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}; \
+	  echo "demo: peltier-chamber run (ROS 2 graph, simulated chamber, bundled 24-h trace)"; \
+	  peltier-chamber run --metrics-json out/demo/metrics.json; \
 	  echo "demo: metrics written to out/demo/metrics.json"
 
 # pytest exit 5 ("no tests collected") is a failure here, like any other non-zero status.

@@ -229,7 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser('run', help='the main job: the ROS graph plays a profile to its end')
     from .nodes.bringup import add_chamber_arguments
-    add_chamber_arguments(r)
+    add_chamber_arguments(r, log_level='warn')
     r.add_argument('--json', action='store_true', help='print the metrics as JSON')
     r.add_argument('--metrics-json', help='also write the metrics JSON to this file')
     r.set_defaults(func=cmd_run)

@@ -54,6 +54,7 @@ class ChamberSpec:
     duration_s: float | None = None   # default: the profile's duration
     initial_air_c: float | None = None  # default: the reference at t = 0
     clock_topic: str = '/clock'
+    log_level: str = 'info'
     extra: dict = field(default_factory=dict)   # node -> {param: value} overrides
 
     def resolved(self) -> 'ChamberSpec':
@@ -95,7 +96,9 @@ class ChamberSpec:
         return out
 
     def remaps(self) -> list[str]:
-        return [] if self.clock_topic == '/clock' else ['-r', f'/clock:={self.clock_topic}']
+        """ROS arguments every node of this chamber gets (clock remap, log level)."""
+        out = [] if self.clock_topic == '/clock' else ['-r', f'/clock:={self.clock_topic}']
+        return out + ['--log-level', self.log_level]
 
 
 def with_clock_topics(specs: list[ChamberSpec]) -> list[ChamberSpec]:
@@ -134,7 +137,7 @@ class InProcessChamber:
         try:
             for name, values in spec.parameters().items():
                 overrides = [Parameter(k, value=v) for k, v in values.items()]
-                cli = ['--ros-args', *spec.remaps()] if spec.remaps() else None
+                cli = ['--ros-args', *spec.remaps()]
                 self.nodes.append(classes[name](namespace=spec.namespace, context=context,
                                                 parameter_overrides=overrides, cli_args=cli))
         except BaseException:
@@ -215,7 +218,7 @@ def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:
     return ap
 
 
-def add_chamber_arguments(ap: argparse.ArgumentParser) -> None:
+def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info') -> None:
     ap.add_argument('--namespace', action='append', help='chamber namespace (default /chamber);'
                     ' repeat to run several chambers at once')
     ap.add_argument('--profile', default='', help='profile CSV (default: bundled 24-h trace)')
@@ -228,13 +231,15 @@ def add_chamber_arguments(ap: argparse.ArgumentParser) -> None:
                     help='0: as fast as possible (default); F > 0: F times real time')
     ap.add_argument('--duration-h', type=float, help='stop after this many hours')
     ap.add_argument('--processes', action='store_true', help='one OS process per node')
+    ap.add_argument('--log-level', default=log_level, choices=['debug', 'info', 'warn', 'error'],
+                    help=f'log level of the nodes (default {log_level})')
 
 
 def specs_from_args(args) -> list[ChamberSpec]:
     names = args.namespace or ['/chamber']
     base = ChamberSpec(profile=args.profile, controller_set=args.controller, plant=args.plant,
                        ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
-                       real_time_factor=args.real_time_factor,
+                       real_time_factor=args.real_time_factor, log_level=args.log_level,
                        duration_s=args.duration_h * 3600.0 if args.duration_h else None)
     specs = [replace(base, namespace=n if n.startswith('/') else '/' + n).resolved()
              for n in names]

@@ -55,7 +55,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
     try:
         ex = make_executor(context)
         for s in specs:
-            cli = ['--ros-args', *s.remaps()] if s.remaps() else None
+            cli = ['--ros-args', *s.remaps()]
             mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli,
                                parameter_overrides=[Parameter('use_sim_time', value=True)])
             monitors.append(mon)
