@@ -13,11 +13,16 @@ from dataclasses import dataclass
 
 from .plant.sensors import AIR_SHTC3, FACE_NTC, Sensor, SensorParams
 
-PLANTS = ('fopdt',)
+PLANTS = ('physical', 'fopdt')
 
 
-def make_plant(name: str, dt_s: float, ambient_c: float):
-    """A plant by name ('fopdt': the identified switched FOPDT cascade of Table 5)."""
+def make_plant(name: str, dt_s: float, ambient_c: float, **overrides):
+    """A plant by name: 'physical' (the nonlinear plant of eqs 12-16, ``config/plant.yaml``;
+    ``overrides`` replace its parameters, e.g. ``load_mass_kg=4.0``) or 'fopdt' (the identified
+    switched FOPDT cascade of Table 5)."""
+    if name == 'physical':
+        from .plant.physical_plant import PhysicalPlant, load_plant_params
+        return PhysicalPlant(load_plant_params(dt_s=dt_s, **overrides), ambient_c)
     if name == 'fopdt':
         from .config import load_models
         from .plant.fopdt_plant import FopdtPlant, FopdtPlantParams

@@ -1,0 +1,305 @@
+"""The nonlinear chamber plant of SPEC.md section 3 (eqs 12-16), calibrated on Tables 2 and 5.
+
+Nodes (temperatures in degC, capacities in J/K):
+
+* (12) air  C_a dT_a/dt = (T_c - T_a)/R_theta - AU (T_a - T_amb) - hA_L (T_a - T_L) + Q_door
+* (13) cell C_c dT_c/dt = N_c q_cell - (T_c - T_a)/R_theta + L_v m_cond
+* load      C_L dT_L/dt = hA_L (T_a - T_L)             (product, e.g. 4 kg of tomatoes)
+* vapour    V d(rho_v)/dt = -m_cond + Vdot_door (rho_v,amb - rho_v)
+
+q_cell is eq. (14) with the current of eq. (15) and V_cell = V_CC |D| (eq. 16); D > 0 heats (the
+inner face is the module's hot side), D < 0 cools (the inner face is the cold side); the outer
+face is at ambient (external fan, SPEC 3). R_theta and AU are linear in their film temperature so
+that both Table 2 operating points hold exactly (``config/plant.yaml`` gives the derivation).
+Condensation: the fan drives ``condensation_m3_per_s`` of air past the cold heatsink, whose
+vapour above saturation at T_c condenses (or freezes below 0 degC) and drains; its latent heat
+is released on the cell node. A door opening exchanges ``exchange_m3_per_s`` of chamber air with
+room air: a sensible and a latent load.
+
+What the controllers see (``face_c``, ``air_c``) is each node temperature at its sensor: a
+transport delay then a first-order lag (the NTC bead on the face, the SHTC3 in its housing); the
+electrical sensor models (noise, resolution, ADC) are applied on top by
+:mod:`~peltier_chamber.core.plant.sensors`. Integration: explicit Euler at the sample time (the
+fastest thermal node has tau ~ 6 min, so the error per 1 s step is < 0.3 % of the change); sensor
+lags are exact.
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections import deque
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+from ..errors import ConfigError, require
+from .peltier import TecModule
+
+KELVIN = 273.15
+RHO_CP_AIR = 1.2 * 1005.0          # J/(m3 K), room air
+R_VAPOUR = 461.5                   # J/(kg K)
+L_CONDENSE = 2.50e6                # J/kg, vapour -> water
+L_DEPOSIT = 2.83e6                 # J/kg, vapour -> ice (heatsink below 0 degC)
+
+
+def saturation_vapour_density(t_c: float) -> float:
+    """kg/m3 at saturation (Magnus, over water >= 0 degC, over ice below)."""
+    if t_c >= 0.0:
+        p = 611.2 * math.exp(17.62 * t_c / (243.12 + t_c))
+    else:
+        p = 611.2 * math.exp(22.46 * t_c / (272.62 + t_c))
+    return p / (R_VAPOUR * (t_c + KELVIN))
+
+
+@dataclass(frozen=True)
+class PhysicalPlantParams:
+    """Every constant of the plant; the nominal values live in ``config/plant.yaml`` only."""
+
+    module: TecModule
+    cells: int
+    v_cc_v: float
+    r_theta_k_per_w: float
+    r_theta_slope_per_k: float
+    au_w_per_k: float
+    au_slope_per_k: float
+    c_air_j_per_k: float
+    c_cell_j_per_k: float
+    load_mass_kg: float
+    load_c_j_per_kg_k: float
+    load_ha_w_per_k: float
+    face_lag_s: float
+    face_delay_s: float
+    air_lag_s: float
+    air_delay_s: float
+    volume_m3: float
+    initial_rh: float
+    ambient_rh: float
+    condensation_m3_per_s: float
+    door_exchange_m3_per_s: float
+    dt_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        positive = ('v_cc_v', 'r_theta_k_per_w', 'au_w_per_k', 'c_air_j_per_k', 'c_cell_j_per_k',
+                    'load_c_j_per_kg_k', 'volume_m3', 'dt_s')
+        for name in positive:
+            v = getattr(self, name)
+            require(isinstance(v, (int, float)) and math.isfinite(v) and v > 0,
+                    'PhysicalPlantParams', name, v, 'a finite number > 0')
+        for name in ('load_mass_kg', 'load_ha_w_per_k', 'face_lag_s', 'face_delay_s',
+                     'air_lag_s', 'air_delay_s', 'condensation_m3_per_s',
+                     'door_exchange_m3_per_s'):
+            v = getattr(self, name)
+            require(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0,
+                    'PhysicalPlantParams', name, v, 'a finite number >= 0')
+        for name in ('initial_rh', 'ambient_rh'):
+            v = getattr(self, name)
+            require(math.isfinite(v) and 0 <= v <= 1, 'PhysicalPlantParams', name, v,
+                    'a fraction in [0, 1]')
+        require(isinstance(self.cells, int) and self.cells > 0, 'PhysicalPlantParams', 'cells',
+                self.cells, 'a positive integer')
+        for t in (-40.0, 180.0):   # the film lines must stay physical over the whole range
+            require(self.r_theta_k_per_w + self.r_theta_slope_per_k * (t - 20.0) > 0,
+                    'PhysicalPlantParams', 'r_theta_slope_per_k', self.r_theta_slope_per_k,
+                    f'R_theta > 0 at a {t} degC film')
+            require(self.au_w_per_k + self.au_slope_per_k * (t - 20.0) > 0,
+                    'PhysicalPlantParams', 'au_slope_per_k', self.au_slope_per_k,
+                    f'AU > 0 at a {t} degC wall')
+
+
+# config key (section.key) -> PhysicalPlantParams field
+_KEYS = {
+    'module.cells': 'cells', 'module.v_cc_v': 'v_cc_v',
+    'thermal.r_theta_k_per_w': 'r_theta_k_per_w',
+    'thermal.r_theta_slope_per_k': 'r_theta_slope_per_k', 'thermal.au_w_per_k': 'au_w_per_k',
+    'thermal.au_slope_per_k': 'au_slope_per_k', 'thermal.c_air_j_per_k': 'c_air_j_per_k',
+    'thermal.c_cell_j_per_k': 'c_cell_j_per_k', 'load.mass_kg': 'load_mass_kg',
+    'load.c_j_per_kg_k': 'load_c_j_per_kg_k', 'load.ha_w_per_k': 'load_ha_w_per_k',
+    'sensors.face_lag_s': 'face_lag_s', 'sensors.face_delay_s': 'face_delay_s',
+    'sensors.air_lag_s': 'air_lag_s', 'sensors.air_delay_s': 'air_delay_s',
+    'humidity.volume_m3': 'volume_m3', 'humidity.initial_rh': 'initial_rh',
+    'humidity.ambient_rh': 'ambient_rh',
+    'humidity.condensation_m3_per_s': 'condensation_m3_per_s',
+    'door.exchange_m3_per_s': 'door_exchange_m3_per_s',
+}
+_MODULE_KEYS = ('v_max_v', 'i_max_a', 'dt_max_k', 't_h0_k')
+
+
+def load_plant_params(path: str | os.PathLike | None = None, dt_s: float = 1.0,
+                      **overrides) -> PhysicalPlantParams:
+    """``config/plant.yaml`` -> params; errors name the file and the dotted key."""
+    from ..config import config_dir, read_params_file
+    path = Path(path) if path else config_dir() / 'plant.yaml'
+    root = read_params_file(path).get('plant')
+    if not isinstance(root, dict):
+        raise ConfigError(f'{path}: missing key plant')
+    values = {}
+
+    def number(section, key):
+        sec = root.get(section)
+        if not isinstance(sec, dict):
+            raise ConfigError(f'{path}: missing key plant.{section}')
+        if key not in sec:
+            raise ConfigError(f'{path}: missing key plant.{section}.{key}')
+        v = sec[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(f'{path}: plant.{section}.{key} = {v!r}: must be a number '
+                              f'(units: {key.rsplit("_", 1)[-1] if "_" in key else "-"})')
+        return v
+    for section in root:
+        known = {k.split('.')[1] for k in _KEYS if k.startswith(section + '.')}
+        known |= set(_MODULE_KEYS) if section == 'module' else set()
+        unknown = sorted(set(root[section]) - known) if isinstance(root[section], dict) else []
+        if unknown:
+            raise ConfigError(f'{path}: unknown key(s) plant.{section}.{unknown[0]} (a wrong '
+                              f'unit suffix?); known: {sorted(known)}')
+    for dotted, fld in _KEYS.items():
+        values[fld] = number(*dotted.split('.'))
+    try:
+        module = TecModule.from_datasheet(*(number('module', k) for k in _MODULE_KEYS))
+        return replace(PhysicalPlantParams(module=module, dt_s=dt_s, **values), **overrides)
+    except ConfigError as exc:
+        raise ConfigError(f'{path}: {exc}') from None
+
+
+class PhysicalPlant:
+    """Eqs (12)-(16) with load, humidity, door openings and sensor-side lags and delays."""
+
+    def __init__(self, params: PhysicalPlantParams, ambient_c: float = 20.0) -> None:
+        self.params = params
+        p = params
+        h = p.dt_s
+        m = p.module
+        self._r, self._k, self._s = m.r_ohm, m.k_w_per_k, m.s_v_per_k
+        self._n_face = max(0, round(p.face_delay_s / h))
+        self._n_air = max(0, round(p.air_delay_s / h))
+        self._a_face = 1.0 - math.exp(-h / p.face_lag_s) if p.face_lag_s > 0 else 1.0
+        self._a_air = 1.0 - math.exp(-h / p.air_lag_s) if p.air_lag_s > 0 else 1.0
+        self._c_load = p.load_mass_kg * p.load_c_j_per_kg_k
+        self.door_open = False
+        self.reset(ambient_c)
+
+    # --- state ------------------------------------------------------------------------------
+    def reset(self, ambient_c: float, face_c: float | None = None,
+              air_c: float | None = None) -> None:
+        """At rest: cell at ``face_c``, air and load at ``air_c`` (defaults: ambient)."""
+        p = self.params
+        self.ambient_c = ambient_c
+        self.cell_c = ambient_c if face_c is None else face_c
+        self.chamber_air_c = ambient_c if air_c is None else air_c
+        self.load_c = self.chamber_air_c
+        self.vapour_kg_m3 = p.initial_rh * saturation_vapour_density(self.chamber_air_c)
+        self._face_line = deque([self.cell_c] * (self._n_face + 1), maxlen=self._n_face + 1)
+        self._air_line = deque([self.chamber_air_c] * (self._n_air + 1), maxlen=self._n_air + 1)
+        self.face_c = self.cell_c
+        self.air_c = self.chamber_air_c
+        self.current_a = 0.0
+        self.power_w = 0.0
+        self.heat_into_chamber_w = 0.0
+        self.heat_rejected_w = 0.0
+        self.heat_absorbed_w = 0.0
+        self.condensate_kg = 0.0
+        self.energy_j = 0.0
+        self.t_s = 0.0
+
+    @property
+    def relative_humidity(self) -> float:
+        return min(self.vapour_kg_m3 / saturation_vapour_density(self.chamber_air_c), 1.0)
+
+    def module_flows(self, duty: float, cell_c: float) -> tuple[float, float, float, float]:
+        """(current A, electrical power W, heat into the chamber side W, heat absorbed W) of all
+        N_c modules at ``duty`` and inner face ``cell_c`` (eqs 2-4, 14-16)."""
+        n = self.params.cells
+        v = self.params.v_cc_v * abs(duty)                               # eq. (16)
+        t_in = cell_c + KELVIN
+        t_out = self.ambient_c + KELVIN
+        if duty >= 0:   # heating: inner face = hot side
+            t_h, t_c = t_in, t_out
+        else:           # cooling: inner face = cold side
+            t_h, t_c = t_out, t_in
+        r, k, s = self._r, self._k, self._s
+        dt = t_h - t_c
+        i = max(v - s * dt, 0.0) / r                                     # eq. (15)
+        joule = 0.5 * i * i * r
+        q_c = s * i * t_c - joule - k * dt                               # eq. (3)
+        q_h = s * i * t_h + joule - k * dt                               # eq. (4)
+        p_e = s * dt * i + r * i * i                                     # eq. (2)
+        q_in = q_h if duty >= 0 else -q_c                                # eq. (14)
+        return i, n * p_e, n * q_in, n * q_c, n * q_h
+
+    def step(self, duty: float) -> None:
+        """Hold ``duty`` (signed, + heats) for one sample and advance every state."""
+        if not math.isfinite(duty):
+            duty = 0.0
+        duty = min(max(duty, -1.0), 1.0)
+        p = self.params
+        h = p.dt_s
+        tc, ta, amb = self.cell_c, self.chamber_air_c, self.ambient_c
+        i, p_e, q_in, q_c, q_h = self.module_flows(duty, tc)
+        r_theta = p.r_theta_k_per_w + p.r_theta_slope_per_k * (0.5 * (tc + ta) - 20.0)
+        au = p.au_w_per_k + p.au_slope_per_k * (0.5 * (ta + amb) - 20.0)
+        q_face = (tc - ta) / r_theta
+        q_wall = au * (ta - amb)
+        q_load = p.load_ha_w_per_k * (ta - self.load_c) if self._c_load > 0 else 0.0
+        # humidity: condensation / deposition on the cold heatsink, door exchange
+        rho = self.vapour_kg_m3
+        excess = rho - saturation_vapour_density(tc)
+        m_cond = p.condensation_m3_per_s * excess if excess > 0 else 0.0     # kg/s
+        q_latent = m_cond * (L_CONDENSE if tc >= 0 else L_DEPOSIT)
+        d_rho = -m_cond
+        q_door = 0.0
+        if self.door_open:
+            flow = p.door_exchange_m3_per_s
+            q_door = RHO_CP_AIR * flow * (amb - ta)
+            d_rho += flow * (p.ambient_rh * saturation_vapour_density(amb) - rho)
+        self.cell_c = tc + h * (q_in - q_face + q_latent) / p.c_cell_j_per_k       # eq. (13)
+        self.chamber_air_c = ta + h * (q_face - q_wall - q_load + q_door) / p.c_air_j_per_k
+        if self._c_load > 0:
+            self.load_c += h * q_load / self._c_load
+        self.vapour_kg_m3 = max(rho + h * d_rho / p.volume_m3, 0.0)
+        self.condensate_kg += h * m_cond
+        # bookkeeping of this sample (eq. 4: P_e = Q_h - Q_c)
+        self.current_a = i
+        self.power_w = p_e
+        self.heat_into_chamber_w = q_in
+        self.heat_rejected_w = q_h
+        self.heat_absorbed_w = q_c
+        self.energy_j += h * p_e
+        # what the sensors see: transport delay, then a first-order lag
+        fl = self._face_line
+        fl.append(self.cell_c)
+        self.face_c += self._a_face * (fl[0] - self.face_c)
+        al = self._air_line
+        al.append(self.chamber_air_c)
+        self.air_c += self._a_air * (al[0] - self.air_c)
+        self.t_s += h
+
+
+def steady_state(params: PhysicalPlantParams, duty: float, ambient_c: float = 20.0
+                 ) -> tuple[float, float, float]:
+    """(cell degC, air degC, current A) at constant ``duty`` with no condensation: the root of
+    eqs (12)-(13) with dT/dt = 0 (nested bisection; both balances are monotone)."""
+    plant = PhysicalPlant(replace(params, condensation_m3_per_s=0.0), ambient_c)
+    p = params
+
+    def air_for(tc):   # air balance: (tc - ta)/R(tc, ta) = AU(ta) (ta - amb), monotone in ta
+        lo, hi = min(tc, ambient_c), max(tc, ambient_c)
+        for _ in range(100):
+            ta = 0.5 * (lo + hi)
+            r = p.r_theta_k_per_w + p.r_theta_slope_per_k * (0.5 * (tc + ta) - 20.0)
+            au = p.au_w_per_k + p.au_slope_per_k * (0.5 * (ta + ambient_c) - 20.0)
+            f = (tc - ta) / r - au * (ta - ambient_c)
+            lo, hi = (ta, hi) if f > 0 else (lo, ta)
+        return 0.5 * (lo + hi)
+
+    def residual(tc):
+        ta = air_for(tc)
+        r = p.r_theta_k_per_w + p.r_theta_slope_per_k * (0.5 * (tc + ta) - 20.0)
+        return plant.module_flows(duty, tc)[2] - (tc - ta) / r
+    lo, hi = ambient_c - 120.0, ambient_c + 250.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if residual(mid) > 0 else (lo, mid)
+    tc = 0.5 * (lo + hi)
+    return tc, air_for(tc), plant.module_flows(duty, tc)[0]
+
+
+PARAM_FIELDS = tuple(f.name for f in fields(PhysicalPlantParams))

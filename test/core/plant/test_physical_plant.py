@@ -1,0 +1,158 @@
+"""The nonlinear chamber plant: Table 2, energy balance, identification against Table 5,
+linearisation with python-control, humidity and doors, configuration errors."""
+import math
+from dataclasses import replace
+
+import control
+import numpy as np
+import pytest
+
+from peltier_chamber.core.errors import ConfigError
+from peltier_chamber.core.plant.physical_plant import (KELVIN, PhysicalPlant, load_plant_params,
+                                                       steady_state)
+from peltier_chamber.core.tuning.identification import identify_step_test, step_test_on_plant
+
+P = load_plant_params()
+TABLE2 = {0.5: (2.37, 344.46, 335.32), -0.5: (2.92, 256.52, 263.00)}
+
+
+@pytest.mark.parametrize('duty', [0.5, -0.5])
+def test_table2_operating_points(duty):
+    i0, cell0, air0 = TABLE2[duty]
+    cell, air, i = steady_state(P, duty)
+    assert abs(i - i0) <= 0.02
+    assert abs(cell + KELVIN - cell0) <= 0.1 and abs(air + KELVIN - air0) <= 0.1
+    # and the time-marching plant settles there (no condensation: a dry chamber)
+    plant = PhysicalPlant(replace(P, initial_rh=0.0), 20.0)
+    for _ in range(30 * 3600):
+        plant.step(duty)
+    assert abs(plant.cell_c - cell) < 0.01 and abs(plant.chamber_air_c - air) < 0.01
+    assert abs(plant.current_a - i) < 1e-3
+
+
+def test_energy_balance_every_step_and_relaxation_to_ambient():
+    plant = PhysicalPlant(P, 20.0)
+    rng = np.random.default_rng(3)
+    for d in rng.uniform(-1, 1, 3000):
+        plant.step(float(d))
+        assert abs(plant.power_w - (plant.heat_rejected_w - plant.heat_absorbed_w)) <= 1e-9
+        v = P.v_cc_v * abs(d)
+        assert abs(plant.power_w - P.cells * v * plant.current_a) <= 1e-9   # P = V I
+    for _ in range(40 * 3600):
+        plant.step(0.0)
+    assert abs(plant.chamber_air_c - 20.0) < 0.01 and abs(plant.cell_c - 20.0) < 0.01
+    assert plant.power_w == 0.0
+
+
+def identify(duty_from, duty_to):
+    plant = PhysicalPlant(P, 20.0)
+    t, d, f, a = step_test_on_plant(plant, duty_from=duty_from, duty_to=duty_to,
+                                    settle_s=8 * 3600, record_s=4 * 3600)
+    return identify_step_test(t, d, f, a)
+
+
+def test_identification_experiment_lands_near_table5():
+    heat, cool = identify(-1.0, 1.0), identify(1.0, -1.0)
+    gdh, gdc = heat['G_D']['paper'].model, cool['G_D']['paper'].model
+    gt = heat['G_T']['least-squares'].model
+    assert abs(gt.tau_s / 60 - 26.85) <= 0.15 * 26.85
+    assert abs(gdh.tau_s / 60 - 8.84) <= 0.30 * 8.84
+    assert abs(gdc.tau_s / 60 - 18.17) <= 0.30 * 18.17
+    assert abs(gt.dead_time_s / 60 - 1.17) <= 0.3
+    assert abs(gdh.dead_time_s / 60 - 0.83) <= 0.3
+    assert abs(gdc.dead_time_s / 60 - 1.00) <= 0.3
+    # Gamma and Omega cannot reach Table 5 while Table 2 holds: Table 2's own temperatures give
+    # the static face -> air gain (335.32 - 293.15) / (344.46 - 293.15) = 0.8219, and the
+    # D = +-1 steady states give the Omega of this structure; the fit finds exactly these.
+    assert gt.gain == pytest.approx(42.17 / 51.31, abs=0.005)
+    cell_h, _, _ = steady_state(P, 1.0)
+    cell_c, _, _ = steady_state(P, -1.0)
+    assert gdh.gain == pytest.approx((cell_h - cell_c) / 2, rel=0.04)   # per unit of the step
+    # Omega from the D = 0 state (SPEC 3): 114.45 / 55.99 degC against Table 5's 144.93 / 34.67
+    assert cell_h - 20.0 == pytest.approx(114.45, abs=0.05)
+    assert 20.0 - cell_c == pytest.approx(55.99, abs=0.05)
+
+
+def linearised(duty0):
+    """G_D (duty -> cell) and G_T (cell -> air) at an operating point, by python-control."""
+    plant = PhysicalPlant(replace(P, condensation_m3_per_s=0.0), 20.0)
+    p = P
+
+    def rhs(t, x, u, params):
+        tc, ta = x
+        q_in = plant.module_flows(float(u[0]), tc)[2]
+        r = p.r_theta_k_per_w + p.r_theta_slope_per_k * (0.5 * (tc + ta) - 20.0)
+        au = p.au_w_per_k + p.au_slope_per_k * (0.5 * (ta + 20.0) - 20.0)
+        return [(q_in - (tc - ta) / r) / p.c_cell_j_per_k,
+                ((tc - ta) / r - au * (ta - 20.0)) / p.c_air_j_per_k]
+    sys = control.nlsys(rhs, None, states=2, inputs=1, outputs=2)
+    cell, air, _ = steady_state(P, duty0)
+    lin = control.linearize(sys, [cell, air], [duty0])
+    g = control.ss2tf(lin)
+    g_d = control.minreal(g[0, 0], verbose=False)
+    g_d_air = control.minreal(g[1, 0], verbose=False)
+    return g_d, control.minreal(g_d_air / g_d, verbose=False), (cell, air)
+
+
+@pytest.mark.parametrize('duty0', [0.5, -0.5])
+def test_linearisation_matches_small_steps_of_the_nonlinear_plant(duty0):
+    g_d, g_t, (cell, air) = linearised(duty0)
+    step = 0.01
+    plant = PhysicalPlant(replace(P, condensation_m3_per_s=0.0, initial_rh=0.0), 20.0)
+    plant.reset(20.0, face_c=cell, air_c=air)
+    n = 4 * 3600
+    d_cell = np.empty(n)
+    for k in range(n):
+        plant.step(duty0 + step)
+        d_cell[k] = plant.cell_c - cell
+    t = np.arange(1, n + 1, dtype=float)
+    lin = control.forced_response(g_d * step, t, np.ones(n)).outputs
+    final = abs(lin[-1])
+    assert np.max(np.abs(d_cell - lin)) <= 0.03 * final
+    # the static gain of G_T equals the steady-state ratio of the nonlinear plant
+    assert control.dcgain(g_t) == pytest.approx((air - 20.0) / (cell - 20.0), rel=0.02)
+
+
+def test_linearised_models_next_to_table5():
+    g_dh, g_th, _ = linearised(0.5)
+    g_dc, g_tc, _ = linearised(-0.5)
+    # the reduced first-order reading of eq. (20): gain and dominant time constant
+    tau = lambda g: -1.0 / max(np.real(control.poles(g))) / 60.0  # noqa: E731
+    assert control.dcgain(g_th) == pytest.approx(0.82, abs=0.01)      # Table 5: 0.5441
+    assert 20.0 < tau(g_th) < 35.0                                     # Table 5: 26.85 min
+    assert control.dcgain(g_dh) > 0 and control.dcgain(g_dc) > 0       # + duty heats in both
+
+
+def test_condensation_in_cooling_and_door_openings():
+    plant = PhysicalPlant(P, 20.0)
+    rh0 = plant.relative_humidity
+    for _ in range(3 * 3600):
+        plant.step(-1.0)
+    assert plant.cell_c < 0 and plant.condensate_kg > 0           # frost on the cold heatsink
+    dry_vapour = plant.vapour_kg_m3
+    assert dry_vapour < 0.5 * rh0 * 0.0173                           # vapour mostly frozen out
+    air_before = plant.chamber_air_c
+    plant.door_open = True
+    for _ in range(120):                                             # 2 min door opening
+        plant.step(-1.0)
+    plant.door_open = False
+    assert plant.chamber_air_c > air_before + 1.0                    # sensible load
+    assert plant.vapour_kg_m3 > dry_vapour                           # latent load
+
+
+def test_bad_configuration_is_refused_with_the_key(tmp_path):
+    src = (load_plant_params.__globals__['Path'](__file__).parents[3] / 'config' /
+           'plant.yaml').read_text()
+    cases = {
+        'c_air_j_per_k: 11500.0': ('c_air_j_per_k: -5.0', 'c_air_j_per_k'),
+        'c_cell_j_per_k: 4700.0': ('', 'plant.thermal.c_cell_j_per_k'),
+        'mass_kg: 0.0': ('mass_g: 0.0', 'plant.load.mass_g'),
+        'au_w_per_k: 1.195059': ('au_w_per_k: "fast"', 'plant.thermal.au_w_per_k'),
+    }
+    for old, (new, key) in cases.items():
+        assert old in src
+        f = tmp_path / 'plant.yaml'
+        f.write_text(src.replace(old, new))
+        with pytest.raises(ConfigError, match=key.replace('.', r'\.')) as err:
+            load_plant_params(f)
+        assert str(f) in str(err.value)
