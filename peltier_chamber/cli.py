@@ -37,7 +37,8 @@ def cmd_simulate(args) -> int:
     profile = load_profile(args.profile or default_profile())
     cfg = TrialConfig(profile, controller_set=args.controller, plant=args.plant,
                       ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
-                      duration_s=args.duration_h * 3600.0 if args.duration_h else None)
+                      duration_s=args.duration_h * 3600.0 if args.duration_h else None,
+                      plant_overrides={'load_mass_kg': args.load_kg} if args.load_kg else {})
     result = simulate(cfg, progress=not args.json and sys.stderr.isatty())
     if args.json:
         _write_json(result.metrics, '-')
@@ -217,9 +218,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--profile', help='profile CSV (default: bundled 24-h cold-chain trace)')
     s.add_argument('--controller', default='optimized', help='parameter set of '
                    'config/controllers.yaml: optimized (Table 8), baseline-zn, baseline-simc, ...')
-    s.add_argument('--plant', default='fopdt', choices=['fopdt'],
-                   help='fopdt: the identified switched FOPDT plant of Table 5')
+    s.add_argument('--plant', default='physical', choices=['physical', 'fopdt'],
+                   help='physical: the nonlinear plant of eqs 12-16 (config/plant.yaml, default); '
+                   'fopdt: the identified switched FOPDT plant of Table 5')
     s.add_argument('--ambient', type=float, default=20.0, help='ambient temperature, degC')
+    s.add_argument('--load-kg', type=float, default=0.0, help='product load in the chamber, kg '
+                   '(physical plant; the paper validated with ~4 kg of cherry tomatoes)')
     s.add_argument('--seed', type=int, default=0)
     s.add_argument('--interpolation', default='linear', choices=['linear', 'hold'])
     s.add_argument('--duration-h', type=float, help='stop after this many hours')
@@ -241,7 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser('compare', help='Table 7: every tuning on the paper\'s step tests')
     c.add_argument('--models', help='models YAML (default config/models.yaml)')
-    c.add_argument('--plant', default='fopdt', choices=['fopdt'])
+    c.add_argument('--plant', default='fopdt', choices=['fopdt', 'physical'],
+                   help='fopdt (default): the identified plant the paper compared on; physical: eqs 12-16')
     c.add_argument('--air-filter-s', type=float, default=0.0,
                    help='air measurement filter (default 0: the paper\'s noise-free setting)')
     c.add_argument('--json', action='store_true')
@@ -260,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument('--direction', choices=['heating', 'cooling'], default='heating',
                     help='heating: duty -A -> +A; cooling: +A -> -A (the paper: A = 100 %%)')
     st.add_argument('--amplitude', type=float, default=1.0)
-    st.add_argument('--plant', default='fopdt', choices=['fopdt'])
+    st.add_argument('--plant', default='physical', choices=['physical', 'fopdt'])
     st.add_argument('--settle-h', type=float, default=6.0)
     st.add_argument('--record-h', type=float, default=3.0)
     st.add_argument('--ambient', type=float, default=20.0)

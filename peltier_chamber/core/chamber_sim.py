@@ -16,7 +16,7 @@ from .plant.sensors import AIR_SHTC3, FACE_NTC, Sensor, SensorParams
 PLANTS = ('physical', 'fopdt')
 
 
-def make_plant(name: str, dt_s: float, ambient_c: float, **overrides):
+def make_plant(name: str, dt_s: float, ambient_c: float, **overrides):  # noqa: C901
     """A plant by name: 'physical' (the nonlinear plant of eqs 12-16, ``config/plant.yaml``;
     ``overrides`` replace its parameters, e.g. ``load_mass_kg=4.0``) or 'fopdt' (the identified
     switched FOPDT cascade of Table 5)."""
@@ -24,6 +24,8 @@ def make_plant(name: str, dt_s: float, ambient_c: float, **overrides):
         from .plant.physical_plant import PhysicalPlant, load_plant_params
         return PhysicalPlant(load_plant_params(dt_s=dt_s, **overrides), ambient_c)
     if name == 'fopdt':
+        if overrides:
+            raise ValueError(f"plant 'fopdt' takes no parameters (got {sorted(overrides)})")
         from .config import load_models
         from .plant.fopdt_plant import FopdtPlant, FopdtPlantParams
         return FopdtPlant(FopdtPlantParams.from_models(load_models(), dt_s), ambient_c)
@@ -48,13 +50,18 @@ class ChamberSim:
     def __init__(self, plant: str = 'fopdt', *, dt_s: float = 1.0, ambient_c: float = 20.0,
                  seed: int = 0, initial_air_c: float | None = None,
                  air_sensor: SensorParams = AIR_SHTC3,
-                 face_sensor: SensorParams = FACE_NTC) -> None:
+                 face_sensor: SensorParams = FACE_NTC, doors=(), plant_overrides=None) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ValueError(f'ChamberSim.dt_s = {dt_s!r}: must be a finite number > 0')
         self.dt_s = dt_s
         self.ambient_c = ambient_c
         self.plant_name = plant
-        self.plant = make_plant(plant, dt_s, ambient_c)
+        self.plant = make_plant(plant, dt_s, ambient_c, **(plant_overrides or {}))
+        # door openings: (start_s, duration_s) pairs; a plant without doors refuses them
+        self.doors = tuple((float(a), float(b)) for a, b in doors)
+        if self.doors and not hasattr(self.plant, 'door_open'):
+            raise ValueError(f'plant {plant!r} has no door model; door openings need '
+                             "plant 'physical'")
         air0 = ambient_c if initial_air_c is None else initial_air_c
         self.plant.reset(ambient_c, face_c=ambient_c, air_c=air0)
         self._air = Sensor(air_sensor, seed=seed * 2 + 1)
@@ -72,7 +79,15 @@ class ChamberSim:
         face = self._face.measure(p.face_c)
         return Sample(self.k, self.k * self.dt_s, air, face, p.air_c, p.face_c)
 
+    @property
+    def relative_humidity(self) -> float:
+        """Chamber RH (fraction), NaN for a plant without a humidity state."""
+        return getattr(self.plant, 'relative_humidity', math.nan)
+
     def apply(self, duty: float) -> None:
         """Hold ``duty`` (signed, + heats; NaN counts as 0) for one sample and advance."""
+        if self.doors:
+            t = self.k * self.dt_s
+            self.plant.door_open = any(a <= t < a + b for a, b in self.doors)
         self.plant.step(duty if math.isfinite(duty) else 0.0)
         self.k += 1

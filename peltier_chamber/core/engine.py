@@ -24,7 +24,7 @@ from .profiles import Profile
 class TrialConfig:
     profile: Profile
     controller_set: str = 'optimized'
-    plant: str = 'fopdt'
+    plant: str = 'physical'
     ambient_c: float = 20.0
     seed: int = 0
     interpolation: str = 'linear'
@@ -32,7 +32,9 @@ class TrialConfig:
     face_sensor: SensorParams = FACE_NTC
     duration_s: float | None = None
     initial_air_c: float | None = None   # default: the reference at t = 0
-    overrides: dict = field(default_factory=dict)
+    overrides: dict = field(default_factory=dict)          # cascade settings
+    plant_overrides: dict = field(default_factory=dict)    # e.g. {'load_mass_kg': 4.0}
+    doors: tuple = ()                                      # ((start_s, duration_s), ...)
 
 
 @dataclass
@@ -63,7 +65,8 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     ref = np.asarray(cfg.profile.at(t, cfg.interpolation), dtype=float)
     air0 = float(ref[0]) if cfg.initial_air_c is None else cfg.initial_air_c
     sim = ChamberSim(cfg.plant, dt_s=h, ambient_c=cfg.ambient_c, seed=cfg.seed,
-                     initial_air_c=air0, air_sensor=cfg.air_sensor, face_sensor=cfg.face_sensor)
+                     initial_air_c=air0, air_sensor=cfg.air_sensor, face_sensor=cfg.face_sensor,
+                     doors=cfg.doors, plant_overrides=cfg.plant_overrides)
     ctrl = CascadeController(params)
     ctrl.set_ambient(cfg.ambient_c)
     air_m = np.empty(n)

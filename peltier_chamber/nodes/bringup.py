@@ -46,7 +46,7 @@ class ChamberSpec:
     namespace: str = '/chamber'
     profile: str = ''                 # empty: the bundled 24-h trace
     controller_set: str = 'optimized'
-    plant: str = 'fopdt'
+    plant: str = 'physical'
     ambient_c: float = 20.0
     seed: int = 0
     interpolation: str = 'linear'
@@ -55,6 +55,7 @@ class ChamberSpec:
     initial_air_c: float | None = None  # default: the reference at t = 0
     clock_topic: str = '/clock'
     log_level: str = 'info'
+    load_kg: float = 0.0
     extra: dict = field(default_factory=dict)   # node -> {param: value} overrides
 
     def resolved(self) -> 'ChamberSpec':
@@ -91,6 +92,8 @@ class ChamberSpec:
                           'real_time_factor': float(s.real_time_factor),
                           'duration_s': float(s.duration_s)},
         }
+        if s.load_kg:
+            out['plant_sim']['load_mass_kg'] = float(s.load_kg)
         for node, values in s.extra.items():
             out[node].update(values)
         return out
@@ -223,9 +226,11 @@ def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info') 
                     ' repeat to run several chambers at once')
     ap.add_argument('--profile', default='', help='profile CSV (default: bundled 24-h trace)')
     ap.add_argument('--controller', default='optimized', help='set of config/controllers.yaml')
-    ap.add_argument('--plant', default='fopdt', choices=['fopdt'], help='simulated plant model')
+    ap.add_argument('--plant', default='physical', choices=['physical', 'fopdt'],
+                    help='simulated plant: physical (eqs 12-16, default) or fopdt (Table 5)')
     ap.add_argument('--ambient', type=float, default=20.0, help='ambient temperature, degC')
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--load-kg', type=float, default=0.0, help='product load, kg (physical plant)')
     ap.add_argument('--interpolation', default='linear', choices=['linear', 'hold'])
     ap.add_argument('--real-time-factor', type=float, default=0.0,
                     help='0: as fast as possible (default); F > 0: F times real time')
@@ -240,6 +245,7 @@ def specs_from_args(args) -> list[ChamberSpec]:
     base = ChamberSpec(profile=args.profile, controller_set=args.controller, plant=args.plant,
                        ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
                        real_time_factor=args.real_time_factor, log_level=args.log_level,
+                       load_kg=args.load_kg,
                        duration_s=args.duration_h * 3600.0 if args.duration_h else None)
     specs = [replace(base, namespace=n if n.startswith('/') else '/' + n).resolved()
              for n in names]

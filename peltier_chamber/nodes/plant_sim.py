@@ -24,7 +24,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import Temperature
+from sensor_msgs.msg import RelativeHumidity, Temperature
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
@@ -36,7 +36,7 @@ from .common import (CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, decla
 FAULTS = ('none', 'nan', 'stuck', 'dropout')
 
 PARAMS = [
-    Param('plant', 'fopdt', f'plant model: one of {PLANTS}', read_only=True),
+    Param('plant', 'physical', f'plant model: one of {PLANTS}', read_only=True),
     Param('dt_s', 1.0, 'sample time, s', 1e-3, 3600.0, read_only=True),
     Param('ambient_c', 20.0, 'ambient temperature, degC', -40.0, 60.0),
     Param('initial_air_c', math.nan, 'chamber air at t = 0, degC (NaN: the ambient)',
@@ -55,6 +55,10 @@ PARAMS = [
           read_only=True),
     Param('start_delay_s', 0.0, 'wall time between the graph being ready and sample 0 (lets '
           'peers in other processes finish matching)', 0.0, 60.0, read_only=True),
+    Param('load_mass_kg', 0.0, 'product load in the chamber, kg (physical plant)', 0.0, 1000.0,
+          read_only=True),
+    Param('door_open', False, 'the chamber door is open (physical plant: air exchange with the '
+          'room, a sensible and latent load)'),
     Param('fault_air', 'none', f'injected air sensor fault: one of {FAULTS}'),
     Param('fault_face', 'none', f'injected face sensor fault: one of {FAULTS}'),
 ]
@@ -69,7 +73,11 @@ class PlantSim(Node):
                 raise PeltierChamberError(f'parameter {key} = {v[key]!r}: must be one of {FAULTS}')
         air0 = v['initial_air_c']
         self.sim = ChamberSim(v['plant'], dt_s=v['dt_s'], ambient_c=v['ambient_c'],
-                              seed=v['seed'], initial_air_c=None if math.isnan(air0) else air0)
+                              seed=v['seed'], initial_air_c=None if math.isnan(air0) else air0,
+                              plant_overrides={'load_mass_kg': v['load_mass_kg']}
+                              if v['load_mass_kg'] else None)
+        self._humidity_pub = (self.create_publisher(RelativeHumidity, 'humidity', DATA_QOS)
+                              if hasattr(self.sim.plant, 'relative_humidity') else None)
         self._rtf = v['real_time_factor']
         self._timeout = v['duty_timeout_s']
         self._faults = {'air': v['fault_air'], 'face': v['fault_face']}
@@ -122,6 +130,11 @@ class PlantSim(Node):
                 self._start_wall = None   # pace from now on
             elif p.name == 'duty_timeout_s':
                 self._timeout = p.value
+            elif p.name == 'door_open':
+                if not hasattr(self.sim.plant, 'door_open'):
+                    return SetParametersResult(successful=False, reason=(
+                        f'plant {self.sim.plant_name!r} has no door model'))
+                self.sim.plant.door_open = bool(p.value)
             elif p.name in ('fault_air', 'fault_face'):
                 self._faults[p.name[6:]] = p.value
         return SetParametersResult(successful=True)
@@ -214,6 +227,11 @@ class PlantSim(Node):
             m.header.stamp = stamp
             m.header.frame_id = 'module_face'
             self._cell_pub.publish(m)
+        if self._humidity_pub is not None:
+            m = RelativeHumidity(relative_humidity=self.sim.relative_humidity, variance=0.0)
+            m.header.stamp = stamp
+            m.header.frame_id = 'chamber_air'
+            self._humidity_pub.publish(m)
         self._awaiting = True
         self._sent_wall = wall_s()
         if s.k % 256 == 0:
