@@ -41,7 +41,7 @@ def test_bad_profile_is_refused_with_line_and_exit_2(tmp_path):
 def test_step_test_then_identify_recovers_table5(tmp_path, capsys):
     csv = tmp_path / 'heat.csv'
     assert main(['step-test', '--out', str(csv), '--direction', 'heating', '--settle-h', '4',
-                 '--record-h', '2']) == 0
+                 '--record-h', '2', '--plant', 'fopdt']) == 0
     capsys.readouterr()
     assert main(['identify', str(csv), '--ambient', '20', '--json']) == 0
     out = json.loads(capsys.readouterr().out)
