@@ -13,6 +13,7 @@ CONSOLE_SCRIPTS = [
     'face_loop = peltier_chamber.nodes.face_loop:main',
     'plant_sim = peltier_chamber.nodes.plant_sim:main',
     'chamber_bringup = peltier_chamber.nodes.bringup:main',
+    'recorder = peltier_chamber.nodes.recorder:main',
 ]
 
 setup(

@@ -1,15 +1,17 @@
-"""Offline engine speed: steps/s of the full cascade + plant + sensors (a figure, not a test).
+"""Offline engine speed and memory (figures, not a test).
 
-Prints, from one run: the cascade alone, the plant alone, and a whole trial, so the figures can
-be read as ratios on a shared machine. Usage: python bench/bench_engine.py [hours]
+Prints, from one run: the cascade alone, each plant alone, and a whole trial on each plant, so the
+figures read as ratios on a shared machine; then the peak memory of the trial's arrays.
+Usage: python bench/bench_engine.py [hours]   (864 = the 36-day trial at 1 s)
 """
 import sys
 import time
+import resource
 
-from peltier_chamber.core.config import cascade_params, load_models
+from peltier_chamber.core.chamber_sim import make_plant
+from peltier_chamber.core.config import cascade_params
 from peltier_chamber.core.control import CascadeController
 from peltier_chamber.core.engine import TrialConfig, simulate
-from peltier_chamber.core.plant.fopdt_plant import FopdtPlant, FopdtPlantParams
 from peltier_chamber.core.profiles import generate_cold_chain, parse_profile
 
 
@@ -27,22 +29,21 @@ def main():
     def cascade_only(n):
         for k in range(n):
             ctrl.step(float(k), 5.0, 5.0 + 1e-3 * (k % 7), -9.0 + 1e-2 * (k % 5))
-    plant = FopdtPlant(FopdtPlantParams.from_models(load_models()))
-
-    def plant_only(n):
-        for k in range(n):
-            plant.step(-0.8)
-    t, v, _ = generate_cold_chain(hours, seed=0)
+    c_rate = rate(cascade_only, n)
+    print(f'cascade step alone      : {c_rate:12,.0f} steps/s')
+    for name in ('fopdt', 'physical'):
+        plant = make_plant(name, 1.0, 20.0)
+        print(f'{name:9s} plant alone   : {rate(lambda n: [plant.step(-0.8) for _ in range(n)], n):12,.0f} steps/s')
+    t, v, _ = generate_cold_chain(hours, seed=0, interval_min=15.0 if hours > 48 else 5.0)
     text = 'time_s,temperature_c\n' + '\n'.join(f'{a:.0f},{b:.1f}' for a, b in zip(t, v))
     profile = parse_profile(text)
-    c_rate = rate(cascade_only, n)
-    p_rate = rate(plant_only, n)
-    r = simulate(TrialConfig(profile))
-    print(f'cascade step alone : {c_rate:12,.0f} steps/s')
-    print(f'fopdt plant alone  : {p_rate:12,.0f} steps/s')
-    print(f'whole trial        : {r.steps_per_s:12,.0f} steps/s  ({hours:g} h trial, {r.t_s.size} '
-          f'samples, {r.wall_s:.2f} s, {r.t_s[-1] / r.wall_s:,.0f}x real time)')
-    print(f'trial / cascade    : {r.steps_per_s / c_rate:12.2f}')
+    for name in ('fopdt', 'physical'):
+        r = simulate(TrialConfig(profile, plant=name))
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024   # whole process
+        print(f'whole trial, {name:8s}  : {r.steps_per_s:12,.0f} steps/s  ({hours:g} h, '
+              f'{r.t_s.size} samples, {r.wall_s:.1f} s, {r.t_s[-1] / r.wall_s:,.0f}x real time, '
+              f'{r.steps_per_s / c_rate:.2f} x the cascade alone); peak RSS of the process '
+              f'{peak / 2**20:,.0f} MiB')
 
 
 if __name__ == '__main__':

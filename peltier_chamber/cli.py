@@ -54,12 +54,40 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _bag_dirs(args, specs) -> list:
+    if args.no_bag:
+        return []
+    import time as _time
+    root = Path(args.bag or Path('out') / 'bags' / _time.strftime('trial-%Y%m%d-%H%M%S'))
+    if len(specs) == 1:
+        return [root]
+    return [root / s.namespace.strip('/').replace('/', '_') for s in specs]
+
+
+def _write_trial_json(bag: Path, spec, args) -> None:
+    from . import __version__
+    info = {'profile': spec.profile, 'controller_set': spec.controller_set, 'plant': spec.plant,
+            'ambient_c': spec.ambient_c, 'seed': spec.seed, 'load_kg': spec.load_kg,
+            'interpolation': spec.interpolation, 'duration_s': spec.duration_s,
+            'initial_air_c': spec.initial_air_c, 'namespace': spec.namespace,
+            'storage': args.storage, 'processes': bool(args.processes),
+            'real_time_factor': spec.real_time_factor, 'software_version': __version__,
+            'command': 'peltier-chamber ' + ' '.join(sys.argv[1:])}
+    (bag / 'trial.json').write_text(json.dumps(info, indent=2) + '\n')
+
+
 def cmd_run(args) -> int:
     from .nodes.bringup import specs_from_args
     from .nodes.trial import run_graph
+    from .recording.bag import check_writable
     specs = specs_from_args(args)
+    bags = _bag_dirs(args, specs)
+    for bag, spec in zip(bags, specs):
+        check_writable(bag)            # refused before anything starts
+        _write_trial_json(bag, spec, args)
     try:
-        trials = run_graph(specs, processes=args.processes,
+        trials = run_graph(specs, processes=args.processes, bags=bags, storage=args.storage,
+                           flush_interval_s=args.flush_interval_s,
                            progress=not args.json and sys.stderr.isatty())
     except KeyboardInterrupt:
         print('run: interrupted, every node stopped', file=sys.stderr)
@@ -75,6 +103,8 @@ def cmd_run(args) -> int:
               f'{s.duration_s / tr.wall_s:,.0f}x real time)')
         for key, label, unit in METRIC_LABELS:
             print(f'  {label:6s} {tr.metrics[key]:10.4f} {unit}')
+    for bag in bags:
+        print(f'  bag: {bag}', file=sys.stderr if args.json else sys.stdout)
     metrics = trials[0].metrics if len(trials) == 1 else {
         tr.spec.namespace: tr.metrics for tr in trials}
     if args.json:
@@ -234,6 +264,11 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser('run', help='the main job: the ROS graph plays a profile to its end')
     from .nodes.bringup import add_chamber_arguments
     add_chamber_arguments(r, log_level='warn')
+    r.add_argument('--bag', help='bag directory (default out/bags/trial-<date>-<time>)')
+    r.add_argument('--storage', default='mcap', choices=['mcap', 'sqlite3'])
+    r.add_argument('--no-bag', action='store_true', help='do not record')
+    r.add_argument('--flush-interval-s', type=float, default=60.0,
+                   help='wall time between bag parts: the most a hard kill can lose')
     r.add_argument('--json', action='store_true', help='print the metrics as JSON')
     r.add_argument('--metrics-json', help='also write the metrics JSON to this file')
     r.set_defaults(func=cmd_run)

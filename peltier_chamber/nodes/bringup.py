@@ -27,6 +27,7 @@ NODE_MODULES = {
     'air_loop': 'air_loop',
     'face_loop': 'face_loop',
     'plant_sim': 'plant_sim',
+    'recorder': 'recorder',
 }
 
 
@@ -281,7 +282,7 @@ def main(argv=None) -> int:
             for c in chambers:
                 c.stop()
         return 0
-    rclpy.init()
+    rclpy.init(args=['--ros-args', '--log-level', specs[0].log_level])
     chambers = []
     try:
         chambers = [InProcessChamber(s) for s in specs]

@@ -41,7 +41,8 @@ def _check(chambers) -> None:
 
 
 def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bool = False,
-              timeout_s: float | None = None, discovery_timeout_s: float = 30.0
+              timeout_s: float | None = None, discovery_timeout_s: float = 30.0,
+              bags: list | None = None, storage: str = 'mcap', flush_interval_s: float = 60.0
               ) -> list[GraphTrial]:
     """Run every chamber to its end; Ctrl-C stops all nodes cleanly and re-raises."""
     import rclpy
@@ -50,8 +51,8 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
     specs = [s.resolved() for s in specs]
     expected = [s.samples for s in specs]
     context = rclpy.Context()
-    rclpy.init(context=context)
-    chambers, monitors = [], []
+    rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
+    chambers, monitors, recorders = [], [], []
     try:
         ex = make_executor(context)
         for s in specs:
@@ -60,6 +61,17 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
                                parameter_overrides=[Parameter('use_sim_time', value=True)])
             monitors.append(mon)
             ex.add_node(mon)
+        for s, bag in zip(specs, bags or []):
+            from .recorder import Recorder
+            cli = ['--ros-args', *s.remaps()]
+            rec = Recorder(namespace=s.namespace, context=context, cli_args=cli,
+                           parameter_overrides=[Parameter('use_sim_time', value=True),
+                                                Parameter('bag', value=str(bag)),
+                                                Parameter('storage', value=storage),
+                                                Parameter('flush_interval_s',
+                                                          value=float(flush_interval_s))])
+            recorders.append(rec)
+            ex.add_node(rec)
         specs = [replace(s, extra={**s.extra, 'plant_sim': {
             **s.extra.get('plant_sim', {}), 'autostart': False}}) for s in specs]
         for s in specs:
@@ -104,6 +116,13 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
         wall = time.perf_counter() - start
         if progress:
             sys.stderr.write('\rrun: 100.0 %\n')
+        if recorders:                # let the recorder take the messages still queued
+            quiet_until = time.perf_counter() + 0.3
+            while time.perf_counter() < quiet_until:
+                _spin(ex, context, 0.01)
+        for r in recorders:
+            if r.failed:
+                raise RuntimeError(f'recorder {r.get_namespace()}: {r.failed}')
         out = []
         for s, m, n in zip(specs, monitors, expected):
             a = m.arrays()
@@ -115,4 +134,6 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
             (c.stop if processes else c.destroy)()
         for m in monitors:
             m.destroy_node()
+        for r in recorders:
+            r.destroy_node()        # closes the bag: complete on disk
         rclpy.try_shutdown(context=context)

@@ -1,0 +1,210 @@
+"""rosbag2 bags of a chamber trial, written and read with ``rosbags`` (no ROS runtime).
+
+Layout: a trial bag ``BAG/`` is a directory of consecutive, individually complete rosbag2 bags
+``BAG/part_0000/``, ``BAG/part_0001/``, ... (metadata version 9, MCAP by default or sqlite3).
+A part is closed and the next opened when it spans ``split_duration_s`` of graph time, when its
+file exceeds ``split_size_mb``, or when ``flush_interval_s`` of wall time has passed since it was
+opened: a closed part is complete on disk, so a hard kill loses at most the part being written
+(at most one flush interval). Every message goes to exactly one part. Each part opens on its own
+in ``ros2 bag``, Foxglove, PlotJuggler or ``rosbags``; :func:`read_messages` reads them all in
+time order.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, \
+    QosTime
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from ..core.errors import PeltierChamberError
+
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+CUSTOM_MSGS = ('LoopState',)
+
+# relative topic (absolute ones start with /) -> message type, everything a trial publishes
+CHAMBER_TOPICS = {
+    'reference': 'sensor_msgs/msg/Temperature',
+    'air_temperature': 'sensor_msgs/msg/Temperature',
+    'cell_temperature': 'sensor_msgs/msg/Temperature',
+    'humidity': 'sensor_msgs/msg/RelativeHumidity',
+    'cell_reference': 'sensor_msgs/msg/Temperature',
+    'duty': 'std_msgs/msg/Float64',
+    'setpoint': 'std_msgs/msg/Float64',
+    'air_loop/state': 'peltier_chamber_msgs/msg/LoopState',
+    'face_loop/state': 'peltier_chamber_msgs/msg/LoopState',
+    'profile_complete': 'std_msgs/msg/Bool',
+    'trial_complete': 'std_msgs/msg/Bool',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+}
+
+
+class RecordingError(PeltierChamberError):
+    """The bag cannot be written (path, permissions, disk)."""
+
+
+def msg_dir() -> Path:
+    """``peltier_chamber_msgs/msg`` in the source tree (the package is installed as a link)."""
+    here = Path(__file__).resolve().parents[2] / 'peltier_chamber_msgs' / 'msg'
+    if here.is_dir():
+        return here
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        p = Path(prefix) / 'share' / 'peltier_chamber_msgs' / 'msg'
+        if p.is_dir():
+            return p
+    raise RecordingError('cannot find the peltier_chamber_msgs message definitions')
+
+
+def make_typestore():
+    """Jazzy's standard types plus the custom messages of peltier_chamber_msgs."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for name in CUSTOM_MSGS:
+        text = (msg_dir() / f'{name}.msg').read_text()
+        types.update(get_types_from_msg(text, f'peltier_chamber_msgs/msg/{name}'))
+    store.register(types)
+    return store
+
+
+def qos_reliable_keep_last(depth: int, transient_local: bool = False) -> Qos:
+    zero = QosTime(0, 0)
+    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE,
+               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+
+
+SIDECAR = 'trial.json'     # how the trial was made, written by `peltier-chamber run`
+
+
+def check_writable(root: Path) -> None:
+    """Refuse an unusable bag path before the trial starts."""
+    root = Path(root)
+    if root.exists() and any(p.name != SIDECAR for p in root.iterdir()):
+        raise RecordingError(f'bag {root}: exists and is not empty (choose a new directory)')
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        probe = root / '.write-test'
+        probe.write_bytes(b'\0' * 4096)
+        probe.unlink()
+    except OSError as exc:
+        raise RecordingError(f'bag {root}: cannot write: {exc.strerror or exc}') from exc
+    st = os.statvfs(root)
+    free = st.f_bavail * st.f_frsize
+    if free < 16 * 2**20:
+        raise RecordingError(f'bag {root}: only {free / 2**20:.1f} MiB free on the device')
+
+
+@dataclass
+class _Topic:
+    msgtype: str
+    qos: tuple
+    count: int = 0
+
+
+class RotatingBagWriter:
+    """Writes a trial as consecutive complete bag parts (see the module docstring)."""
+
+    def __init__(self, root: str | os.PathLike, *, storage: str = 'mcap', typestore=None,
+                 split_duration_s: float = 86400.0, split_size_mb: float = 512.0,
+                 flush_interval_s: float = 60.0, wall_clock=time.monotonic) -> None:
+        if storage not in STORAGES:
+            raise RecordingError(f'storage {storage!r}: must be one of {sorted(STORAGES)}')
+        self.root = Path(root)
+        check_writable(self.root)
+        self.storage = storage
+        self.typestore = typestore or make_typestore()
+        self._split_ns = int(split_duration_s * 1e9)
+        self._split_bytes = split_size_mb * 2**20
+        self._flush_s = flush_interval_s
+        self._wall = wall_clock
+        self.topics: dict[str, _Topic] = {}
+        self._writer = None
+        self._conns = {}
+        self._part = -1
+        self._part_start_ns = None
+        self._opened_wall = 0.0
+        self.parts: list[Path] = []
+        self.messages = 0
+
+    def add_topic(self, topic: str, msgtype: str, offered_qos=()) -> None:
+        self.topics[topic] = _Topic(msgtype, tuple(offered_qos))
+        if self._writer is not None:
+            self._add_connection(topic)
+
+    def _add_connection(self, topic: str) -> None:
+        t = self.topics[topic]
+        self._conns[topic] = self._writer.add_connection(
+            topic, t.msgtype, typestore=self.typestore, offered_qos_profiles=list(t.qos))
+
+    def _open(self, start_ns: int) -> None:
+        self._part += 1
+        path = self.root / f'part_{self._part:04d}'
+        self._writer = Writer(path, version=9, storage_plugin=STORAGES[self.storage])
+        self._writer.open()
+        self._conns = {}
+        for topic in self.topics:
+            self._add_connection(topic)
+        self._part_start_ns = start_ns
+        self._opened_wall = self._wall()
+        self.parts.append(path)
+
+    def _close_part(self) -> None:
+        if self._writer is not None:
+            w, self._writer = self._writer, None
+            w.close()
+
+    def _part_bytes(self) -> int:
+        path = self.parts[-1]
+        return sum(f.stat().st_size for f in path.iterdir() if f.is_file())
+
+    def write(self, topic: str, t_ns: int, data) -> None:
+        """Append one serialized (CDR) message at graph time ``t_ns``."""
+        if self._writer is None:
+            self._open(t_ns)
+        elif (t_ns - self._part_start_ns >= self._split_ns
+              or self._wall() - self._opened_wall >= self._flush_s):
+            self.rotate(t_ns)
+        self._writer.write(self._conns[topic], t_ns, data)
+        self.topics[topic].count += 1
+        self.messages += 1
+        if self.messages % 4096 == 0 and self._part_bytes() >= self._split_bytes:
+            self.rotate(t_ns)
+
+    def rotate(self, t_ns: int) -> None:
+        """Close the current part (complete on disk) and start the next at ``t_ns``."""
+        self._close_part()
+        self._open(t_ns)
+
+    def close(self) -> None:
+        self._close_part()
+
+    def abort(self) -> None:
+        if self._writer is not None:
+            w, self._writer = self._writer, None
+            w.abort()
+
+
+def complete_parts(root: str | os.PathLike) -> list[Path]:
+    """Parts with a metadata.yaml (a part being written when the recorder was killed has none)."""
+    root = Path(root)
+    if (root / 'metadata.yaml').is_file():       # a plain single bag
+        return [root]
+    parts = sorted(p for p in root.glob('part_*') if (p / 'metadata.yaml').is_file())
+    if not parts:
+        raise RecordingError(f'bag {root}: no complete rosbag2 bag in it')
+    return parts
+
+
+def read_messages(root: str | os.PathLike, topics=None):
+    """Yield (topic, t_ns, decoded message) over every complete part, in time order."""
+    from rosbags.highlevel import AnyReader
+    store = make_typestore()
+    with AnyReader(complete_parts(root), default_typestore=store) as reader:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            yield conn.topic, t_ns, reader.deserialize(raw, conn.msgtype)
