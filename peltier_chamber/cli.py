@@ -114,6 +114,14 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from .report import write_report
+    m = write_report(args.bag, args.out)
+    print(f'report: {args.out}/index.html ({m["samples"]} samples, {m["duration_h"]:.2f} h): '
+          f'MAE {m["mae"]:.4f} degC, RMSE {m["rmse"]:.4f} degC, R^2 {m["r2"]:.4f}')
+    return 0
+
+
 def cmd_tune(args) -> int:
     from .core.config import load_models
     from .core.tuning.rules import METHODS, tune_all
@@ -272,6 +280,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument('--json', action='store_true', help='print the metrics as JSON')
     r.add_argument('--metrics-json', help='also write the metrics JSON to this file')
     r.set_defaults(func=cmd_run)
+
+    rp = sub.add_parser('report', help='metrics and figures of a trial bag')
+    rp.add_argument('bag')
+    rp.add_argument('--out', required=True, help='output directory')
+    rp.set_defaults(func=cmd_report)
 
     t = sub.add_parser('tune', help='Table 6 from config/models.yaml')
     t.add_argument('--models', help='models YAML (default config/models.yaml)')
