@@ -1,0 +1,120 @@
+"""Recording a lockstep trial: zero loss, independent decoding, interruption, and the report."""
+import json
+import signal
+import subprocess
+import time
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from peltier_chamber.core.errors import DataError
+from peltier_chamber.nodes.bringup import ChamberSpec
+from peltier_chamber.nodes.trial import run_graph
+from peltier_chamber.recording.bag import RotatingBagWriter, complete_parts, read_messages
+from peltier_chamber.report import load_series, write_report
+from test.nodes.graph_helpers import isolated_env, start, wait_for, write_profile
+
+STAMPED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
+
+
+@pytest.fixture(autouse=True)
+def domain(monkeypatch):
+    for k, v in isolated_env(offset=63).items():
+        if k.startswith('ROS_'):
+            monkeypatch.setenv(k, v)
+
+
+def test_24h_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path):
+    bag = tmp_path / 'bag'
+    trial = run_graph([ChamberSpec()], bags=[bag], timeout_s=600)[0]
+    n = trial.samples
+    assert n == 86401
+    counts = Counter(topic for topic, _, _ in read_messages(bag))
+    for name in STAMPED + ('duty', 'humidity', 'air_loop/state', 'face_loop/state'):
+        assert counts[f'/chamber/{name}'] == n, name
+    assert counts['/clock'] == n
+    # decoded values equal what the nodes published (the monitor's copy)
+    s = load_series(bag)
+    for name in STAMPED + ('duty',):
+        np.testing.assert_array_equal(s[name], trial.series[name])
+    # the report: the run's metrics to 1e-9, every figure a non-empty PNG
+    out = tmp_path / 'report'
+    m = write_report(bag, out)
+    for key in ('mae', 'medae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
+        assert abs(m[key] - trial.metrics[key]) <= 1e-9
+    assert json.loads((out / 'metrics.json').read_text())['mae'] == m['mae']
+    for png in ('tracking', 'zoom', 'face_duty', 'scatter', 'residuals', 'face_air'):
+        data = (out / f'{png}.png').read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000, png
+    assert 'metrics' in (out / 'index.html').read_text().lower()
+    # the Foxglove decoding path: mcap + mcap-ros2-support, custom LoopState included
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    seen = Counter()
+    for part in complete_parts(bag):
+        for f in part.glob('*.mcap'):
+            with open(f, 'rb') as fh:
+                reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+                for _, channel, _, msg in reader.iter_decoded_messages(
+                        topics=['/chamber/face_loop/state', '/chamber/air_temperature']):
+                    seen[channel.topic] += 1
+                    if channel.topic == '/chamber/face_loop/state':
+                        assert msg.loop in ('C_Dh', 'C_Dc')
+    assert seen['/chamber/face_loop/state'] == n and seen['/chamber/air_temperature'] == n
+
+
+def long_run(tmp_path, env):
+    prof = write_profile(tmp_path / 'p.csv', [(h * 3600, 5) for h in range(0, 7 * 24, 6)])
+    bag = tmp_path / 'bag'
+    p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
+               '--flush-interval-s', '1', '--plant', 'fopdt'], env)
+    wait_for(lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 2 or p.poll() is not None,
+             90, what='two flushed bag parts')
+    assert p.poll() is None, p.communicate()[1][-2000:]
+    return p, bag
+
+
+def contiguous_samples(bag):
+    stamps = {}
+    for topic, t_ns, msg in read_messages(bag):
+        name = topic.rsplit('/', 1)[-1]
+        if name in ('air_temperature', 'reference'):
+            st = msg.header.stamp
+            stamps.setdefault(name, []).append(st.sec + st.nanosec * 1e-9)
+    air = np.array(stamps['air_temperature'])
+    assert air[0] == 0.0 and np.all(np.diff(air) == 1.0)     # from t = 0, no gap, no duplicate
+    return air.size, len(stamps['reference'])
+
+
+def test_sigint_closes_a_complete_bag(tmp_path):
+    env = isolated_env(offset=64)
+    p, bag = long_run(tmp_path, env)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err[-2000:]
+    n_air, n_ref = contiguous_samples(bag)
+    assert n_air > 1000 and abs(n_air - n_ref) <= 1
+    assert all((part / 'metadata.yaml').is_file() for part in bag.glob('part_*'))
+
+
+def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
+    env = isolated_env(offset=65)
+    p, bag = long_run(tmp_path, env)
+    time.sleep(1.5)
+    p.kill()
+    p.communicate(timeout=30)
+    n_parts = len(complete_parts(bag))
+    assert n_parts >= 2
+    n_air, _ = contiguous_samples(bag)     # everything of the closed parts, in order
+    assert n_air > 1000
+
+
+def test_a_bag_without_the_needed_topics_is_refused_with_their_names(tmp_path):
+    w = RotatingBagWriter(tmp_path / 'bag')
+    w.add_topic('/chamber/duty', 'std_msgs/msg/Float64')
+    w.write('/chamber/duty', 0, w.typestore.serialize_cdr(
+        w.typestore.types['std_msgs/msg/Float64'](data=0.5), 'std_msgs/msg/Float64'))
+    w.close()
+    with pytest.raises(DataError, match=r"\['reference', 'air_temperature'\]"):
+        load_series(tmp_path / 'bag')

@@ -1,0 +1,73 @@
+"""The rotating bag writer: splits never lose or duplicate, parts are complete, bad paths refused."""
+import numpy as np
+import pytest
+
+from peltier_chamber.recording.bag import (RecordingError, RotatingBagWriter, complete_parts,
+                                           make_typestore, read_messages)
+
+
+def temperature(store, t_ns, value):
+    T = store.types['sensor_msgs/msg/Temperature']
+    H = store.types['std_msgs/msg/Header']
+    Time = store.types['builtin_interfaces/msg/Time']
+    msg = T(header=H(stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id='x'),
+            temperature=value, variance=0.0)
+    return store.serialize_cdr(msg, 'sensor_msgs/msg/Temperature')
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_rotation_by_graph_time_and_wall_time_keeps_every_message_once(tmp_path, storage):
+    wall = [0.0]
+    store = make_typestore()
+    w = RotatingBagWriter(tmp_path / 'bag', storage=storage, typestore=store,
+                          split_duration_s=100.0, flush_interval_s=30.0,
+                          wall_clock=lambda: wall[0])
+    w.add_topic('/c/air_temperature', 'sensor_msgs/msg/Temperature')
+    values = np.round(np.sin(np.arange(1000) / 50.0), 6)
+    for k, v in enumerate(values):
+        wall[0] = 0.1 * k                                    # 30 s of wall every 300 samples
+        w.write('/c/air_temperature', k * 10**9, temperature(store, k * 10**9, float(v)))
+    w.close()
+    parts = complete_parts(tmp_path / 'bag')
+    assert len(parts) == 10                                   # 100 s of graph time each
+    got = [(t, m.temperature) for _, t, m in read_messages(tmp_path / 'bag')]
+    assert [t for t, _ in got] == [k * 10**9 for k in range(1000)]
+    assert [v for _, v in got] == list(values)
+
+
+def test_wall_time_flush_closes_parts(tmp_path):
+    wall = [0.0]
+    store = make_typestore()
+    w = RotatingBagWriter(tmp_path / 'bag', typestore=store, flush_interval_s=60.0,
+                          wall_clock=lambda: wall[0])
+    w.add_topic('/c/reference', 'sensor_msgs/msg/Temperature')
+    for k in range(10):
+        wall[0] = 25.0 * k                                    # a slow real-time trial
+        w.write('/c/reference', k * 10**9, temperature(store, k * 10**9, 4.0))
+    # a hard kill now: the open part has no metadata, the closed ones are readable
+    assert len(complete_parts(tmp_path / 'bag')) == 3
+    assert sum(1 for _ in read_messages(tmp_path / 'bag')) == 9
+    w.close()
+    assert sum(1 for _ in read_messages(tmp_path / 'bag')) == 10
+
+
+def test_unwritable_or_used_path_is_refused(tmp_path):
+    used = tmp_path / 'used'
+    used.mkdir()
+    (used / 'x').write_text('data')
+    with pytest.raises(RecordingError, match='not empty'):
+        RotatingBagWriter(used)
+    ro = tmp_path / 'ro'
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        import os
+        if os.geteuid() != 0:   # root ignores directory permissions
+            with pytest.raises(RecordingError, match='cannot write'):
+                RotatingBagWriter(ro / 'bag')
+    finally:
+        ro.chmod(0o700)
+    with pytest.raises(RecordingError, match='cannot write'):
+        RotatingBagWriter('/proc/peltier-bag')
+    with pytest.raises(RecordingError, match='no complete rosbag2 bag'):
+        complete_parts(tmp_path)
