@@ -73,6 +73,15 @@ def main():
         print(f'lockstep graph, one process: {tr.samples} samples in {tr.wall_s:.1f} s = '
               f'{r:,.0f} steps/s = {r / st:.2f} x the single-threaded ceiling, {r / ev:.2f} x '
               f'the EventsExecutor ceiling; a 24-h trial at this rate: {86401 / r:.0f} s')
+        for storage in ('mcap', 'sqlite3'):
+            bag = os.path.join(d, f'bag-{storage}')
+            tb = run_graph([ChamberSpec(profile=prof)], bags=[bag], storage=storage)[0]
+            size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(bag)
+                       for f in fs)
+            print(f'lockstep graph + recorder ({storage}): {tb.steps_per_s:,.0f} steps/s = '
+                  f'{tb.steps_per_s / r:.2f} x without recording (overhead '
+                  f'{100 * (1 - tb.steps_per_s / r):.0f} %); bag {size / 2**20:.1f} MiB = '
+                  f'{size / 2**20 * 24 / hours:.0f} MiB per simulated day')
         short = os.path.join(d, 's.csv')
         with open(short, 'w') as f:
             f.write('time_s,temperature_c\n0,6\n1200,6\n')

@@ -12,6 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
+from rclpy.task import Future
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 # Chamber data and commands: reliable, so the lockstep graph never loses a sample; the depth
@@ -115,13 +116,18 @@ def spin(executor, context=None) -> None:
         spin_once(executor, 0.1, ok)
 
 
+_NEVER = Future()
+
+
 def spin_once(executor, timeout_s: float, ok) -> None:
     """One executor turn; a shutdown by signal surfaces as ExternalShutdownException.
 
     (rclpy 7.1's EventsExecutor may raise a pybind11 RuntimeError instead when the context is
     shut down under it by SIGINT; that is the same shutdown.)"""
     try:
-        executor.spin_once(timeout_sec=timeout_s)
+        # a future that never completes: the executor runs callbacks in C++ for up to
+        # timeout_s (EventsExecutor), far fewer Python round trips than one spin_once each
+        executor.spin_until_future_complete(_NEVER, timeout_sec=timeout_s)
     except RuntimeError:
         if ok():
             raise

@@ -3,17 +3,18 @@
 Subscriptions are reliable with a deep queue (10,000 per topic), raw (the CDR bytes go to the bag
 as they came), so nothing is dropped silently; the offered QoS of each topic's publishers is
 stored. Timestamps are on the graph's clock: a message's header stamp where it has one, the
-``/clock`` value for clock messages, else the node's ROS time (simulated time in simulation).
+``/clock`` value for clock messages, else the latest ``/clock`` value recorded (simulation) or
+the node's time (hardware: wall time).
 SIGINT / SIGTERM close the bag cleanly; an unwritable path stops the node before anything is
 recorded; a write error mid-trial (disk full) closes what was written and reports ERROR.
 """
 from __future__ import annotations
 
 import importlib
+from struct import unpack_from
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 
 from ..recording.bag import CHAMBER_TOPICS, RecordingError, RotatingBagWriter
 from .common import Diagnostics, Param, declare, spin_node
@@ -63,6 +64,7 @@ class Recorder(Node):
                                         flush_interval_s=v['flush_interval_s'])
         self.diag = Diagnostics(self)
         self.failed = ''
+        self._clock_ns = None
         self._pending_qos = {}
         ns = self.get_namespace().rstrip('/')
         for rel, msgtype in CHAMBER_TOPICS.items():
@@ -83,9 +85,14 @@ class Recorder(Node):
             if self.failed:
                 return
             if stamped or clock:
-                msg = deserialize_message(raw, cls)
-                st = msg.clock if clock else msg.header.stamp
-                t_ns = st.sec * 1_000_000_000 + st.nanosec
+                # the stamp (builtin_interfaces/Time) is the first field: read it from the CDR
+                # bytes (4-byte encapsulation header, then int32 sec, uint32 nanosec)
+                sec, nsec = unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
+                t_ns = sec * 1_000_000_000 + nsec
+                if clock:
+                    self._clock_ns = t_ns
+            elif self._clock_ns is not None:
+                t_ns = self._clock_ns          # simulation: the last /clock (no time source)
             else:
                 t_ns = self.get_clock().now().nanoseconds
             if self._pending_qos and not self.writer.parts:

@@ -65,8 +65,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
             from .recorder import Recorder
             cli = ['--ros-args', *s.remaps()]
             rec = Recorder(namespace=s.namespace, context=context, cli_args=cli,
-                           parameter_overrides=[Parameter('use_sim_time', value=True),
-                                                Parameter('bag', value=str(bag)),
+                           parameter_overrides=[Parameter('bag', value=str(bag)),
                                                 Parameter('storage', value=storage),
                                                 Parameter('flush_interval_s',
                                                           value=float(flush_interval_s))])

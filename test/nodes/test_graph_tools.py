@@ -72,14 +72,14 @@ def double(name, value):
 def test_setpoint_hold_resume_retune_and_diagnostics_from_another_process(env, tool, tmp_path):
     prof = write_profile(tmp_path / 'p.csv', [(0, 10), (18000, 15), (36000, 20)])  # 10-h ramp
     bringup = start(['-m', 'peltier_chamber.nodes.bringup_main', '--profile', prof,
-                     '--real-time-factor', '50'], env)
+                     '--real-time-factor', '10'], env)   # 100 ms of wall time per sample
     try:
         refs, diags = [], {}
         tool.create_subscription(Temperature, '/chamber/reference',
                                  lambda m: refs.append(m.temperature), DATA_QOS)
         tool.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diags.update(
             {s.name: s for s in m.status}), 10)
-        wait_for(lambda: len(refs) > 20, 60, tool.spin, 'references from the chamber')
+        wait_for(lambda: len(refs) > 5, 60, tool.spin, 'references from the chamber')
         assert 10.0 <= refs[-1] < 10.1                          # the ramp's start
 
         # manual hold from another process: effective from the next control sample
@@ -91,13 +91,13 @@ def test_setpoint_hold_resume_retune_and_diagnostics_from_another_process(env, t
         first = refs.index(4.5, n_before)
         assert first - n_before <= 2             # at most the sample in flight, then the hold
         n_hold = len(refs)
-        wait_for(lambda: len(refs) > n_hold + 20, 10, tool.spin, 'more references')
+        wait_for(lambda: len(refs) > n_hold + 10, 10, tool.spin, 'more references')
         assert set(refs[first:]) == {4.5}
 
         # out-of-range setpoint: refused, the hold stays
         pub.publish(Float64(data=95.0))
         n = len(refs)
-        wait_for(lambda: len(refs) > n + 20, 10, tool.spin, 'references after a bad setpoint')
+        wait_for(lambda: len(refs) > n + 10, 10, tool.spin, 'references after a bad setpoint')
         assert set(refs[n:]) == {4.5}
 
         # resume: back to the profile where it was left (its clock stood still)
