@@ -2,8 +2,8 @@
 
 Reads the bag with ``rosbags`` only (no ROS runtime), aligns the stamped chamber topics by sample
 time (as ``peltier-chamber run`` does, so the metrics are the same to rounding), and writes:
-``metrics.json`` (eqs 27-33, eqs 23-26 over the trial, cumulative |duty| as the energy proxy, the
-face-vs-air regression slope), ``series.csv`` (the aligned samples), PNG figures in the manner of
+``metrics.json`` (eqs 27-33, eqs 23-26 over the trial, cumulative |duty| as the energy proxy and,
+in simulation, the modules' electrical energy, the face-vs-air regression slope), ``series.csv`` (the aligned samples), PNG figures in the manner of
 the paper's Figures 10-19 and an ``index.html`` that shows them with the metrics.
 """
 from __future__ import annotations
@@ -26,6 +26,7 @@ def load_series(bag: str | Path, namespace: str | None = None) -> dict[str, np.n
     """Aligned samples of one chamber: t_s and one array per topic (NaN where absent)."""
     tables: dict[str, dict[int, float]] = {}
     duty: list[tuple[int, float]] = []
+    power: list[float] = []
     for topic, t_ns, msg in read_messages(bag):
         ns, _, name = topic.rpartition('/')
         if namespace is not None and ns != namespace.rstrip('/'):
@@ -35,6 +36,8 @@ def load_series(bag: str | Path, namespace: str | None = None) -> dict[str, np.n
             tables.setdefault(name, {})[st.sec * 1_000_000_000 + st.nanosec] = msg.temperature
         elif name == 'duty':
             duty.append((t_ns, msg.data))
+        elif name == 'electrical_power':
+            power.append(msg.data)
     missing = [n for n in NEEDED if n not in tables]
     if missing:
         raise DataError(f'bag {bag}: no messages on the topic(s) {missing} (needed: '
@@ -55,6 +58,7 @@ def load_series(bag: str | Path, namespace: str | None = None) -> dict[str, np.n
         out['duty'] = d[idx]
     else:
         out['duty'] = np.full(len(keys), np.nan)
+    out['electrical_power_w'] = np.array(power, dtype=float)
     return out
 
 
@@ -78,6 +82,9 @@ def report_metrics(s: dict[str, np.ndarray]) -> dict:
     h = np.median(np.diff(t)) if t.size > 1 else 0.0
     m['cumulative_abs_duty_h'] = float(np.nansum(np.abs(duty)) * h / 3600.0)
     m['duration_h'] = float((t[-1] - t[0]) / 3600.0)
+    p_w = s.get('electrical_power_w', np.empty(0))
+    if p_w.size:                                  # simulation: the plant's electrical power
+        m['electrical_energy_wh'] = float(np.sum(p_w) * h / 3600.0)
     m['regression_air_on_reference'] = _regression(ref, air)
     m['regression_face_on_air'] = _regression(air, s['cell_temperature'])
     return m

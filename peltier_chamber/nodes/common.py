@@ -153,9 +153,14 @@ def spin_node(node_factory, args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a configuration error: one clear line, not a traceback
+        from rclpy.exceptions import (InvalidParameterTypeException,
+                                      InvalidParameterValueException)
         from ..core.errors import PeltierChamberError
-        if isinstance(exc, (PeltierChamberError, ValueError)):
-            print(f'{getattr(node, "name", "node")}: error: {exc}', file=sys.stderr)
+        if isinstance(exc, (PeltierChamberError, ValueError, InvalidParameterValueException,
+                            InvalidParameterTypeException)):
+            name = node.get_name() if node is not None else getattr(
+                node_factory, '__name__', 'node')
+            print(f'{name}: error: {exc}', file=sys.stderr)
             return 2
         raise
     finally:

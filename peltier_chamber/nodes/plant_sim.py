@@ -2,8 +2,8 @@
 owner of simulated time.
 
 Lockstep: publish ``/clock`` and the sensor samples of sample k (``air_temperature``,
-``cell_temperature``; stamps k * dt_s), wait for the ``duty`` of that sample, hold it for one
-sample, advance, repeat. With ``real_time_factor`` 0 (default) the graph runs as fast as it can;
+``cell_temperature``, ``humidity``; stamps k * dt_s), wait for the ``duty`` of that sample, hold it for one
+sample, advance (publishing the modules' ``electrical_power`` over that sample), repeat. With ``real_time_factor`` 0 (default) the graph runs as fast as it can;
 with F > 0 sample k is not published before k * dt_s / F of wall time from the start. A duty that
 does not arrive within ``duty_timeout_s`` of wall time is replaced by 0 (WARN), so a missing
 controller never stalls the trial and the modules never keep a stale command.
@@ -76,6 +76,9 @@ class PlantSim(Node):
                               seed=v['seed'], initial_air_c=None if math.isnan(air0) else air0,
                               plant_overrides={'load_mass_kg': v['load_mass_kg']}
                               if v['load_mass_kg'] else None)
+        # simulation only: the modules' electrical power over the sample just held (W)
+        self._power_pub = (self.create_publisher(Float64, 'electrical_power', DATA_QOS)
+                           if hasattr(self.sim.plant, 'power_w') else None)
         self._humidity_pub = (self.create_publisher(RelativeHumidity, 'humidity', DATA_QOS)
                               if hasattr(self.sim.plant, 'relative_humidity') else None)
         self._rtf = v['real_time_factor']
@@ -184,6 +187,8 @@ class PlantSim(Node):
                           bad_duties=self.bad_duties)
             duty = min(max(duty, -1.0), 1.0) if math.isfinite(duty) else 0.0
         self.sim.apply(duty)
+        if self._power_pub is not None:
+            self._power_pub.publish(Float64(data=float(self.sim.plant.power_w)))
         if self._n is not None and self.sim.k >= self._n:
             self.state = 'complete'
             self._done_pub.publish(Bool(data=True))

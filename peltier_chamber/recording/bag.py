@@ -34,6 +34,7 @@ CHAMBER_TOPICS = {
     'humidity': 'sensor_msgs/msg/RelativeHumidity',
     'cell_reference': 'sensor_msgs/msg/Temperature',
     'duty': 'std_msgs/msg/Float64',
+    'electrical_power': 'std_msgs/msg/Float64',
     'setpoint': 'std_msgs/msg/Float64',
     'air_loop/state': 'peltier_chamber_msgs/msg/LoopState',
     'face_loop/state': 'peltier_chamber_msgs/msg/LoopState',

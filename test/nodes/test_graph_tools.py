@@ -162,3 +162,26 @@ def test_bad_profile_is_refused_before_anything_starts(env, tmp_path):
         out, err = p.communicate(timeout=60)
         assert p.returncode == 2, (cmd, err)
         assert f'{bad}:3:' in err and 'not a number' in err, err
+
+
+def test_a_node_loads_the_bundled_params_file_and_refuses_bad_values(env, tool, tmp_path):
+    params = tmp_path / 'air.yaml'
+    params.write_text('/**/air_loop:\n  ros__parameters:\n    kp: 30.5\n    ti_s: 600.0\n')
+    from peltier_chamber.core.config import config_dir
+    node = start(['-m', 'peltier_chamber.nodes', 'air_loop', '--ros-args', '-r',
+                  '__ns:=/chamber', '--params-file', str(config_dir() / 'chamber.yaml'),
+                  '--params-file', str(params)], env)
+    try:
+        getp = tool.create_client(GetParameters, '/chamber/air_loop/get_parameters')
+        got = call(tool, getp, GetParameters.Request(
+            names=['kp', 'ti_s', 'measurement_filter_s', 'controller_set']), timeout_s=30)
+        assert [v.double_value for v in got.values[:3]] == [30.5, 600.0, 20.0]
+        assert got.values[3].string_value == 'optimized'
+    finally:
+        stop(node)
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**/air_loop:\n  ros__parameters:\n    lambda: 3.0\n')
+    p = start(['-m', 'peltier_chamber.nodes', 'air_loop', '--ros-args', '--params-file',
+               str(bad)], env)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode != 0 and 'lambda' in err

@@ -33,7 +33,7 @@ def test_24h_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path)
     counts = Counter(topic for topic, _, _ in read_messages(bag))
     for name in STAMPED + ('duty', 'humidity', 'air_loop/state', 'face_loop/state'):
         assert counts[f'/chamber/{name}'] == n, name
-    assert counts['/clock'] == n
+    assert counts['/clock'] == n and counts['/chamber/electrical_power'] == n
     # decoded values equal what the nodes published (the monitor's copy)
     s = load_series(bag)
     for name in STAMPED + ('duty',):
@@ -44,6 +44,15 @@ def test_24h_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path)
     for key in ('mae', 'medae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
         assert abs(m[key] - trial.metrics[key]) <= 1e-9
     assert json.loads((out / 'metrics.json').read_text())['mae'] == m['mae']
+    # electrical energy equals the plant's own integral (same trial offline, same samples)
+    from peltier_chamber.core.chamber_sim import ChamberSim
+    sim = ChamberSim('physical', initial_air_c=float(s['reference'][0]))
+    energy_j = 0.0
+    for d in s['duty']:                        # replay the recorded duty on the same plant
+        sim.apply(float(d))
+        energy_j += sim.plant.power_w * sim.dt_s
+    assert m['electrical_energy_wh'] == pytest.approx(energy_j / 3600.0, rel=1e-9)
+    assert m['cumulative_abs_duty_h'] == pytest.approx(np.sum(np.abs(s['duty'])) / 3600)
     for png in ('tracking', 'zoom', 'face_duty', 'scatter', 'residuals', 'face_air'):
         data = (out / f'{png}.png').read_bytes()
         assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000, png

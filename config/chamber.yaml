@@ -1,0 +1,25 @@
+# Node parameters of one chamber (ROS 2 params file): `--ros-args --params-file config/chamber.yaml`.
+# Gains default to the set named by controller_set in controllers.yaml (Table 8: optimized); any
+# parameter listed here overrides it. Units are in the names (SI: seconds, degC).
+/**/air_loop:
+  ros__parameters:
+    controller_set: optimized
+    measurement_filter_s: 20.0     # air pre-filter before C_T (README, "Controller choices")
+    sync_timeout_s: 1.0
+/**/face_loop:
+  ros__parameters:
+    controller_set: optimized
+    neutral_face_c: 20.0           # the ambient: face temperature at zero duty
+    min_dwell_s: 600.0
+/**/reference_player:
+  ros__parameters:
+    interpolation: linear
+    min_c: -10.0
+    max_c: 60.0
+/**/plant_sim:
+  ros__parameters:
+    plant: physical
+    ambient_c: 20.0
+    seed: 0
+    real_time_factor: 0.0
+    duty_timeout_s: 2.0
