@@ -193,15 +193,15 @@ def cmd_profile(args) -> int:
 def cmd_step_test(args) -> int:
     import numpy as np
     from .core.engine import make_plant
-    from .core.plant.sensors import AIR_SHTC3, FACE_NTC, Sensor
+    from .core.plant.sensors import AIR_SHTC3, FACE_NTC, make_sensor
     from .core.tuning.identification import step_test_on_plant
     a, b = (-1.0, 1.0) if args.direction == 'heating' else (1.0, -1.0)
     a, b = a * args.amplitude, b * args.amplitude
     plant = make_plant(args.plant, 1.0, args.ambient)
     t, d, f, air = step_test_on_plant(plant, duty_from=a, duty_to=b, settle_s=args.settle_h * 3600,
                                       record_s=args.record_h * 3600,
-                                      air_sensor=Sensor(AIR_SHTC3, 2 * args.seed + 1),
-                                      face_sensor=Sensor(FACE_NTC, 2 * args.seed + 2))
+                                      air_sensor=make_sensor(AIR_SHTC3, 2 * args.seed + 1),
+                                      face_sensor=make_sensor(FACE_NTC, 2 * args.seed + 2))
     header = (f'# step test on the simulated {args.plant} plant: duty {a:+.2f} -> {b:+.2f} '
               f'after {args.settle_h} h settling, ambient {args.ambient} degC, seed {args.seed}\n'
               'time_s,duty,face_c,air_c')

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .plant.sensors import AIR_SHTC3, FACE_NTC, Sensor, SensorParams
+from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams, make_sensor
 
 PLANTS = ('physical', 'fopdt')
 
@@ -64,8 +64,8 @@ class ChamberSim:
                              "plant 'physical'")
         air0 = ambient_c if initial_air_c is None else initial_air_c
         self.plant.reset(ambient_c, face_c=ambient_c, air_c=air0)
-        self._air = Sensor(air_sensor, seed=seed * 2 + 1)
-        self._face = Sensor(face_sensor, seed=seed * 2 + 2)
+        self._air = make_sensor(air_sensor, seed=seed * 2 + 1)
+        self._face = make_sensor(face_sensor, seed=seed * 2 + 2)
         self.k = 0
 
     @property
