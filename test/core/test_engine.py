@@ -1,4 +1,5 @@
 """Offline engine: deterministic, same classes as the nodes, metrics of the recorded series."""
+import pytest
 import numpy as np
 
 from peltier_chamber.core.engine import TrialConfig, simulate
@@ -23,3 +24,22 @@ def test_trial_tracks_a_chilled_hold_and_reports_its_metrics():
     assert np.all(np.isfinite(r.duty)) and np.abs(r.duty).max() <= 1.0
     assert r.metrics == {**tracking_metrics(r.air_measured_c, r.reference_c),
                          'samples': r.t_s.size, 'invalid_samples': 0}
+
+
+def test_door_openings_and_a_product_load_disturb_the_physical_chamber():
+    import numpy as np
+    from peltier_chamber.core.profiles import Profile
+    prof = Profile(np.array([0.0, 4 * 3600.0]), np.array([4.0, 4.0]), 'hold')
+    base = dict(plant='physical', initial_air_c=4.0)
+    closed = simulate(TrialConfig(prof, **base))
+    door = simulate(TrialConfig(prof, doors=((2 * 3600.0, 300.0),), **base))
+    k = int(2 * 3600 + 300)
+    assert np.array_equal(closed.air_true_c[:7200], door.air_true_c[:7200])   # same until then
+    assert door.air_true_c[k] > closed.air_true_c[k] + 1.0                    # 5 min open: warm
+    assert abs(door.air_true_c[-1] - 4.0) < 0.3                               # and recovered
+    loaded = simulate(TrialConfig(prof, doors=((2 * 3600.0, 300.0),),
+                                  plant_overrides={'load_mass_kg': 4.0}, **base))
+    rise = lambda r: r.air_true_c[k] - r.air_true_c[7200]  # noqa: E731
+    assert rise(loaded) < rise(door)             # 4 kg of produce buffers the air
+    with pytest.raises(ValueError, match='no door model'):
+        simulate(TrialConfig(prof, plant='fopdt', doors=((0.0, 10.0),)))
