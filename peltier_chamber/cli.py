@@ -193,21 +193,35 @@ def cmd_profile(args) -> int:
 def cmd_step_test(args) -> int:
     import numpy as np
     from .core.engine import make_plant
-    from .core.plant.sensors import AIR_SHTC3, FACE_NTC, make_sensor
+    from .core.plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams, make_sensor
     from .core.tuning.identification import step_test_on_plant
     a, b = (-1.0, 1.0) if args.direction == 'heating' else (1.0, -1.0)
     a, b = a * args.amplitude, b * args.amplitude
     plant = make_plant(args.plant, 1.0, args.ambient)
+    # ntc: the chamber's NTC through its divider and ADC (window about -20...70 degC);
+    # generic: 0.25 degC noise, 0.05 degC steps, no window (a thermocouple logger, say)
+    face_params = FACE_NTC if args.face_sensor == 'ntc' else SensorParams(0.25, 0.05)
     t, d, f, air = step_test_on_plant(plant, duty_from=a, duty_to=b, settle_s=args.settle_h * 3600,
                                       record_s=args.record_h * 3600,
                                       air_sensor=make_sensor(AIR_SHTC3, 2 * args.seed + 1),
-                                      face_sensor=make_sensor(FACE_NTC, 2 * args.seed + 2))
+                                      face_sensor=make_sensor(face_params, 2 * args.seed + 2))
     header = (f'# step test on the simulated {args.plant} plant: duty {a:+.2f} -> {b:+.2f} '
               f'after {args.settle_h} h settling, ambient {args.ambient} degC, seed {args.seed}\n'
               'time_s,duty,face_c,air_c')
     np.savetxt(args.out, np.column_stack([t, d, f, air]), delimiter=',', header=header,
                comments='', fmt=['%.1f', '%.4f', '%.4f', '%.4f'])
     print(f'step-test: wrote {args.out} ({t.size} samples)')
+    if args.face_sensor == 'ntc':
+        lo, hi = FACE_NTC.temperature(FACE_NTC.v_min_v), FACE_NTC.temperature(FACE_NTC.v_max_v)
+        clipped = int(np.sum((f <= lo + 0.05) | (f >= hi - 0.05)))
+        if clipped:
+            print(f'step-test: warning: {clipped} face readings at the NTC/ADC window '
+                  f'({lo:.1f} / {hi:.1f} degC): the duty -> face fit will be wrong; use a '
+                  'smaller --amplitude or --face-sensor generic', file=sys.stderr)
+    if args.bag:
+        from .recording.step_test_bag import write_step_test_bag
+        write_step_test_bag(args.bag, t, d, f, air)
+        print(f'step-test: wrote the bag {args.bag}')
     return 0
 
 
@@ -216,16 +230,22 @@ def cmd_identify(args) -> int:
     from .core.errors import DataError
     from .core.tuning.identification import identify_step_test
     path = Path(args.data)
-    lines = [ln for ln in path.read_text().splitlines() if ln and not ln.startswith('#')]
-    header = [c.strip() for c in lines[0].split(',')]
-    missing = [c for c in ('time_s', 'duty', 'face_c', 'air_c') if c not in header]
-    if missing:
-        raise DataError(f'{path}: missing column(s) {missing}; header is {header}')
-    try:
-        data = np.array([[float(c) for c in ln.split(',')] for ln in lines[1:]])
-    except ValueError as exc:
-        raise DataError(f'{path}: non-numeric cell ({exc})') from None
-    col = {name: data[:, header.index(name)] for name in ('time_s', 'duty', 'face_c', 'air_c')}
+    if path.is_dir():                      # a bag of a step test (or of any trial)
+        from .recording.step_test_bag import read_step_test_bag
+        col = read_step_test_bag(path)
+        data = col['time_s']
+    else:
+        lines = [ln for ln in path.read_text().splitlines() if ln and not ln.startswith('#')]
+        header = [c.strip() for c in lines[0].split(',')]
+        missing = [c for c in ('time_s', 'duty', 'face_c', 'air_c') if c not in header]
+        if missing:
+            raise DataError(f'{path}: missing column(s) {missing}; header is {header}')
+        try:
+            data = np.array([[float(c) for c in ln.split(',')] for ln in lines[1:]])
+        except ValueError as exc:
+            raise DataError(f'{path}: non-numeric cell ({exc})') from None
+        col = {name: data[:, header.index(name)]
+               for name in ('time_s', 'duty', 'face_c', 'air_c')}
     fits = identify_step_test(col['time_s'], col['duty'], col['face_c'], col['air_c'])
     out = {}
     for model, by_method in fits.items():
@@ -314,13 +334,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help='heating: duty -A -> +A; cooling: +A -> -A (the paper: A = 100 %%)')
     st.add_argument('--amplitude', type=float, default=1.0)
     st.add_argument('--plant', default='physical', choices=['physical', 'fopdt'])
+    st.add_argument('--face-sensor', choices=['ntc', 'generic'], default='ntc',
+                    help='ntc: the chamber\'s NTC + ADC model; generic: 0.25 degC noise, no window')
+    st.add_argument('--bag', help='also write the step test as a rosbag2 bag (identify reads it)')
     st.add_argument('--settle-h', type=float, default=6.0)
     st.add_argument('--record-h', type=float, default=3.0)
     st.add_argument('--ambient', type=float, default=20.0)
     st.add_argument('--seed', type=int, default=0)
     st.set_defaults(func=cmd_step_test)
 
-    i = sub.add_parser('identify', help='FOPDT models from a step-test CSV')
+    i = sub.add_parser('identify', help='FOPDT models from a step-test CSV or bag')
     i.add_argument('data')
     i.add_argument('--ambient', type=float, help='ambient degC: also report Omega from D = 0')
     i.add_argument('--json', action='store_true')

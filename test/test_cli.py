@@ -41,7 +41,7 @@ def test_bad_profile_is_refused_with_line_and_exit_2(tmp_path):
 def test_step_test_then_identify_recovers_table5(tmp_path, capsys):
     csv = tmp_path / 'heat.csv'
     assert main(['step-test', '--out', str(csv), '--direction', 'heating', '--settle-h', '4',
-                 '--record-h', '2', '--plant', 'fopdt']) == 0
+                 '--record-h', '2', '--plant', 'fopdt', '--face-sensor', 'generic']) == 0
     capsys.readouterr()
     assert main(['identify', str(csv), '--ambient', '20', '--json']) == 0
     out = json.loads(capsys.readouterr().out)
@@ -57,3 +57,25 @@ def test_identify_refuses_missing_columns(tmp_path, capsys):
     csv.write_text('time_s,duty\n0,1\n')
     assert main(['identify', str(csv)]) == 2
     assert "missing column(s) ['face_c', 'air_c']" in capsys.readouterr().err
+
+
+def test_step_test_bag_identifies_like_its_csv(tmp_path, capsys):
+    csv, bag = tmp_path / 'heat.csv', tmp_path / 'heat_bag'
+    assert main(['step-test', '--out', str(csv), '--bag', str(bag), '--plant', 'fopdt',
+                 '--face-sensor', 'generic',
+                 '--settle-h', '3', '--record-h', '2']) == 0
+    capsys.readouterr()
+    assert main(['identify', str(csv), '--json']) == 0
+    from_csv = json.loads(capsys.readouterr().out)
+    assert main(['identify', str(bag), '--json']) == 0
+    from_bag = json.loads(capsys.readouterr().out)
+    for model in ('G_D', 'G_T'):
+        for method, row in from_csv[model].items():
+            for key in ('gain', 'tau_min', 'dead_time_min'):   # the CSV rounds to 1e-4 degC
+                assert abs(from_bag[model][method][key] - row[key]) <= 0.01 * abs(row[key]) + 0.02
+
+
+def test_step_test_warns_when_the_face_leaves_the_ntc_window(tmp_path, capsys):
+    assert main(['step-test', '--out', str(tmp_path / 's.csv'), '--plant', 'fopdt',
+                 '--settle-h', '2', '--record-h', '1']) == 0
+    assert 'NTC/ADC window' in capsys.readouterr().err
