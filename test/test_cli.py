@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+import numpy as np
 
 from peltier_chamber.cli import main
 
@@ -79,3 +80,16 @@ def test_step_test_warns_when_the_face_leaves_the_ntc_window(tmp_path, capsys):
     assert main(['step-test', '--out', str(tmp_path / 's.csv'), '--plant', 'fopdt',
                  '--settle-h', '2', '--record-h', '1']) == 0
     assert 'NTC/ADC window' in capsys.readouterr().err
+
+
+def test_peltier_curves_writes_figure2(tmp_path, capsys):
+    assert main(['peltier-curves', '--out', str(tmp_path)]) == 0
+    assert (tmp_path / 'figure2.png').read_bytes()[:4] == b'\x89PNG'
+    rows = np.loadtxt(tmp_path / 'figure2.csv', delimiter=',', skiprows=1)
+    at = rows[(rows[:, 0] == 10.0)]
+    # eq. (4) - (3) is the electrical power: Q_h - Q_c = S dT I + R I^2 at every point
+    from peltier_chamber.core.plant.peltier import TEC1_12708, TecModule
+    m = TecModule.from_datasheet(**TEC1_12708)
+    i = at[:, 1]
+    np.testing.assert_allclose(at[:, 3] - at[:, 2], m.s_v_per_k * 10 * i + m.r_ohm * i * i,
+                               rtol=1e-5)
