@@ -92,4 +92,4 @@ def test_peltier_curves_writes_figure2(tmp_path, capsys):
     m = TecModule.from_datasheet(**TEC1_12708)
     i = at[:, 1]
     np.testing.assert_allclose(at[:, 3] - at[:, 2], m.s_v_per_k * 10 * i + m.r_ohm * i * i,
-                               rtol=1e-5)
+                               rtol=1e-4, atol=1e-3)   # the CSV keeps 6 digits
