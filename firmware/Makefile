@@ -2,14 +2,21 @@
 CC ?= gcc
 CFLAGS ?= -std=c99 -Wall -Wextra -Werror -O2 -pedantic
 BUILD := build
+CORE := core/protocol.c core/chamber_core.c
+HEADERS := core/protocol.h core/chamber_core.h
 
 .PHONY: test clean
-test: $(BUILD)/test_protocol
+test: $(BUILD)/test_protocol $(BUILD)/test_core
 	$(BUILD)/test_protocol test/golden_frames.txt 1000000
+	$(BUILD)/test_core
 
-$(BUILD)/test_protocol: test/test_protocol.c core/protocol.c core/protocol.h
+$(BUILD)/test_protocol: test/test_protocol.c $(CORE) $(HEADERS)
 	@mkdir -p $(BUILD)
-	$(CC) $(CFLAGS) -o $@ test/test_protocol.c core/protocol.c
+	$(CC) $(CFLAGS) -o $@ test/test_protocol.c $(CORE) -lm
+
+$(BUILD)/test_core: test/test_core.c $(CORE) $(HEADERS)
+	@mkdir -p $(BUILD)
+	$(CC) $(CFLAGS) -o $@ test/test_core.c $(CORE) -lm
 
 clean:
 	rm -rf $(BUILD)
