@@ -14,6 +14,7 @@ CONSOLE_SCRIPTS = [
     'plant_sim = peltier_chamber.nodes.plant_sim:main',
     'chamber_bringup = peltier_chamber.nodes.bringup:main',
     'recorder = peltier_chamber.nodes.recorder:main',
+    'hardware_interface = peltier_chamber.nodes.hardware_interface:main',
 ]
 
 setup(

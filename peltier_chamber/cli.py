@@ -81,6 +81,11 @@ def cmd_run(args) -> int:
     from .nodes.trial import run_graph
     from .recording.bag import check_writable
     specs = specs_from_args(args)
+    if args.plant == 'hardware':
+        print('run: error: a hardware trial runs in real time; start it with chamber_bringup '
+              '--plant hardware --port DEV and record it with the recorder node (run drives '
+              'simulated trials to their end)', file=sys.stderr)
+        return 2
     bags = _bag_dirs(args, specs)
     for bag, spec in zip(bags, specs):
         check_writable(bag)            # refused before anything starts

@@ -28,6 +28,7 @@ NODE_MODULES = {
     'face_loop': 'face_loop',
     'plant_sim': 'plant_sim',
     'recorder': 'recorder',
+    'hardware_interface': 'hardware_interface',
 }
 
 
@@ -57,6 +58,7 @@ class ChamberSpec:
     clock_topic: str = '/clock'
     log_level: str = 'info'
     load_kg: float = 0.0
+    port: str = ''                     # --plant hardware: the ESP32's serial device
     extra: dict = field(default_factory=dict)   # node -> {param: value} overrides
 
     def resolved(self) -> 'ChamberSpec':
@@ -95,6 +97,13 @@ class ChamberSpec:
         }
         if s.load_kg:
             out['plant_sim']['load_mass_kg'] = float(s.load_kg)
+        if s.plant == 'hardware':      # wall time; the device paces the loop; no lockstep
+            for name in ('reference_player', 'air_loop', 'face_loop'):
+                out[name].pop('use_sim_time')
+            out['air_loop']['lockstep'] = False
+            out['face_loop']['lockstep'] = False
+            del out['plant_sim']
+            out['hardware_interface'] = {'port': s.port, 'autostart': True}
         for node, values in s.extra.items():
             out[node].update(values)
         return out
@@ -133,9 +142,11 @@ class InProcessChamber:
         from .air_loop import AirLoopNode
         from .face_loop import FaceLoopNode
         from .plant_sim import PlantSim
+        from .hardware_interface import HardwareInterface
         from .reference_player import ReferencePlayer
         classes = {'reference_player': ReferencePlayer, 'air_loop': AirLoopNode,
-                   'face_loop': FaceLoopNode, 'plant_sim': PlantSim}
+                   'face_loop': FaceLoopNode, 'plant_sim': PlantSim,
+                   'hardware_interface': HardwareInterface}
         self.spec = spec
         self.nodes = []
         try:
@@ -171,7 +182,8 @@ class ProcessChamber:
         self.spec = spec
         self.procs: list[subprocess.Popen] = []
         params = spec.parameters()
-        params['plant_sim'].setdefault('start_delay_s', 1.0)
+        if 'plant_sim' in params:
+            params['plant_sim'].setdefault('start_delay_s', 1.0)
         env = dict(os.environ)
         try:
             for name, values in params.items():
@@ -227,8 +239,10 @@ def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info') 
                     ' repeat to run several chambers at once')
     ap.add_argument('--profile', default='', help='profile CSV (default: bundled 24-h trace)')
     ap.add_argument('--controller', default='optimized', help='set of config/controllers.yaml')
-    ap.add_argument('--plant', default='physical', choices=['physical', 'fopdt'],
-                    help='simulated plant: physical (eqs 12-16, default) or fopdt (Table 5)')
+    ap.add_argument('--plant', default='physical', choices=['physical', 'fopdt', 'hardware'],
+                    help='physical (eqs 12-16, default) or fopdt (Table 5) simulated plant, or '
+                    'hardware: the chamber\'s ESP32 on --port')
+    ap.add_argument('--port', default='', help='serial device of the ESP32 (--plant hardware)')
     ap.add_argument('--ambient', type=float, default=20.0, help='ambient temperature, degC')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--load-kg', type=float, default=0.0, help='product load, kg (physical plant)')
@@ -242,11 +256,13 @@ def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info') 
 
 
 def specs_from_args(args) -> list[ChamberSpec]:
+    if args.plant == 'hardware' and not args.port:
+        raise ValueError('--plant hardware needs --port DEV (the ESP32\'s serial device)')
     names = args.namespace or ['/chamber']
     base = ChamberSpec(profile=args.profile, controller_set=args.controller, plant=args.plant,
                        ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
                        real_time_factor=args.real_time_factor, log_level=args.log_level,
-                       load_kg=args.load_kg,
+                       load_kg=args.load_kg, port=args.port,
                        duration_s=args.duration_h * 3600.0 if args.duration_h else None)
     specs = [replace(base, namespace=n if n.startswith('/') else '/' + n).resolved()
              for n in names]

@@ -1,0 +1,208 @@
+"""``hardware_interface``: the chamber's ESP32 over the serial link, as a lifecycle node.
+
+configure opens the port, does the version handshake and sends the configuration (watchdog,
+face / air limits, polarity dead time, telemetry period); activate starts publishing the same
+sensor topics as ``plant_sim`` (``air_temperature``, ``cell_temperature``, ``humidity``, stamped
+on arrival) and forwarding ``duty`` (sent every ``command_period_s``, which is also the
+watchdog's heartbeat); deactivate commands zero duty, disabled; cleanup closes the port. The
+reader thread feeds the decoder, so the executor never blocks. When the link is lost nothing is
+published (no stale value as fresh); the node reconnects with exponential backoff.
+"""
+from __future__ import annotations
+
+import math
+import queue
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.lifecycle import Node as LifecycleNode
+from rclpy.lifecycle import TransitionCallbackReturn
+from sensor_msgs.msg import RelativeHumidity, Temperature
+from std_msgs.msg import Float64
+
+from ..link import protocol as p
+from ..link.transport import LinkError, SerialLink
+from .common import DATA_QOS, Diagnostics, Param, declare, from_stamp, spin_node  # noqa: F401
+
+PARAMS = [
+    Param('port', '', 'serial device (e.g. /dev/ttyACM0) or pyserial URL', read_only=True),
+    Param('baud', 115200, 'baud rate', 1200, 4_000_000, read_only=True),
+    Param('watchdog_ms', 500, 'device zeroes the PWM when commands stop this long', 50, 10000,
+          read_only=True),
+    Param('telemetry_period_ms', 100, 'device telemetry period', 10, 10000, read_only=True),
+    Param('dead_time_ms', 200, 'zero-duty time at a polarity reversal', 0, 10000,
+          read_only=True),
+    Param('face_min_c', -15.0, 'face interlock, degC', -50.0, 200.0, read_only=True),
+    Param('face_max_c', 165.0, 'face interlock, degC', -50.0, 200.0, read_only=True),
+    Param('air_min_c', -10.0, 'air interlock, degC', -50.0, 100.0, read_only=True),
+    Param('air_max_c', 60.0, 'air interlock, degC', -50.0, 100.0, read_only=True),
+    Param('command_period_s', 0.1, 'duty command / heartbeat period', 0.01, 1.0,
+          read_only=True),
+    Param('autostart', False, 'configure and activate at startup (chamber_bringup; without it, '
+          'drive the lifecycle from a ROS tool)', read_only=True),
+    Param('reconnect_max_s', 10.0, 'longest wait between reconnection attempts', 0.1, 600.0,
+          read_only=True),
+]
+
+
+class HardwareInterface(LifecycleNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__('hardware_interface', **kwargs)
+        self.v = declare(self, PARAMS)
+        self.link: SerialLink | None = None
+        self.diag = Diagnostics(self)
+        self.diag.set('STALE', 'unconfigured')
+        self._duty = 0.0
+        self._active = False
+        self._backoff = 0.5
+        self._retry_at = None
+        self.device = None
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.v['autostart']:
+            self._auto = self.create_timer(0.01, self._autostart, clock=self._steady)
+
+    def _autostart(self) -> None:
+        self._auto.cancel()
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise LinkError(f'hardware_interface: cannot configure {self.v["port"]!r}: '
+                            f'{self.diag.message}')
+        self.trigger_activate()
+
+    # --- lifecycle ------------------------------------------------------------------------
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        try:
+            self._connect()
+        except (LinkError, ConnectionRefusedError) as exc:
+            self.get_logger().error(str(exc))
+            self.diag.set('ERROR', str(exc))
+            return TransitionCallbackReturn.FAILURE
+        self._air = self.create_lifecycle_publisher(Temperature, 'air_temperature', DATA_QOS)
+        self._cell = self.create_lifecycle_publisher(Temperature, 'cell_temperature', DATA_QOS)
+        self._hum = self.create_lifecycle_publisher(RelativeHumidity, 'humidity', DATA_QOS)
+        self.create_subscription(Float64, 'duty', self._on_duty, DATA_QOS)
+        self._rx_timer = self.create_timer(0.01, self._drain, clock=self._steady)
+        self._tx_timer = self.create_timer(self.v['command_period_s'], self._command,
+                                           clock=self._steady)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self._active = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self._active = False
+        self._duty = 0.0
+        self._send_command()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._disconnect()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self._active = False
+        self._duty = 0.0
+        self._send_command()
+        self._disconnect()
+        return TransitionCallbackReturn.SUCCESS
+
+    # --- link -----------------------------------------------------------------------------
+    def _connect(self) -> None:
+        v = self.v
+        if not v['port']:
+            raise LinkError('parameter port: a serial device is required')
+        link = SerialLink(v['port'], v['baud'])
+        try:
+            self.device = link.handshake()
+            link.send(p.CONFIG, p.pack_config(v['watchdog_ms'], v['face_min_c'], v['face_max_c'],
+                                              v['air_min_c'], v['air_max_c'], v['dead_time_ms'],
+                                              v['telemetry_period_ms']))
+        except BaseException:
+            link.close()
+            raise
+        self.link = link
+        self._backoff = 0.5
+        self.get_logger().info(f'connected to {v["port"]}')
+        self.diag.set('OK', f'connected to {v["port"]}')
+
+    def _disconnect(self) -> None:
+        if self.link is not None:
+            self.link.close()
+            self.link = None
+
+    def _link_lost(self) -> None:
+        err = self.link.error if self.link else 'link closed'
+        self._disconnect()
+        self._retry_at = time.monotonic() + self._backoff
+        self.get_logger().warning(f'link lost ({err}); reconnecting in {self._backoff:.1f} s')
+        self.diag.set('ERROR', f'link lost: {err}')
+
+    def _reconnect(self) -> None:
+        try:
+            self._connect()
+            self._retry_at = None
+        except (LinkError, ConnectionRefusedError) as exc:
+            self._backoff = min(2 * self._backoff, self.v['reconnect_max_s'])
+            self._retry_at = time.monotonic() + self._backoff
+            self.diag.set('ERROR', f'reconnect failed: {exc}; next in {self._backoff:.1f} s')
+
+    # --- data -----------------------------------------------------------------------------
+    def _on_duty(self, msg: Float64) -> None:
+        self._duty = msg.data if math.isfinite(msg.data) else 0.0
+
+    def _send_command(self) -> None:
+        if self.link is not None and self.link.alive:
+            try:
+                self.link.send(p.COMMAND, p.pack_command(self._duty, self._active))
+            except LinkError:
+                pass
+
+    def _command(self) -> None:
+        if self.link is None:
+            if self._retry_at is not None and time.monotonic() >= self._retry_at:
+                self._reconnect()
+            return
+        if not self.link.alive:
+            self._link_lost()
+            return
+        self._send_command()
+
+    def _drain(self) -> None:
+        link = self.link
+        if link is None:
+            return
+        while True:
+            try:
+                f = link.frames.get_nowait()
+            except queue.Empty:
+                break
+            if f.type == p.TELEMETRY and self._active:
+                self._publish(p.Telemetry.unpack(f.data))
+        if link.alive and time.monotonic() - link.last_rx_wall > 1.0 and link.last_rx_wall:
+            self.diag.set('STALE', 'no telemetry for more than 1 s')
+
+    def _publish(self, t: p.Telemetry) -> None:
+        stamp = self.get_clock().now().to_msg()
+        for pub, values, frame in ((self._cell, t.face_c, 'module_face'),
+                                   (self._air, t.air_c, 'chamber_air')):
+            if values:
+                m = Temperature(temperature=values[0], variance=0.0)
+                m.header.stamp = stamp
+                m.header.frame_id = frame
+                pub.publish(m)
+        if t.humidity == t.humidity:
+            h = RelativeHumidity(relative_humidity=t.humidity, variance=0.0)
+            h.header.stamp = stamp
+            self._hum.publish(h)
+        link = self.link
+        level = 'WARN' if t.faults else 'OK'
+        self.diag.set(level, f'link up, device faults 0x{t.faults:04x}' if t.faults
+                      else 'link up', duty_applied=t.duty_applied, faults=t.faults,
+                      frames_rejected=link.decoder.rejected, sequence_gaps=link.lost,
+                      device_rx_rejected=t.rx_rejected, device_rx_lost=t.rx_lost,
+                      rtt_ms=1e3 * link.rtt_s)
+        self.last_telemetry = t
+
+
+def main(args=None) -> int:
+    return spin_node(HardwareInterface, args)
