@@ -135,12 +135,10 @@ int16_t pc_core_step(pc_core *c, uint32_t now_ms, const pc_sensors *s)
         if (s->air[i] != PC_NO_READING && (s->air[i] > c->cfg.air_max ||
                                            s->air[i] < c->cfg.air_min))
             faults |= PC_FAULT_AIR_RANGE;
-    if (faults & (PC_FAULT_WATCHDOG | PC_FAULT_DISABLED | PC_FAULT_SENSOR | PC_FAULT_AIR_RANGE))
-        duty = 0;
-    /* over / under temperature: only the action that makes it worse is cut */
-    if ((faults & PC_FAULT_FACE_HOT) && duty > 0)
-        duty = 0;
-    if ((faults & PC_FAULT_FACE_COLD) && duty < 0)
+    /* any doubt, or a temperature past its limit: zero duty (the modules never run at power
+     * unattended or out of range); the flags say why */
+    if (faults & (PC_FAULT_WATCHDOG | PC_FAULT_DISABLED | PC_FAULT_SENSOR | PC_FAULT_AIR_RANGE |
+                  PC_FAULT_FACE_HOT | PC_FAULT_FACE_COLD))
         duty = 0;
     /* polarity dead time: a reversal passes through zero for dead_time_ms; going back to the
      * polarity last driven needs none */

@@ -88,13 +88,32 @@ int main(void)
         CHECK(pc_core_step(&c, t + 2, &s) == 5000, "a heartbeat revives the last command");
     }
 
-    /* interlocks: a hot face stops heating but not cooling; a missing sensor stops all */
+    /* interlocks: a face or the air past its limit, or a failed sensor, forces zero duty and
+     * a fault flag that telemetry reports */
     {
         uint32_t t = 3000;
-        pc_sensors hot = ok_sensors();
-        hot.face[0] = 17000;
+        pc_sensors hot = ok_sensors(), cold = ok_sensors(), warm_air = ok_sensors();
+        pc_decoder dec;
+        pc_frame f;
+        size_t n;
+        int got = 0;
+        hot.face[0] = 16600;
+        cold.face[0] = -1600;
+        warm_air.air[0] = 6100;
         command(&c, 6, 4000, 1, t);
         CHECK(pc_core_step(&c, t, &hot) == 0 && (c.faults & PC_FAULT_FACE_HOT), "hot face");
+        c.tx_started = 0;
+        n = pc_core_telemetry(&c, t, &hot, out, sizeof out);
+        pc_decoder_init(&dec);
+        for (size_t k = 0; k < n; k++)
+            got += pc_decoder_feed(&dec, out[k], &f);
+        CHECK(got == 1 && (f.data[6] | (f.data[7] << 8)) == c.faults &&
+              (f.data[6] & PC_FAULT_FACE_HOT) && f.data[4] == 0 && f.data[5] == 0,
+              "telemetry reports the fault and the zero duty");
+        command(&c, 61, -4000, 1, t);
+        CHECK(pc_core_step(&c, t, &cold) == 0 && (c.faults & PC_FAULT_FACE_COLD), "cold face");
+        CHECK(pc_core_step(&c, t, &warm_air) == 0 && (c.faults & PC_FAULT_AIR_RANGE), "hot air");
+        command(&c, 62, 4000, 1, t);
         pc_sensors gone = ok_sensors();
         gone.face[0] = PC_NO_READING;
         CHECK(pc_core_step(&c, t + 1, &gone) == 0 && (c.faults & PC_FAULT_SENSOR), "NTC gone");

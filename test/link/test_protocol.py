@@ -96,3 +96,19 @@ def test_fuzz_mutated_frames_and_random_streams(n=1_000_000):
                    else rng.randrange(256) for _ in range(n))
     assert d.feed(stream) == []
     assert len(d._buf) <= 2 * (p.MAX_LEN + 11)
+
+
+def test_link_budget_at_115200_baud():
+    """10 Hz telemetry (2 faces, 3 air sensors) + 10 Hz commands and their ACKs, 8N1 framing
+    (10 bits a byte), worst-case stuffing of the variable bytes counted by encoding real values."""
+    tel = p.encode_frame(p.TELEMETRY, 1, p.Telemetry(10**6, -0.5, 0, 0.5, 10**5, 3, 1,
+                                                     (4.2, -12.3), (5.0, 5.1, 4.9)).pack(),
+                         p.DEVICE, p.HOST)
+    cmd = p.encode_frame(p.COMMAND, 1, p.pack_command(-0.5, True))
+    ack = p.encode_frame(p.ACK, 1, p.pack_ack(1, 0), p.DEVICE, p.HOST)
+    # unstuffed: flag + 7 header + data + 4 CRC = 1 + 7 + 34 + 4 and 1 + 7 + 3 + 4
+    assert len(tel) >= 46 and (len(cmd), len(ack)) == (15, 15)
+    worst = lambda n: 1 + 2 * (n - 1)  # noqa: E731  (every byte after the flag stuffed)
+    bits_per_s = 10 * 10 * (worst(46) + worst(15) + worst(15))
+    assert bits_per_s / 115_200 < 0.30          # even fully stuffed: 14,900 bit/s = 12.9 %
+    assert 10 * 10 * (len(tel) + len(cmd) + len(ack)) / 115_200 < 0.07   # typical: 6.7 %
