@@ -16,7 +16,7 @@ import numpy as np
 
 from .core.errors import DataError
 from .core.metrics import performance_indices, trial_metrics
-from .recording.bag import complete_parts, read_messages
+from .recording.bag import complete_parts, held_at, read_messages
 
 NEEDED = ('reference', 'air_temperature')
 OPTIONAL = ('cell_temperature', 'cell_reference')
@@ -53,9 +53,7 @@ def load_series(bag: str | Path, namespace: str | None = None) -> dict[str, np.n
     if d.size >= len(keys):                       # lockstep: one duty per sample, in order
         out['duty'] = d[:len(keys)]
     elif d.size:
-        tn = np.array([t for t, _ in duty], dtype=float) / 1e9
-        idx = np.clip(np.searchsorted(tn, out['t_s'], side='right') - 1, 0, d.size - 1)
-        out['duty'] = d[idx]
+        out['duty'] = held_at(out['t_s'], np.array([t for t, _ in duty]) / 1e9, d)
     else:
         out['duty'] = np.full(len(keys), np.nan)
     out['electrical_power_w'] = np.array(power, dtype=float)

@@ -16,7 +16,7 @@ from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams, make_sensor
 PLANTS = ('physical', 'fopdt')
 
 
-def make_plant(name: str, dt_s: float, ambient_c: float, **overrides):  # noqa: C901
+def make_plant(name: str, dt_s: float, ambient_c: float, **overrides):
     """A plant by name: 'physical' (the nonlinear plant of eqs 12-16, ``config/plant.yaml``;
     ``overrides`` replace its parameters, e.g. ``load_mass_kg=4.0``) or 'fopdt' (the identified
     switched FOPDT cascade of Table 5)."""
@@ -54,7 +54,6 @@ class ChamberSim:
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ValueError(f'ChamberSim.dt_s = {dt_s!r}: must be a finite number > 0')
         self.dt_s = dt_s
-        self.ambient_c = ambient_c
         self.plant_name = plant
         self.plant = make_plant(plant, dt_s, ambient_c, **(plant_overrides or {}))
         # door openings: (start_s, duration_s) pairs; a plant without doors refuses them
@@ -67,6 +66,10 @@ class ChamberSim:
         self._air = make_sensor(air_sensor, seed=seed * 2 + 1)
         self._face = make_sensor(face_sensor, seed=seed * 2 + 2)
         self.k = 0
+
+    @property
+    def ambient_c(self) -> float:
+        return self.plant.ambient_c
 
     @property
     def t_s(self) -> float:
@@ -89,5 +92,5 @@ class ChamberSim:
         if self.doors:
             t = self.k * self.dt_s
             self.plant.door_open = any(a <= t < a + b for a, b in self.doors)
-        self.plant.step(duty if math.isfinite(duty) else 0.0)
+        self.plant.step(duty)
         self.k += 1

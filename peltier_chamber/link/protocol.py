@@ -77,6 +77,7 @@ class Decoder:
     rejected: int = 0
     _buf: bytearray = field(default_factory=bytearray)
     _state: int = 0          # 0: hunting for a flag, 1: in a frame, 2: frame judged, skipping
+    _trailing: bool = False  # bytes after the judged frame, counted when the next flag comes
 
     def feed(self, data: bytes) -> list[Frame]:
         out: list[Frame] = []
@@ -102,7 +103,7 @@ class Decoder:
                         self.rejected += 1
                     else:
                         self._trailing = True
-            elif nxt >= 0 and getattr(self, '_trailing', False):
+            elif nxt >= 0 and self._trailing:
                 self.rejected += 1
             if nxt < 0:
                 pos = end

@@ -22,7 +22,7 @@ from std_msgs.msg import Float64
 
 from ..link import protocol as p
 from ..link.transport import LinkError, SerialLink
-from .common import DATA_QOS, Diagnostics, Param, declare, from_stamp, spin_node  # noqa: F401
+from .common import DATA_QOS, Diagnostics, Param, declare, spin_node
 
 PARAMS = [
     Param('port', '', 'serial device (e.g. /dev/ttyACM0) or pyserial URL', read_only=True),

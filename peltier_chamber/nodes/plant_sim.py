@@ -126,7 +126,6 @@ class PlantSim(Node):
                                            reason=f'{p.name} = {p.value!r}: one of {FAULTS}')
         for p in params:
             if p.name == 'ambient_c':
-                self.sim.ambient_c = p.value
                 self.sim.plant.ambient_c = p.value
             elif p.name == 'real_time_factor':
                 self._rtf = p.value

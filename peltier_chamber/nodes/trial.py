@@ -57,8 +57,8 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
         ex = make_executor(context)
         for s in specs:
             cli = ['--ros-args', *s.remaps()]
-            mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli,
-                               parameter_overrides=[Parameter('use_sim_time', value=True)])
+            # stamps carry the sample time: no /clock subscription (one callback less a sample)
+            mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli)
             monitors.append(mon)
             ex.add_node(mon)
         for s, bag in zip(specs, bags or []):

@@ -16,8 +16,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, \
-    QosTime
+import numpy as np
+
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -70,13 +70,6 @@ def make_typestore():
         types.update(get_types_from_msg(text, f'peltier_chamber_msgs/msg/{name}'))
     store.register(types)
     return store
-
-
-def qos_reliable_keep_last(depth: int, transient_local: bool = False) -> Qos:
-    zero = QosTime(0, 0)
-    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE,
-               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
-               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
 
 
 SIDECAR = 'trial.json'     # how the trial was made, written by `peltier-chamber run`
@@ -188,6 +181,15 @@ class RotatingBagWriter:
         if self._writer is not None:
             w, self._writer = self._writer, None
             w.abort()
+
+
+def held_at(t_query, t_events, values) -> np.ndarray:
+    """The value of an unstamped command topic (e.g. ``duty``) in force at each query time:
+    the last event at or before it (the first one before any event), same time unit for both."""
+    t_events = np.asarray(t_events)
+    values = np.asarray(values, dtype=float)
+    idx = np.searchsorted(t_events, np.asarray(t_query), side='right') - 1
+    return values[np.clip(idx, 0, values.size - 1)]
 
 
 def complete_parts(root: str | os.PathLike) -> list[Path]:

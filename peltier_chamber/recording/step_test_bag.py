@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import DataError
-from .bag import RotatingBagWriter, read_messages
+from .bag import RotatingBagWriter, held_at, read_messages
 
 
 def write_step_test_bag(root, t_s, duty, face_c, air_c, namespace: str = '/chamber') -> None:
@@ -46,9 +46,7 @@ def read_step_test_bag(root) -> dict[str, np.ndarray]:
         raise DataError(f'bag {root}: no messages on {missing} (a step test needs duty, '
                         'cell_temperature and air_temperature)')
     keys = sorted(set(temps['cell_temperature']) & set(temps['air_temperature']))
-    tn = np.array([t for t, _ in duty])
-    dv = np.array([v for _, v in duty])
-    idx = np.clip(np.searchsorted(tn, np.array(keys), side='right') - 1, 0, len(dv) - 1)
-    return {'time_s': np.array(keys, dtype=float) / 1e9, 'duty': dv[idx],
+    held = held_at(np.array(keys), [t for t, _ in duty], [v for _, v in duty])
+    return {'time_s': np.array(keys, dtype=float) / 1e9, 'duty': held,
             'face_c': np.array([temps['cell_temperature'][k] for k in keys]),
             'air_c': np.array([temps['air_temperature'][k] for k in keys])}

@@ -19,6 +19,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from ..fopdt import FopdtModel
+from . import clamp_duty
 
 
 @dataclass(frozen=True)
@@ -61,9 +62,7 @@ class FopdtPlant:
 
     def step(self, duty: float) -> None:
         """Apply ``duty`` for one sample and advance the states."""
-        if not math.isfinite(duty):
-            duty = 0.0
-        duty = min(max(duty, -1.0), 1.0)
+        duty = clamp_duty(duty)
         p = self.params
         hist = self._duty
         d_h = hist[-self._n_h]  # duty L_h ago

@@ -28,10 +28,11 @@ from __future__ import annotations
 import math
 import os
 from collections import deque
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..errors import ConfigError, require
+from . import clamp_duty
 from .peltier import TecModule
 
 KELVIN = 273.15
@@ -97,12 +98,18 @@ class PhysicalPlantParams:
         require(isinstance(self.cells, int) and self.cells > 0, 'PhysicalPlantParams', 'cells',
                 self.cells, 'a positive integer')
         for t in (-40.0, 180.0):   # the film lines must stay physical over the whole range
-            require(self.r_theta_k_per_w + self.r_theta_slope_per_k * (t - 20.0) > 0,
-                    'PhysicalPlantParams', 'r_theta_slope_per_k', self.r_theta_slope_per_k,
-                    f'R_theta > 0 at a {t} degC film')
-            require(self.au_w_per_k + self.au_slope_per_k * (t - 20.0) > 0,
-                    'PhysicalPlantParams', 'au_slope_per_k', self.au_slope_per_k,
-                    f'AU > 0 at a {t} degC wall')
+            require(self.r_theta(t, t) > 0, 'PhysicalPlantParams', 'r_theta_slope_per_k',
+                    self.r_theta_slope_per_k, f'R_theta > 0 at a {t} degC film')
+            require(self.au(t, t) > 0, 'PhysicalPlantParams', 'au_slope_per_k',
+                    self.au_slope_per_k, f'AU > 0 at a {t} degC wall')
+
+    def r_theta(self, cell_c: float, air_c: float) -> float:
+        """Face -> air resistance (K/W), linear in the face film temperature."""
+        return self.r_theta_k_per_w + self.r_theta_slope_per_k * (0.5 * (cell_c + air_c) - 20.0)
+
+    def au(self, air_c: float, ambient_c: float) -> float:
+        """Wall conductance (W/K), linear in the mean wall temperature."""
+        return self.au_w_per_k + self.au_slope_per_k * (0.5 * (air_c + ambient_c) - 20.0)
 
 
 # config key (section.key) -> PhysicalPlantParams field
@@ -227,17 +234,13 @@ class PhysicalPlant:
 
     def step(self, duty: float) -> None:
         """Hold ``duty`` (signed, + heats) for one sample and advance every state."""
-        if not math.isfinite(duty):
-            duty = 0.0
-        duty = min(max(duty, -1.0), 1.0)
+        duty = clamp_duty(duty)
         p = self.params
         h = p.dt_s
         tc, ta, amb = self.cell_c, self.chamber_air_c, self.ambient_c
         i, p_e, q_in, q_c, q_h = self.module_flows(duty, tc)
-        r_theta = p.r_theta_k_per_w + p.r_theta_slope_per_k * (0.5 * (tc + ta) - 20.0)
-        au = p.au_w_per_k + p.au_slope_per_k * (0.5 * (ta + amb) - 20.0)
-        q_face = (tc - ta) / r_theta
-        q_wall = au * (ta - amb)
+        q_face = (tc - ta) / p.r_theta(tc, ta)
+        q_wall = p.au(ta, amb) * (ta - amb)
         q_load = p.load_ha_w_per_k * (ta - self.load_c) if self._c_load > 0 else 0.0
         # humidity: condensation / deposition on the cold heatsink, door exchange
         rho = self.vapour_kg_m3
@@ -284,16 +287,13 @@ def steady_state(params: PhysicalPlantParams, duty: float, ambient_c: float = 20
         lo, hi = min(tc, ambient_c), max(tc, ambient_c)
         for _ in range(100):
             ta = 0.5 * (lo + hi)
-            r = p.r_theta_k_per_w + p.r_theta_slope_per_k * (0.5 * (tc + ta) - 20.0)
-            au = p.au_w_per_k + p.au_slope_per_k * (0.5 * (ta + ambient_c) - 20.0)
-            f = (tc - ta) / r - au * (ta - ambient_c)
+            f = (tc - ta) / p.r_theta(tc, ta) - p.au(ta, ambient_c) * (ta - ambient_c)
             lo, hi = (ta, hi) if f > 0 else (lo, ta)
         return 0.5 * (lo + hi)
 
     def residual(tc):
         ta = air_for(tc)
-        r = p.r_theta_k_per_w + p.r_theta_slope_per_k * (0.5 * (tc + ta) - 20.0)
-        return plant.module_flows(duty, tc)[2] - (tc - ta) / r
+        return plant.module_flows(duty, tc)[2] - (tc - ta) / p.r_theta(tc, ta)
     lo, hi = ambient_c - 120.0, ambient_c + 250.0
     for _ in range(200):
         mid = 0.5 * (lo + hi)
@@ -301,5 +301,3 @@ def steady_state(params: PhysicalPlantParams, duty: float, ambient_c: float = 20
     tc = 0.5 * (lo + hi)
     return tc, air_for(tc), plant.module_flows(duty, tc)[0]
 
-
-PARAM_FIELDS = tuple(f.name for f in fields(PhysicalPlantParams))

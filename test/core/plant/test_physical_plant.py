@@ -81,10 +81,9 @@ def linearised(duty0):
     def rhs(t, x, u, params):
         tc, ta = x
         q_in = plant.module_flows(float(u[0]), tc)[2]
-        r = p.r_theta_k_per_w + p.r_theta_slope_per_k * (0.5 * (tc + ta) - 20.0)
-        au = p.au_w_per_k + p.au_slope_per_k * (0.5 * (ta + 20.0) - 20.0)
+        r = p.r_theta(tc, ta)
         return [(q_in - (tc - ta) / r) / p.c_cell_j_per_k,
-                ((tc - ta) / r - au * (ta - 20.0)) / p.c_air_j_per_k]
+                ((tc - ta) / r - p.au(ta, 20.0) * (ta - 20.0)) / p.c_air_j_per_k]
     sys = control.nlsys(rhs, None, states=2, inputs=1, outputs=2)
     cell, air, _ = steady_state(P, duty0)
     lin = control.linearize(sys, [cell, air], [duty0])
