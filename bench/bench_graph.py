@@ -4,7 +4,8 @@
    reliable QoS), with the single-threaded executor and with the EventsExecutor the graph uses.
 2. The lockstep graph of ``peltier-chamber run`` (four nodes + monitor, one process) on a trial of
    ``hours`` (default 2 h; 24 for the full trial), steps/s and the ratio to both ceilings.
-3. The same graph with one OS process per node (short trial).
+3. The recorder's overhead: the graph without and with a bag, in interleaved pairs, median.
+4. The same graph with one OS process per node (short trial).
 
 Usage: python bench/bench_graph.py [hours]
 """
@@ -23,6 +24,9 @@ from std_msgs.msg import Float64  # noqa: E402
 from peltier_chamber.nodes.bringup import ChamberSpec, make_executor  # noqa: E402
 from peltier_chamber.nodes.common import DATA_QOS  # noqa: E402
 from peltier_chamber.nodes.trial import run_graph  # noqa: E402
+
+
+PAIRS = 5
 
 
 def ping_pong(executor_factory, n=4000) -> float:
@@ -73,15 +77,24 @@ def main():
         print(f'lockstep graph, one process: {tr.samples} samples in {tr.wall_s:.1f} s = '
               f'{r:,.0f} steps/s = {r / st:.2f} x the single-threaded ceiling, {r / ev:.2f} x '
               f'the EventsExecutor ceiling; a 24-h trial at this rate: {86401 / r:.0f} s')
+        # recorder overhead: interleaved pairs (without, with) so that both runs of a pair see
+        # the same machine load; the median pair is the figure
         for storage in ('mcap', 'sqlite3'):
-            bag = os.path.join(d, f'bag-{storage}')
-            tb = run_graph([ChamberSpec(profile=prof)], bags=[bag], storage=storage)[0]
+            ratios = []
+            for rep in range(PAIRS):
+                plain = run_graph([ChamberSpec(profile=prof, log_level='warn')])[0]
+                bag = os.path.join(d, f'bag-{storage}-{rep}')
+                tb = run_graph([ChamberSpec(profile=prof, log_level='warn')], bags=[bag],
+                               storage=storage)[0]
+                ratios.append(tb.steps_per_s / plain.steps_per_s)
             size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(bag)
                        for f in fs)
-            print(f'lockstep graph + recorder ({storage}): {tb.steps_per_s:,.0f} steps/s = '
-                  f'{tb.steps_per_s / r:.2f} x without recording (overhead '
-                  f'{100 * (1 - tb.steps_per_s / r):.0f} %); bag {size / 2**20:.1f} MiB = '
-                  f'{size / 2**20 * 24 / hours:.0f} MiB per simulated day')
+            ratios.sort()
+            med = ratios[len(ratios) // 2]
+            print(f'lockstep graph + recorder ({storage}), {PAIRS} interleaved pairs: '
+                  f'{med:.2f} x without recording (overhead {100 * (1 - med):.0f} %, pairs '
+                  f'{", ".join(f"{100 * (1 - q):.0f}" for q in ratios)} %); bag '
+                  f'{size / 2**20:.1f} MiB = {size / 2**20 * 24 / hours:.0f} MiB per simulated day')
         short = os.path.join(d, 's.csv')
         with open(short, 'w') as f:
             f.write('time_s,temperature_c\n0,6\n1200,6\n')

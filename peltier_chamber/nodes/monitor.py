@@ -9,39 +9,61 @@ from __future__ import annotations
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Temperature
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
-from .common import DATA_QOS, LATCHED_QOS
+from .common import LATCHED_QOS
+from .tap import Tap, tap_qos
 
 STAMPED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
 
 
 class TrialMonitor(Node):
-    def __init__(self, **kwargs) -> None:
+    """Reads its topics through a :class:`~peltier_chamber.nodes.tap.Tap` in batches: its own,
+    or, when the run records, the recorder's (``tap=``), so each topic is subscribed once."""
+
+    def __init__(self, *, tap: Tap | None = None, **kwargs) -> None:
         super().__init__('trial_monitor', **kwargs)
         self.series = {name: {} for name in STAMPED}
         self.duty: list[float] = []
         self.complete = False
-        self._subs = [self.create_subscription(Temperature, name, self._store(name), DATA_QOS)
-                      for name in STAMPED]
-        self._subs.append(self.create_subscription(
-            Float64, 'duty', lambda m: self.duty.append(m.data), DATA_QOS))
-        self._subs.append(self.create_subscription(Bool, 'trial_complete', self._on_complete,
-                                                   LATCHED_QOS))
+        self.tap = tap or Tap(self, 'trial_monitor_tap', cli_args=kwargs.get('cli_args'))
+        self._own_tap = tap is None
+        ns = self.get_namespace().rstrip('/')
+        self._handlers = {}
+        self._subs = []
+        for name in STAMPED:
+            self._subscribe(f'{ns}/{name}', Temperature, tap_qos(), self._stamped(name))
+        self._subscribe(f'{ns}/duty', Float64, tap_qos(),
+                        lambda raw: self.duty.append(deserialize_message(raw, Float64).data))
+        self._subscribe(f'{ns}/trial_complete', Bool, LATCHED_QOS, self._on_complete)
+        self.tap.consume(self._read)
         self._start = self.create_client(Trigger, 'plant_sim/start')
         # a steady heartbeat: rclpy's EventsExecutor.spin_once(timeout) does not return on its
         # timeout when nothing happens, so the supervisor's loop always gets an event
         self.create_timer(0.02, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def _store(self, name):
+    def _subscribe(self, topic, msg_type, qos, handler) -> None:
+        self._subs.append(self.tap.add(topic, msg_type, qos))
+        self._handlers[topic] = handler
+
+    def _read(self, batch) -> None:
+        handlers = self._handlers
+        for topic, raw, _ in batch:
+            h = handlers.get(topic)
+            if h is not None:
+                h(raw)
+
+    def _stamped(self, name):
         table = self.series[name]
 
-        def callback(msg):
+        def handler(raw):
+            msg = deserialize_message(raw, Temperature)
             table[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = \
                 msg.temperature
-        return callback
+        return handler
 
     def matched(self) -> bool:
         """Every topic of the chamber has a matched publisher and the plant can be started."""
@@ -52,8 +74,16 @@ class TrialMonitor(Node):
         """Ask plant_sim to start (a future)."""
         return self._start.call_async(Trigger.Request())
 
-    def _on_complete(self, msg: Bool) -> None:
-        self.complete = self.complete or msg.data
+    def _on_complete(self, raw: bytes) -> None:
+        self.complete = self.complete or deserialize_message(raw, Bool).data
+
+    def drain(self) -> int:
+        return self.tap.drain()
+
+    def destroy_node(self) -> None:
+        if self._own_tap:
+            self.tap.destroy()
+        super().destroy_node()
 
     def count(self, name: str = 'air_temperature') -> int:
         return len(self.series[name])

@@ -55,22 +55,23 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
     chambers, monitors, recorders = [], [], []
     try:
         ex = make_executor(context)
-        for s in specs:
+        for i, s in enumerate(specs):
             cli = ['--ros-args', *s.remaps()]
+            tap = None
+            if bags:
+                from .recorder import Recorder
+                rec = Recorder(namespace=s.namespace, context=context, cli_args=cli,
+                               parameter_overrides=[
+                                   Parameter('bag', value=str(bags[i])),
+                                   Parameter('storage', value=storage),
+                                   Parameter('flush_interval_s', value=float(flush_interval_s))])
+                recorders.append(rec)
+                ex.add_node(rec)
+                tap = rec.tap          # the monitor reads the recorder's batches
             # stamps carry the sample time: no /clock subscription (one callback less a sample)
-            mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli)
+            mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli, tap=tap)
             monitors.append(mon)
             ex.add_node(mon)
-        for s, bag in zip(specs, bags or []):
-            from .recorder import Recorder
-            cli = ['--ros-args', *s.remaps()]
-            rec = Recorder(namespace=s.namespace, context=context, cli_args=cli,
-                           parameter_overrides=[Parameter('bag', value=str(bag)),
-                                                Parameter('storage', value=storage),
-                                                Parameter('flush_interval_s',
-                                                          value=float(flush_interval_s))])
-            recorders.append(rec)
-            ex.add_node(rec)
         specs = [replace(s, extra={**s.extra, 'plant_sim': {
             **s.extra.get('plant_sim', {}), 'autostart': False}}) for s in specs]
         for s in specs:
@@ -122,6 +123,11 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
         for r in recorders:
             if r.failed:
                 raise RuntimeError(f'recorder {r.get_namespace()}: {r.failed}')
+        for m in monitors:
+            m.drain()
+            if m.tap.lost:
+                raise RuntimeError(f'{m.get_namespace()}: messages lost on the graph: '
+                                   f'{m.tap.lost}')
         out = []
         for s, m, n in zip(specs, monitors, expected):
             a = m.arrays()

@@ -158,16 +158,30 @@ class RotatingBagWriter:
 
     def write(self, topic: str, t_ns: int, data) -> None:
         """Append one serialized (CDR) message at graph time ``t_ns``."""
+        self.write_sorted(((t_ns, topic, data),))
+
+    def write_sorted(self, batch) -> None:
+        """Append ``(t_ns, topic, cdr_bytes)`` messages given in graph-time order. The wall
+        clock (flush interval) is read once per call and the part size checked every 4,096
+        messages: a recorder calls this once per drained batch."""
+        if not batch:
+            return
         if self._writer is None:
-            self._open(t_ns)
-        elif (t_ns - self._part_start_ns >= self._split_ns
-              or self._wall() - self._opened_wall >= self._flush_s):
-            self.rotate(t_ns)
-        self._writer.write(self._conns[topic], t_ns, data)
-        self.topics[topic].count += 1
-        self.messages += 1
-        if self.messages % 4096 == 0 and self._part_bytes() >= self._split_bytes:
-            self.rotate(t_ns)
+            self._open(batch[0][0])
+        elif self._wall() - self._opened_wall >= self._flush_s:
+            self.rotate(batch[0][0])
+        limit = self._part_start_ns + self._split_ns
+        write, conns, topics = self._writer.write, self._conns, self.topics
+        for t_ns, topic, data in batch:
+            if t_ns >= limit:
+                self.rotate(t_ns)
+                limit = self._part_start_ns + self._split_ns
+                write, conns = self._writer.write, self._conns
+            write(conns[topic], t_ns, data)
+            topics[topic].count += 1
+        before, self.messages = self.messages, self.messages + len(batch)
+        if self.messages // 4096 != before // 4096 and self._part_bytes() >= self._split_bytes:
+            self._close_part()       # the next message opens the next part
 
     def rotate(self, t_ns: int) -> None:
         """Close the current part (complete on disk) and start the next at ``t_ns``."""

@@ -127,3 +127,34 @@ def test_a_bag_without_the_needed_topics_is_refused_with_their_names(tmp_path):
     w.close()
     with pytest.raises(DataError, match=r"\['reference', 'air_temperature'\]"):
         load_series(tmp_path / 'bag')
+
+
+def test_a_message_lost_before_the_drain_is_counted_and_reported_not_silent(tmp_path):
+    import rclpy
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64
+    from peltier_chamber.nodes.common import DATA_QOS
+    from peltier_chamber.nodes.recorder import Recorder
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
+            Parameter('bag', value=str(tmp_path / 'bag')), Parameter('queue_depth', value=10)])
+        node = rclpy.create_node('pub', namespace='c', context=ctx)
+        pub = node.create_publisher(Float64, 'duty', DATA_QOS)
+        wait_for(lambda: pub.get_subscription_count() == 1, 10.0)
+        for k in range(5):
+            pub.publish(Float64(data=k / 10))
+        assert rec.drain() == 5 and rec.lost == {}
+        for k in range(5, 35):                 # 30 more into a 10-deep queue, no drain between
+            pub.publish(Float64(data=k / 10))
+        time.sleep(0.2)                        # delivery is asynchronous (no physics here)
+        assert rec.drain() == 10
+        assert rec.lost == {'/c/duty': 20}
+        assert rec.diag.level == 'ERROR'
+        rec.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    got = [m.data for topic, _, m in read_messages(tmp_path / 'bag')]
+    assert got == [k / 10 for k in range(5)] + [k / 10 for k in range(25, 35)]

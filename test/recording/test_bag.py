@@ -51,6 +51,35 @@ def test_wall_time_flush_closes_parts(tmp_path):
     assert sum(1 for _ in read_messages(tmp_path / 'bag')) == 10
 
 
+def test_batches_split_by_graph_time_and_size_keep_every_message_once(tmp_path):
+    store = make_typestore()
+    w = RotatingBagWriter(tmp_path / 'bag', typestore=store, split_duration_s=15000.0,
+                          split_size_mb=1.0)
+    w.add_topic('/c/air_temperature', 'sensor_msgs/msg/Temperature')
+    w.add_topic('/c/reference', 'sensor_msgs/msg/Temperature')
+    batch = []
+    n = 40000
+    for k in range(n):
+        batch += [(k * 10**9, '/c/air_temperature', temperature(store, k * 10**9, k / 8)),
+                  (k * 10**9, '/c/reference', temperature(store, k * 10**9, -k / 8))]
+        if len(batch) >= 250:                                 # a recorder's drained batch
+            w.write_sorted(batch)
+            batch = []
+    w.write_sorted(batch)
+    w.close()
+    parts = complete_parts(tmp_path / 'bag')
+    sizes = [sum(f.stat().st_size for f in p.iterdir()) / 2**20 for p in parts]
+    # graph time alone would give 3 parts; the 1 MiB limit more, each overshooting by at most
+    # the writer's unflushed chunk and 4,096 messages
+    assert len(parts) >= 4 and max(sizes) < 1.5
+    assert w.messages == 2 * n
+    assert w.topics['/c/reference'].count == n
+    got = [(topic, t, m.temperature) for topic, t, m in read_messages(tmp_path / 'bag')]
+    air = [(t, v) for topic, t, v in got if topic == '/c/air_temperature']
+    assert air == [(k * 10**9, k / 8) for k in range(n)]     # each once, in order
+    assert len(got) == 2 * n
+
+
 def test_unwritable_or_used_path_is_refused(tmp_path):
     used = tmp_path / 'used'
     used.mkdir()
