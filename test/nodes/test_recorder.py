@@ -158,3 +158,39 @@ def test_a_message_lost_before_the_drain_is_counted_and_reported_not_silent(tmp_
         rclpy.try_shutdown(context=ctx)
     got = [m.data for topic, _, m in read_messages(tmp_path / 'bag')]
     assert got == [k / 10 for k in range(5)] + [k / 10 for k in range(25, 35)]
+
+
+def test_a_write_error_mid_trial_closes_the_bag_with_an_error_and_keeps_what_was_written(
+        tmp_path):
+    import errno
+    import rclpy
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64
+    from peltier_chamber.nodes.common import DATA_QOS
+    from peltier_chamber.nodes.recorder import Recorder
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
+            Parameter('bag', value=str(tmp_path / 'bag'))])
+        node = rclpy.create_node('pub', namespace='c', context=ctx)
+        pub = node.create_publisher(Float64, 'duty', DATA_QOS)
+        wait_for(lambda: pub.get_subscription_count() == 1, 10.0)
+        for k in range(5):
+            pub.publish(Float64(data=k / 10))
+        assert rec.drain() == 5
+
+        def disk_full(*_):
+            raise OSError(errno.ENOSPC, 'No space left on device')
+        rec.writer._writer.write = disk_full          # the device fills up now
+        for k in range(5, 10):
+            pub.publish(Float64(data=k / 10))
+        time.sleep(0.2)                               # DDS delivery, not physics
+        rec.drain()
+        assert 'No space left on device' in rec.failed
+        assert rec.diag.level == 'ERROR'
+        rec.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert [m.data for _, _, m in read_messages(tmp_path / 'bag')] == [0.0, 0.1, 0.2, 0.3, 0.4]
