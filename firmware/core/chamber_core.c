@@ -117,7 +117,9 @@ int16_t pc_core_step(pc_core *c, uint32_t now_ms, const pc_sensors *s)
     uint16_t faults = 0;
     int16_t duty = c->duty_cmd;
     int want;
-    if (now_ms - c->last_cmd_ms > c->cfg.watchdog_ms)
+    /* signed age: a command stamped a little after this tick's time (received by another task)
+     * is fresh, not 49 days old */
+    if ((int32_t)(now_ms - c->last_cmd_ms) > (int32_t)c->cfg.watchdog_ms)
         faults |= PC_FAULT_WATCHDOG;
     if (!c->enabled)
         faults |= PC_FAULT_DISABLED;
@@ -172,10 +174,16 @@ size_t pc_core_telemetry(pc_core *c, uint32_t now_ms, const pc_sensors *s, uint8
 {
     uint8_t d[22 + 1 + 2 * PC_MAX_FACE + 1 + 2 * PC_MAX_AIR];
     size_t n = 22;
-    if (c->tx_started && now_ms - c->last_tx_ms < c->cfg.telemetry_period_ms)
+    uint32_t period = c->cfg.telemetry_period_ms;
+    if (c->tx_started && (int32_t)(now_ms - c->last_tx_ms) < (int32_t)period)
         return 0;
+    /* stay on the period's grid, so the caller's tick jitter does not accumulate into a slower
+     * rate; (re)start the grid after a stall of two periods or more */
+    if (c->tx_started && now_ms - c->last_tx_ms < 2u * period)
+        c->last_tx_ms += period;
+    else
+        c->last_tx_ms = now_ms;
     c->tx_started = 1;
-    c->last_tx_ms = now_ms;
     wr32(d, now_ms);
     wr16(d + 4, (uint16_t)c->duty_applied);
     wr16(d + 6, c->faults);

@@ -86,6 +86,9 @@ int main(void)
         uint8_t hb[4] = {0};
         send(&c, PC_HEARTBEAT, 5, hb, 4, t + 1);
         CHECK(pc_core_step(&c, t + 2, &s) == 5000, "a heartbeat revives the last command");
+        send(&c, PC_HEARTBEAT, 6, hb, 4, t + 20);
+        CHECK(pc_core_step(&c, t + 15, &s) == 5000 && !(c.faults & PC_FAULT_WATCHDOG),
+              "a heartbeat stamped after the tick's time is fresh (no unsigned wrap)");
     }
 
     /* interlocks: a face or the air past its limit, or a failed sensor, forces zero duty and
@@ -152,6 +155,14 @@ int main(void)
                 sent += pc_decoder_feed(&dec, out[k], &f);
         }
         CHECK(sent == 10, "10 telemetry frames in 1 s at 100 ms (got %d)", sent);
+        /* ticks every 7 ms: still one frame per 100 ms on average (no drift to 105 ms) */
+        sent = 0;
+        for (uint32_t t = 20000; t < 30000; t += 7) {
+            size_t n = pc_core_telemetry(&c, t, &s, out, sizeof out);
+            for (size_t k = 0; k < n; k++)
+                sent += pc_decoder_feed(&dec, out[k], &f);
+        }
+        CHECK(sent == 100, "100 frames in 10 s with a 7 ms tick (got %d)", sent);
         CHECK(f.type == PC_TELEMETRY && pc_valid_length(f.type, f.data, f.data_len),
               "telemetry frame is valid");
     }

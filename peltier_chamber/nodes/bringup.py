@@ -97,13 +97,15 @@ class ChamberSpec:
         }
         if s.load_kg:
             out['plant_sim']['load_mass_kg'] = float(s.load_kg)
-        if s.plant == 'hardware':      # wall time; the device paces the loop; no lockstep
-            for name in ('reference_player', 'air_loop', 'face_loop'):
-                out[name].pop('use_sim_time')
+        if s.plant == 'hardware':
+            # the device paces the graph: hardware_interface publishes /clock from the device's
+            # time (sim time for every node, as with plant_sim) and does not wait for the duty,
+            # so the loops compute on each sample with the latest inputs (no lockstep)
             out['air_loop']['lockstep'] = False
             out['face_loop']['lockstep'] = False
             del out['plant_sim']
-            out['hardware_interface'] = {'port': s.port, 'autostart': True}
+            out['hardware_interface'] = {'port': s.port, 'autostart': True,
+                                         'sample_period_s': s.dt_s}
         for node, values in s.extra.items():
             out[node].update(values)
         return out

@@ -1,12 +1,24 @@
 """``hardware_interface``: the chamber's ESP32 over the serial link, as a lifecycle node.
 
 configure opens the port, does the version handshake and sends the configuration (watchdog,
-face / air limits, polarity dead time, telemetry period); activate starts publishing the same
-sensor topics as ``plant_sim`` (``air_temperature``, ``cell_temperature``, ``humidity``, stamped
-on arrival) and forwarding ``duty`` (sent every ``command_period_s``, which is also the
-watchdog's heartbeat); deactivate commands zero duty, disabled; cleanup closes the port. The
-reader thread feeds the decoder, so the executor never blocks. When the link is lost nothing is
-published (no stale value as fresh); the node reconnects with exponential backoff.
+face / air limits, polarity dead time, telemetry period); activate starts publishing; deactivate
+commands zero duty, disabled; cleanup closes the port. The reader thread feeds the decoder, so
+the executor never blocks.
+
+Time: the graph runs on the chamber's own clock. Telemetry carries the device's millisecond
+counter; :class:`~peltier_chamber.link.device_clock.DeviceClock` turns it into chamber time and,
+each time that reaches the next multiple of ``sample_period_s`` (the controllers' sample time),
+the node publishes ``/clock`` and one sample of the same sensor topics as ``plant_sim``
+(``air_temperature``, ``cell_temperature``, ``humidity``) stamped with it, so the other nodes
+run with ``use_sim_time`` exactly as in simulation (also on a virtual device running faster than
+real time). ``duty`` is forwarded to the device as soon as it arrives and repeated every
+``command_period_s`` of wall time (the watchdog's heartbeat).
+
+Link loss: ERROR on ``/diagnostics`` at once; nothing is published (no stale value as fresh, and
+no ``/clock``: the graph waits); the duty to send is reset to 0, which the device's watchdog has
+applied meanwhile; the node reconnects with exponential backoff. When samples return, chamber
+time shows the gap and the loops re-initialise from the zero duty (core ``cascade``, "Gaps"), so
+control resumes without a duty step.
 """
 from __future__ import annotations
 
@@ -20,9 +32,12 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from sensor_msgs.msg import RelativeHumidity, Temperature
 from std_msgs.msg import Float64
 
+from rosgraph_msgs.msg import Clock as ClockMsg
+
 from ..link import protocol as p
+from ..link.device_clock import DeviceClock, Sampler
 from ..link.transport import LinkError, SerialLink
-from .common import DATA_QOS, Diagnostics, Param, declare, spin_node
+from .common import CLOCK_QOS, DATA_QOS, Diagnostics, Param, declare, spin_node, to_stamp
 
 PARAMS = [
     Param('port', '', 'serial device (e.g. /dev/ttyACM0) or pyserial URL', read_only=True),
@@ -40,7 +55,10 @@ PARAMS = [
           read_only=True),
     Param('autostart', False, 'configure and activate at startup (chamber_bringup; without it, '
           'drive the lifecycle from a ROS tool)', read_only=True),
-    Param('reconnect_max_s', 10.0, 'longest wait between reconnection attempts', 0.1, 600.0,
+    Param('sample_period_s', 1.0, 'one sample (/clock + sensor topics) each time chamber time '
+          'crosses a multiple of this: the controllers\' sample time', 0.01, 3600.0,
+          read_only=True),
+    Param('reconnect_max_s', 2.0, 'longest wait between reconnection attempts', 0.1, 600.0,
           read_only=True),
 ]
 
@@ -57,6 +75,10 @@ class HardwareInterface(LifecycleNode):
         self._backoff = 0.5
         self._retry_at = None
         self.device = None
+        self.chamber_clock = DeviceClock()
+        self._sampler = Sampler(self.v['sample_period_s'])
+        self.samples = 0
+        self.last_telemetry = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.v['autostart']:
             self._auto = self.create_timer(0.01, self._autostart, clock=self._steady)
@@ -79,6 +101,7 @@ class HardwareInterface(LifecycleNode):
         self._air = self.create_lifecycle_publisher(Temperature, 'air_temperature', DATA_QOS)
         self._cell = self.create_lifecycle_publisher(Temperature, 'cell_temperature', DATA_QOS)
         self._hum = self.create_lifecycle_publisher(RelativeHumidity, 'humidity', DATA_QOS)
+        self._clock_pub = self.create_lifecycle_publisher(ClockMsg, '/clock', CLOCK_QOS)
         self.create_subscription(Float64, 'duty', self._on_duty, DATA_QOS)
         self._rx_timer = self.create_timer(0.01, self._drain, clock=self._steady)
         self._tx_timer = self.create_timer(self.v['command_period_s'], self._command,
@@ -133,9 +156,11 @@ class HardwareInterface(LifecycleNode):
     def _link_lost(self) -> None:
         err = self.link.error if self.link else 'link closed'
         self._disconnect()
+        self._duty = 0.0          # what the watchdog applies now; never resend the old command
         self._retry_at = time.monotonic() + self._backoff
-        self.get_logger().warning(f'link lost ({err}); reconnecting in {self._backoff:.1f} s')
-        self.diag.set('ERROR', f'link lost: {err}')
+        self.get_logger().error(f'link lost ({err}); reconnecting in {self._backoff:.1f} s')
+        self.diag.set('ERROR', f'link lost: {err}', link='lost')
+        self.diag.publish()       # at once, not at the next 1 Hz report
 
     def _reconnect(self) -> None:
         try:
@@ -148,7 +173,11 @@ class HardwareInterface(LifecycleNode):
 
     # --- data -----------------------------------------------------------------------------
     def _on_duty(self, msg: Float64) -> None:
+        if self.link is None:
+            return                # no link: the device holds zero (watchdog)
         self._duty = msg.data if math.isfinite(msg.data) else 0.0
+        if self._active:
+            self._send_command()  # at once: the duty of this sample
 
     def _send_command(self) -> None:
         if self.link is not None and self.link.alive:
@@ -182,26 +211,31 @@ class HardwareInterface(LifecycleNode):
             self.diag.set('STALE', 'no telemetry for more than 1 s')
 
     def _publish(self, t: p.Telemetry) -> None:
-        stamp = self.get_clock().now().to_msg()
-        for pub, values, frame in ((self._cell, t.face_c, 'module_face'),
-                                   (self._air, t.air_c, 'chamber_air')):
-            if values:
-                m = Temperature(temperature=values[0], variance=0.0)
-                m.header.stamp = stamp
-                m.header.frame_id = frame
-                pub.publish(m)
-        if t.humidity == t.humidity:
-            h = RelativeHumidity(relative_humidity=t.humidity, variance=0.0)
-            h.header.stamp = stamp
-            self._hum.publish(h)
+        t_s = self.chamber_clock.observe(t.device_time_ms, time.monotonic())
+        self.last_telemetry = t
+        if self._sampler.due(t_s):
+            self.samples += 1
+            stamp = to_stamp(t_s)
+            self._clock_pub.publish(ClockMsg(clock=stamp))
+            for pub, values, frame in ((self._cell, t.face_c, 'module_face'),
+                                       (self._air, t.air_c, 'chamber_air')):
+                if values:
+                    m = Temperature(temperature=values[0], variance=0.0)
+                    m.header.stamp = stamp
+                    m.header.frame_id = frame
+                    pub.publish(m)
+            if t.humidity == t.humidity:
+                h = RelativeHumidity(relative_humidity=t.humidity, variance=0.0)
+                h.header.stamp = stamp
+                self._hum.publish(h)
         link = self.link
         level = 'WARN' if t.faults else 'OK'
         self.diag.set(level, f'link up, device faults 0x{t.faults:04x}' if t.faults
-                      else 'link up', duty_applied=t.duty_applied, faults=t.faults,
+                      else 'link up', link='up', chamber_time_s=t_s, samples=self.samples,
+                      duty_applied=t.duty_applied, faults=t.faults,
                       frames_rejected=link.decoder.rejected, sequence_gaps=link.lost,
                       device_rx_rejected=t.rx_rejected, device_rx_lost=t.rx_lost,
-                      rtt_ms=1e3 * link.rtt_s)
-        self.last_telemetry = t
+                      device_reboots=self.chamber_clock.reboots, rtt_ms=1e3 * link.rtt_s)
 
 
 def main(args=None) -> int:

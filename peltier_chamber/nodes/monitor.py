@@ -81,6 +81,7 @@ class TrialMonitor(Node):
         return self.tap.drain()
 
     def destroy_node(self) -> None:
+        self.tap.release(self._read)
         if self._own_tap:
             self.tap.destroy()
         super().destroy_node()

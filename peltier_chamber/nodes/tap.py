@@ -66,6 +66,10 @@ class Tap:
     def consume(self, consumer: Callable[[Batch], None]) -> None:
         self._consumers.append(consumer)
 
+    def release(self, consumer: Callable[[Batch], None]) -> None:
+        """A consumer that is going away (its node is destroyed) gets no more batches."""
+        self._consumers.remove(consumer)
+
     def take(self) -> Batch:
         """Everything queued now, topic by topic (each topic in arrival order)."""
         batch = []

@@ -34,6 +34,13 @@ A non-finite or stale (older than ``max_age_s``) measurement or reference gives 
 fault flag on that step (STYLE.md, 7); no controller state is updated from it, the Smith model
 records the zero input that was applied, and the loop re-initialises bumplessly when valid data
 returns. Time that does not increase is refused with :class:`ValueError`.
+
+Gaps
+----
+A sample more than ``2 * dt_s`` after the previous one (the link to the chamber was lost, the
+device's watchdog has held zero duty meanwhile) re-initialises the loop as after a fault: the
+inner loop restarts from the zero duty the device applied, the outer one from the measured face,
+so control resumes without a duty step. :attr:`resumes` counts these.
 """
 from __future__ import annotations
 
@@ -185,6 +192,11 @@ def _check_time(owner: str, t_prev: float | None, t_s: float) -> None:
                          f'{t_prev!r} s); dt must be > 0')
 
 
+def _gap(t_prev: float | None, t_s: float, dt_s: float) -> bool:
+    """Samples were missed (see "Gaps" above)."""
+    return t_prev is not None and t_s - t_prev > 2.0 * dt_s
+
+
 def _bad_input(name: str, value: float, t_s: float, stamp_s: float | None,
                max_age_s: float) -> str:
     """Empty string when the input is usable, else the reason."""
@@ -204,6 +216,7 @@ class AirLoop:
         self._smith = SmithPredictor(params.model, params.tuning.nu, params.dt_s)
         self._t = None
         self._need_init = True
+        self.resumes = 0
         self._output = math.nan
         self._fault = ''
         tf = params.measurement_filter_s
@@ -237,8 +250,11 @@ class AirLoop:
              inner_saturated: bool = False, air_stamp_s: float | None = None) -> float:
         """Face reference for this sample; NaN with :attr:`fault` set when the sample is bad."""
         _check_time('AirLoop', self._t, t_s)
-        self._t = t_s
         p = self._params
+        if _gap(self._t, t_s, p.dt_s):
+            self._need_init = True
+            self.resumes += 1
+        self._t = t_s
         reason = (_bad_input('reference', reference_c, t_s, None, p.max_age_s)
                   or _bad_input('air temperature', air_c, t_s, air_stamp_s, p.max_age_s))
         face_ok = math.isfinite(face_c)
@@ -293,6 +309,7 @@ class FaceLoop:
         self._t = None
         self._t_switch = -math.inf
         self._need_init = True
+        self.resumes = 0
         self._duty = 0.0
         self._fault = ''
         self._switches = 0
@@ -364,8 +381,11 @@ class FaceLoop:
              face_stamp_s: float | None = None, ref_stamp_s: float | None = None) -> float:
         """Signed duty in [-duty_max, duty_max] for this sample (0 on a fault)."""
         _check_time('FaceLoop', self._t, t_s)
-        self._t = t_s
         p = self._params
+        if _gap(self._t, t_s, p.dt_s):
+            self._need_init = True
+            self.resumes += 1
+        self._t = t_s
         reason = (_bad_input('face reference', face_ref_c, t_s, ref_stamp_s, p.max_age_s)
                   or _bad_input('face temperature', face_c, t_s, face_stamp_s, p.max_age_s))
         if reason:

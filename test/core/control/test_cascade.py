@@ -135,6 +135,32 @@ def test_non_finite_measurement_gives_zero_duty_fault_and_bumpless_resume():
     assert abs(plant.air_c - 30.0) < 0.05
 
 
+def test_a_gap_in_the_samples_resumes_from_the_zero_duty_the_device_held():
+    """The link was lost for 90 s: the device's watchdog held duty 0, no sample reached the
+    cascade. The next sample re-initialises both loops: duty restarts from 0, not from the old
+    command, and the hold is recovered."""
+    ctrl = CascadeController(cascade_params('optimized'))
+    plant = FopdtPlant(FopdtPlantParams.from_models(load_models()), 20.0)
+    duties, times = [], []
+    t = 0.0
+    while t < 7200.0:
+        if 3600.0 <= t < 3690.0:          # link lost: nothing reaches the cascade
+            plant.step(0.0)
+            t += 1.0
+            continue
+        d = ctrl.step(t, 10.0, plant.air_c, plant.face_c)
+        duties.append(d)
+        times.append(t)
+        plant.step(d)
+        t += 1.0
+    k = times.index(3690.0)
+    assert duties[k - 1] < -0.3                       # cooling hard before the loss
+    assert abs(duties[k]) < 0.02                      # the applied 0, not the old command
+    assert max(abs(np.diff(duties[k:k + 60]))) < 0.02   # then the law's own increments
+    assert ctrl.air.resumes == 1 and ctrl.face.resumes == 1 and ctrl.fault == ''
+    assert abs(plant.air_c - 10.0) < 0.1
+
+
 def test_stale_measurement_is_a_fault():
     ctrl = CascadeController(cascade_params('optimized'))
     ctrl.step(0.0, 20.0, 20.0, 20.0)
