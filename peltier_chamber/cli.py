@@ -194,12 +194,15 @@ def cmd_compare(args) -> int:
     if args.json:
         _write_json({k: {'ours': v, 'paper': PAPER_TABLE7[k]} for k, v in out.items()}, '-')
         return 0
-    print('Table 7: +40 degC and -10 degC air steps, 2 h each, summed (time in min, TV in % duty)')
+    print('Table 7: +40 degC and -10 degC air steps, 2 h each, summed (time in min; TV on the '
+          'duty in %, and TVf on the face reference in degC)')
     print(f'{"set":6s}' + ''.join(f'{k:>22s}' for k in ('ISE ours/paper', 'IAE ours/paper',
-                                                       'ITAE ours/paper', 'TV ours/paper')))
+                                                       'ITAE ours/paper', 'TV ours/paper'))
+          + f'{"TVf ours":>10s}')
     for key, v in out.items():
         p = PAPER_TABLE7[key]
-        print(f'{key:6s}' + ''.join(f'{v[k]:11.1f}/{p[k]:10.1f}' for k in ('ise', 'iae', 'itae', 'tv')))
+        print(f'{key:6s}' + ''.join(f'{v[k]:11.1f}/{p[k]:10.1f}' for k in ('ise', 'iae', 'itae', 'tv'))
+              + f'{v["tv_face_ref"]:10.1f}')
     return 0
 
 

@@ -3,7 +3,10 @@
 Heating: air reference +40 degC from the ambient rest state; cooling: -10 degC; 2 h each at a 1 s
 sample time, on the identified switched-FOPDT plant of Table 5 (or on the nonlinear plant). The
 indices (eqs 23-26) are summed over the two tests, time in minutes; TV is the sum of |delta duty|
-with duty in percent.
+with duty in percent (eq. 26 on the actuator). ``tv_face_ref`` is the same sum on the outer
+loop's output, the face reference in degC: Table 7's TV does not say which control signal it
+sums, and the two rank the sets differently (on this plant CHR has the lowest TV only on the
+face reference; SIMC has it on the duty).
 """
 from __future__ import annotations
 
@@ -43,10 +46,12 @@ def step_test(params: CascadeParams, plant: str, step_c: float, ambient_c: float
 
 def indices_for(params: CascadeParams, plant: str = 'fopdt') -> dict[str, float]:
     """Table 7's indices for one parameter set, summed over the heating and cooling tests."""
-    total = dict.fromkeys(('ise', 'iae', 'itae', 'tv'), 0.0)
+    total = dict.fromkeys(('ise', 'iae', 'itae', 'tv', 'tv_face_ref'), 0.0)
     for _, step_c in STEP_TESTS_C:
         r = step_test(params, plant, step_c)
         idx = performance_indices(r.t_s, r.air_measured_c, r.reference_c, 100.0 * r.duty)
+        idx['tv_face_ref'] = performance_indices(r.t_s, r.air_measured_c, r.reference_c,
+                                                 r.face_reference_c)['tv']
         for k in total:
             total[k] += idx[k]
     return total

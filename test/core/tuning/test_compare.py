@@ -24,6 +24,9 @@ def test_rankings_that_hold(results):
     six = ['ZN', 'CC', 'CHR', 'AMIGO', 'SIMC', 'MDPM']
     assert min(six, key=lambda m: results[m]['itae']) == 'SIMC'
     assert max(six, key=lambda m: results[m]['tv']) == 'MDPM'
+    # on the outer loop's output (face reference) CHR is the smoothest, as Table 7 says
+    assert min(six, key=lambda m: results[m]['tv_face_ref']) == 'CHR'
+    assert max(six, key=lambda m: results[m]['tv_face_ref']) == 'MDPM'
     for m in six:
         assert results['FINAL']['iae'] < results[m]['iae']
         assert results['FINAL']['itae'] < results[m]['itae']
