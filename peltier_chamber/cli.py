@@ -234,26 +234,54 @@ def cmd_profile(args) -> int:
 
 def cmd_step_test(args) -> int:
     import numpy as np
-    from .core.engine import make_plant
-    from .core.plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams, make_sensor
+    from .core.errors import ConfigError
     from .core.tuning.identification import step_test_on_plant
     a, b = (-1.0, 1.0) if args.direction == 'heating' else (1.0, -1.0)
     a, b = a * args.amplitude, b * args.amplitude
-    plant = make_plant(args.plant, 1.0, args.ambient)
-    # ntc: the chamber's NTC through its divider and ADC (window about -20...70 degC);
-    # generic: 0.25 degC noise, 0.05 degC steps, no window (a thermocouple logger, say)
-    face_params = FACE_NTC if args.face_sensor == 'ntc' else SensorParams(0.25, 0.05)
-    t, d, f, air = step_test_on_plant(plant, duty_from=a, duty_to=b, settle_s=args.settle_h * 3600,
-                                      record_s=args.record_h * 3600,
-                                      air_sensor=make_sensor(AIR_SHTC3, 2 * args.seed + 1),
-                                      face_sensor=make_sensor(face_params, 2 * args.seed + 2))
-    header = (f'# step test on the simulated {args.plant} plant: duty {a:+.2f} -> {b:+.2f} '
-              f'after {args.settle_h} h settling, ambient {args.ambient} degC, seed {args.seed}\n'
-              'time_s,duty,face_c,air_c')
-    np.savetxt(args.out, np.column_stack([t, d, f, air]), delimiter=',', header=header,
-               comments='', fmt=['%.1f', '%.4f', '%.4f', '%.4f'])
+    a = a if args.duty_from is None else args.duty_from
+    b = b if args.duty_to is None else args.duty_to
+    for name, v in (('--duty-from', a), ('--duty-to', b)):
+        if not -1.0 <= v <= 1.0:
+            raise ConfigError(f'{name} {v}: a duty is in [-1, 1]')
+    if args.plant == 'hardware':
+        if not args.port:
+            raise ConfigError('--plant hardware needs --port DEV (the ESP32\'s serial device)')
+        from .link.device_plant import DevicePlant
+        plant = DevicePlant(args.port, watchdog_ms=args.watchdog_ms,
+                            heartbeat_s=args.heartbeat_s)
+        sensors = {}
+        what = f'the chamber on {args.port}'
+    else:
+        from .core.engine import make_plant
+        from .core.plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams, make_sensor
+        plant = make_plant(args.plant, 1.0, args.ambient)
+        # ntc: the chamber's NTC through its divider and ADC (window about -20...70 degC);
+        # generic: 0.25 degC noise, 0.05 degC steps, no window (a thermocouple logger, say)
+        face_params = FACE_NTC if args.face_sensor == 'ntc' else SensorParams(0.25, 0.05)
+        sensors = {'air_sensor': make_sensor(AIR_SHTC3, 2 * args.seed + 1),
+                   'face_sensor': make_sensor(face_params, 2 * args.seed + 2)}
+        what = f'the simulated {args.plant} plant'
+    header = (f'# step test on {what}: duty {a:+.2f} -> {b:+.2f} after {args.settle_h} h '
+              f'settling, ambient {args.ambient} degC, seed {args.seed}\ntime_s,duty,face_c,air_c\n')
+    # rows are written as they are taken: an interrupted test keeps what it recorded
+    with open(args.out, 'w') as out:
+        out.write(header)
+
+        def row(t, d, f, air):
+            out.write(f'{t:.1f},{d:.4f},{f:.4f},{air:.4f}\n')
+            if args.plant == 'hardware':
+                out.flush()
+        try:
+            t, d, f, air = step_test_on_plant(plant, duty_from=a, duty_to=b,
+                                              settle_s=args.settle_h * 3600,
+                                              record_s=args.record_h * 3600, on_sample=row,
+                                              **sensors)
+        finally:
+            if args.plant == 'hardware':
+                plant.close()
     print(f'step-test: wrote {args.out} ({t.size} samples)')
-    if args.face_sensor == 'ntc':
+    if args.plant != 'hardware' and args.face_sensor == 'ntc':
+        from .core.plant.sensors import FACE_NTC
         lo, hi = FACE_NTC.temperature(FACE_NTC.v_min_v), FACE_NTC.temperature(FACE_NTC.v_max_v)
         clipped = int(np.sum((f <= lo + 0.05) | (f >= hi - 0.05)))
         if clipped:
@@ -375,12 +403,22 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument('--ambient', type=float, default=20.0)
     k.set_defaults(func=cmd_check_profile)
 
-    st = sub.add_parser('step-test', help='the identification experiment (simulated plant)')
+    st = sub.add_parser('step-test', help='the identification experiment (simulated plant or '
+                        'the chamber\'s ESP32)')
     st.add_argument('--out', required=True, help='CSV to write (time_s,duty,face_c,air_c)')
     st.add_argument('--direction', choices=['heating', 'cooling'], default='heating',
                     help='heating: duty -A -> +A; cooling: +A -> -A (the paper: A = 100 %%)')
     st.add_argument('--amplitude', type=float, default=1.0)
-    st.add_argument('--plant', default='physical', choices=['physical', 'fopdt'])
+    st.add_argument('--plant', default='physical', choices=['physical', 'fopdt', 'hardware'],
+                    help='hardware: the chamber on --port, through the serial link')
+    st.add_argument('--port', default='', help='serial device of the ESP32 (--plant hardware)')
+    st.add_argument('--watchdog-ms', type=int, default=500,
+                    help='device watchdog (--plant hardware), ms of device time')
+    st.add_argument('--heartbeat-s', type=float, default=0.1,
+                    help='command repetition (--plant hardware), s of wall time')
+    st.add_argument('--duty-from', type=float, help='duty before the step (overrides '
+                    '--direction/--amplitude)')
+    st.add_argument('--duty-to', type=float, help='duty after the step')
     st.add_argument('--face-sensor', choices=['ntc', 'generic'], default='ntc',
                     help='ntc: the chamber\'s NTC + ADC model; generic: 0.25 degC noise, no window')
     st.add_argument('--bag', help='also write the step test as a rosbag2 bag (identify reads it)')
@@ -411,7 +449,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except PeltierChamberError as exc:
+    except (PeltierChamberError, ConnectionError) as exc:   # ConnectionError: the serial link
         print(f'peltier-chamber {args.command}: error: {exc}', file=sys.stderr)
         return 2
 

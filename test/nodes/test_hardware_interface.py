@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from test.link.virtual_device import VirtualDevice
 from test.nodes.graph_helpers import isolated_env
 
 rclpy = pytest.importorskip('rclpy')
@@ -22,39 +23,6 @@ from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402
 OK = TransitionCallbackReturn.SUCCESS
 from peltier_chamber.nodes.hardware_interface import HardwareInterface  # noqa: E402
 
-FIRMWARE = Path(__file__).resolve().parents[2] / 'firmware'
-
-
-class VirtualDevice:
-    """The virtual ESP32 process: its stdin takes the test's commands, its stdout the replies."""
-
-    def __init__(self, *args: str) -> None:
-        subprocess.run(['make', '-s', '-C', str(FIRMWARE), 'virtual'], check=True)
-        self.proc = subprocess.Popen([str(FIRMWARE / 'build' / 'virtual_esp32'), *args],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        self.pty = self.reply('PTY')[1]
-
-    def send(self, line: str) -> None:
-        self.proc.stdin.write(line + '\n')
-        self.proc.stdin.flush()
-
-    def reply(self, kind: str) -> list[str]:
-        while True:
-            words = self.proc.stdout.readline().split()
-            assert words, 'virtual ESP32 exited'
-            if words[0] == kind:
-                return words
-
-    def status(self) -> dict:
-        self.send('status')
-        _, t_ms, duty, faults, air = self.reply('STATUS')
-        return {'t_s': int(t_ms) / 1000, 'duty': int(duty) / 10000, 'faults': int(faults),
-                'air_c': int(air) / 100}
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.terminate()
-        self.proc.wait(5)
 
 
 @pytest.fixture

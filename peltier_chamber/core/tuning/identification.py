@@ -170,9 +170,13 @@ def identify_step_test(t_s, duty, face_c, air_c) -> dict[str, dict[str, FopdtFit
 
 
 def step_test_on_plant(plant, *, duty_from: float, duty_to: float, settle_s: float,
-                       record_s: float, pre_s: float = 300.0, air_sensor=None, face_sensor=None):
-    """The identification experiment on a simulated plant: settle at ``duty_from``, record
-    ``pre_s`` of baseline, step to ``duty_to``, record ``record_s``. Returns (t, duty, face, air)."""
+                       record_s: float, pre_s: float = 300.0, air_sensor=None, face_sensor=None,
+                       on_sample=None):
+    """The identification experiment on a plant (simulated, or the device through
+    :class:`~peltier_chamber.link.device_plant.DevicePlant`): settle at ``duty_from``, record
+    ``pre_s`` of baseline, step to ``duty_to``, record ``record_s``. Returns (t, duty, face, air);
+    ``on_sample(t, duty, face, air)`` sees each recorded sample as it is taken (a long test on
+    hardware writes as it goes, so an interruption keeps what was recorded)."""
     h = plant.params.dt_s
     for _ in range(int(settle_s / h)):
         plant.step(duty_from)
@@ -184,5 +188,7 @@ def step_test_on_plant(plant, *, duty_from: float, duty_to: float, settle_s: flo
     for i in range(n):
         face[i] = face_sensor.measure(plant.face_c) if face_sensor else plant.face_c
         air[i] = air_sensor.measure(plant.air_c) if air_sensor else plant.air_c
+        if on_sample is not None:
+            on_sample(float(t[i]), float(duty[i]), float(face[i]), float(air[i]))
         plant.step(float(duty[i]))
     return t, duty, face, air
