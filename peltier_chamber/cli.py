@@ -186,10 +186,13 @@ def cmd_compare(args) -> int:
     sets = [('ZN', 'baseline-zn'), ('CC', 'baseline-cc'), ('CHR', 'baseline-chr'),
             ('AMIGO', 'baseline-amigo'), ('SIMC', 'baseline-simc'), ('MDPM', 'baseline-mdpm'),
             ('FINAL', 'optimized')]
-    # Table 7 was computed on the noise-free identified model: no measurement pre-filter.
+    # Table 7 compares the rules' PIDs as such: the loops without the Smith predictor (its
+    # figures are reproduced that way, not with it; see core/tuning/compare.py), with the
+    # controller's measurement filter as configured unless --air-filter-s says otherwise.
+    extra = {} if args.air_filter_s is None else {'air_filter_s': args.air_filter_s}
     out = {}
     for key, name in sets:
-        params = cascade_params(name, models=models, air_filter_s=args.air_filter_s)
+        params = cascade_params(name, models=models, smith_predictor=args.smith, **extra)
         out[key] = indices_for(params, args.plant)
     if args.json:
         _write_json({k: {'ours': v, 'paper': PAPER_TABLE7[k]} for k, v in out.items()}, '-')
@@ -390,8 +393,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument('--models', help='models YAML (default config/models.yaml)')
     c.add_argument('--plant', default='fopdt', choices=['fopdt', 'physical'],
                    help='fopdt (default): the identified plant the paper compared on; physical: eqs 12-16')
-    c.add_argument('--air-filter-s', type=float, default=0.0,
-                   help='air measurement filter (default 0: the paper\'s noise-free setting)')
+    c.add_argument('--air-filter-s', type=float,
+                   help='air measurement filter, s (default: the controller\'s, '
+                   'config/controllers.yaml)')
+    c.add_argument('--smith', action='store_true',
+                   help='with the Smith predictors (default: without, as Table 7 was computed)')
     c.add_argument('--json', action='store_true')
     c.set_defaults(func=cmd_compare)
 

@@ -119,11 +119,13 @@ def load_controller_sets(path: str | os.PathLike | None = None) -> dict[str, dic
 
 def cascade_params(set_name: str | None = None, *, tunings: Mapping[str, LoopTuning] | None = None,
                    controllers_path=None, models_path=None,
-                   models: Mapping[str, FopdtModel] | None = None, **overrides) -> CascadeParams:
+                   models: Mapping[str, FopdtModel] | None = None, smith_predictor: bool = True,
+                   **overrides) -> CascadeParams:
     """Full :class:`CascadeParams` for a named set (default: the file's ``controller_set``).
 
     ``tunings`` replaces the named set's gains; ``overrides`` replaces settings of the
-    ``cascade`` section (``sample_time_s``, ``neutral_face_c``, ...).
+    ``cascade`` section (``sample_time_s``, ``neutral_face_c``, ...); ``smith_predictor=False``
+    gives the plain 2-DOF PID loops (the paper's Table 7 comparison of the tuning rules).
     """
     cpath = Path(controllers_path) if controllers_path else config_dir() / 'controllers.yaml'
     params = read_params_file(cpath)
@@ -147,9 +149,9 @@ def cascade_params(set_name: str | None = None, *, tunings: Mapping[str, LoopTun
     dt = s['sample_time_s']
     air = _wrap(cpath, 'cascade', lambda: AirLoopParams(
         tunings['C_T'], models['G_T'], dt, s['face_min_c'], s['face_max_c'],
-        s['max_measurement_age_s'], s['air_filter_s']))
+        s['max_measurement_age_s'], s['air_filter_s'], smith_predictor))
     face = _wrap(cpath, 'cascade', lambda: FaceLoopParams(
         tunings['C_Dh'], tunings['C_Dc'], models['G_Dh'], models['G_Dc'], dt, s['duty_max'],
         s['hysteresis_c'], s['min_dwell_s'], s['switch_filter_s'], s['neutral_face_c'],
-        s['max_measurement_age_s']))
+        s['max_measurement_age_s'], smith_predictor))
     return CascadeParams(air, face, name)

@@ -111,9 +111,12 @@ class AirLoopParams:
     face_max_c: float = 165.0
     max_age_s: float = 5.0
     measurement_filter_s: float = 20.0
+    smith_predictor: bool = True     # False: the plain 2-DOF PID (Table 7's comparison)
 
     def __post_init__(self) -> None:
         _positive('AirLoopParams', 'dt_s', self.dt_s)
+        require(isinstance(self.smith_predictor, bool), 'AirLoopParams', 'smith_predictor',
+                self.smith_predictor, 'true or false')
         require(math.isfinite(self.measurement_filter_s) and self.measurement_filter_s >= 0,
                 'AirLoopParams', 'measurement_filter_s', self.measurement_filter_s,
                 'a finite number >= 0 s (0: no filter)')
@@ -138,10 +141,13 @@ class FaceLoopParams:
     switch_filter_s: float = 30.0
     neutral_face_c: float = 20.0
     max_age_s: float = 5.0
+    smith_predictor: bool = True     # False: the plain 2-DOF PIDs (Table 7's comparison)
 
     def __post_init__(self) -> None:
         owner = 'FaceLoopParams'
         _positive(owner, 'dt_s', self.dt_s)
+        require(isinstance(self.smith_predictor, bool), owner, 'smith_predictor',
+                self.smith_predictor, 'true or false')
         _positive(owner, 'max_age_s', self.max_age_s)
         require(math.isfinite(self.duty_max) and 0 < self.duty_max <= 1, owner, 'duty_max',
                 self.duty_max, 'in (0, 1]')
@@ -275,6 +281,8 @@ class AirLoop:
         keep = self._filter_keep
         self._air_filtered = keep * self._air_filtered + (1.0 - keep) * air_c
         y_hat = self._smith.predict(self._air_filtered)
+        if not p.smith_predictor:
+            y_hat = self._air_filtered    # the model still runs: switching it on is bumpless
         u = self._pid.update(reference_c, y_hat, p.dt_s)
         applied = u
         if inner_saturated and face_ok:
@@ -418,6 +426,8 @@ class FaceLoop:
                 self._switches += 1
                 self._smith.set_model(*self._model(branch))
         y_hat = self._smith.predict(face_c)
+        if not p.smith_predictor:
+            y_hat = face_c
         active = self._pids[self._branch]
         duty = active.update(face_ref_c, y_hat, h)
         other = Branch.COOLING if self._branch is Branch.HEATING else Branch.HEATING

@@ -1,5 +1,13 @@
 """Table 7: every candidate tuning simulated on the paper's two step tests.
 
+Table 7 was computed with the loops *without* their Smith predictors: the classic rules tune a
+PID for the FOPDT model with the dead time in their formulas, and the table's figures come out
+that way (e.g. Cohen-Coon's ITAE: 29,733 without the predictors and the measurement filter,
+29,363 printed, 12,761 with the predictors; ZN, CC and MDPM's printed ITAE of about 30,000 are
+the oscillation the predictor removes). ``peltier-chamber compare`` therefore runs the sets with
+``smith_predictor=False`` and the controller's own measurement filter; ``--smith`` runs the full
+cascade.
+
 Heating: air reference +40 degC from the ambient rest state; cooling: -10 degC; 2 h each at a 1 s
 sample time, on the identified switched-FOPDT plant of Table 5 (or on the nonlinear plant). The
 indices (eqs 23-26) are summed over the two tests, time in minutes; TV is the sum of |delta duty|
