@@ -92,6 +92,14 @@ class HardwareInterface(LifecycleNode):
 
     # --- lifecycle ------------------------------------------------------------------------
     def on_configure(self, state) -> TransitionCallbackReturn:
+        v = self.v
+        if v['telemetry_period_ms'] / 1000.0 > v['sample_period_s']:
+            msg = (f'telemetry_period_ms {v["telemetry_period_ms"]} is longer than '
+                   f'sample_period_s {v["sample_period_s"]}: the controllers would get samples '
+                   'slower than their sample time')
+            self.get_logger().error(msg)
+            self.diag.set('ERROR', msg)
+            return TransitionCallbackReturn.FAILURE
         try:
             self._connect()
         except (LinkError, ConnectionRefusedError) as exc:

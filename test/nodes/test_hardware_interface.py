@@ -112,6 +112,14 @@ def test_telemetry_duty_faults_and_watchdog_through_the_virtual_device(fast_devi
     finally:
         hw.destroy_node()
         tool.destroy_node()
+    # telemetry slower than the controllers' sample time is refused at configure, by name
+    slow = HardwareInterface(context=ctx, namespace='/chamber', parameter_overrides=[
+        Parameter('port', value=pty), Parameter('telemetry_period_ms', value=2000)])
+    try:
+        assert slow.trigger_configure() != OK
+        assert 'telemetry_period_ms 2000' in slow.diag.message and slow.link is None
+    finally:
+        slow.destroy_node()
 
 
 def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkeypatch):
