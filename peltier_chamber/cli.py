@@ -58,22 +58,16 @@ def _bag_dirs(args, specs) -> list:
     if args.no_bag:
         return []
     import time as _time
-    root = Path(args.bag or Path('out') / 'bags' / _time.strftime('trial-%Y%m%d-%H%M%S'))
-    if len(specs) == 1:
-        return [root]
-    return [root / s.namespace.strip('/').replace('/', '_') for s in specs]
+    from .nodes.bringup import bag_dirs
+    return bag_dirs(args.bag or Path('out') / 'bags' / _time.strftime('trial-%Y%m%d-%H%M%S'),
+                    specs)
 
 
 def _write_trial_json(bag: Path, spec, args) -> None:
-    from . import __version__
-    info = {'profile': spec.profile, 'controller_set': spec.controller_set, 'plant': spec.plant,
-            'ambient_c': spec.ambient_c, 'seed': spec.seed, 'load_kg': spec.load_kg,
-            'interpolation': spec.interpolation, 'duration_s': spec.duration_s,
-            'initial_air_c': spec.initial_air_c, 'namespace': spec.namespace,
-            'storage': args.storage, 'processes': bool(args.processes),
-            'real_time_factor': spec.real_time_factor, 'software_version': __version__,
-            'command': 'peltier-chamber ' + ' '.join(sys.argv[1:])}
-    (bag / 'trial.json').write_text(json.dumps(info, indent=2) + '\n')
+    from dataclasses import replace
+    from .nodes.bringup import write_trial_json
+    write_trial_json(bag, replace(spec, storage=args.storage),
+                     'peltier-chamber ' + ' '.join(sys.argv[1:]), processes=bool(args.processes))
 
 
 def cmd_run(args) -> int:

@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 NODE_MODULES = {
     'reference_player': 'reference_player',
@@ -59,6 +60,8 @@ class ChamberSpec:
     log_level: str = 'info'
     load_kg: float = 0.0
     port: str = ''                     # --plant hardware: the ESP32's serial device
+    bag: str = ''                      # chamber_bringup --bag: a recorder node in the chamber
+    storage: str = 'mcap'
     extra: dict = field(default_factory=dict)   # node -> {param: value} overrides
 
     def resolved(self) -> 'ChamberSpec':
@@ -106,6 +109,8 @@ class ChamberSpec:
             del out['plant_sim']
             out['hardware_interface'] = {'port': s.port, 'autostart': True,
                                          'sample_period_s': s.dt_s}
+        if s.bag:
+            out['recorder'] = {'bag': s.bag, 'storage': s.storage}
         for node, values in s.extra.items():
             out[node].update(values)
         return out
@@ -145,10 +150,11 @@ class InProcessChamber:
         from .face_loop import FaceLoopNode
         from .plant_sim import PlantSim
         from .hardware_interface import HardwareInterface
+        from .recorder import Recorder
         from .reference_player import ReferencePlayer
         classes = {'reference_player': ReferencePlayer, 'air_loop': AirLoopNode,
                    'face_loop': FaceLoopNode, 'plant_sim': PlantSim,
-                   'hardware_interface': HardwareInterface}
+                   'hardware_interface': HardwareInterface, 'recorder': Recorder}
         self.spec = spec
         self.nodes = []
         try:
@@ -231,9 +237,35 @@ def make_executor(context=None):
 
 
 def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=prog, description='start a whole simulated chamber')
+    ap = argparse.ArgumentParser(prog=prog, description='start a whole chamber: simulated, or '
+                                 'the real one with --plant hardware')
     add_chamber_arguments(ap)
+    ap.add_argument('--bag', default='', help='record every topic into this bag directory '
+                    '(one subdirectory per chamber when there are several), with trial.json')
+    ap.add_argument('--storage', default='mcap', choices=['mcap', 'sqlite3'])
     return ap
+
+
+def bag_dirs(root, specs: list[ChamberSpec]) -> list[Path]:
+    """The bag directory of each chamber: ``root``, or ``root/<ns>`` for several chambers."""
+    root = Path(root)
+    if len(specs) == 1:
+        return [root]
+    return [root / s.namespace.strip('/').replace('/', '_') for s in specs]
+
+
+def write_trial_json(bag: Path, spec: ChamberSpec, command: str, **extra) -> None:
+    """``trial.json`` next to the bag parts: how the trial was made."""
+    import json
+    from .. import __version__
+    info = {'profile': spec.profile, 'controller_set': spec.controller_set, 'plant': spec.plant,
+            'port': spec.port, 'ambient_c': spec.ambient_c, 'seed': spec.seed,
+            'load_kg': spec.load_kg, 'interpolation': spec.interpolation,
+            'duration_s': spec.duration_s, 'initial_air_c': spec.initial_air_c,
+            'namespace': spec.namespace, 'storage': spec.storage,
+            'real_time_factor': spec.real_time_factor, 'software_version': __version__,
+            'command': command, **extra}
+    (Path(bag) / 'trial.json').write_text(json.dumps(info, indent=2) + '\n')
 
 
 def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info') -> None:
@@ -271,11 +303,25 @@ def specs_from_args(args) -> list[ChamberSpec]:
     return with_clock_topics(specs)
 
 
+def with_recorders(specs: list[ChamberSpec], root, storage: str) -> list[ChamberSpec]:
+    """chamber_bringup --bag: a recorder in each chamber; the directories are checked (refused
+    before anything starts) and get their trial.json."""
+    from ..recording.bag import check_writable
+    dirs = bag_dirs(root, specs)
+    specs = [replace(s, bag=str(d), storage=storage) for s, d in zip(specs, dirs)]
+    for s, d in zip(specs, dirs):
+        check_writable(d)
+        write_trial_json(d, s, 'chamber_bringup ' + ' '.join(sys.argv[1:]))
+    return specs
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from ..core.errors import PeltierChamberError
     try:
         specs = specs_from_args(args)
+        if args.bag:
+            specs = with_recorders(specs, args.bag, args.storage)
     except (PeltierChamberError, ValueError) as exc:
         print(f'chamber_bringup: error: {exc}', file=sys.stderr)
         return 2

@@ -123,14 +123,18 @@ def test_telemetry_duty_faults_and_watchdog_through_the_virtual_device(fast_devi
 
 
 def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkeypatch):
-    """chamber_bringup --plant hardware: the loops close over the serial link in wall time."""
+    """chamber_bringup --plant hardware --bag: the loops close over the serial link on the
+    device's clock, and the trial is recorded with its trial.json."""
+    import json
     import signal
+    from peltier_chamber.recording.bag import read_messages
     from test.nodes.graph_helpers import start, write_profile
     proc, pty = device
     env = isolated_env(offset=84)
     prof = write_profile(tmp_path / 'p.csv', [(0, 30.0), (3600, 30.0)])
+    bag = tmp_path / 'bag'
     bringup = start(['-m', 'peltier_chamber.nodes.bringup_main', '--plant', 'hardware',
-                     '--port', pty, '--profile', prof], env)
+                     '--port', pty, '--profile', prof, '--bag', str(bag)], env)
     for k, v in env.items():
         if k.startswith('ROS_'):
             monkeypatch.setenv(k, v)
@@ -151,6 +155,18 @@ def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkey
         bringup.send_signal(signal.SIGINT)
         out, err = bringup.communicate(timeout=20)
     assert bringup.returncode == 0, err[-2000:]
+    info = json.loads((bag / 'trial.json').read_text())
+    assert info['plant'] == 'hardware' and info['port'] == pty
+    got = {}
+    for topic, t_ns, msg in read_messages(bag):
+        got.setdefault(topic, []).append(t_ns)
+    # every sample of the device's clock is in the bag: /clock, air, face, reference, duty
+    n = len(got['/clock'])
+    assert n >= 6
+    for topic in ('/chamber/air_temperature', '/chamber/cell_temperature', '/chamber/reference'):
+        assert abs(len(got[topic]) - n) <= 1, (topic, len(got[topic]), n)
+    assert len(got['/chamber/duty']) >= n - 2
+    assert np.all(np.diff(got['/clock']) > 0)
 
 
 SPEED = 60          # device time / wall time
