@@ -67,8 +67,10 @@ def parse_profile(text: str, source: str = '<string>',
                            'timestamp,temperature_c)')
     header = [c.strip() for c in lines[i].split(',')]
     if 'temperature_c' not in header or not ({'time_s', 'timestamp'} & set(header)):
+        hint = (' (semicolon-separated, as some spreadsheets export? The format is comma-'
+                'separated with "." decimals)' if ';' in lines[i] and ',' not in lines[i] else '')
         raise ProfileError(f'{source}:{i + 1}: header {lines[i]!r} lacks the columns time_s or '
-                           'timestamp, and temperature_c')
+                           f'timestamp, and temperature_c{hint}')
     time_col = 'time_s' if 'time_s' in header else 'timestamp'
     ti, ci = header.index(time_col), header.index('temperature_c')
     times, temps = [], []
@@ -89,7 +91,14 @@ def parse_profile(text: str, source: str = '<string>',
                 stamp = datetime.fromisoformat(cells[ti].replace('Z', '+00:00'))
             except ValueError:
                 raise ProfileError(f'{source}:{n}: timestamp {cells[ti]!r} is not ISO 8601') from None
-            t0 = t0 or stamp
+            if t0 is None:
+                t0 = stamp
+            elif (stamp.utcoffset() is None) != (t0.utcoffset() is None):
+                first = 'does' if t0.utcoffset() is not None else 'does not'
+                this = 'has no' if stamp.utcoffset() is None else 'has a'
+                raise ProfileError(f'{source}:{n}: timestamp {cells[ti]!r} {this} UTC offset, '
+                                   f'the first one {first}: use one convention for the whole '
+                                   'file')
             t = (stamp - t0).total_seconds()
         try:
             temp = float(cells[ci])
@@ -98,7 +107,11 @@ def parse_profile(text: str, source: str = '<string>',
         if not math.isfinite(t) or not math.isfinite(temp):
             raise ProfileError(f'{source}:{n}: non-finite value ({cells[ti]}, {cells[ci]})')
         if times and t <= times[-1]:
-            raise ProfileError(f'{source}:{n}: time {t} s does not increase (previous {times[-1]} s)')
+            hint = ('; local timestamps without a UTC offset go back at a daylight-saving '
+                    'change: export them in UTC or with offsets'
+                    if time_col == 'timestamp' and t0.utcoffset() is None else '')
+            raise ProfileError(f'{source}:{n}: time {t} s does not increase (previous '
+                               f'{times[-1]} s){hint}')
         if times and t - times[-1] > limits.max_gap_s:
             raise ProfileError(f'{source}:{n}: gap of {t - times[-1]:.0f} s exceeds the limit '
                                f'{limits.max_gap_s:.0f} s')
@@ -116,7 +129,10 @@ def parse_profile(text: str, source: str = '<string>',
 def load_profile(path: str | Path, limits: ProfileLimits = ProfileLimits()) -> Profile:
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding='utf-8-sig')   # spreadsheet exports start with a BOM
+    except UnicodeDecodeError as exc:
+        raise ProfileError(f'{path}: not UTF-8 text (byte {exc.start}): save the CSV as '
+                           'UTF-8') from exc
     except OSError as exc:
         raise ProfileError(f'{path}: cannot read: {exc.strerror}') from exc
     return parse_profile(text, str(path), limits)
