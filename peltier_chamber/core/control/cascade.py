@@ -48,6 +48,9 @@ import math
 from dataclasses import dataclass, replace
 from enum import Enum
 
+import numpy as np
+
+from ..arrays import all_finite, any_true, clip, is_batch, where
 from ..errors import require
 from ..fopdt import FopdtModel
 from .pid import PidParams, TwoDofPid
@@ -205,8 +208,14 @@ def _gap(t_prev: float | None, t_s: float, dt_s: float) -> bool:
 
 def _bad_input(name: str, value: float, t_s: float, stamp_s: float | None,
                max_age_s: float) -> str:
-    """Empty string when the input is usable, else the reason."""
-    if not math.isfinite(value):
+    """Empty string when the input is usable, else the reason. A batch (arrays) does not
+    simulate sensor faults: a non-finite value there is an error."""
+    if not all_finite(value):
+        if is_batch(value):
+            bad = np.flatnonzero(~np.isfinite(value))
+            raise ValueError(f'{name} is not finite in scenario(s) {bad[:5].tolist()} at '
+                             f't = {t_s} s: a batch does not simulate sensor faults (run that '
+                             'scenario alone)')
         return f'{name} is not finite ({value!r})'
     if stamp_s is not None and t_s - stamp_s > max_age_s:
         return f'{name} is stale ({t_s - stamp_s:.3f} s old > {max_age_s} s)'
@@ -263,7 +272,7 @@ class AirLoop:
         self._t = t_s
         reason = (_bad_input('reference', reference_c, t_s, None, p.max_age_s)
                   or _bad_input('air temperature', air_c, t_s, air_stamp_s, p.max_age_s))
-        face_ok = math.isfinite(face_c)
+        face_ok = all_finite(face_c)
         if reason:
             self._fault = reason
             self._need_init = True
@@ -271,8 +280,7 @@ class AirLoop:
             return math.nan
         self._fault = ''
         if self._need_init:
-            start = face_c if face_ok else air_c
-            start = min(max(start, p.face_min_c), p.face_max_c)
+            start = clip(face_c if face_ok else air_c, p.face_min_c, p.face_max_c)
             self._smith.reset(start, air_c)
             self._pid.reset(start, reference_c, air_c)
             self._air_filtered = air_c
@@ -285,8 +293,9 @@ class AirLoop:
             y_hat = self._air_filtered    # the model still runs: switching it on is bumpless
         u = self._pid.update(reference_c, y_hat, p.dt_s)
         applied = u
-        if inner_saturated and face_ok:
-            applied = min(max(face_c, p.face_min_c), p.face_max_c)
+        if face_ok and inner_saturated is not False:
+            # a saturated inner loop: what is applied is the face the inner loop can reach
+            applied = where(inner_saturated, clip(face_c, p.face_min_c, p.face_max_c), u)
             self._pid.set_applied(applied)
         self._smith.advance(applied)
         self._output = u
@@ -309,7 +318,7 @@ class FaceLoop:
         self._pids = {Branch.HEATING: TwoDofPid(params.heating.pid_params(0.0, dm)),
                       Branch.COOLING: TwoDofPid(params.cooling.pid_params(-dm, 0.0))}
         longest = max(params.heating_model.dead_time_s, params.cooling_model.dead_time_s)
-        self._branch = Branch.HEATING
+        self._heating = True         # the active branch: a bool, or one per scenario (batch)
         self._smith = SmithPredictor(params.heating_model, params.heating.nu, params.dt_s,
                                      max_dead_time_s=longest)
         self._neutral_c = params.neutral_face_c
@@ -328,7 +337,14 @@ class FaceLoop:
 
     @property
     def branch(self) -> Branch:
-        return self._branch
+        if is_batch(self._heating):
+            raise TypeError('FaceLoop.branch: a batch has one branch per scenario (heating)')
+        return Branch.HEATING if self._heating else Branch.COOLING
+
+    @property
+    def heating(self):
+        """True where the heating branch is active (a bool, or an array for a batch)."""
+        return self._heating
 
     @property
     def switch_count(self) -> int:
@@ -345,12 +361,14 @@ class FaceLoop:
     @property
     def saturated(self) -> bool:
         """True when the active controller's output is clipped (face cannot follow its ref)."""
-        t = self._pids[self._branch].terms
-        return not self._fault and t.output != t.unclipped
+        if self._fault:
+            return False
+        h, c = self._pids[Branch.HEATING], self._pids[Branch.COOLING]
+        return where(self._heating, h.applied != h.unclipped, c.applied != c.unclipped)
 
     def set_neutral(self, neutral_face_c: float) -> None:
         """Update the zero-duty face temperature (the ambient), e.g. from an ambient sensor."""
-        if math.isfinite(neutral_face_c):
+        if all_finite(neutral_face_c):     # one value, or one per scenario (batch)
             self._neutral_c = neutral_face_c
 
     def _model(self, branch: Branch) -> tuple[FopdtModel, float]:
@@ -369,21 +387,31 @@ class FaceLoop:
         self._pids[Branch.HEATING].retune(new_h)
         self._pids[Branch.COOLING].retune(new_c)
         self._params = replace(p, heating=heating, cooling=cooling)
-        model, nu = self._model(self._branch)
+        model, nu = self._model(self.branch)
         if nu != self._smith.nu:
             self._smith.set_model(model, nu)
 
-    def _choose_branch(self, t_s: float, active_unclipped: float) -> Branch:
+    def _switching(self, t_s: float, active_unclipped):
+        """Where the branch changes at this sample (conditions 1-3 of the module docstring)."""
         p = self._params
         half = 0.5 * p.hysteresis_c
-        if t_s - self._t_switch < p.min_dwell_s:
-            return self._branch
-        if self._branch is Branch.HEATING:
-            if self._signal < -half and active_unclipped <= 0.0:
-                return Branch.COOLING
-        elif self._signal > half and active_unclipped >= 0.0:
-            return Branch.HEATING
-        return self._branch
+        heating = self._heating
+        to_cooling = heating & (self._signal < -half) & (active_unclipped <= 0.0)
+        to_heating = (heating ^ True) & (self._signal > half) & (active_unclipped >= 0.0)
+        return (t_s - self._t_switch >= p.min_dwell_s) & (to_cooling | to_heating)
+
+    def _switch(self, heating, changed) -> None:
+        """Make ``heating`` the active branches; the Smith model follows where ``changed``."""
+        self._heating = heating
+        if not is_batch(changed):
+            if changed:
+                self._smith.set_model(*self._model(Branch.HEATING if heating else
+                                                   Branch.COOLING))
+            return
+        for branch, mask in ((Branch.HEATING, changed & heating),
+                             (Branch.COOLING, changed & (heating ^ True))):
+            if mask.any():
+                self._smith.set_model(*self._model(branch), where_=mask)
 
     def step(self, t_s: float, face_ref_c: float, face_c: float, *,
              face_stamp_s: float | None = None, ref_stamp_s: float | None = None) -> float:
@@ -405,33 +433,36 @@ class FaceLoop:
         self._fault = ''
         h = p.dt_s
         target = face_ref_c - self._neutral_c
+        pid_h, pid_c = self._pids[Branch.HEATING], self._pids[Branch.COOLING]
         if self._need_init:
             self._signal = target
             self._t_switch = -math.inf  # the first change after (re-)initialisation is free
-            branch = Branch.HEATING if target >= 0 else Branch.COOLING
-            if branch is not self._branch:
-                self._branch = branch
-                self._smith.set_model(*self._model(branch))
+            heating = target >= 0
+            self._switch(heating, heating != self._heating)
             self._smith.reset(0.0, face_c)
-            for pid in self._pids.values():
-                pid.reset(0.0, face_ref_c, face_c)
+            pid_h.reset(0.0, face_ref_c, face_c)
+            pid_c.reset(0.0, face_ref_c, face_c)
             self._need_init = False
         else:
             alpha = h / (p.switch_filter_s + h)  # backward Euler low-pass of the switch signal
             self._signal += alpha * (target - self._signal)
-            branch = self._choose_branch(t_s, self._pids[self._branch].terms.unclipped)
-            if branch is not self._branch:
-                self._branch = branch
-                self._t_switch = t_s
-                self._switches += 1
-                self._smith.set_model(*self._model(branch))
+            changed = self._switching(
+                t_s, where(self._heating, pid_h.unclipped, pid_c.unclipped))
+            if any_true(changed):
+                self._t_switch = where(changed, t_s, self._t_switch)
+                self._switches = self._switches + changed
+                self._switch(self._heating ^ changed, changed)
         y_hat = self._smith.predict(face_c)
         if not p.smith_predictor:
             y_hat = face_c
-        active = self._pids[self._branch]
-        duty = active.update(face_ref_c, y_hat, h)
-        other = Branch.COOLING if self._branch is Branch.HEATING else Branch.HEATING
-        self._pids[other].reset(duty, face_ref_c, y_hat)  # track: bumpless at the next switch
+        heating = self._heating
+        # both laws advance and the inactive one is then reset to track the applied duty
+        # (bumpless at the next switch); the reset sets every state the update touched, so
+        # this is the active law alone, per scenario
+        duty = where(heating, pid_h.update(face_ref_c, y_hat, h),
+                     pid_c.update(face_ref_c, y_hat, h))
+        pid_h.reset(duty, face_ref_c, y_hat, where_=heating ^ True)
+        pid_c.reset(duty, face_ref_c, y_hat, where_=heating)
         self._smith.advance(duty)
         self._duty = duty
         return duty
@@ -442,9 +473,10 @@ class FaceLoop:
 
     @property
     def state(self) -> LoopSnapshot:
-        t = self._pids[self._branch].terms
-        name = 'C_Dh' if self._branch is Branch.HEATING else 'C_Dc'
-        return LoopSnapshot(name, self._branch.value, t.reference, self._smith.measurement,
+        branch = self.branch
+        t = self._pids[branch].terms
+        name = 'C_Dh' if branch is Branch.HEATING else 'C_Dc'
+        return LoopSnapshot(name, branch.value, t.reference, self._smith.measurement,
                             self._smith.prediction, t.p, t.i, t.d, t.unclipped, self._duty,
                             t.output != t.unclipped, bool(self._fault), self._fault)
 

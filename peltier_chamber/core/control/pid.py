@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from ..arrays import all_finite, clip, where
 from ..errors import require
 
 _OWNER = 'PidParams'
@@ -188,7 +189,7 @@ class TwoDofPid:
             self._started = True
         pterm = p.kp * (p.lam * reference - measurement)
         v = pterm + self._i + self._d
-        u = p.u_min if v < p.u_min else p.u_max if v > p.u_max else v
+        u = clip(v, p.u_min, p.u_max)
         self._ed_prev = ed
         self._e_prev = reference - measurement
         self._r = reference
@@ -201,28 +202,33 @@ class TwoDofPid:
 
     def set_applied(self, applied: float) -> None:
         """Report the output really applied at the last sample (drives the back-calculation)."""
-        if not math.isfinite(applied):
+        if not all_finite(applied):
             raise ValueError(f'TwoDofPid.set_applied: applied = {applied!r} is not finite')
         self._applied = applied
 
-    def reset(self, output: float, reference: float, measurement: float) -> None:
+    def reset(self, output: float, reference: float, measurement: float, where_=None) -> None:
         """Bumpless (re-)initialisation: the next update continues from ``output``.
 
         The integral is set so that P + I equals ``output`` at (reference, measurement), the
         filtered derivative is cleared and no integral increment is pending. Called every sample
-        by an inactive branch so that it tracks the applied output.
+        by an inactive branch so that it tracks the applied output. ``where_`` (a bool, or a
+        boolean array for a batch) limits the reset to those scenarios; it sets every state
+        :meth:`update` reads, so an update followed by a reset equals the reset alone.
         """
+        if where_ is False:
+            return
         p = self._p
-        self._pterm = p.kp * (p.lam * reference - measurement)
-        self._i = output - self._pterm
-        self._d = 0.0
-        self._ed_prev = p.mu * reference - measurement
-        self._e_prev = 0.0
-        self._r = reference
-        self._y = measurement
-        self._v = output
-        self._u = output
-        self._applied = output
+        pterm = p.kp * (p.lam * reference - measurement)
+        new = (pterm, output - pterm, 0.0, p.mu * reference - measurement, 0.0, reference,
+               measurement, output, output, output)
+        if where_ is None or where_ is True:
+            (self._pterm, self._i, self._d, self._ed_prev, self._e_prev, self._r, self._y,
+             self._v, self._u, self._applied) = new
+        else:
+            old = (self._pterm, self._i, self._d, self._ed_prev, self._e_prev, self._r, self._y,
+                   self._v, self._u, self._applied)
+            (self._pterm, self._i, self._d, self._ed_prev, self._e_prev, self._r, self._y,
+             self._v, self._u, self._applied) = (where(where_, n, o) for n, o in zip(new, old))
         self._started = True
 
     def retune(self, params: PidParams) -> None:
@@ -239,6 +245,16 @@ class TwoDofPid:
             self._ed_prev = params.mu * self._r - self._y
         self._p = params
         self._h = math.nan  # recompute the discretisation on the next update
+
+    @property
+    def unclipped(self):
+        """The last unclipped output v_k."""
+        return self._v
+
+    @property
+    def applied(self):
+        """The last applied output (the clipped one unless :meth:`set_applied` said otherwise)."""
+        return self._applied
 
     @property
     def terms(self) -> PidTerms:

@@ -27,6 +27,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from ..arrays import is_batch, where
 from ..fopdt import FopdtModel
 
 
@@ -47,7 +50,7 @@ class SmithPredictor:
     """
 
     __slots__ = ('_model', '_nu', '_h', '_a', '_b', '_m', '_bd0', '_bd1', '_af', '_buf', '_pos',
-                 '_x', '_xd', '_z', '_yhat', '_y')
+                 '_x', '_xd', '_z', '_yhat', '_y', '_cols')
 
     def __init__(self, model: FopdtModel, nu: float, dt_s: float,
                  max_dead_time_s: float | None = None) -> None:
@@ -56,6 +59,7 @@ class SmithPredictor:
         self._h = dt_s
         longest = max(model.dead_time_s, max_dead_time_s or 0.0)
         self._buf = [0.0] * (int(longest / dt_s) + 2)
+        self._cols = None            # a batch: the delay line is an (n, B) array
         self._pos = 0
         self._x = 0.0
         self._xd = 0.0
@@ -94,9 +98,16 @@ class SmithPredictor:
         return self._nu
 
     def reset(self, u0: float, y0: float) -> None:
-        """Steady state for input ``u0`` with measurement ``y0``: the next prediction is y0."""
-        for k in range(len(self._buf)):
-            self._buf[k] = u0
+        """Steady state for input ``u0`` with measurement ``y0``: the next prediction is y0.
+        Arrays (a batch of scenarios) make the delay line an (n, B) array."""
+        if is_batch(u0) or is_batch(y0):
+            width = np.broadcast(u0, y0).shape[0]
+            self._buf = np.tile(np.broadcast_to(np.asarray(u0, dtype=float), (width,)),
+                                (len(self._buf), 1))
+            self._cols = np.arange(width)
+        else:
+            for k in range(len(self._buf)):
+                self._buf[k] = u0
         self._x = self._xd = self._model.gain * u0
         self._z = y0 - self._xd
         self._yhat = y0
@@ -122,25 +133,42 @@ class SmithPredictor:
         buf[pos] = u_applied
         self._pos = pos
         m = self._m
+        if m.__class__ is int:
+            u_m, u_m1 = buf[(pos - m) % n], buf[(pos - m - 1) % n]
+        else:                          # a batch whose scenarios run different models
+            u_m, u_m1 = buf[(pos - m) % n, self._cols], buf[(pos - m - 1) % n, self._cols]
         self._x = self._a * self._x + self._b * u_applied
-        self._xd = (self._a * self._xd + self._bd0 * buf[(pos - m) % n]
-                    + self._bd1 * buf[(pos - m - 1) % n])
+        self._xd = self._a * self._xd + self._bd0 * u_m + self._bd1 * u_m1
 
-    def set_model(self, model: FopdtModel, nu: float | None = None) -> None:
+    def set_model(self, model: FopdtModel, nu: float | None = None, where_=None) -> None:
         """Switch to another model keeping the input history (heating <-> cooling).
 
         The delayed branch keeps its value; the delay-free branch is rebuilt from it by running
         the new model over the inputs still in flight (the last m inputs), so the prediction
-        reflects exactly what has been applied but not yet seen.
+        reflects exactly what has been applied but not yet seen. ``where_`` (a boolean array)
+        switches only those scenarios of a batch.
         """
+        if where_ is not None:
+            self._switch_some(model, self._nu if nu is None else nu, where_)
+            return
         same_model = model == self._model
         self._configure(model, self._nu if nu is None else nu)
         if same_model:
             return  # only the filter changed: the model branches stay as they are
+        self._x = self._rebuilt_x()
+
+    def _rebuilt_x(self):
         x = self._xd
         for k in range(self._m - 1, -1, -1):
             x = self._a * x + self._b * self._past(k)
-        self._x = x
+        return x
+
+    def _switch_some(self, model: FopdtModel, nu: float, mask) -> None:
+        old = (self._a, self._b, self._m, self._bd0, self._bd1, self._af, self._x)
+        self._configure(model, nu)
+        new = (self._a, self._b, self._m, self._bd0, self._bd1, self._af, self._rebuilt_x())
+        (self._a, self._b, self._m, self._bd0, self._bd1, self._af, self._x) = (
+            where(mask, n, o) for n, o in zip(new, old))
 
     @property
     def measurement(self) -> float:
