@@ -58,3 +58,16 @@ def round_to(x, step: float):
     if isinstance(x, float):
         return round(x / step) * step
     return np.round(x / step) * step
+
+
+def exp(x):
+    return math.exp(x) if isinstance(x, float) else np.exp(x)
+
+
+def log(x):
+    return math.log(x) if isinstance(x, float) else np.log(x)
+
+
+def finite(x):
+    """A bool, or a boolean array for a batch."""
+    return math.isfinite(x) if isinstance(x, (float, int)) else np.isfinite(x)

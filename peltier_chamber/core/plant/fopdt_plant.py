@@ -18,6 +18,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from ..arrays import negative_part, positive_part, where
 from ..fopdt import FopdtModel
 from . import clamp_duty
 
@@ -69,10 +70,10 @@ class FopdtPlant:
         d_c = hist[-self._n_c]
         hist.append(duty)
         amb = self.ambient_c
-        drive = p.heating.gain * max(d_h, 0.0) + p.cooling.gain * min(d_c, 0.0)
+        drive = p.heating.gain * positive_part(d_h) + p.cooling.gain * negative_part(d_c)
         target = amb + drive
-        heating = drive > 0 or (drive == 0 and self.face_c >= amb)
-        a = self._a_h if heating else self._a_c
+        heating = (drive > 0) | ((drive == 0) & (self.face_c >= amb))
+        a = where(heating, self._a_h, self._a_c)
         face_delayed = self._face_hist[0]
         self._face_hist.append(self.face_c)
         self.face_c = target + (self.face_c - target) * a

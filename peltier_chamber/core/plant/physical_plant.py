@@ -31,6 +31,7 @@ from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from ..arrays import clip, exp, positive_part, where
 from ..errors import ConfigError, require
 from . import clamp_duty
 from .peltier import TecModule
@@ -44,10 +45,8 @@ L_DEPOSIT = 2.83e6                 # J/kg, vapour -> ice (heatsink below 0 degC)
 
 def saturation_vapour_density(t_c: float) -> float:
     """kg/m3 at saturation (Magnus, over water >= 0 degC, over ice below)."""
-    if t_c >= 0.0:
-        p = 611.2 * math.exp(17.62 * t_c / (243.12 + t_c))
-    else:
-        p = 611.2 * math.exp(22.46 * t_c / (272.62 + t_c))
+    water = t_c >= 0.0
+    p = 611.2 * exp(where(water, 17.62, 22.46) * t_c / (where(water, 243.12, 272.62) + t_c))
     return p / (R_VAPOUR * (t_c + KELVIN))
 
 
@@ -209,7 +208,7 @@ class PhysicalPlant:
 
     @property
     def relative_humidity(self) -> float:
-        return min(self.vapour_kg_m3 / saturation_vapour_density(self.chamber_air_c), 1.0)
+        return clip(self.vapour_kg_m3 / saturation_vapour_density(self.chamber_air_c), 0.0, 1.0)
 
     def module_flows(self, duty: float, cell_c: float) -> tuple[float, float, float, float]:
         """(current A, electrical power W, heat into the chamber side W, heat absorbed W) of all
@@ -218,18 +217,16 @@ class PhysicalPlant:
         v = self.params.v_cc_v * abs(duty)                               # eq. (16)
         t_in = cell_c + KELVIN
         t_out = self.ambient_c + KELVIN
-        if duty >= 0:   # heating: inner face = hot side
-            t_h, t_c = t_in, t_out
-        else:           # cooling: inner face = cold side
-            t_h, t_c = t_out, t_in
+        heating = duty >= 0      # heating: inner face = hot side; cooling: the cold side
+        t_h, t_c = where(heating, t_in, t_out), where(heating, t_out, t_in)
         r, k, s = self._r, self._k, self._s
         dt = t_h - t_c
-        i = max(v - s * dt, 0.0) / r                                     # eq. (15)
+        i = positive_part(v - s * dt) / r                                # eq. (15)
         joule = 0.5 * i * i * r
         q_c = s * i * t_c - joule - k * dt                               # eq. (3)
         q_h = s * i * t_h + joule - k * dt                               # eq. (4)
         p_e = s * dt * i + r * i * i                                     # eq. (2)
-        q_in = q_h if duty >= 0 else -q_c                                # eq. (14)
+        q_in = where(heating, q_h, -q_c)                                 # eq. (14)
         return i, n * p_e, n * q_in, n * q_c, n * q_h
 
     def step(self, duty: float) -> None:
@@ -245,8 +242,8 @@ class PhysicalPlant:
         # humidity: condensation / deposition on the cold heatsink, door exchange
         rho = self.vapour_kg_m3
         excess = rho - saturation_vapour_density(tc)
-        m_cond = p.condensation_m3_per_s * excess if excess > 0 else 0.0     # kg/s
-        q_latent = m_cond * (L_CONDENSE if tc >= 0 else L_DEPOSIT)
+        m_cond = p.condensation_m3_per_s * positive_part(excess)            # kg/s
+        q_latent = m_cond * where(tc >= 0, L_CONDENSE, L_DEPOSIT)
         d_rho = -m_cond
         q_door = 0.0
         if self.door_open:
@@ -257,7 +254,7 @@ class PhysicalPlant:
         self.chamber_air_c = ta + h * (q_face - q_wall - q_load + q_door) / p.c_air_j_per_k
         if self._c_load > 0:
             self.load_c += h * q_load / self._c_load
-        self.vapour_kg_m3 = max(rho + h * d_rho / p.volume_m3, 0.0)
+        self.vapour_kg_m3 = positive_part(rho + h * d_rho / p.volume_m3)
         self.condensate_kg += h * m_cond
         # bookkeeping of this sample (eq. 4: P_e = Q_h - Q_c)
         self.current_a = i

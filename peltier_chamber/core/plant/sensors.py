@@ -15,6 +15,10 @@
 
 The physical sensor lags and transport delays live in the plant (what the sensor body sees);
 these models add the electrical side.
+
+A sequence of seeds makes a sensor of a batch of scenarios: each scenario draws from its own
+generator exactly what a single sensor with that seed draws, so scenario b of a batch reads what
+a single run with seed b reads.
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arrays import clip, exp, finite, log, round_to, where
 from ..errors import require
 
 
@@ -73,16 +78,17 @@ class NtcAdcParams:
         return (1 << self.adc_bits) - 1
 
     def volts(self, t_c: float, r25_ohm: float | None = None) -> float:
-        r = (r25_ohm or self.r25_ohm) * math.exp(self.beta_k * (1.0 / (t_c + 273.15) - 1.0 / 298.15))
+        r25 = self.r25_ohm if r25_ohm is None else r25_ohm
+        r = r25 * exp(self.beta_k * (1.0 / (t_c + 273.15) - 1.0 / 298.15))
         return self.v_ref_v * self.r_fixed_ohm / (self.r_fixed_ohm + r)
 
     def temperature(self, v: float) -> float:
         """Inverse of :meth:`volts` (the firmware's beta conversion)."""
         r = self.r_fixed_ohm * (self.v_ref_v / v - 1.0)
-        return 1.0 / (1.0 / 298.15 + math.log(r / self.r25_ohm) / self.beta_k) - 273.15
+        return 1.0 / (1.0 / 298.15 + log(r / self.r25_ohm) / self.beta_k) - 273.15
 
     def code_to_c(self, code: float) -> float:
-        v = min(max(code / self.full_scale * self.v_ref_v, self.v_min_v), self.v_max_v)
+        v = clip(code / self.full_scale * self.v_ref_v, self.v_min_v, self.v_max_v)
         return self.temperature(v)
 
 
@@ -102,23 +108,42 @@ AIR_DS18B20 = Ds18b20Params()
 EXACT = SensorParams()
 
 
+class _Streams:
+    """One seeded generator per scenario: a single seed, or a sequence of them (a batch)."""
+
+    def __init__(self, seed) -> None:
+        self.batch = not isinstance(seed, (int, np.integer))
+        self.rngs = [np.random.default_rng(s) for s in (seed if self.batch else (seed,))]
+
+    def uniform(self):
+        v = [g.uniform(-1, 1) for g in self.rngs]
+        return np.array(v) if self.batch else v[0]
+
+    def normal_block(self, n: int) -> np.ndarray:
+        """n draws per scenario: shape (n,), or (n, B) for a batch."""
+        if self.batch:
+            return np.stack([g.standard_normal(n) for g in self.rngs], axis=1)
+        return self.rngs[0].standard_normal(n)
+
+
 class Sensor:
     """A digital sensor: ``measure(true_c)`` gives the reading."""
 
-    def __init__(self, params: SensorParams, seed: int) -> None:
+    def __init__(self, params: SensorParams, seed) -> None:
         self.params = params
-        self._rng = np.random.default_rng(seed)
-        self._offset = params.offset_c + (self._rng.uniform(-1, 1) * params.accuracy_c
+        self._streams = _Streams(seed)
+        self._offset = params.offset_c + (self._streams.uniform() * params.accuracy_c
                                           if params.accuracy_c else 0.0)
         self._block = np.empty(0)     # noise drawn in blocks: one Python call per sample
         self._i = 0
 
-    def _noise(self) -> float:
-        if self._i >= self._block.size:
-            self._block = self._rng.standard_normal(4096)
+    def _noise(self):
+        if self._i >= len(self._block):
+            self._block = self._streams.normal_block(4096)
             self._i = 0
         self._i += 1
-        return float(self._block[self._i - 1])
+        row = self._block[self._i - 1]
+        return row if self._streams.batch else float(row)
 
     def measure(self, true_c: float) -> float:
         p = self.params
@@ -126,47 +151,47 @@ class Sensor:
         if p.noise_sd_c:
             y += p.noise_sd_c * self._noise()
         if p.resolution_c:
-            y = round(y / p.resolution_c) * p.resolution_c
+            y = round_to(y, p.resolution_c)
         return y
 
 
 class NtcAdcSensor(Sensor):
     """NTC + divider + 12-bit ADC with multisampling and the ADC's usable window."""
 
-    def __init__(self, params: NtcAdcParams, seed: int) -> None:
+    def __init__(self, params: NtcAdcParams, seed) -> None:
         self.params = params
-        self._rng = np.random.default_rng(seed)
+        self._streams = _Streams(seed)
         self._block = np.empty(0)
         self._i = 0
         self._sd = params.noise_lsb / math.sqrt(params.multisample)
         # this part's actual R25; the firmware converts with the nominal one
-        self._r25 = params.r25_ohm * (1.0 + params.r25_tolerance * self._rng.uniform(-1, 1))
+        self._r25 = params.r25_ohm * (1.0 + params.r25_tolerance * self._streams.uniform())
 
     def measure(self, true_c: float) -> float:
         p = self.params
-        if not math.isfinite(true_c):
+        if isinstance(true_c, float) and not math.isfinite(true_c):
             return math.nan
-        v = min(max(p.volts(true_c, self._r25), 0.0), p.v_ref_v)
+        v = clip(p.volts(true_c, self._r25), 0.0, p.v_ref_v)
         code = v / p.v_ref_v * p.full_scale + self._sd * self._noise()
         # the average of integer conversions, kept to 1/multisample of a code
-        code = round(min(max(code, 0.0), p.full_scale) * p.multisample) / p.multisample
+        code = round_to(clip(code, 0.0, float(p.full_scale)) * p.multisample, 1.0) / p.multisample
         return p.code_to_c(code)
 
 
 class Ds18b20Sensor(Sensor):
     """12-bit DS18B20: the reading of a sample was converted one sample earlier."""
 
-    def __init__(self, params: Ds18b20Params, seed: int) -> None:
+    def __init__(self, params: Ds18b20Params, seed) -> None:
         self.params = params
-        self._rng = np.random.default_rng(seed)
-        self._offset = self._rng.uniform(-1, 1) * params.accuracy_c
+        self._streams = _Streams(seed)
+        self._offset = self._streams.uniform() * params.accuracy_c
         self._last = math.nan
 
     def measure(self, true_c: float) -> float:
         p = self.params
-        reading = self._last if math.isfinite(self._last) else true_c
+        reading = where(finite(self._last), self._last, true_c)
         self._last = true_c                       # converting now, read at the next sample
-        return round((reading + self._offset) / p.resolution_c) * p.resolution_c
+        return round_to(reading + self._offset, p.resolution_c)
 
 
 def make_sensor(params, seed: int) -> Sensor:
