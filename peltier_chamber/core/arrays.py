@@ -2,6 +2,9 @@
 (the nodes, the offline engine) or a batch of scenarios with numpy arrays of shape (B,) as the
 very same code (``engine.simulate_batch``). The few data-dependent choices go through these
 helpers, which keep the float path as cheap as an inline conditional.
+
+In such code a state is advanced as ``x = x + dx``, never ``x += dx``: on an array ``+=``
+writes in place, into every other state that still refers to the same array.
 """
 from __future__ import annotations
 

@@ -5,11 +5,17 @@ One object is shared by the offline engine (:mod:`peltier_chamber.core.engine`) 
 k * dt_s) :meth:`ChamberSim.sample` reads the sensors (air first, then face: the order of the
 random draws is part of the determinism contract), and :meth:`ChamberSim.apply` holds the duty
 for one sample and advances the plant to sample k + 1.
+
+A sequence of seeds (with, optionally, one ambient and one initial air temperature per
+scenario) makes a batch: the same plant and sensor classes hold arrays of shape (B,), and
+scenario b samples what a single ChamberSim with seed b samples.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams, make_sensor
 
@@ -62,9 +68,18 @@ class ChamberSim:
             raise ValueError(f'plant {plant!r} has no door model; door openings need '
                              "plant 'physical'")
         air0 = ambient_c if initial_air_c is None else initial_air_c
+        self.batch = not isinstance(seed, (int, np.integer))
+        if self.batch:
+            seeds = [int(x) for x in seed]
+            width = len(seeds)
+            ambient_c = np.broadcast_to(np.asarray(ambient_c, dtype=float), (width,)).copy()
+            air0 = np.broadcast_to(np.asarray(air0, dtype=float), (width,)).copy()
+            air_seed, face_seed = [2 * x + 1 for x in seeds], [2 * x + 2 for x in seeds]
+        else:
+            air_seed, face_seed = seed * 2 + 1, seed * 2 + 2
         self.plant.reset(ambient_c, face_c=ambient_c, air_c=air0)
-        self._air = make_sensor(air_sensor, seed=seed * 2 + 1)
-        self._face = make_sensor(face_sensor, seed=seed * 2 + 2)
+        self._air = make_sensor(air_sensor, seed=air_seed)
+        self._face = make_sensor(face_sensor, seed=face_seed)
         self.k = 0
 
     @property

@@ -99,3 +99,88 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
         sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 20 + '\n')
     return TrialResult(t, ref, air_m, air_t, face_m, face_r, duty,
                        trial_metrics(air_m, ref), wall)
+
+
+@dataclass
+class BatchResult:
+    """A batch of trials run as one: arrays of shape (samples, scenarios)."""
+
+    t_s: np.ndarray
+    reference_c: np.ndarray
+    air_measured_c: np.ndarray
+    duty: np.ndarray
+    metrics: list
+    wall_s: float
+
+    @property
+    def scenarios(self) -> int:
+        return self.duty.shape[1]
+
+    @property
+    def scenario_steps_per_s(self) -> float:
+        return self.duty.size / self.wall_s if self.wall_s > 0 else float('inf')
+
+
+# what the scenarios of one batch must share (one controller, one plant model, one clock)
+_SHARED = ('controller_set', 'plant', 'air_sensor', 'face_sensor', 'overrides',
+           'plant_overrides', 'doors')
+
+
+def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
+                   progress: bool = False) -> BatchResult:
+    """Many scenarios at once, numpy-vectorised over the batch, with the classes
+    :func:`simulate` uses (so scenario b equals ``simulate(cfgs[b])``). Scenarios may differ in
+    profile, seed, ambient and initial air temperature; they share the controller, the plant
+    model, the sensor models, the door events and the duration (the longest profile's unless
+    ``duration_s`` is set; shorter profiles hold their last value). A batch does not simulate
+    sensor faults: a non-finite reading is an error."""
+    if not cfgs:
+        raise ValueError('simulate_batch: no scenarios')
+    base = cfgs[0]
+    for i, c in enumerate(cfgs[1:], start=1):
+        for name in _SHARED:
+            if getattr(c, name) != getattr(base, name):
+                raise ValueError(f'simulate_batch: scenario {i} differs from scenario 0 in '
+                                 f'{name} ({getattr(c, name)!r} vs {getattr(base, name)!r}); a '
+                                 f'batch shares {", ".join(_SHARED)}')
+    params = params or cascade_params(base.controller_set, **base.overrides)
+    h = params.air.dt_s
+    durations = {c.duration_s if c.duration_s is not None else c.profile.duration_s
+                 for c in cfgs}
+    duration = max(durations)
+    n = int(duration // h) + 1
+    t = np.arange(n) * h
+    ref = np.column_stack([np.asarray(c.profile.at(t, c.interpolation), dtype=float)
+                           for c in cfgs])
+    air0 = np.array([float(ref[0, b]) if c.initial_air_c is None else c.initial_air_c
+                     for b, c in enumerate(cfgs)])
+    ambient = np.array([c.ambient_c for c in cfgs], dtype=float)
+    sim = ChamberSim(base.plant, dt_s=h, ambient_c=ambient, seed=[c.seed for c in cfgs],
+                     initial_air_c=air0, air_sensor=base.air_sensor,
+                     face_sensor=base.face_sensor, doors=base.doors,
+                     plant_overrides=base.plant_overrides)
+    ctrl = CascadeController(params)
+    ctrl.set_ambient(ambient)
+    air_m = np.empty((n, len(cfgs)))
+    duty = np.empty((n, len(cfgs)))
+    step = ctrl.step
+    t_l = t.tolist()
+    report_every = max(n // 100, 1)
+    start = time.perf_counter()
+    sample = sim.sample
+    apply = sim.apply
+    for k in range(n):
+        s = sample()
+        ya = s.air_c
+        d = step(t_l[k], ref[k], ya, s.face_c)
+        air_m[k] = ya
+        duty[k] = d
+        apply(d)
+        if progress and k % report_every == 0:
+            sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_l[k] / 3600:.1f} h, '
+                             f'{len(cfgs)} scenarios)')
+    wall = time.perf_counter() - start
+    if progress:
+        sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 30 + '\n')
+    metrics = [trial_metrics(air_m[:, b], ref[:, b]) for b in range(len(cfgs))]
+    return BatchResult(t, ref, air_m, duty, metrics, wall)

@@ -445,7 +445,7 @@ class FaceLoop:
             self._need_init = False
         else:
             alpha = h / (p.switch_filter_s + h)  # backward Euler low-pass of the switch signal
-            self._signal += alpha * (target - self._signal)
+            self._signal = self._signal + alpha * (target - self._signal)
             changed = self._switching(
                 t_s, where(self._heating, pid_h.unclipped, pid_c.unclipped))
             if any_true(changed):

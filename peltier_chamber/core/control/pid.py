@@ -182,7 +182,10 @@ class TwoDofPid:
         ed = p.mu * reference - measurement
         if self._started:
             # Integral of the previous sample, with back-calculation on the applied output.
-            self._i += dt_s * (p.kp / p.ti_s * self._e_prev + p.kb_per_s * (self._applied - self._v))
+            # x = x + ..., never x += ...: with arrays (a batch) += would write into an array
+            # another state may share
+            self._i = self._i + dt_s * (p.kp / p.ti_s * self._e_prev
+                                        + p.kb_per_s * (self._applied - self._v))
             self._d = self._cd_keep * self._d + self._cd_gain * (ed - self._ed_prev)
         else:
             self._d = 0.0  # first sample: no derivative kick from an unknown past
@@ -240,7 +243,7 @@ class TwoDofPid:
         """
         if self._started:
             new_p = params.kp * (params.lam * self._r - self._y)
-            self._i += self._pterm - new_p
+            self._i = self._i + (self._pterm - new_p)
             self._pterm = new_p
             self._ed_prev = params.mu * self._r - self._y
         self._p = params

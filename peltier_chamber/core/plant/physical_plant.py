@@ -249,27 +249,27 @@ class PhysicalPlant:
         if self.door_open:
             flow = p.door_exchange_m3_per_s
             q_door = RHO_CP_AIR * flow * (amb - ta)
-            d_rho += flow * (p.ambient_rh * saturation_vapour_density(amb) - rho)
+            d_rho = d_rho + flow * (p.ambient_rh * saturation_vapour_density(amb) - rho)
         self.cell_c = tc + h * (q_in - q_face + q_latent) / p.c_cell_j_per_k       # eq. (13)
         self.chamber_air_c = ta + h * (q_face - q_wall - q_load + q_door) / p.c_air_j_per_k
         if self._c_load > 0:
-            self.load_c += h * q_load / self._c_load
+            self.load_c = self.load_c + h * q_load / self._c_load
         self.vapour_kg_m3 = positive_part(rho + h * d_rho / p.volume_m3)
-        self.condensate_kg += h * m_cond
+        self.condensate_kg = self.condensate_kg + h * m_cond
         # bookkeeping of this sample (eq. 4: P_e = Q_h - Q_c)
         self.current_a = i
         self.power_w = p_e
         self.heat_into_chamber_w = q_in
         self.heat_rejected_w = q_h
         self.heat_absorbed_w = q_c
-        self.energy_j += h * p_e
+        self.energy_j = self.energy_j + h * p_e
         # what the sensors see: transport delay, then a first-order lag
         fl = self._face_line
         fl.append(self.cell_c)
-        self.face_c += self._a_face * (fl[0] - self.face_c)
+        self.face_c = self.face_c + self._a_face * (fl[0] - self.face_c)
         al = self._air_line
         al.append(self.chamber_air_c)
-        self.air_c += self._a_air * (al[0] - self.air_c)
+        self.air_c = self.air_c + self._a_air * (al[0] - self.air_c)
         self.t_s += h
 
 

@@ -149,7 +149,7 @@ class Sensor:
         p = self.params
         y = true_c + self._offset
         if p.noise_sd_c:
-            y += p.noise_sd_c * self._noise()
+            y = y + p.noise_sd_c * self._noise()
         if p.resolution_c:
             y = round_to(y, p.resolution_c)
         return y
