@@ -1,8 +1,10 @@
 """Offline engine speed and memory (figures, not a test).
 
 Prints, from one run: the cascade alone, each plant alone, and a whole trial on each plant, so the
-figures read as ratios on a shared machine; then the peak memory of the trial's arrays.
-Usage: python bench/bench_engine.py [hours]   (864 = the 36-day trial at 1 s)
+figures read as ratios on a shared machine; then the peak memory of the trial's arrays; then the
+batch mode (``simulate_batch``: scenarios of seeded sensors and ambients as one vectorised run)
+at several batch sizes, in scenario-steps/s and as a ratio to the single trial of the same run.
+Usage: python bench/bench_engine.py [hours] [batch_hours]   (864 = the 36-day trial at 1 s)
 """
 import sys
 import time
@@ -11,7 +13,7 @@ import resource
 from peltier_chamber.core.chamber_sim import make_plant
 from peltier_chamber.core.config import cascade_params
 from peltier_chamber.core.control import CascadeController
-from peltier_chamber.core.engine import TrialConfig, simulate
+from peltier_chamber.core.engine import TrialConfig, simulate, simulate_batch
 from peltier_chamber.core.profiles import generate_cold_chain, parse_profile
 
 
@@ -37,6 +39,7 @@ def main():
     t, v, _ = generate_cold_chain(hours, seed=0, interval_min=15.0 if hours > 48 else 5.0)
     text = 'time_s,temperature_c\n' + '\n'.join(f'{a:.0f},{b:.1f}' for a, b in zip(t, v))
     profile = parse_profile(text)
+    single = {}
     for name in ('fopdt', 'physical'):
         r = simulate(TrialConfig(profile, plant=name))
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024   # whole process
@@ -44,6 +47,16 @@ def main():
               f'{r.t_s.size} samples, {r.wall_s:.1f} s, {r.t_s[-1] / r.wall_s:,.0f}x real time, '
               f'{r.steps_per_s / c_rate:.2f} x the cascade alone); peak RSS of the process '
               f'{peak / 2**20:,.0f} MiB')
+        single[name] = r.steps_per_s
+    batch_h = float(sys.argv[2]) if len(sys.argv) > 2 else 2.0
+    for name in ('fopdt', 'physical'):
+        for size in (64, 256, 1024, 4096):
+            cfgs = [TrialConfig(profile, plant=name, seed=s, ambient_c=15.0 + 10.0 * s / size,
+                                duration_s=batch_h * 3600) for s in range(size)]
+            b = simulate_batch(cfgs)
+            r = b.scenario_steps_per_s
+            print(f'batch, {name:8s} x {size:5d}: {r:12,.0f} scenario-steps/s  ({batch_h:g} h '
+                  f'each, {b.wall_s:.1f} s, {r / single[name]:.1f} x the single trial)')
 
 
 if __name__ == '__main__':

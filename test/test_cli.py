@@ -3,6 +3,7 @@ import json
 import subprocess
 import sys
 import numpy as np
+import pytest
 
 from peltier_chamber.cli import main
 
@@ -93,3 +94,19 @@ def test_peltier_curves_writes_figure2(tmp_path, capsys):
     i = at[:, 1]
     np.testing.assert_allclose(at[:, 3] - at[:, 2], m.s_v_per_k * 10 * i + m.r_ohm * i * i,
                                rtol=1e-4, atol=1e-3)   # the CSV keeps 6 digits
+
+
+def test_simulate_batch_gives_each_scenarios_own_metrics(capsys):
+    """--batch / --ambients: every combination in one vectorised run; each row equals the
+    single simulate of that scenario."""
+    assert main(['simulate', '--plant', 'fopdt', '--duration-h', '0.5', '--batch', '2',
+                 '--seed', '4', '--ambients', '18,22', '--json']) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r['ambient_c'], r['seed']) for r in rows] == [(18.0, 4), (18.0, 5), (22.0, 4),
+                                                            (22.0, 5)]
+    assert main(['simulate', '--plant', 'fopdt', '--duration-h', '0.5', '--seed', '5',
+                 '--ambient', '22', '--json']) == 0
+    single = json.loads(capsys.readouterr().out)
+    assert rows[3]['metrics'] == pytest.approx(single, abs=1e-12)
+    assert main(['simulate', '--batch', '2', '--ambients', '18;22']) == 2
+    assert "--ambients '18;22'" in capsys.readouterr().err

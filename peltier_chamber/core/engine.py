@@ -129,7 +129,9 @@ _SHARED = ('controller_set', 'plant', 'air_sensor', 'face_sensor', 'overrides',
 def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
                    progress: bool = False) -> BatchResult:
     """Many scenarios at once, numpy-vectorised over the batch, with the classes
-    :func:`simulate` uses (so scenario b equals ``simulate(cfgs[b])``). Scenarios may differ in
+    :func:`simulate` uses, so scenario b equals ``simulate(cfgs[b])`` to rounding (numpy's
+    vectorised exp / log in the NTC model can differ from math's in the last bit; over the
+    bundled 24-h trace the duties agree within 2e-14). Scenarios may differ in
     profile, seed, ambient and initial air temperature; they share the controller, the plant
     model, the sensor models, the door events and the duration (the longest profile's unless
     ``duration_s`` is set; shorter profiles hold their last value). A batch does not simulate

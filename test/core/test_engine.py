@@ -43,3 +43,43 @@ def test_door_openings_and_a_product_load_disturb_the_physical_chamber():
     assert rise(loaded) < rise(door)             # 4 kg of produce buffers the air
     with pytest.raises(ValueError, match='no door model'):
         simulate(TrialConfig(prof, plant='fopdt', doors=((0.0, 10.0),)))
+
+
+WARM = parse_profile('time_s,temperature_c\n0,6\n1800,6\n1801,14\n5400,14\n')
+
+
+@pytest.mark.parametrize('plant', ['fopdt', 'physical'])
+def test_a_batch_is_exactly_its_scenarios_run_one_by_one(plant):
+    """Scenarios differing in profile, seed, ambient and start run as one vectorised batch of
+    the same classes; each column equals its own single run, noise included, to rounding
+    (numpy's vectorised exp / log in the NTC model may differ from math's in the last bit)."""
+    from peltier_chamber.core.engine import simulate_batch
+    cfgs = [TrialConfig(PROFILE, plant=plant, seed=3, duration_s=5400),
+            TrialConfig(WARM, plant=plant, seed=4, ambient_c=25.0, duration_s=5400),
+            TrialConfig(PROFILE, plant=plant, seed=5, ambient_c=15.0, initial_air_c=12.0,
+                        duration_s=5400)]
+    b = simulate_batch(cfgs)
+    assert b.duty.shape == (5401, 3) and b.scenarios == 3
+    heating = cooling = False
+    for i, c in enumerate(cfgs):
+        r = simulate(c)
+        np.testing.assert_allclose(b.duty[:, i], r.duty, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.air_measured_c[:, i], r.air_measured_c, rtol=0, atol=1e-12)
+        assert np.array_equal(r.reference_c, b.reference_c[:, i])
+        assert b.metrics[i] == pytest.approx(r.metrics, abs=1e-12)
+        heating |= bool(np.any(r.duty > 0.05))
+        cooling |= bool(np.any(r.duty < -0.05))
+    assert heating and cooling                  # both branches (and switches) were exercised
+    again = simulate_batch(cfgs)
+    assert np.array_equal(again.duty, b.duty)   # deterministic
+
+
+def test_a_batch_refuses_what_its_scenarios_cannot_share_and_sensor_faults():
+    from peltier_chamber.core.engine import simulate_batch
+    with pytest.raises(ValueError, match="scenario 1 differs from scenario 0 in plant"):
+        simulate_batch([TrialConfig(PROFILE, plant='fopdt'), TrialConfig(PROFILE)])
+    with pytest.raises(ValueError, match='no scenarios'):
+        simulate_batch([])
+    with pytest.raises(ValueError, match=r'not finite in scenario\(s\) \[1\] at t = 0.0 s'):
+        simulate_batch([TrialConfig(PROFILE, plant='fopdt', seed=s, duration_s=60,
+                                    initial_air_c=a) for s, a in ((0, 20.0), (1, float('nan')))])
