@@ -43,18 +43,28 @@ class DeviceClock:
 
 
 class Sampler:
-    """One sample each time chamber time reaches the next multiple of ``period_s`` (the
-    controllers' sample time); telemetry in between (the device sends it faster) is not
-    published as samples."""
+    """One sample per ``period_s`` (the controllers' sample time) on a grid anchored at the
+    first sample: a telemetry frame is taken when it is within ``tolerance_s`` of the next grid
+    point (half the telemetry period: the frame nearest to it), and the grid then moves on by
+    whole periods, so the sample spacing stays the period, whatever the phase of the telemetry
+    against round seconds; telemetry in between (the device sends it faster) is not
+    published as samples, and a period without telemetry is skipped, not caught up."""
 
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, tolerance_s: float = 0.0) -> None:
         if not period_s > 0:
             raise ValueError(f'sample period {period_s!r} s: must be > 0')
+        if not 0 <= tolerance_s < period_s / 2:
+            raise ValueError(f'sample tolerance {tolerance_s!r} s: must be in [0, period/2)')
         self.period_s = period_s
+        self.tolerance_s = tolerance_s
         self._next_s: float | None = None
 
     def due(self, t_s: float) -> bool:
-        if self._next_s is not None and t_s < self._next_s - 1e-9:
+        if self._next_s is None:
+            self._next_s = t_s + self.period_s
+            return True
+        if t_s < self._next_s - self.tolerance_s - 1e-9:
             return False
-        self._next_s = (int(t_s / self.period_s + 1e-9) + 1) * self.period_s
+        passed = int((t_s + self.tolerance_s - self._next_s) / self.period_s + 1e-9) + 1
+        self._next_s += passed * self.period_s
         return True

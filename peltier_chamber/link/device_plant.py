@@ -47,7 +47,7 @@ class DevicePlant:
         self._heartbeat_s = heartbeat_s
         self._timeout_s = timeout_s
         self._clock = DeviceClock()
-        self._sampler = Sampler(dt_s)
+        self._sampler = Sampler(dt_s, min(telemetry_period_ms / 2000.0, 0.49 * dt_s))
         self._driving = False
         self.face_c = math.nan
         self.air_c = math.nan

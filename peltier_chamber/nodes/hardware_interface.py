@@ -76,7 +76,10 @@ class HardwareInterface(LifecycleNode):
         self._retry_at = None
         self.device = None
         self.chamber_clock = DeviceClock()
-        self._sampler = Sampler(self.v['sample_period_s'])
+        # the frame nearest each grid point: half a telemetry period either side
+        self._sampler = Sampler(self.v['sample_period_s'],
+                                min(self.v['telemetry_period_ms'] / 2000.0,
+                                    0.49 * self.v['sample_period_s']))
         self.samples = 0
         self.last_telemetry = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

@@ -24,13 +24,23 @@ def test_a_lost_link_shows_as_the_device_time_that_passed_and_a_reboot_as_wall_t
     assert c.observe(1200, 108.0) == pytest.approx(106.0)
 
 
-def test_one_sample_per_period_whatever_the_telemetry_rate():
+def test_one_sample_per_period_whatever_the_telemetry_rate_and_phase():
     s = Sampler(1.0)
     times = [k * 0.1 for k in range(0, 51)]           # 10 Hz telemetry, 5 s
-    due = [round(t, 1) for t in times if s.due(t)]
-    assert due == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
-    s = Sampler(1.0)
-    late = [0.3, 0.8, 1.25, 1.7, 2.05, 3.4, 3.9, 4.0]  # jittered telemetry, one frame lost
-    assert [t for t in late if s.due(t)] == [0.3, 1.25, 2.05, 3.4, 4.0]
+    assert [round(t, 1) for t in times if s.due(t)] == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    # 2 Hz telemetry whose phase sits on the round seconds, with 60 ms of jitter: the grid is
+    # anchored at the first sample and takes the frame nearest each point (tolerance 0.25 s),
+    # so the spacing stays 1 s (a round-second rule would alternate 0.5 and 1.5 s)
+    s = Sampler(1.0, 0.25)
+    jitter = [0.0, 0.05, 0.0, 0.06, 0.01, 0.0, 0.04, 0.0, 0.06, 0.02]
+    times = [0.98 + 0.5 * k + j for k, j in enumerate(jitter)]
+    due = [t for t in times if s.due(t)]
+    assert len(due) == 5
+    assert all(0.9 < b - a < 1.1 for a, b in zip(due, due[1:]))
+    s = Sampler(1.0, 0.25)
+    late = [0.3, 0.8, 1.25, 1.7, 2.05, 3.4, 3.9, 4.0]  # jittered telemetry, one period lost
+    assert [t for t in late if s.due(t)] == [0.3, 1.25, 2.05, 3.4]
     with pytest.raises(ValueError, match='must be > 0'):
         Sampler(0.0)
+    with pytest.raises(ValueError, match='tolerance'):
+        Sampler(1.0, 0.6)
