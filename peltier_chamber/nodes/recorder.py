@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import importlib
 from bisect import bisect_right
-from operator import itemgetter
 from struct import unpack_from
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -59,7 +58,7 @@ def _to_rosbags_qos(info):
 
 class Recorder(Node):
     """Records through a :class:`~peltier_chamber.nodes.tap.Tap` (no callback per message): each
-    drained batch gets its graph times, is sorted by them and written. ``tap`` is this node's
+    drained batch gets its graph times and is written. ``tap`` is this node's
     tap; the trial monitor of ``peltier-chamber run`` reads the same batches."""
 
     def __init__(self, **kwargs) -> None:
@@ -103,7 +102,7 @@ class Recorder(Node):
         return self.tap.drain()
 
     def _write(self, batch) -> None:
-        """Graph time of each message, then the batch in time order into the bag."""
+        """Graph time of each message, then the batch into the bag."""
         if self.failed:
             return
         kind = self._kind
@@ -130,9 +129,8 @@ class Recorder(Node):
             self._clock_ns = clock_ns[-1]
         if self._pending_qos and not self.writer.parts:
             self._refresh_qos()   # the first part's connections carry the offered QoS
-        timed.sort(key=itemgetter(0))
         try:
-            self.writer.write_sorted(timed)
+            self.writer.write_batch(timed)
         except OSError as exc:
             self.failed = f'write failed: {exc}'
             self.get_logger().error(f'{self.failed}; closing the bag')

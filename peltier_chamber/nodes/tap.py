@@ -73,20 +73,24 @@ class Tap:
     def take(self) -> Batch:
         """Everything queued now, topic by topic (each topic in arrival order)."""
         batch = []
+        append = batch.append
         last_seq = self._last_seq
         for topic, sub, sequenced in self._order:
             take, cls = sub.handle.take_message, sub.msg_type
+            prev = last_seq.get(topic)
             while True:
                 got = take(cls, True)
                 if got is None:
                     break
+                raw, info = got
                 if sequenced:
-                    seq = got[1]['publication_sequence_number']
-                    prev = last_seq.get(topic)
+                    seq = info['publication_sequence_number']
                     if prev is not None and seq > prev + 1:
                         self._lose(topic, seq - prev - 1)
-                    last_seq[topic] = seq
-                batch.append((topic, got[0], got[1]))
+                    prev = seq
+                append((topic, raw, info))
+            if sequenced and prev is not None:
+                last_seq[topic] = prev
         return batch
 
     def drain(self) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -158,19 +159,24 @@ class RotatingBagWriter:
 
     def write(self, topic: str, t_ns: int, data) -> None:
         """Append one serialized (CDR) message at graph time ``t_ns``."""
-        self.write_sorted(((t_ns, topic, data),))
+        self.write_batch([(t_ns, topic, data)])
 
-    def write_sorted(self, batch) -> None:
-        """Append ``(t_ns, topic, cdr_bytes)`` messages given in graph-time order. The wall
-        clock (flush interval) is read once per call and the part size checked every 4,096
-        messages: a recorder calls this once per drained batch."""
+    def write_batch(self, batch: list) -> None:
+        """Append ``(t_ns, topic, cdr_bytes)`` messages, each topic's in time order (a drained
+        batch, topic by topic). The wall clock (flush interval) is read once per call and the
+        part size checked every 4,096 messages. Only a batch that crosses a graph-time split
+        is sorted, so that every message before the split goes to the earlier part (storage
+        order within a part does not matter: readers order by time)."""
         if not batch:
             return
+        first = min(batch, key=itemgetter(0))[0]
         if self._writer is None:
-            self._open(batch[0][0])
+            self._open(first)
         elif self._wall() - self._opened_wall >= self._flush_s:
-            self.rotate(batch[0][0])
+            self.rotate(first)
         limit = self._part_start_ns + self._split_ns
+        if max(batch, key=itemgetter(0))[0] >= limit:
+            batch = sorted(batch, key=itemgetter(0))
         write, conns, topics = self._writer.write, self._conns, self.topics
         for t_ns, topic, data in batch:
             if t_ns >= limit:

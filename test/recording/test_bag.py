@@ -52,20 +52,20 @@ def test_wall_time_flush_closes_parts(tmp_path):
 
 
 def test_batches_split_by_graph_time_and_size_keep_every_message_once(tmp_path):
+    """Batches as a recorder's drain gives them (topic by topic, each in time order): a split
+    inside a batch still puts every earlier message in the earlier part."""
     store = make_typestore()
     w = RotatingBagWriter(tmp_path / 'bag', typestore=store, split_duration_s=15000.0,
                           split_size_mb=1.0)
     w.add_topic('/c/air_temperature', 'sensor_msgs/msg/Temperature')
     w.add_topic('/c/reference', 'sensor_msgs/msg/Temperature')
-    batch = []
     n = 40000
-    for k in range(n):
-        batch += [(k * 10**9, '/c/air_temperature', temperature(store, k * 10**9, k / 8)),
-                  (k * 10**9, '/c/reference', temperature(store, k * 10**9, -k / 8))]
-        if len(batch) >= 250:                                 # a recorder's drained batch
-            w.write_sorted(batch)
-            batch = []
-    w.write_sorted(batch)
+    for k0 in range(0, n, 125):
+        ks = range(k0, min(k0 + 125, n))
+        w.write_batch([(k * 10**9, '/c/air_temperature', temperature(store, k * 10**9, k / 8))
+                       for k in ks]
+                      + [(k * 10**9, '/c/reference', temperature(store, k * 10**9, -k / 8))
+                         for k in ks])
     w.close()
     parts = complete_parts(tmp_path / 'bag')
     sizes = [sum(f.stat().st_size for f in p.iterdir()) / 2**20 for p in parts]
@@ -74,6 +74,11 @@ def test_batches_split_by_graph_time_and_size_keep_every_message_once(tmp_path):
     assert len(parts) >= 4 and max(sizes) < 1.5
     assert w.messages == 2 * n
     assert w.topics['/c/reference'].count == n
+    spans = []
+    for part in parts:
+        ts = [t for _, t, _ in read_messages(part)]
+        spans.append((min(ts), max(ts)))
+    assert all(a[1] < b[0] for a, b in zip(spans, spans[1:]))     # parts do not overlap
     got = [(topic, t, m.temperature) for topic, t, m in read_messages(tmp_path / 'bag')]
     air = [(t, v) for topic, t, v in got if topic == '/c/air_temperature']
     assert air == [(k * 10**9, k / 8) for k in range(n)]     # each once, in order
