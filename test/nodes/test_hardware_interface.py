@@ -233,7 +233,9 @@ def test_end_to_end_hold_lose_the_link_and_resume_without_a_duty_step(tmp_path, 
         hold = [(t, v) for t, v in air if t <= t0 + 660]
         dt = np.diff([t for t, _ in hold])[1:]       # the first sample starts the grid
         assert len(hold) >= 650 and abs(np.median(dt) - 1.0) < 0.02
-        assert dt.min() > 0.7 and dt.max() < 1.3
+        # the sampler takes the frame nearest each grid point (+-0.25 s at 2 Hz telemetry):
+        # a late frame shifts one sample, not the grid
+        assert dt.min() > 0.5 and dt.max() < 1.5
         assert all(abs(v - HOLD_C) < 0.2 for _, v in hold)
         d_before = duty[-1][1]
         assert -0.75 < d_before < -0.3                     # cooling
