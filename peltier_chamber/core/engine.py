@@ -54,6 +54,50 @@ class TrialResult:
         return self.t_s.size / self.wall_s if self.wall_s > 0 else float('inf')
 
 
+class _Discard:
+    """A record :func:`_run` does not keep (a batch keeps reference, air and duty only)."""
+
+    def __setitem__(self, k, value) -> None:
+        pass
+
+
+_DISCARD = _Discard()
+
+
+def _run(sim: ChamberSim, ctrl: CascadeController, ambient_c, t: np.ndarray, ref, out,
+         progress: bool, what: str) -> float:
+    """The sample loop of :func:`simulate` and :func:`simulate_batch`: read the sensors, step
+    the cascade, record, apply the duty. ``ref[k]`` is the reference of sample k (a float, or
+    one per scenario); ``out`` receives (measured air, true air, measured face, face reference,
+    duty) at row k. Returns the wall time of the loop."""
+    air_m, air_t, face_m, face_r, duty = out
+    ctrl.set_ambient(ambient_c)
+    n = t.size
+    step = ctrl.step
+    t_l = t.tolist()
+    report_every = max(n // 100, 1)
+    start = time.perf_counter()
+    sample = sim.sample
+    apply = sim.apply
+    for k in range(n):
+        s = sample()
+        ya = s.air_c
+        yf = s.face_c
+        air_t[k] = s.air_true_c
+        d = step(t_l[k], ref[k], ya, yf)
+        air_m[k] = ya
+        face_m[k] = yf
+        face_r[k] = ctrl.face_reference_c
+        duty[k] = d
+        apply(d)
+        if progress and k % report_every == 0:
+            sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_l[k] / 3600:.1f} h{what})')
+    wall = time.perf_counter() - start
+    if progress:
+        sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 30 + '\n')
+    return wall
+
+
 def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bool = False
              ) -> TrialResult:
     """Run one trial; metrics compare the *measured* air with the reference (as a bag would)."""
@@ -67,36 +111,9 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     sim = ChamberSim(cfg.plant, dt_s=h, ambient_c=cfg.ambient_c, seed=cfg.seed,
                      initial_air_c=air0, air_sensor=cfg.air_sensor, face_sensor=cfg.face_sensor,
                      doors=cfg.doors, plant_overrides=cfg.plant_overrides)
-    ctrl = CascadeController(params)
-    ctrl.set_ambient(cfg.ambient_c)
-    air_m = np.empty(n)
-    air_t = np.empty(n)
-    face_m = np.empty(n)
-    face_r = np.empty(n)
-    duty = np.empty(n)
-    step = ctrl.step
-    ref_l = ref.tolist()
-    t_l = t.tolist()
-    report_every = max(n // 100, 1)
-    start = time.perf_counter()
-    sample = sim.sample
-    apply = sim.apply
-    for k in range(n):
-        s = sample()
-        ya = s.air_c
-        yf = s.face_c
-        air_t[k] = s.air_true_c
-        d = step(t_l[k], ref_l[k], ya, yf)
-        air_m[k] = ya
-        face_m[k] = yf
-        face_r[k] = ctrl.face_reference_c
-        duty[k] = d
-        apply(d)
-        if progress and k % report_every == 0:
-            sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_l[k] / 3600:.1f} h)')
-    wall = time.perf_counter() - start
-    if progress:
-        sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 20 + '\n')
+    air_m, air_t, face_m, face_r, duty = (np.empty(n) for _ in range(5))
+    wall = _run(sim, CascadeController(params), cfg.ambient_c, t, ref.tolist(),
+                (air_m, air_t, face_m, face_r, duty), progress, '')
     return TrialResult(t, ref, air_m, air_t, face_m, face_r, duty,
                        trial_metrics(air_m, ref), wall)
 
@@ -161,28 +178,9 @@ def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
                      initial_air_c=air0, air_sensor=base.air_sensor,
                      face_sensor=base.face_sensor, doors=base.doors,
                      plant_overrides=base.plant_overrides)
-    ctrl = CascadeController(params)
-    ctrl.set_ambient(ambient)
     air_m = np.empty((n, len(cfgs)))
     duty = np.empty((n, len(cfgs)))
-    step = ctrl.step
-    t_l = t.tolist()
-    report_every = max(n // 100, 1)
-    start = time.perf_counter()
-    sample = sim.sample
-    apply = sim.apply
-    for k in range(n):
-        s = sample()
-        ya = s.air_c
-        d = step(t_l[k], ref[k], ya, s.face_c)
-        air_m[k] = ya
-        duty[k] = d
-        apply(d)
-        if progress and k % report_every == 0:
-            sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_l[k] / 3600:.1f} h, '
-                             f'{len(cfgs)} scenarios)')
-    wall = time.perf_counter() - start
-    if progress:
-        sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 30 + '\n')
+    wall = _run(sim, CascadeController(params), ambient, t, ref,
+                (air_m, _DISCARD, _DISCARD, _DISCARD, duty), progress, f', {len(cfgs)} scenarios')
     metrics = [trial_metrics(air_m[:, b], ref[:, b]) for b in range(len(cfgs))]
     return BatchResult(t, ref, air_m, duty, metrics, wall)

@@ -68,3 +68,17 @@ class Sampler:
         passed = int((t_s + self.tolerance_s - self._next_s) / self.period_s + 1e-9) + 1
         self._next_s += passed * self.period_s
         return True
+
+
+class DeviceTimeline:
+    """Chamber time and sampling of a device's telemetry in one: ``sample_time`` of each frame
+    is its chamber time when the frame is a sample, else None. The sampler takes the frame
+    nearest each grid point: half a telemetry period either side."""
+
+    def __init__(self, period_s: float, telemetry_period_ms: float) -> None:
+        self.clock = DeviceClock()
+        self.sampler = Sampler(period_s, min(telemetry_period_ms / 2000.0, 0.49 * period_s))
+
+    def sample_time(self, device_ms: int, wall_s: float) -> float | None:
+        t_s = self.clock.observe(device_ms, wall_s)
+        return t_s if self.sampler.due(t_s) else None

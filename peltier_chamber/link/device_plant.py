@@ -19,7 +19,7 @@ from types import SimpleNamespace
 
 from ..core.errors import PeltierChamberError
 from . import protocol as p
-from .device_clock import DeviceClock, Sampler
+from .device_clock import DeviceTimeline
 from .transport import LinkError, SerialLink
 
 FAULT_NAMES = ('watchdog', 'face over-temperature', 'face under-temperature', 'air out of range',
@@ -46,8 +46,7 @@ class DevicePlant:
         self.port = port
         self._heartbeat_s = heartbeat_s
         self._timeout_s = timeout_s
-        self._clock = DeviceClock()
-        self._sampler = Sampler(dt_s, min(telemetry_period_ms / 2000.0, 0.49 * dt_s))
+        self._timeline = DeviceTimeline(dt_s, telemetry_period_ms)
         self._driving = False
         self.face_c = math.nan
         self.air_c = math.nan
@@ -55,9 +54,10 @@ class DevicePlant:
         self.telemetry: p.Telemetry | None = None
         self.link = SerialLink(port, baud)
         try:
-            self.link.handshake()
-            self.link.send(p.CONFIG, p.pack_config(watchdog_ms, *face_limits_c, *air_limits_c,
-                                                   dead_time_ms, telemetry_period_ms))
+            self.link.start(watchdog_ms=watchdog_ms, face_min_c=face_limits_c[0],
+                            face_max_c=face_limits_c[1], air_min_c=air_limits_c[0],
+                            air_max_c=air_limits_c[1], dead_time_ms=dead_time_ms,
+                            telemetry_period_ms=telemetry_period_ms)
             self._await_sample(None)
         except BaseException:
             self.link.close()
@@ -87,14 +87,14 @@ class DevicePlant:
             if f.type != p.TELEMETRY:
                 continue
             t = p.Telemetry.unpack(f.data)
-            t_s = self._clock.observe(t.device_time_ms, now)
+            t_s = self._timeline.sample_time(t.device_time_ms, now)
             self.telemetry = t
             if self._driving and t.faults & STOP_FLAGS:
                 raise DeviceFault(f'{self.port}: the device reports {fault_names(t.faults)} '
                                   f'(flags 0x{t.faults:04x}); it holds zero duty')
             if duty is not None and t.duty_applied == duty and not t.faults & STOP_FLAGS:
                 self._driving = True     # faults count from the first clean applied command
-            if self._sampler.due(t_s):
+            if t_s is not None:
                 self.chamber_time_s = t_s
                 self.face_c = t.face_c[0] if t.face_c else math.nan
                 self.air_c = t.air_c[0] if t.air_c else math.nan

@@ -90,6 +90,16 @@ class SerialLink:
                 return f
         raise LinkError(f'{self.port}: no HELLO_ACK within {timeout_s} s (is it the chamber?)')
 
+    def start(self, *, watchdog_ms: int, face_min_c: float, face_max_c: float,
+              air_min_c: float, air_max_c: float, dead_time_ms: int,
+              telemetry_period_ms: int) -> p.Frame:
+        """Handshake, then the configuration (watchdog, limits, dead time, telemetry period);
+        returns the device's HELLO_ACK."""
+        hello = self.handshake()
+        self.send(p.CONFIG, p.pack_config(watchdog_ms, face_min_c, face_max_c, air_min_c,
+                                          air_max_c, dead_time_ms, telemetry_period_ms))
+        return hello
+
     def close(self) -> None:
         self.alive = False
         self._thread.join(timeout=1.0)

@@ -35,7 +35,7 @@ from std_msgs.msg import Float64
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from ..link import protocol as p
-from ..link.device_clock import DeviceClock, Sampler
+from ..link.device_clock import DeviceTimeline
 from ..link.transport import LinkError, SerialLink
 from .common import CLOCK_QOS, DATA_QOS, Diagnostics, Param, declare, spin_node, to_stamp
 
@@ -75,11 +75,9 @@ class HardwareInterface(LifecycleNode):
         self._backoff = 0.5
         self._retry_at = None
         self.device = None
-        self.chamber_clock = DeviceClock()
-        # the frame nearest each grid point: half a telemetry period either side
-        self._sampler = Sampler(self.v['sample_period_s'],
-                                min(self.v['telemetry_period_ms'] / 2000.0,
-                                    0.49 * self.v['sample_period_s']))
+        self._timeline = DeviceTimeline(self.v['sample_period_s'],
+                                        self.v['telemetry_period_ms'])
+        self.chamber_clock = self._timeline.clock
         self.samples = 0
         self.last_telemetry = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -147,10 +145,9 @@ class HardwareInterface(LifecycleNode):
             raise LinkError('parameter port: a serial device is required')
         link = SerialLink(v['port'], v['baud'])
         try:
-            self.device = link.handshake()
-            link.send(p.CONFIG, p.pack_config(v['watchdog_ms'], v['face_min_c'], v['face_max_c'],
-                                              v['air_min_c'], v['air_max_c'], v['dead_time_ms'],
-                                              v['telemetry_period_ms']))
+            self.device = link.start(**{k: v[k] for k in (
+                'watchdog_ms', 'face_min_c', 'face_max_c', 'air_min_c', 'air_max_c',
+                'dead_time_ms', 'telemetry_period_ms')})
         except BaseException:
             link.close()
             raise
@@ -222,9 +219,9 @@ class HardwareInterface(LifecycleNode):
             self.diag.set('STALE', 'no telemetry for more than 1 s')
 
     def _publish(self, t: p.Telemetry) -> None:
-        t_s = self.chamber_clock.observe(t.device_time_ms, time.monotonic())
+        t_s = self._timeline.sample_time(t.device_time_ms, time.monotonic())
         self.last_telemetry = t
-        if self._sampler.due(t_s):
+        if t_s is not None:
             self.samples += 1
             stamp = to_stamp(t_s)
             self._clock_pub.publish(ClockMsg(clock=stamp))
@@ -242,7 +239,8 @@ class HardwareInterface(LifecycleNode):
         link = self.link
         level = 'WARN' if t.faults else 'OK'
         self.diag.set(level, f'link up, device faults 0x{t.faults:04x}' if t.faults
-                      else 'link up', link='up', chamber_time_s=t_s, samples=self.samples,
+                      else 'link up', link='up', chamber_time_s=self.chamber_clock.t_s,
+                      samples=self.samples,
                       duty_applied=t.duty_applied, faults=t.faults,
                       frames_rejected=link.decoder.rejected, sequence_gaps=link.lost,
                       device_rx_rejected=t.rx_rejected, device_rx_lost=t.rx_lost,
