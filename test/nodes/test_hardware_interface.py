@@ -169,7 +169,8 @@ def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkey
     assert np.all(np.diff(got['/clock']) > 0)
 
 
-SPEED = 60          # device time / wall time
+SPEED = 30          # device time / wall time: a 10 ms stall of either process on a loaded
+                    # machine is 0.3 s of device time, inside the sampler's +-0.25 s and jitter
 HOLD_C = 14.0       # ambient 20 degC: cooling, steady duty -0.32
 
 
@@ -190,8 +191,8 @@ def test_end_to_end_hold_lose_the_link_and_resume_without_a_duty_step(tmp_path, 
     dev = VirtualDevice('--speed', str(SPEED), '--period-ms', '1', '--link', str(link),
                         '--air0', str(HOLD_C))
     prof = write_profile(tmp_path / 'p.csv', [(0, HOLD_C), (21600, HOLD_C)])
-    # device time runs 60x: watchdog 6 s of device time = 0.1 s of wall time, and the wall-time
-    # heartbeat every 0.01 s (0.6 s of device time)
+    # device time runs 30x: watchdog 6 s of device time = 0.2 s of wall time, and the wall-time
+    # heartbeat every 0.01 s (0.3 s of device time)
     spec = ChamberSpec(profile=prof, plant='hardware', port=str(link), extra={
         'hardware_interface': {'watchdog_ms': 6000, 'command_period_s': 0.01,
                                'telemetry_period_ms': 500}}).resolved()
@@ -226,7 +227,7 @@ def test_end_to_end_hold_lose_the_link_and_resume_without_a_duty_step(tmp_path, 
         t0 = air[0][0]
         spin_until(lambda: air[-1][0] >= t0 + 660, 120, '11 minutes of device time')
         # --- the hold: a sample every second of device time (a few ms of scheduling delay of
-        # the device process are hundreds of ms of device time at 60x), the air within
+        # the device process are hundreds of ms of device time at 30x), the air within
         # 0.2 degC of the setpoint. The controllers start from zero duty in a steady state that
         # needs -0.32: the offline cascade on the Table 5 plant from the same start deviates
         # by 0.155 degC in its first 11 minutes, and so does this one.
