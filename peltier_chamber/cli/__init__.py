@@ -1,0 +1,43 @@
+"""The ``peltier-chamber`` command (also ``python -m peltier_chamber``).
+
+One module per subcommand: each has ``NAME``, ``HELP``, ``add_arguments(parser)`` and
+``run(args) -> int``, and is listed once in ``COMMANDS``. A :class:`PeltierChamberError` (bad
+input, a refused configuration, a lost link) ends the command with one line on stderr and exit
+status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..core.errors import PeltierChamberError
+from . import (check_profile, compare, identify, peltier_curves, profile, report, run,
+               simulate, step_test, tune)
+
+COMMANDS = (simulate, run, peltier_curves, report, tune, compare, check_profile, step_test,
+            identify, profile)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='peltier-chamber', allow_abbrev=False,
+                                 description='Peltier climate chamber: simulate, run, tune, '
+                                 'identify and report cold-chain trials.')
+    sub = ap.add_subparsers(dest='command', required=True)
+    for mod in COMMANDS:
+        p = sub.add_parser(mod.NAME, help=mod.HELP, allow_abbrev=False)
+        mod.add_arguments(p)
+        p.set_defaults(func=mod.run)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (PeltierChamberError, ConnectionError) as exc:   # ConnectionError: the serial link
+        print(f'peltier-chamber {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

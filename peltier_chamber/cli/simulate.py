@@ -1,0 +1,102 @@
+"""``peltier-chamber simulate``: the trial in the offline engine."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import METRIC_LABELS, default_profile, write_json
+
+NAME = 'simulate'
+HELP = ('the trial in the offline engine')
+
+
+def add_arguments(p) -> None:
+    p.add_argument('--profile', help='profile CSV (default: bundled 24-h cold-chain trace)')
+    p.add_argument('--controller', default='optimized', help='parameter set of '
+                   'config/controllers.yaml: optimized (Table 8), baseline-zn, baseline-simc, ...')
+    p.add_argument('--plant', default='physical', choices=['physical', 'fopdt'],
+                   help='physical: the nonlinear plant of eqs 12-16 (config/plant.yaml, default); '
+                   'fopdt: the identified switched FOPDT plant of Table 5')
+    p.add_argument('--ambient', type=float, default=20.0, help='ambient temperature, °C')
+    p.add_argument('--load-kg', type=float, default=0.0, help='product load in the chamber, kg '
+                   '(physical plant; the paper validated with ~4 kg of cherry tomatoes)')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--interpolation', default='linear', choices=['linear', 'hold'])
+    p.add_argument('--duration-h', type=float, help='stop after this many hours')
+    p.add_argument('--batch', type=int, default=1, help='N > 1: seeds seed..seed+N-1 as one '
+                   'vectorised batch (with --profiles / --ambients: every combination)')
+    p.add_argument('--profiles', nargs='+', help='several profiles, one batch')
+    p.add_argument('--ambients', help='several ambients, °C, comma-separated, one batch')
+    p.add_argument('--json', action='store_true', help='print the metrics as JSON')
+    p.add_argument('--metrics-json', help='also write the metrics JSON to this file')
+
+
+def run(args) -> int:
+    from ..core.engine import TrialConfig, simulate
+    from ..core.profiles import load_profile
+    if args.batch > 1 or args.profiles or args.ambients:
+        return _simulate_batch(args)
+    profile = load_profile(args.profile or default_profile())
+    cfg = TrialConfig(profile, controller_set=args.controller, plant=args.plant,
+                      ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
+                      duration_s=args.duration_h * 3600.0 if args.duration_h else None,
+                      plant_overrides={'load_mass_kg': args.load_kg} if args.load_kg else {})
+    result = simulate(cfg, progress=not args.json and sys.stderr.isatty())
+    if args.json:
+        write_json(result.metrics, '-')
+    else:
+        print(f'simulate: profile {profile.source} ({result.t_s[-1] / 3600:.1f} h), controller '
+              f'{args.controller}, plant {args.plant}, ambient {args.ambient} °C, seed {args.seed}')
+        print(f'  {result.t_s.size} samples in {result.wall_s:.2f} s '
+              f'({result.steps_per_s:,.0f} steps/s, {result.t_s[-1] / result.wall_s:,.0f}x real time)')
+        for key, label, unit in METRIC_LABELS:
+            print(f'  {label:6s} {result.metrics[key]:10.4f} {unit}')
+    if args.metrics_json:
+        write_json(result.metrics, args.metrics_json)
+    return 0
+
+
+def _simulate_batch(args) -> int:
+    """Scenarios = profiles x ambients x seeds, as one vectorised batch."""
+    import itertools
+    import numpy as np
+    from ..core.engine import TrialConfig, simulate_batch
+    from ..core.errors import ConfigError
+    from ..core.profiles import load_profile
+    profiles = [load_profile(p) for p in (args.profiles or [args.profile or default_profile()])]
+    try:
+        ambients = ([float(a) for a in args.ambients.split(',')] if args.ambients
+                    else [args.ambient])
+    except ValueError:
+        raise ConfigError(f'--ambients {args.ambients!r}: a comma-separated list of °C') from None
+    if args.batch < 1:
+        raise ConfigError(f'--batch {args.batch}: the number of seeds must be >= 1')
+    seeds = range(args.seed, args.seed + args.batch)
+    combos = list(itertools.product(profiles, ambients, seeds))
+    cfgs = [TrialConfig(p, controller_set=args.controller, plant=args.plant, ambient_c=a,
+                        seed=sd, interpolation=args.interpolation,
+                        duration_s=args.duration_h * 3600.0 if args.duration_h else None,
+                        plant_overrides={'load_mass_kg': args.load_kg} if args.load_kg else {})
+            for p, a, sd in combos]
+    result = simulate_batch(cfgs, progress=not args.json and sys.stderr.isatty())
+    rows = [{'profile': p.source, 'ambient_c': a, 'seed': sd, 'metrics': m}
+            for (p, a, sd), m in zip(combos, result.metrics)]
+    if args.json:
+        write_json(rows, '-')
+    else:
+        print(f'simulate: {len(cfgs)} scenarios ({len(profiles)} profile(s) x {len(ambients)} '
+              f'ambient(s) x {len(seeds)} seed(s)), controller {args.controller}, plant '
+              f'{args.plant}: {result.duty.shape[0]} samples each in {result.wall_s:.2f} s '
+              f'({result.scenario_steps_per_s:,.0f} scenario-steps/s)')
+        if len(rows) <= 20:
+            for r in rows:
+                print(f'  {Path(r["profile"]).name:24s} {r["ambient_c"]:6.1f} °C seed '
+                      f'{r["seed"]:4d}  MAE {r["metrics"]["mae"]:.4f}  RMSE '
+                      f'{r["metrics"]["rmse"]:.4f}  R2 {r["metrics"]["r2"]:.4f}')
+        for key, label, unit in METRIC_LABELS:
+            v = np.array([r['metrics'][key] for r in rows])
+            print(f'  {label:6s} mean {v.mean():10.4f}  min {v.min():10.4f}  max {v.max():10.4f}'
+                  f' {unit}')
+    if args.metrics_json:
+        write_json(rows, args.metrics_json)
+    return 0
