@@ -21,7 +21,8 @@ import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
-from peltier_chamber.nodes.bringup import ChamberSpec, make_executor  # noqa: E402
+from peltier_chamber.nodes.bringup import ChamberSpec  # noqa: E402
+from peltier_chamber.nodes.common import make_executor  # noqa: E402
 from peltier_chamber.nodes.common import DATA_QOS  # noqa: E402
 from peltier_chamber.nodes.trial import run_graph  # noqa: E402
 

@@ -23,6 +23,8 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from .common import make_executor  # noqa: F401  (the graph's executor, used by main)
+
 NODE_MODULES = {
     'reference_player': 'reference_player',
     'air_loop': 'air_loop',
@@ -223,17 +225,6 @@ class ProcessChamber:
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait()
-
-
-def make_executor(context=None):
-    """The executor of an in-process graph: rclpy's EventsExecutor when present (several times
-    less overhead per callback), else the single-threaded one."""
-    try:
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    except ImportError:  # pragma: no cover - older rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor(context=context)
 
 
 def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:

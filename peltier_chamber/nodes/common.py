@@ -7,37 +7,14 @@ import time
 from dataclasses import dataclass
 
 import rclpy
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-# Chamber data and commands: reliable, so the lockstep graph never loses a sample; the depth
-# covers a burst when a subscriber is slow for a moment.
-DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      depth=50, durability=DurabilityPolicy.VOLATILE)
-# Announcements a late joiner must still see (end of profile, trial state).
-LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                         depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# /clock: reliable keep-last 1 from plant_sim. rclpy's own time source subscribes best effort,
-# which matches a reliable publisher; the reference player subscribes reliably, because a lost
-# clock message would stall a lockstep sample until its timeout.
-CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                       depth=1)
-
-NS_PER_S = 1_000_000_000
-
-
-def to_stamp(t_s: float) -> Time:
-    ns = round(t_s * NS_PER_S)
-    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
-
-
-def from_stamp(stamp) -> float:
-    return (stamp.sec * NS_PER_S + stamp.nanosec) / NS_PER_S
+from .topics import (CLOCK_QOS, DATA_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, NS_PER_S,  # noqa: F401
+                     from_stamp, to_stamp)
 
 
 def wall_s() -> float:
@@ -80,7 +57,7 @@ class Diagnostics:
 
     def __init__(self, node, period_s: float = 1.0) -> None:
         self._node = node
-        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self._name = f'{node.get_namespace().rstrip("/")}/{node.get_name()}'
         self.level = 'STALE'
         self.message = 'starting'
@@ -140,13 +117,23 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def make_executor(context=None):
+    """The executor of an in-process graph: rclpy's EventsExecutor when present (several times
+    less overhead per callback), else the single-threaded one."""
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    except ImportError:  # pragma: no cover - older rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+
+
 def spin_node(node_factory, args=None) -> int:
     """The ``main`` of every node executable: init, spin until Ctrl-C or SIGTERM, clean up."""
     rclpy.init(args=args)
     node = None
     try:
         node = node_factory()
-        from .bringup import make_executor
         executor = make_executor()
         executor.add_node(node)
         spin(executor)

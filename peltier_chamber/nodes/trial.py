@@ -9,7 +9,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..core.metrics import trial_metrics
-from .bringup import ChamberSpec, InProcessChamber, ProcessChamber, make_executor
+from .bringup import ChamberSpec, InProcessChamber, ProcessChamber
+from .common import make_executor
 
 
 @dataclass
