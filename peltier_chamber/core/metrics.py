@@ -304,6 +304,10 @@ class StreamingMetrics:
 
     def add(self, reference, measured, t_s=None, control=None) -> None:
         """Add samples in time order (see the class docstring)."""
+        if type(reference) is float and type(measured) is float and self.timed is not True \
+                and t_s is None:
+            self._add_scalar(reference, measured)
+            return
         timed = t_s is not None
         if self.timed is None:
             self.timed = timed
@@ -335,6 +339,22 @@ class StreamingMetrics:
         self.hist.add(ae)
         if timed:
             self._add_indices(t, e, u)
+
+    def _add_scalar(self, r: float, y: float) -> None:
+        """One untimed sample without numpy (a live monitor's path): the same updates."""
+        self.timed = False
+        self.samples += 1
+        if not (math.isfinite(r) and math.isfinite(y)):
+            self.invalid += 1
+            return
+        e = y - r
+        ae = abs(e)
+        self.fit._combine(1, r, y, 0.0, 0.0, 0.0)
+        self.err._combine(1, e, e, 0.0, 0.0, 0.0)
+        self.sum_abs.add(ae)
+        self.sum_sq.add(e * e)
+        h = self.hist
+        h.counts[min(int(ae / h.bin_c), h.nbins)] += 1
 
     def _add_indices(self, t, e, u) -> None:
         if self.last is not None:

@@ -110,6 +110,15 @@ def test_scalar_chunked_and_merged_inputs_give_the_same_result():
         assert a[k] == pytest.approx(b[k], rel=1e-12, abs=1e-15), k
         assert c[k] == pytest.approx(b[k], rel=1e-12, abs=1e-15), k
     assert a['medae'] == b['medae'] == c['medae']
+    fast = StreamingMetrics()                  # python floats, no times: the numpy-free path
+    for k in range(n):
+        fast.add(float(ref[k]), float(meas[k]))
+    untimed = StreamingMetrics()
+    untimed.add(ref, meas)
+    f, u = fast.result(), untimed.result()
+    assert f['invalid_samples'] == u['invalid_samples'] > 0
+    for k in TRACKING_KEYS:
+        assert f[k] == pytest.approx(u[k], rel=1e-12, abs=1e-15), k
 
 
 def test_running_moments_do_not_cancel_on_a_large_offset():
