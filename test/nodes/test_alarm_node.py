@@ -1,0 +1,247 @@
+"""alarm_node on a running simulated chamber (lockstep, isolated domain): the events it raises
+are those of the core monitor replayed on the samples the graph published, and they reach the
+``alarms`` topic, ``alarms.jsonl``, ``/diagnostics`` and the ``--on-alarm`` command."""
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Temperature
+from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
+
+from peltier_chamber.core.alarms import AlarmEvent, AlarmMonitor, read_alarms
+from peltier_chamber.nodes.alarm_node import (ALARMS_QOS, AlarmNode, alarm_params_from,
+                                              read_loop_state, read_temperature)
+from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber
+from peltier_chamber.nodes.common import make_executor
+from peltier_chamber.nodes.topics import DATA_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, to_ns
+from peltier_chamber_msgs.msg import LoopState
+from std_msgs.msg import Bool
+from test.nodes.graph_helpers import isolated_env, write_profile
+
+
+@pytest.fixture(autouse=True)
+def domain(monkeypatch):
+    for k, v in isolated_env(offset=71).items():
+        if k.startswith('ROS_'):
+            monkeypatch.setenv(k, v)
+
+
+class Collector:
+    """What the graph published, by stamp, with plain subscriptions (an independent copy)."""
+
+    def __init__(self, ctx, ns='/chamber'):
+        self.node = rclpy.create_node('collector', namespace=ns, context=ctx)
+        self.samples = {}          # stamp ns -> {topic: value}
+        self.duty = []
+        self.alarms = []
+        self.diag = []
+        self.complete = False
+        n = self.node
+        for name in ('reference', 'air_temperature'):
+            n.create_subscription(Temperature, name, self._temp(name), DATA_QOS)
+        for name in ('air_loop/state', 'face_loop/state'):
+            n.create_subscription(LoopState, name, self._state(name), DATA_QOS)
+        n.create_subscription(Float64, 'duty', lambda m: self.duty.append(m.data), DATA_QOS)
+        n.create_subscription(String, 'alarms', lambda m: self.alarms.append(m.data),
+                              ALARMS_QOS)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._diag, DIAGNOSTICS_QOS)
+        n.create_subscription(Bool, 'trial_complete',
+                              lambda m: setattr(self, 'complete', self.complete or m.data),
+                              LATCHED_QOS)
+        self.start = n.create_client(Trigger, 'plant_sim/start')
+        self.diag_pub = n.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+
+    def _rec(self, stamp):
+        return self.samples.setdefault(to_ns(stamp), {})
+
+    def _temp(self, name):
+        return lambda m: self._rec(m.header.stamp).__setitem__(name, m.temperature)
+
+    def _state(self, name):
+        return lambda m: self._rec(m.header.stamp).__setitem__(name, (m.output, m.fault))
+
+    def _diag(self, m):
+        for s in m.status:
+            self.diag.append((s.name, s.level, s.message))
+
+    def count(self):
+        return sum(1 for r in self.samples.values() if 'air_temperature' in r)
+
+
+def run_chamber(spec, make_nodes, *, during=None, timeout_s=120.0, settle_s=0.5):
+    """Run ``spec`` in one executor with the nodes ``make_nodes(ctx)`` returns, to the end of
+    its trial (plant started only once every node is discovered); ``during(collector, nodes)``
+    is called every executor turn. Returns (collector, nodes) after destroying every node."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = make_executor(ctx)
+    spec = replace(spec.resolved(), log_level='warn',
+                   extra={**spec.extra, 'plant_sim': {**spec.extra.get('plant_sim', {}),
+                                                      'autostart': False}})
+    chamber = col = None
+    nodes = []
+    try:
+        chamber = InProcessChamber(spec, ctx)
+        col = Collector(ctx, spec.namespace)
+        nodes = make_nodes(ctx)
+        for n in chamber.nodes + [col.node] + nodes:
+            ex.add_node(n)
+
+        def spin(dt=0.02):
+            ex.spin_once(timeout_sec=dt)
+        deadline = time.monotonic() + 30
+        while not (col.start.service_is_ready()
+                   and all(getattr(n, 'matched', lambda: True)() for n in nodes)):
+            assert time.monotonic() < deadline, 'graph not discovered'
+            spin()
+        time.sleep(0.2)     # discovery of the reverse direction (publishers to our readers)
+        col.start.call_async(Trigger.Request())
+        deadline = time.monotonic() + timeout_s
+        while not (col.complete and col.count() >= spec.samples):
+            assert time.monotonic() < deadline, f'trial not done: {col.count()} samples'
+            spin()
+            if during is not None:
+                during(col, nodes, chamber.nodes)
+        end = time.monotonic() + settle_s
+        while time.monotonic() < end:
+            spin(0.01)
+            if during is not None:
+                during(col, nodes, chamber.nodes)
+        return col, nodes, spec
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        if col is not None:
+            col.node.destroy_node()
+        if chamber is not None:
+            chamber.destroy()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_cdr_readers_equal_rclpy():
+    for frame in ('', 'a', 'abc', 'chamber_air', 'x' * 13):
+        m = Temperature(temperature=-3.25e-3, variance=0.5)
+        m.header.stamp.sec, m.header.stamp.nanosec = 123, 456789
+        m.header.frame_id = frame
+        assert read_temperature(serialize_message(m)) == (123_000_456_789, -3.25e-3)
+        for loop, branch, reason in (('C_T', 'heating', ''), ('C_Dc', 'cooling', 'nan air'),
+                                     ('C_Dh', 'heat', 'stale: 5.1 s')):
+            for fault in (False, True):
+                s = LoopState(loop=loop, branch=branch, reference=1.0, measurement=2.0,
+                              prediction=3.0, p_term=4.0, i_term=5.0, d_term=6.0,
+                              output_unclipped=7.0, output=-0.625, saturated=True,
+                              fault=fault, fault_reason=reason)
+                s.header = m.header
+                assert read_loop_state(serialize_message(s)) == (123_000_456_789, -0.625,
+                                                                 fault)
+
+
+def test_alarms_on_a_running_chamber(tmp_path):
+    # 10 degC for 10 min (the air stays within 1.3 degC), a step to 14 degC: the air lags the
+    # reference by more than 1.5 degC for minutes (deviation alarm, then its clear); an air
+    # sensor fault injected for ~100 samples
+    prof = write_profile(tmp_path / 'p.csv', [(0, 10.0), (600, 10.0), (601, 14.0),
+                                              (1800, 14.0)])
+    got = tmp_path / 'on_alarm.jsonl'
+    writer = ('import json, os, sys; d = json.load(sys.stdin); '
+              'open(sys.argv[1], "a").write(json.dumps([d, os.environ["ALARM_ID"]]) + "\\n")')
+    params = {'deviation_c': 1.5, 'deviation_hold_s': 60.0, 'deviation_clear_band_c': 0.1,
+              'clear_hold_s': 30.0, 'fault_hold_s': 3.0, 'saturation_hold_s': 30.0,
+              'alarms_file': str(tmp_path / 'trial' / 'alarms.jsonl'),
+              'on_alarm': f'{sys.executable} -c \'{writer}\' {got}',
+              'on_alarm_min_interval_s': 0.0, 'stale_after_s': 30.0}
+    state = {'fault': 'none', 'link': None}
+
+    def make(ctx):
+        return [AlarmNode(namespace='/chamber', context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])]
+
+    def during(col, nodes, chamber_nodes):
+        n = col.count()
+        plant = next(x for x in chamber_nodes if x.get_name() == 'plant_sim')
+        want = 'nan' if 1200 <= n < 1300 else 'none'
+        if want != state['fault']:
+            plant.set_parameters([Parameter('fault_air', value=want)])
+            state['fault'] = want
+        # a hardware-style link report in the middle of the fault-free part
+        link = 'lost' if 300 <= n < 350 else ('up' if n >= 350 else None)
+        if link and link != state['link']:
+            st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name='/chamber/hw',
+                                  values=[KeyValue(key='link', value=link)])
+            col.diag_pub.publish(DiagnosticArray(status=[st]))
+            state['link'] = link
+
+    col, nodes, spec = run_chamber(ChamberSpec(profile=prof), make,
+                                   during=during)
+    node = nodes[0]
+    assert col.count() == spec.samples == 1801
+    # 1. replay: the core monitor on the samples the graph published gives the same events
+    #    (the link report is not in the samples: compare everything else)
+    mon = AlarmMonitor(alarm_params_from(params), namespace='/chamber')
+    expected = []
+    for k in sorted(col.samples):
+        r = col.samples[k]
+        air_state, face_state = r.get('air_loop/state'), r.get('face_loop/state')
+        faults = {}
+        if air_state:
+            faults['air_loop'] = air_state[1]
+        if face_state:
+            faults['face_loop'] = face_state[1]
+        expected += mon.step(k / 1e9, r.get('reference'), r.get('air_temperature'),
+                             face_state[0] if face_state else None, faults)
+    events = node.events
+    no_link = [e for e in events if e.kind.value != 'link_loss']
+    assert no_link == expected
+    kinds = [(e.alarm_id, e.action) for e in expected]
+    assert ('deviation', 'raise') in kinds and ('deviation', 'clear') in kinds
+    assert ('sensor_fault/air_loop', 'raise') in kinds
+    assert ('sensor_fault/air_loop', 'clear') in kinds
+    # the step at 601 s: the excursion begins at once, raised 60 s later, the only one
+    dev = [e for e in expected if e.alarm_id == 'deviation']
+    assert [(e.action, e.since_s, e.t_s) for e in dev[:1]] == [('raise', 601.0, 661.0)]
+    assert dev[1].action == 'clear' and dev[1].since_s == 661.0 and len(dev) == 2
+    dev = dev[0]
+    # the link report: raised at once, cleared after clear_hold_s of chamber time
+    link = [e for e in events if e.kind.value == 'link_loss']
+    assert [e.action for e in link] == ['raise', 'clear']
+    assert link[1].t_s - link[0].t_s >= 30.0
+    # no link loss at the end of the trial (its samples stop because it is complete)
+    assert link[1].t_s < 1800.0
+    # 2. the same events on the topic, in alarms.jsonl, and to the command
+    assert [AlarmEvent.from_dict(json.loads(s)) for s in col.alarms] == events
+    assert read_alarms(tmp_path / 'trial' / 'alarms.jsonl') == events
+    lines = [json.loads(x) for x in got.read_text().splitlines()]
+    assert [AlarmEvent.from_dict(d) for d, _ in lines] == events
+    assert [i for _, i in lines] == [e.alarm_id for e in events]
+    # 3. ERROR per active alarm on /diagnostics, OK when it cleared
+    names = {(n, lvl) for n, lvl, _ in col.diag}
+    assert ('/chamber/alarm_node/deviation', DiagnosticStatus.ERROR) in names
+    assert ('/chamber/alarm_node/deviation', DiagnosticStatus.OK) in names
+    assert ('/chamber/alarm_node/sensor_fault/air_loop', DiagnosticStatus.ERROR) in names
+    assert math.isfinite(dev.value) and dev.value > 2.5
+
+
+def test_bad_alarm_parameter_is_refused():
+    from rclpy.exceptions import InvalidParameterValueException
+    from peltier_chamber.core.errors import ConfigError
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        with pytest.raises(ConfigError, match='deviation_clear_band_c = 2.0'):
+            AlarmNode(context=ctx, parameter_overrides=[
+                Parameter('deviation_c', value=1.0),
+                Parameter('deviation_clear_band_c', value=2.0)]).destroy_node()
+        with pytest.raises(InvalidParameterValueException):
+            AlarmNode(context=ctx, parameter_overrides=[Parameter('deviation_c', value=-1.0)])
+        with pytest.raises(ConfigError, match='on_alarm'):
+            AlarmNode(context=ctx, parameter_overrides=[Parameter('on_alarm', value='x "y')])
+    finally:
+        rclpy.try_shutdown(context=ctx)
