@@ -16,6 +16,8 @@ from .config import cascade_params
 from .control import CascadeController, CascadeParams
 from .metrics import trial_metrics
 from .chamber_sim import PLANTS, ChamberSim, make_plant  # noqa: F401  (re-exported)
+from .lockstep import LockstepPlant
+from .playback import Playback
 from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams
 from .profiles import Profile
 
@@ -64,12 +66,13 @@ class _Discard:
 _DISCARD = _Discard()
 
 
-def _run(sim: ChamberSim, ctrl: CascadeController, ambient_c, t: np.ndarray, ref, out,
+def _run(plant: LockstepPlant, ctrl: CascadeController, ambient_c, t: np.ndarray, ref, out,
          progress: bool, what: str) -> float:
     """The sample loop of :func:`simulate` and :func:`simulate_batch`: read the sensors, step
-    the cascade, record, apply the duty. ``ref[k]`` is the reference of sample k (a float, or
-    one per scenario); ``out`` receives (measured air, true air, measured face, face reference,
-    duty) at row k. Returns the wall time of the loop."""
+    the cascade, record, apply the duty (the lockstep cycle of ``plant_sim``, without its wall
+    clock). ``ref[k]`` is the reference of sample k (a float, or one per scenario); ``out``
+    receives (measured air, true air, measured face, face reference, duty) at row k. Returns
+    the wall time of the loop."""
     air_m, air_t, face_m, face_r, duty = out
     ctrl.set_ambient(ambient_c)
     n = t.size
@@ -77,12 +80,13 @@ def _run(sim: ChamberSim, ctrl: CascadeController, ambient_c, t: np.ndarray, ref
     t_l = t.tolist()
     report_every = max(n // 100, 1)
     start = time.perf_counter()
-    sample = sim.sample
-    apply = sim.apply
+    readings = plant.readings
+    apply = plant.apply
     for k in range(n):
-        s = sample()
-        ya = s.air_c
-        yf = s.face_c
+        r = readings()
+        s = r.sample
+        ya = r.air_c
+        yf = r.face_c
         air_t[k] = s.air_true_c
         d = step(t_l[k], ref[k], ya, yf)
         air_m[k] = ya
@@ -106,13 +110,13 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     duration = cfg.duration_s if cfg.duration_s is not None else cfg.profile.duration_s
     n = int(duration // h) + 1
     t = np.arange(n) * h
-    ref = np.asarray(cfg.profile.at(t, cfg.interpolation), dtype=float)
+    ref = Playback(cfg.profile, cfg.interpolation).series(t)
     air0 = float(ref[0]) if cfg.initial_air_c is None else cfg.initial_air_c
     sim = ChamberSim(cfg.plant, dt_s=h, ambient_c=cfg.ambient_c, seed=cfg.seed,
                      initial_air_c=air0, air_sensor=cfg.air_sensor, face_sensor=cfg.face_sensor,
                      doors=cfg.doors, plant_overrides=cfg.plant_overrides)
     air_m, air_t, face_m, face_r, duty = (np.empty(n) for _ in range(5))
-    wall = _run(sim, CascadeController(params), cfg.ambient_c, t, ref.tolist(),
+    wall = _run(LockstepPlant(sim), CascadeController(params), cfg.ambient_c, t, ref.tolist(),
                 (air_m, air_t, face_m, face_r, duty), progress, '')
     return TrialResult(t, ref, air_m, air_t, face_m, face_r, duty,
                        trial_metrics(air_m, ref), wall)
@@ -169,8 +173,7 @@ def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
     duration = max(durations)
     n = int(duration // h) + 1
     t = np.arange(n) * h
-    ref = np.column_stack([np.asarray(c.profile.at(t, c.interpolation), dtype=float)
-                           for c in cfgs])
+    ref = np.column_stack([Playback(c.profile, c.interpolation).series(t) for c in cfgs])
     air0 = np.array([float(ref[0, b]) if c.initial_air_c is None else c.initial_air_c
                      for b, c in enumerate(cfgs)])
     ambient = np.array([c.ambient_c for c in cfgs], dtype=float)
@@ -180,7 +183,7 @@ def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
                      plant_overrides=base.plant_overrides)
     air_m = np.empty((n, len(cfgs)))
     duty = np.empty((n, len(cfgs)))
-    wall = _run(sim, CascadeController(params), ambient, t, ref,
+    wall = _run(LockstepPlant(sim), CascadeController(params), ambient, t, ref,
                 (air_m, _DISCARD, _DISCARD, _DISCARD, duty), progress, f', {len(cfgs)} scenarios')
     metrics = [trial_metrics(air_m[:, b], ref[:, b]) for b in range(len(cfgs))]
     return BatchResult(t, ref, air_m, duty, metrics, wall)

@@ -14,7 +14,7 @@ The trial starts once the controllers are matched (``wait_cell_subscribers`` sub
 
 Injected faults (parameters, settable at run time): ``fault_air`` / ``fault_face`` = ``none``,
 ``nan`` (the sensor reads NaN), ``stuck`` (repeats its last reading), ``dropout`` (publishes
-nothing); ``ambient_c`` changes the ambient temperature of the plant from the next sample.
+nothing), ``spike`` (one reading 10 °C high); ``ambient_c`` changes the ambient temperature of the plant from the next sample.
 """
 from __future__ import annotations
 
@@ -29,17 +29,15 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
 from ..core.chamber_sim import PLANTS, ChamberSim
-from ..core.errors import PeltierChamberError
-from .common import (CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node,
-                     to_stamp, wall_s)
-
-FAULTS = ('none', 'nan', 'stuck', 'dropout')
+from ..core.lockstep import FAULTS, LockstepPlant, Outcome, Phase, Readings
+from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node, wall_s
+from .topics import humidity_msg, temperature_msg, to_stamp
 
 PARAMS = [
     Param('plant', 'physical', f'plant model: one of {PLANTS}', read_only=True),
     Param('dt_s', 1.0, 'sample time, s', 1e-3, 3600.0, read_only=True),
-    Param('ambient_c', 20.0, 'ambient temperature, degC', -40.0, 60.0),
-    Param('initial_air_c', math.nan, 'chamber air at t = 0, degC (NaN: the ambient)',
+    Param('ambient_c', 20.0, 'ambient temperature, °C', -40.0, 60.0),
+    Param('initial_air_c', math.nan, 'chamber air at t = 0, °C (NaN: the ambient)',
           read_only=True),
     Param('seed', 0, 'seed of every random source of the sensors', 0, 2**31 - 1, read_only=True),
     Param('real_time_factor', 0.0, '0: as fast as the graph can go; F > 0: F times real time',
@@ -65,28 +63,28 @@ PARAMS = [
 
 
 class PlantSim(Node):
+    """Wiring only: the cycle is :class:`~peltier_chamber.core.lockstep.LockstepPlant`."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__('plant_sim', **kwargs)
         v = declare(self, PARAMS)
-        for key in ('fault_air', 'fault_face'):
-            if v[key] not in FAULTS:
-                raise PeltierChamberError(f'parameter {key} = {v[key]!r}: must be one of {FAULTS}')
         air0 = v['initial_air_c']
-        self.sim = ChamberSim(v['plant'], dt_s=v['dt_s'], ambient_c=v['ambient_c'],
-                              seed=v['seed'], initial_air_c=None if math.isnan(air0) else air0,
-                              plant_overrides={'load_mass_kg': v['load_mass_kg']}
-                              if v['load_mass_kg'] else None)
+        sim = ChamberSim(v['plant'], dt_s=v['dt_s'], ambient_c=v['ambient_c'],
+                         seed=v['seed'], initial_air_c=None if math.isnan(air0) else air0,
+                         plant_overrides={'load_mass_kg': v['load_mass_kg']}
+                         if v['load_mass_kg'] else None)
+        dt = v['dt_s']
+        self.stepper = LockstepPlant(
+            sim, samples=int(v['duration_s'] // dt) + 1 if v['duration_s'] > 0 else None,
+            real_time_factor=v['real_time_factor'], duty_timeout_s=v['duty_timeout_s'])
+        for key in ('fault_air', 'fault_face'):
+            self.stepper.set_fault(key[6:], v[key])
+        self.sim = sim
         # simulation only: the modules' electrical power over the sample just held (W)
         self._power_pub = (self.create_publisher(Float64, 'electrical_power', DATA_QOS)
-                           if hasattr(self.sim.plant, 'power_w') else None)
+                           if hasattr(sim.plant, 'power_w') else None)
         self._humidity_pub = (self.create_publisher(RelativeHumidity, 'humidity', DATA_QOS)
-                              if hasattr(self.sim.plant, 'relative_humidity') else None)
-        self._rtf = v['real_time_factor']
-        self._timeout = v['duty_timeout_s']
-        self._faults = {'air': v['fault_air'], 'face': v['fault_face']}
-        self._last_reading = {'air': math.nan, 'face': math.nan}
-        dt = v['dt_s']
-        self._n = int(v['duration_s'] // dt) + 1 if v['duration_s'] > 0 else None
+                              if hasattr(sim.plant, 'relative_humidity') else None)
         self._wait_cells = v['wait_cell_subscribers']
         self._wait_ref = v['wait_reference']
         self._start_delay = v['start_delay_s']
@@ -102,15 +100,20 @@ class PlantSim(Node):
         self.add_on_set_parameters_callback(self._on_params)
         self.diag = Diagnostics(self)
         self.diag.set('OK', 'waiting for the controllers', plant=v['plant'])
-        self.state = 'waiting'        # waiting | running | complete
-        self._awaiting = False
-        self._sent_wall = 0.0
-        self._due_wall = None
-        self._start_wall = None
-        self.duty_timeouts = 0
-        self.bad_duties = 0
         self._timer = self.create_timer(0.005, self._on_tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def state(self) -> str:
+        return self.stepper.phase.value
+
+    @property
+    def duty_timeouts(self) -> int:
+        return self.stepper.duty_timeouts
+
+    @property
+    def bad_duties(self) -> int:
+        return self.stepper.bad_duties
 
     def _on_start(self, request, response):
         self._start_requested = True
@@ -124,21 +127,20 @@ class PlantSim(Node):
             if p.name in ('fault_air', 'fault_face') and p.value not in FAULTS:
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} = {p.value!r}: one of {FAULTS}')
+            if p.name == 'door_open' and not hasattr(self.sim.plant, 'door_open'):
+                return SetParametersResult(successful=False, reason=(
+                    f'plant {self.sim.plant_name!r} has no door model'))
         for p in params:
             if p.name == 'ambient_c':
                 self.sim.plant.ambient_c = p.value
             elif p.name == 'real_time_factor':
-                self._rtf = p.value
-                self._start_wall = None   # pace from now on
+                self.stepper.set_real_time_factor(p.value)
             elif p.name == 'duty_timeout_s':
-                self._timeout = p.value
+                self.stepper.duty_timeout_s = p.value
             elif p.name == 'door_open':
-                if not hasattr(self.sim.plant, 'door_open'):
-                    return SetParametersResult(successful=False, reason=(
-                        f'plant {self.sim.plant_name!r} has no door model'))
                 self.sim.plant.door_open = bool(p.value)
             elif p.name in ('fault_air', 'fault_face'):
-                self._faults[p.name[6:]] = p.value
+                self.stepper.set_fault(p.name[6:], p.value)
         return SetParametersResult(successful=True)
 
     # --- the lockstep cycle ---------------------------------------------------------------------
@@ -156,93 +158,49 @@ class PlantSim(Node):
         return wall_s() - self._ready_since >= self._start_delay
 
     def _on_tick(self) -> None:
-        now = wall_s()
-        if self.state == 'waiting':
+        st = self.stepper
+        if st.phase is Phase.WAITING:
             if self._start_requested and self._ready():
-                self.state = 'running'
                 self.get_logger().info('controllers matched: trial starts')
-                self._publish_sample()
+                self._publish(st.begin(wall_s()))
             return
-        if self.state != 'running':
-            return
-        if self._awaiting and now - self._sent_wall > self._timeout:
-            self.duty_timeouts += 1
-            self.diag.set('WARN', f'no duty for sample {self.sim.k} within {self._timeout} s: '
-                          'applied 0', duty_timeouts=self.duty_timeouts)
-            self._advance(0.0)
-        elif self._due_wall is not None and now >= self._due_wall:
-            self._due_wall = None
-            self._publish_sample()
+        self._handle(st.tick(wall_s()))
 
     def _on_duty(self, msg: Float64) -> None:
-        if self.state == 'running' and self._awaiting:
-            self._advance(msg.data)
+        self._handle(self.stepper.receive_duty(msg.data, wall_s()))
 
-    def _advance(self, duty: float) -> None:
-        self._awaiting = False
-        if not (math.isfinite(duty) and -1.0 <= duty <= 1.0):
-            self.bad_duties += 1
-            self.diag.set('WARN', f'duty {duty!r} outside [-1, 1] or not finite: clipped / 0',
-                          bad_duties=self.bad_duties)
-            duty = min(max(duty, -1.0), 1.0) if math.isfinite(duty) else 0.0
-        self.sim.apply(duty)
-        if self._power_pub is not None:
+    def _handle(self, out: Outcome) -> None:
+        st = self.stepper
+        if out.timed_out:
+            self.diag.set('WARN', f'no duty for sample {self.sim.k - 1} within '
+                          f'{st.duty_timeout_s} s: applied 0', duty_timeouts=st.duty_timeouts)
+        if out.duty_note:
+            self.diag.set('WARN', out.duty_note, bad_duties=st.bad_duties)
+        if out.applied_duty is not None and self._power_pub is not None:
             self._power_pub.publish(Float64(data=float(self.sim.plant.power_w)))
-        if self._n is not None and self.sim.k >= self._n:
-            self.state = 'complete'
+        if out.completed:
             self._done_pub.publish(Bool(data=True))
             self.diag.set('OK', f'trial complete: {self.sim.k} samples', samples=self.sim.k)
             self.get_logger().info(f'trial complete: {self.sim.k} samples')
-            return
-        if self._rtf > 0:
-            t = self.sim.t_s
-            if self._start_wall is None:
-                self._start_wall = wall_s() - t / self._rtf
-            self._due_wall = self._start_wall + t / self._rtf
-            if wall_s() < self._due_wall:
-                return
-            self._due_wall = None
-        self._publish_sample()
+        if out.readings is not None:
+            self._publish(out.readings)
 
-    def _reading(self, which: str, value: float):
-        fault = self._faults[which]
-        if fault == 'nan':
-            value = math.nan
-        elif fault == 'stuck' and math.isfinite(self._last_reading[which]):
-            value = self._last_reading[which]
-        elif fault == 'dropout':
-            return None
-        self._last_reading[which] = value
-        return value
-
-    def _publish_sample(self) -> None:
-        s = self.sim.sample()
+    def _publish(self, r: Readings) -> None:
+        s = r.sample
         stamp = to_stamp(s.t_s)
         self._clock_pub.publish(ClockMsg(clock=stamp))
-        air = self._reading('air', s.air_c)
-        face = self._reading('face', s.face_c)
-        if air is not None:
-            m = Temperature(temperature=air, variance=0.0)
-            m.header.stamp = stamp
-            m.header.frame_id = 'chamber_air'
-            self._air_pub.publish(m)
-        if face is not None:
-            m = Temperature(temperature=face, variance=0.0)
-            m.header.stamp = stamp
-            m.header.frame_id = 'module_face'
-            self._cell_pub.publish(m)
+        if r.air_c is not None:
+            self._air_pub.publish(temperature_msg('air_temperature', r.air_c, stamp=stamp))
+        if r.face_c is not None:
+            self._cell_pub.publish(temperature_msg('cell_temperature', r.face_c, stamp=stamp))
         if self._humidity_pub is not None:
-            m = RelativeHumidity(relative_humidity=self.sim.relative_humidity, variance=0.0)
-            m.header.stamp = stamp
-            m.header.frame_id = 'chamber_air'
-            self._humidity_pub.publish(m)
-        self._awaiting = True
-        self._sent_wall = wall_s()
+            self._humidity_pub.publish(humidity_msg(self.sim.relative_humidity, stamp=stamp))
         if s.k % 256 == 0:
-            self.diag.set('OK' if not self.duty_timeouts else 'WARN',
+            timeouts = self.stepper.duty_timeouts
+            self.diag.set('OK' if not timeouts else 'WARN',
                           f'sample {s.k}, t = {s.t_s / 3600:.2f} h', sample=s.k,
                           air_true_c=s.air_true_c, face_true_c=s.face_true_c,
-                          duty_timeouts=self.duty_timeouts)
+                          duty_timeouts=timeouts)
 
 
 def main(args=None) -> int:

@@ -1,0 +1,204 @@
+"""Profile playback: the reference the chamber follows, on a clock that can stand still.
+
+:class:`Playback` is the core of the ``reference_player`` node and of the offline engine (one
+playback path). It is advanced once per sample with the sample's time and returns that
+sample's reference. Its modes:
+
+* ``PRECONDITION``: before the profile starts, the first reference is held until the measured
+  air has stayed within ``tolerance_c`` of it for ``hold_s`` (``docs/node_graph.md``,
+  "Pre-conditioning"); the profile clock then starts at 0.
+* ``PROFILE``: the profile at the profile clock (time since the profile started, minus holds).
+* ``MANUAL``: a value set by an operator (``setpoint``), held; the profile clock stands still.
+* ``PAUSED``: the current value held; the profile clock stands still, so ``resume`` continues
+  where the trace was left and the whole trace is still played.
+* ``COMPLETE``: past the profile's end, the last value is held.
+
+>>> import numpy as np
+>>> from peltier_chamber.core.profiles import Profile
+>>> pb = Playback(Profile(np.array([0.0, 10.0]), np.array([4.0, 6.0]), 'example'))
+>>> pb.advance(0.0), pb.advance(5.0)
+(4.0, 5.0)
+>>> pb.pause(); pb.advance(9.0), pb.profile_time_s
+(5.0, 5.0)
+>>> pb.resume(); pb.advance(10.0)
+5.2
+>>> pb.advance(16.0), pb.mode.value
+(6.0, 'complete')
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from .errors import PeltierChamberError, require
+from .profiles import INTERPOLATIONS, Profile
+
+
+class Mode(Enum):
+    PRECONDITION = 'precondition'
+    PROFILE = 'profile'
+    MANUAL = 'manual'
+    PAUSED = 'paused'
+    COMPLETE = 'complete'
+
+
+@dataclass(frozen=True)
+class PreconditionParams:
+    """Pre-conditioning: hold the first reference until |air - reference| <= ``tolerance_c`` for
+    ``hold_s`` of chamber time, at most ``timeout_s`` (then the profile starts anyway and the
+    playback says so in :attr:`Playback.precondition_timed_out`)."""
+
+    enabled: bool = False
+    tolerance_c: float = 0.2
+    hold_s: float = 600.0
+    timeout_s: float = 12 * 3600.0
+
+    def __post_init__(self) -> None:
+        for name in ('tolerance_c', 'hold_s', 'timeout_s'):
+            v = getattr(self, name)
+            require(isinstance(v, (int, float)) and math.isfinite(v) and v > 0,
+                    'PreconditionParams', name, v, 'a finite number > 0')
+
+
+class Playback:
+    """A profile played on a pausable clock (see the module docstring for the modes)."""
+
+    def __init__(self, profile: Profile, interpolation: str = 'linear',
+                 precondition: PreconditionParams = PreconditionParams()) -> None:
+        self._check_interp(interpolation)
+        self.profile = profile
+        self.interpolation = interpolation
+        self.precondition = precondition
+        self.mode = Mode.PRECONDITION if precondition.enabled else Mode.PROFILE
+        self.hold_c = math.nan
+        self.profile_time_s = 0.0
+        self.value = math.nan
+        self.last_t_s: float | None = None
+        self.profile_start_s: float | None = None      # chamber time of profile time 0
+        self.precondition_start_s: float | None = None
+        self.precondition_timed_out = False
+        self._offset_s: float | None = None            # chamber time of profile time 0, moved on by holds
+        self._settled_since: float | None = None
+        self.completed_now = False                     # True on the sample the profile ended
+
+    @staticmethod
+    def _check_interp(interpolation: str) -> None:
+        if interpolation not in INTERPOLATIONS:
+            raise PeltierChamberError(f'interpolation {interpolation!r}: must be one of '
+                                      f'{INTERPOLATIONS}')
+
+    # --- per sample --------------------------------------------------------------------------
+    def advance(self, t_s: float, air_c: float = math.nan) -> float | None:
+        """The reference of the sample at chamber time ``t_s`` (``air_c``: the measured air,
+        used only while pre-conditioning). The same time twice, or time going back, returns
+        None: a sample is played once."""
+        self.completed_now = False
+        if self.last_t_s is not None and t_s <= self.last_t_s:
+            return None
+        if self.mode is Mode.PRECONDITION:
+            self._precondition(t_s, air_c)
+        if self._offset_s is None and self.mode is not Mode.PRECONDITION:
+            self._offset_s = t_s - self.profile_time_s
+            if self.profile_start_s is None:
+                self.profile_start_s = t_s
+        elif self.mode is not Mode.PROFILE and self._offset_s is not None:
+            self._offset_s += t_s - self.last_t_s       # the profile clock stands still
+        self.last_t_s = t_s
+        if self.mode in (Mode.PROFILE, Mode.COMPLETE):
+            self.profile_time_s = t_s - self._offset_s
+        if self.mode is Mode.PROFILE and self.profile_time_s >= self.profile.duration_s:
+            self.mode = Mode.COMPLETE
+            self.completed_now = True
+        if self.mode in (Mode.MANUAL, Mode.PAUSED):
+            value = self.hold_c
+        elif self.mode is Mode.PRECONDITION:
+            value = float(self.profile.at(0.0, self.interpolation))
+        else:
+            value = float(self.profile.at(min(self.profile_time_s, self.profile.duration_s),
+                                          self.interpolation))
+        self.value = value
+        return value
+
+    def _precondition(self, t_s: float, air_c: float) -> None:
+        p = self.precondition
+        if self.precondition_start_s is None:
+            self.precondition_start_s = t_s
+        first = float(self.profile.at(0.0, self.interpolation))
+        if math.isfinite(air_c) and abs(air_c - first) <= p.tolerance_c:
+            if self._settled_since is None:
+                self._settled_since = t_s
+        else:
+            self._settled_since = None
+        settled = self._settled_since is not None and t_s - self._settled_since >= p.hold_s
+        timed_out = t_s - self.precondition_start_s >= p.timeout_s
+        if settled or timed_out:
+            self.precondition_timed_out = timed_out and not settled
+            self.mode = Mode.PROFILE
+            self.profile_time_s = 0.0
+
+    def series(self, t_s: np.ndarray) -> np.ndarray:
+        """The references of the samples ``t_s`` when nothing intervenes (no command, no
+        pre-conditioning): what :meth:`advance` returns sample by sample, computed at once
+        (the offline engine's fast path; the same ``Profile.at``)."""
+        if self.mode is not Mode.PROFILE or self.last_t_s is not None:
+            raise PeltierChamberError('Playback.series: only for a fresh playback in profile '
+                                      'mode (use advance() per sample)')
+        t = np.asarray(t_s, dtype=float)
+        pt = np.minimum(t - t[0], self.profile.duration_s)
+        return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
+
+    # --- commands ----------------------------------------------------------------------------
+    def set_manual(self, value_c: float) -> None:
+        """Hold ``value_c`` from the next sample (the caller validates the range)."""
+        self.mode = Mode.MANUAL
+        self.hold_c = float(value_c)
+
+    def pause(self) -> None:
+        """Hold the current value; the profile clock stands still."""
+        if self.mode is Mode.PROFILE:
+            self.mode = Mode.PAUSED
+            self.hold_c = self.value if math.isfinite(self.value) else float(
+                self.profile.at(self.profile_time_s, self.interpolation))
+
+    def resume(self) -> None:
+        """Back to the profile where it was left (after a pause or a manual hold)."""
+        if self.mode in (Mode.MANUAL, Mode.PAUSED):
+            self.mode = Mode.PROFILE
+
+    def load(self, profile: Profile, interpolation: str | None = None,
+             start_now: bool = True) -> None:
+        """Play another profile from its start, now or after ``resume``."""
+        interpolation = interpolation or self.interpolation
+        self._check_interp(interpolation)
+        self.profile = profile
+        self.interpolation = interpolation
+        self.profile_time_s = 0.0
+        self._offset_s = None
+        if start_now:
+            self.mode = Mode.PROFILE
+        else:
+            self.mode = Mode.PAUSED
+            self.hold_c = self.value if math.isfinite(self.value) else float(
+                profile.at(0.0, interpolation))
+
+    # --- introspection -----------------------------------------------------------------------
+    def status(self) -> tuple[str, str]:
+        """(short message, mode name) for diagnostics."""
+        d = self.profile.duration_s
+        m = self.mode
+        if m is Mode.MANUAL:
+            text = f'manual hold at {self.hold_c:.2f} °C'
+        elif m is Mode.PAUSED:
+            text = f'paused at {self.profile_time_s / 3600:.2f} h'
+        elif m is Mode.COMPLETE:
+            text = 'profile complete, holding the last value'
+        elif m is Mode.PRECONDITION:
+            text = (f'pre-conditioning: holding the first reference {self.value:.2f} °C until '
+                    f'settled (±{self.precondition.tolerance_c} °C for '
+                    f'{self.precondition.hold_s / 60:.0f} min)')
+        else:
+            text = f'playing, {self.profile_time_s / 3600:.2f} of {d / 3600:.2f} h'
+        return text, m.value

@@ -1,0 +1,90 @@
+"""Playback: the pausable profile clock of the reference player and the engine (hand-computed)."""
+import math
+
+import numpy as np
+import pytest
+
+from peltier_chamber.core.errors import PeltierChamberError
+from peltier_chamber.core.playback import Mode, Playback, PreconditionParams
+from peltier_chamber.core.profiles import Profile
+
+RAMP = Profile(np.array([0.0, 100.0]), np.array([0.0, 10.0]), 'ramp')   # 0.1 °C/s
+
+
+def test_profile_clock_stands_still_while_paused_or_manual():
+    pb = Playback(RAMP)
+    assert [pb.advance(t) for t in (0.0, 10.0, 20.0)] == [0.0, 1.0, 2.0]
+    pb.pause()
+    assert [pb.advance(t) for t in (30.0, 40.0)] == [2.0, 2.0]
+    pb.resume()
+    assert pb.advance(50.0) == pytest.approx(3.0)           # 20 s paused: profile time 30 s
+    pb.set_manual(7.5)
+    assert pb.advance(60.0) == 7.5 and pb.mode is Mode.MANUAL
+    pb.resume()
+    assert pb.advance(70.0) == pytest.approx(4.0)           # 40 s of holds in all
+    assert pb.profile_time_s == pytest.approx(40.0)
+
+
+def test_same_time_twice_or_backwards_is_not_played():
+    pb = Playback(RAMP)
+    assert pb.advance(5.0) == 0.0                            # the first sample is profile time 0
+    assert pb.advance(5.0) is None and pb.advance(4.0) is None
+    assert pb.advance(6.0) == pytest.approx(0.1)
+
+
+def test_completion_is_reported_once_and_the_last_value_held():
+    pb = Playback(RAMP)
+    flags = []
+    for t in range(0, 131, 10):
+        pb.advance(float(t))
+        flags.append(pb.completed_now)
+    assert flags.count(True) == 1 and flags.index(True) == 10   # at t = 100 s
+    assert pb.value == 10.0 and pb.mode is Mode.COMPLETE
+
+
+def test_load_starts_the_new_profile_at_its_start_or_waits():
+    pb = Playback(RAMP)
+    pb.advance(0.0)
+    pb.advance(50.0)
+    pb.load(Profile(np.array([0.0, 100.0]), np.array([20.0, 30.0])), start_now=False)
+    assert pb.advance(60.0) == 5.0 and pb.mode is Mode.PAUSED   # holds the value it had
+    assert pb.advance(65.0) == 5.0
+    pb.resume()
+    # the new profile's time 0 is the held sample at 65 s; an interval plays when the sample
+    # that ends it plays
+    assert pb.advance(70.0) == pytest.approx(20.5) and pb.advance(75.0) == pytest.approx(21.0)
+    with pytest.raises(PeltierChamberError, match='interpolation'):
+        pb.load(RAMP, 'cubic')
+
+
+def test_series_equals_advance_sample_by_sample():
+    t = np.arange(0.0, 131.0)
+    fast = Playback(RAMP, 'linear').series(t)
+    pb = Playback(RAMP, 'linear')
+    slow = np.array([pb.advance(x) for x in t])
+    assert np.array_equal(fast, slow)
+
+
+def test_precondition_holds_the_first_reference_until_settled():
+    pc = PreconditionParams(enabled=True, tolerance_c=0.2, hold_s=30.0, timeout_s=1e6)
+    pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)
+    air = [9.0] * 10 + [4.1] * 40                 # within 0.2 °C from t = 10 s
+    values = [pb.advance(float(t), a) for t, a in enumerate(air)]
+    assert values[:41] == [4.0] * 41              # held while settling: 10 s out, then 30 s in
+    assert pb.profile_start_s == 40.0             # settled for 30 s at t = 40 s
+    assert values[41] == pytest.approx(4.1)       # 1 s into the profile
+    assert not pb.precondition_timed_out
+
+
+def test_precondition_gives_up_at_its_timeout_and_says_so():
+    pc = PreconditionParams(enabled=True, hold_s=30.0, timeout_s=50.0)
+    pb = Playback(RAMP, precondition=pc)
+    for t in range(0, 60):
+        pb.advance(float(t), math.nan)            # no finite air: never settled
+    assert pb.profile_start_s == 50.0 and pb.precondition_timed_out
+
+
+@pytest.mark.parametrize('field', ['tolerance_c', 'hold_s', 'timeout_s'])
+def test_precondition_params_are_validated(field):
+    with pytest.raises(PeltierChamberError, match=field):
+        PreconditionParams(**{field: -1.0})
