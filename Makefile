@@ -25,8 +25,10 @@ test-python: bootstrap
 	@$(ENV); python -m pytest -q $(PYTEST_ARGS); rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; exit $$rc
 
+# the firmware's host tests and the compile check of its ESP-IDF glue (skipped, saying so, when
+# the ESP-IDF headers are absent)
 test-firmware:
-	@if [ -f firmware/Makefile ]; then $(MAKE) --no-print-directory -C firmware test; fi
+	@if [ -f firmware/Makefile ]; then $(MAKE) --no-print-directory -C firmware test idf-check; fi
 
 bench: bootstrap
 	@$(ENV); for b in bench/bench_*.py; do echo "== $$b"; python "$$b"; done

@@ -30,6 +30,17 @@ need_cmd cmake cmake
 need_cmd gcc gcc
 need_cmd g++ g++
 need_cmd make make
+# Debian's newlib headers for the firmware's ESP-IDF compile check (make -C firmware idf-check)
+if [ ! -d /usr/include/newlib ]; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        say "installing Debian package libnewlib-dev (for the firmware's ESP-IDF compile check)"
+        apt-get update -qq >>"$LOG" 2>&1 || true
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libnewlib-dev >>"$LOG" 2>&1 || \
+            say "libnewlib-dev not installed: make -C firmware idf-check will skip"
+    else
+        say "libnewlib-dev is missing: make -C firmware idf-check will skip (apt-get install libnewlib-dev)"
+    fi
+fi
 
 PYVER=$(python3 -c 'import sys; print("%d.%d" % sys.version_info[:2])')
 if [ "$PYVER" != "3.11" ]; then

@@ -5,7 +5,7 @@
 #include <string.h>
 
 #define FW_MAJOR 0u
-#define FW_MINOR 3u
+#define FW_MINOR 4u
 
 static uint16_t rd16(const uint8_t *b) { return (uint16_t)(b[0] | (b[1] << 8)); }
 static void wr16(uint8_t *b, uint16_t v) { b[0] = (uint8_t)v; b[1] = (uint8_t)(v >> 8); }
@@ -15,25 +15,46 @@ static void wr32(uint8_t *b, uint32_t v)
         b[k] = (uint8_t)(v >> (8 * k));
 }
 
-pc_config pc_default_config(void)
+static int16_t clip16(int16_t v, int16_t lo, int16_t hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+pc_config pc_default_config(const pc_readable *r)
 {
-    pc_config c = {500u, -1500, 16500, -1000, 6000, 200u, 100u};
+    /* faces -18...65 degC (a TEC1-12708's cold face at full cooling from 20 degC ambient is
+     * about -15 degC; its hot face must stay well below its 138 degC solder), air -10...60 degC,
+     * each clipped into what the sensors can read */
+    pc_config c = {500u, -1800, 6500, -1000, 6000, 200u, 100u};
+    c.face_min = clip16(c.face_min, r->face_lo, r->face_hi);
+    c.face_max = clip16(c.face_max, r->face_lo, r->face_hi);
+    c.air_min = clip16(c.air_min, r->air_lo, r->air_hi);
+    c.air_max = clip16(c.air_max, r->air_lo, r->air_hi);
     return c;
 }
 
-void pc_core_init(pc_core *c, uint32_t now_ms)
+void pc_core_init(pc_core *c, uint32_t now_ms, const pc_readable *readable)
 {
     memset(c, 0, sizeof *c);
-    c->cfg = pc_default_config();
+    c->readable = *readable;
+    c->cfg = pc_default_config(readable);
     c->last_cmd_ms = now_ms;
+    c->watchdog_tripped = 1;                                /* no command yet */
     c->polarity_since_ms = now_ms - c->cfg.dead_time_ms;   /* idle since before boot */
     pc_decoder_init(&c->dec);
 }
 
-static int config_valid(const pc_config *k)
+uint8_t pc_config_check(const pc_config *k, const pc_readable *r)
 {
-    return k->watchdog_ms >= 50u && k->face_min < k->face_max && k->air_min < k->air_max &&
-           k->telemetry_period_ms >= 10u;
+    if (k->watchdog_ms < PC_CFG_WATCHDOG_MIN_MS || k->watchdog_ms > PC_CFG_WATCHDOG_MAX_MS)
+        return PC_ACK_WATCHDOG;
+    if (k->dead_time_ms < PC_CFG_DEAD_TIME_MIN_MS || k->dead_time_ms > PC_CFG_DEAD_TIME_MAX_MS)
+        return PC_ACK_DEAD_TIME;
+    if (k->telemetry_period_ms < PC_CFG_TELEMETRY_MIN_MS ||
+        k->telemetry_period_ms > PC_CFG_TELEMETRY_MAX_MS)
+        return PC_ACK_TELEMETRY;
+    if (!(k->face_min < k->face_max) || k->face_min < r->face_lo || k->face_max > r->face_hi)
+        return PC_ACK_FACE_LIMITS;
+    if (!(k->air_min < k->air_max) || k->air_min < r->air_lo || k->air_max > r->air_hi)
+        return PC_ACK_AIR_LIMITS;
+    return PC_ACK_OK;
 }
 
 static size_t reply(pc_core *c, uint8_t type, const uint8_t *data, size_t n, uint8_t *tx,
@@ -50,6 +71,15 @@ static size_t ack(pc_core *c, uint16_t seq, uint8_t status, uint8_t *tx, size_t 
     return reply(c, PC_ACK, d, 3, tx, cap);
 }
 
+/* a new session (or none): nothing driven until the host commands again */
+static void end_session(pc_core *c)
+{
+    c->enabled = 0;
+    c->duty_cmd = 0;
+    c->watchdog_tripped = 1;
+    c->cfg = pc_default_config(&c->readable);
+}
+
 static size_t handle(pc_core *c, const pc_frame *f, uint32_t now_ms, uint8_t *tx, size_t cap)
 {
     if (c->rx_seq_known && f->seq != c->next_rx_seq)
@@ -60,7 +90,10 @@ static size_t handle(pc_core *c, const pc_frame *f, uint32_t now_ms, uint8_t *tx
     switch (f->type) {
     case PC_HELLO: {
         uint8_t d[6];
-        c->hello_ok = rd16(f->data) == PC_PROTOCOL_VERSION;
+        /* any HELLO starts a new session: the PWM stops until the next COMMAND; one of another
+         * version leaves no session at all */
+        end_session(c);
+        c->hello_ok = rd16(f->data) == PC_PROTOCOL_VERSION ? 1 : -1;
         wr16(d, PC_PROTOCOL_VERSION);
         d[2] = FW_MAJOR;
         d[3] = FW_MINOR;
@@ -70,17 +103,22 @@ static size_t handle(pc_core *c, const pc_frame *f, uint32_t now_ms, uint8_t *tx
     }
     case PC_COMMAND: {
         int16_t duty = (int16_t)rd16(f->data);
-        if (!c->hello_ok)
-            return ack(c, f->seq, PC_ACK_VERSION, tx, cap);
+        c->rx_commands++;
+        if (c->hello_ok != 1)
+            return ack(c, f->seq, c->hello_ok ? PC_ACK_VERSION : PC_ACK_STATE, tx, cap);
         if (duty > 10000 || duty < -10000 || f->data[2] > 1u)
             return ack(c, f->seq, PC_ACK_RANGE, tx, cap);
         c->duty_cmd = duty;
         c->enabled = f->data[2];
-        c->last_cmd_ms = now_ms;
+        c->last_cmd_ms = now_ms;           /* only a COMMAND feeds the watchdog */
+        c->watchdog_tripped = 0;
         return ack(c, f->seq, PC_ACK_OK, tx, cap);
     }
     case PC_CONFIG: {
         pc_config k;
+        uint8_t status;
+        if (c->hello_ok != 1)
+            return ack(c, f->seq, c->hello_ok ? PC_ACK_VERSION : PC_ACK_STATE, tx, cap);
         k.watchdog_ms = rd16(f->data);
         k.face_min = (int16_t)rd16(f->data + 2);
         k.face_max = (int16_t)rd16(f->data + 4);
@@ -88,14 +126,13 @@ static size_t handle(pc_core *c, const pc_frame *f, uint32_t now_ms, uint8_t *tx
         k.air_max = (int16_t)rd16(f->data + 8);
         k.dead_time_ms = rd16(f->data + 10);
         k.telemetry_period_ms = rd16(f->data + 12);
-        if (!config_valid(&k))
-            return ack(c, f->seq, PC_ACK_RANGE, tx, cap);
-        c->cfg = k;
-        return ack(c, f->seq, PC_ACK_OK, tx, cap);
+        status = pc_config_check(&k, &c->readable);
+        if (status == PC_ACK_OK)
+            c->cfg = k;
+        return ack(c, f->seq, status, tx, cap);
     }
     case PC_HEARTBEAT:
-        c->last_cmd_ms = now_ms;      /* the host is alive; the duty stays as commanded */
-        return 0;
+        return 0;                          /* link statistics only: it keeps nothing driven */
     default:
         return ack(c, f->seq, PC_ACK_STATE, tx, cap);
     }
@@ -117,13 +154,21 @@ int16_t pc_core_step(pc_core *c, uint32_t now_ms, const pc_sensors *s)
     uint16_t faults = 0;
     int16_t duty = c->duty_cmd;
     int want;
-    /* signed age: a command stamped a little after this tick's time (received by another task)
-     * is fresh, not 49 days old */
-    if ((int32_t)(now_ms - c->last_cmd_ms) > (int32_t)c->cfg.watchdog_ms)
+    /* watchdog: the age is signed (a command stamped a little after this tick's time by another
+     * task is fresh), bounded on both sides, and latched once expired, so it can never come
+     * back as fresh when the difference wraps (2^31 ms = 24.9 days, 2^32 ms = 49.7 days) */
+    if (!c->watchdog_tripped) {
+        int32_t age = (int32_t)(now_ms - c->last_cmd_ms);
+        if (age > (int32_t)c->cfg.watchdog_ms || age < -(int32_t)c->cfg.watchdog_ms)
+            c->watchdog_tripped = 1;
+    }
+    if (c->watchdog_tripped)
         faults |= PC_FAULT_WATCHDOG;
+    if (c->hello_ok != 1)
+        faults |= PC_FAULT_NO_HANDSHAKE;
     if (!c->enabled)
         faults |= PC_FAULT_DISABLED;
-    if (s->n_face == 0)
+    if (s->n_face == 0 || s->n_air == 0)
         faults |= PC_FAULT_SENSOR;
     for (int i = 0; i < s->n_face && i < PC_MAX_FACE; i++) {
         if (s->face[i] == PC_NO_READING)
@@ -133,14 +178,16 @@ int16_t pc_core_step(pc_core *c, uint32_t now_ms, const pc_sensors *s)
         else if (s->face[i] < c->cfg.face_min)
             faults |= PC_FAULT_FACE_COLD;
     }
-    for (int i = 0; i < s->n_air && i < PC_MAX_AIR; i++)
-        if (s->air[i] != PC_NO_READING && (s->air[i] > c->cfg.air_max ||
-                                           s->air[i] < c->cfg.air_min))
+    for (int i = 0; i < s->n_air && i < PC_MAX_AIR; i++) {
+        if (s->air[i] == PC_NO_READING)
+            faults |= PC_FAULT_SENSOR;
+        else if (s->air[i] > c->cfg.air_max || s->air[i] < c->cfg.air_min)
             faults |= PC_FAULT_AIR_RANGE;
+    }
     /* any doubt, or a temperature past its limit: zero duty (the modules never run at power
      * unattended or out of range); the flags say why */
-    if (faults & (PC_FAULT_WATCHDOG | PC_FAULT_DISABLED | PC_FAULT_SENSOR | PC_FAULT_AIR_RANGE |
-                  PC_FAULT_FACE_HOT | PC_FAULT_FACE_COLD))
+    if (faults & (PC_FAULT_WATCHDOG | PC_FAULT_NO_HANDSHAKE | PC_FAULT_DISABLED | PC_FAULT_SENSOR |
+                  PC_FAULT_AIR_RANGE | PC_FAULT_FACE_HOT | PC_FAULT_FACE_COLD))
         duty = 0;
     /* polarity dead time: a reversal passes through zero for dead_time_ms; going back to the
      * polarity last driven needs none */
@@ -212,4 +259,18 @@ int16_t pc_ntc_centi(uint32_t adc_sum, uint16_t n, uint16_t fs, float v_ref, flo
     r = r_fixed * (v_ref / v - 1.0f);
     t = 1.0f / (1.0f / 298.15f + logf(r / r25) / beta) - 273.15f;
     return (int16_t)lrintf(t * 100.0f);
+}
+
+static int16_t ntc_at(float v, float v_ref, float r_fixed, float r25, float beta)
+{
+    float r = r_fixed * (v_ref / v - 1.0f);
+    return (int16_t)lrintf((1.0f / (1.0f / 298.15f + logf(r / r25) / beta) - 273.15f) * 100.0f);
+}
+
+void pc_ntc_window(float v_ref, float v_min, float v_max, float r_fixed, float r25, float beta,
+                   int16_t *lo, int16_t *hi)
+{
+    /* the NTC is at the top: a low voltage is a high resistance, a cold face */
+    *lo = ntc_at(v_min, v_ref, r_fixed, r25, beta);
+    *hi = ntc_at(v_max, v_ref, r_fixed, r25, beta);
 }

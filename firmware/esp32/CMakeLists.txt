@@ -1,5 +1,6 @@
-# ESP-IDF v5.2 project (idf.py build); needs esp-idf-lib's onewire and ds18x20 components.
+# ESP-IDF v5.5 project for the classic ESP32 (idf.py set-target esp32 build flash monitor).
+# The esp-idf-lib components (onewire, ds18x20) come from the ESP Component Registry, pinned in
+# main/idf_component.yml.
 cmake_minimum_required(VERSION 3.16)
-set(EXTRA_COMPONENT_DIRS $ENV{ESP_IDF_LIB_PATH}/components)
 include($ENV{IDF_PATH}/tools/cmake/project.cmake)
 project(peltier_chamber_firmware)

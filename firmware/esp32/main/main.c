@@ -1,104 +1,114 @@
-/* ESP32 glue (ESP-IDF v5.2, not built here): the hardware behind the portable core.
- * LEDC PWM at 1 kHz on the H-bridge enable with two direction pins, the NTCs on ADC1 (oneshot,
- * 11 dB, 16 conversions averaged), SHTC3 on I2C, DS18B20 on OneWire (esp-idf-lib's ds18x20
- * component), USB serial (USB-Serial/JTAG). Everything that decides anything is in ../../core. */
-#include <string.h>
+/* ESP32 glue (classic ESP32, ESP-IDF v5.5): the control task around the portable core.
+ *
+ * UART0 (the DevKitC's USB-UART bridge, /dev/ttyUSB0 on the host) carries the binary protocol
+ * (firmware/PROTOCOL.md) at 115200 8N1; the console and every log are off (sdkconfig.defaults),
+ * so nothing else is written to it. The control task runs every CONTROL_PERIOD_MS on core 1:
+ * received bytes -> core, one sensor poll, core step -> bridge, telemetry. Every decision is the
+ * core's (../../core).
+ *
+ * Independent stops (firmware/README.md, "Fail-safes"):
+ *  - the task watchdog watches the control task and panics (1 s, sdkconfig.defaults); a panic,
+ *    a watchdog reset and a brown-out reset put every pin back to an input, and the pull-downs
+ *    of the wiring hold the bridge off through the reset and the boot;
+ *  - a guard timer on the esp_timer task (core 0) stops the bridge when the control task has
+ *    not completed a tick for GUARD_STALE_MS (a stall shorter than the task watchdog: LEDC
+ *    would otherwise keep the last duty);
+ *  - a shutdown handler stops the bridge on every esp_restart(). */
+#include <stdint.h>
 
-#include "driver/gpio.h"
-#include "driver/ledc.h"
-#include "driver/usb_serial_jtag.h"
-#include "esp_adc/adc_oneshot.h"
+#include "board.h"
+#include "board_io.h"
+#include "chamber_core.h"
+#include "driver/uart.h"
+#include "esp_attr.h"
+#include "esp_err.h"
+#include "esp_system.h"
+#include "esp_task_wdt.h"
 #include "esp_timer.h"
 #include "freertos/FreeRTOS.h"
 #include "freertos/task.h"
 
-#include "chamber_core.h"
-#include "sensors_i2c_onewire.h"   /* shtc3_read(), ds18b20_read_all(): thin drivers */
+#define LINK_UART UART_NUM_0
+#define LINK_BAUD 115200
+#define CONTROL_PERIOD_MS 10
+#define GUARD_PERIOD_MS 20
+#define GUARD_STALE_MS 100
 
-#define PIN_PWM 25
-#define PIN_DIR_HEAT 26
-#define PIN_DIR_COOL 27
-#define PWM_HZ 1000
-#define PWM_BITS LEDC_TIMER_12_BIT
-#define NTC_CHANNELS 2
-static const adc_channel_t ntc_channel[NTC_CHANNELS] = {ADC_CHANNEL_6, ADC_CHANNEL_7};
+_Static_assert(pdMS_TO_TICKS(CONTROL_PERIOD_MS) >= 1,
+               "the control period must be at least one FreeRTOS tick");
 
 static pc_core core;
-static adc_oneshot_unit_handle_t adc;
+static volatile uint32_t loop_done_ms;     /* written by the control task, read by the guard */
 
 static uint32_t now_ms(void) { return (uint32_t)(esp_timer_get_time() / 1000); }
 
-static void bridge(int16_t duty)
+static void guard(void *arg)
 {
-    /* direction pins first, both low while switching: the core already held 0 for the dead time */
-    uint32_t level = (uint32_t)((duty < 0 ? -duty : duty) * ((1 << 12) - 1) / 10000);
-    gpio_set_level(PIN_DIR_HEAT, 0);
-    gpio_set_level(PIN_DIR_COOL, 0);
-    ledc_set_duty(LEDC_LOW_SPEED_MODE, LEDC_CHANNEL_0, duty == 0 ? 0 : level);
-    ledc_update_duty(LEDC_LOW_SPEED_MODE, LEDC_CHANNEL_0);
-    if (duty > 0)
-        gpio_set_level(PIN_DIR_HEAT, 1);
-    else if (duty < 0)
-        gpio_set_level(PIN_DIR_COOL, 1);
+    (void)arg;
+    if ((int32_t)(now_ms() - loop_done_ms) > GUARD_STALE_MS)
+        board_bridge_off();
 }
 
-static void read_sensors(pc_sensors *s)
+static void link_write(const uint8_t *tx, size_t n)
 {
-    s->n_face = NTC_CHANNELS;
-    for (int i = 0; i < NTC_CHANNELS; i++) {
-        uint32_t sum = 0;
-        int raw;
-        for (int k = 0; k < 16; k++) {
-            adc_oneshot_read(adc, ntc_channel[i], &raw);
-            sum += (uint32_t)raw;
+    if (n)
+        (void)uart_write_bytes(LINK_UART, tx, n);   /* a full buffer drops telemetry, not control */
+}
+
+static void control_task(void *arg)
+{
+    static uint8_t rx[256], tx[PC_MAX_FRAME];
+    TickType_t wake = xTaskGetTickCount();
+    (void)arg;
+    ESP_ERROR_CHECK(esp_task_wdt_add(NULL));
+    for (;;) {
+        pc_sensors s;
+        size_t tx_len;
+        uint32_t t = now_ms();
+        int n = uart_read_bytes(LINK_UART, rx, sizeof rx, 0);
+        for (int i = 0; i < n; i++) {
+            pc_core_rx_byte(&core, rx[i], t, tx, sizeof tx, &tx_len);
+            link_write(tx, tx_len);
         }
-        s->face[i] = pc_ntc_centi(sum, 16, 4095, 3.3f, 0.15f, 2.45f, 5100.0f, 10000.0f, 3950.0f);
-    }
-    s->n_air = 1 + ds18b20_read_all(&s->air[1], PC_MAX_AIR - 1);   /* centi-degC */
-    if (shtc3_read(&s->air[0], &s->humidity) != 0) {
-        s->air[0] = PC_NO_READING;
-        s->humidity = 0xFFFF;
+        board_sensors(t, &s);
+        board_bridge(pc_core_step(&core, t, &s));
+        tx_len = pc_core_telemetry(&core, t, &s, tx, sizeof tx);
+        link_write(tx, tx_len);
+        loop_done_ms = now_ms();
+        ESP_ERROR_CHECK(esp_task_wdt_reset());
+        vTaskDelayUntil(&wake, pdMS_TO_TICKS(CONTROL_PERIOD_MS));
     }
 }
 
 void app_main(void)
 {
-    ledc_timer_config_t timer = {.speed_mode = LEDC_LOW_SPEED_MODE, .duty_resolution = PWM_BITS,
-                                 .timer_num = LEDC_TIMER_0, .freq_hz = PWM_HZ,
-                                 .clk_cfg = LEDC_AUTO_CLK};
-    ledc_channel_config_t ch = {.gpio_num = PIN_PWM, .speed_mode = LEDC_LOW_SPEED_MODE,
-                                .channel = LEDC_CHANNEL_0, .timer_sel = LEDC_TIMER_0, .duty = 0};
-    adc_oneshot_unit_init_cfg_t unit = {.unit_id = ADC_UNIT_1};
-    adc_oneshot_chan_cfg_t chan = {.atten = ADC_ATTEN_DB_12, .bitwidth = ADC_BITWIDTH_12};
-    usb_serial_jtag_driver_config_t usb = USB_SERIAL_JTAG_DRIVER_CONFIG_DEFAULT();
-    gpio_set_direction(PIN_DIR_HEAT, GPIO_MODE_OUTPUT);
-    gpio_set_direction(PIN_DIR_COOL, GPIO_MODE_OUTPUT);
-    ledc_timer_config(&timer);
-    ledc_channel_config(&ch);
-    adc_oneshot_new_unit(&unit, &adc);
-    for (int i = 0; i < NTC_CHANNELS; i++)
-        adc_oneshot_config_channel(adc, ntc_channel[i], &chan);
-    usb_serial_jtag_driver_install(&usb);
-    sensors_init();
-    pc_core_init(&core, now_ms());
-    bridge(0);
+    uart_config_t link = {.baud_rate = LINK_BAUD, .data_bits = UART_DATA_8_BITS,
+                          .parity = UART_PARITY_DISABLE, .stop_bits = UART_STOP_BITS_1,
+                          .flow_ctrl = UART_HW_FLOWCTRL_DISABLE,
+                          .source_clk = UART_SCLK_DEFAULT};
+    esp_timer_create_args_t guard_args = {.callback = guard, .name = "bridge guard",
+                                          .dispatch_method = ESP_TIMER_TASK};
+    esp_timer_handle_t guard_timer;
+    pc_readable readable = pc_board_readable();
+    uint32_t t = now_ms();
+    esp_err_t board_err;
 
-    for (;;) {                                  /* 10 ms tick */
-        static uint8_t rx[256], tx[PC_MAX_FRAME];
-        pc_sensors s;
-        size_t tx_len;
-        int n = usb_serial_jtag_read_bytes(rx, sizeof rx, 0);
-        uint32_t t = now_ms();
-        for (int i = 0; i < n; i++) {
-            pc_core_rx_byte(&core, rx[i], t, tx, sizeof tx, &tx_len);
-            if (tx_len)
-                usb_serial_jtag_write_bytes(tx, tx_len, 0);
-        }
-        read_sensors(&s);
-        bridge(pc_core_step(&core, t, &s));     /* every decision is the core's */
-        tx_len = pc_core_telemetry(&core, t, &s, tx, sizeof tx);
-        if (tx_len)
-            usb_serial_jtag_write_bytes(tx, tx_len, 0);
-        vTaskDelay(pdMS_TO_TICKS(10));
-    }
+    /* the bridge is off before anything else; a board error leaves it off and shows as sensor
+     * faults in telemetry (the core zeroes the duty), so the host can say what is wrong */
+    board_err = board_init(t);
+    ESP_ERROR_CHECK(esp_register_shutdown_handler(board_bridge_off));
+    ESP_ERROR_CHECK(uart_driver_install(LINK_UART, 1024, 1024, 0, NULL, 0));
+    ESP_ERROR_CHECK(uart_param_config(LINK_UART, &link));
+    ESP_ERROR_CHECK(uart_set_pin(LINK_UART, UART_PIN_NO_CHANGE, UART_PIN_NO_CHANGE,
+                                 UART_PIN_NO_CHANGE, UART_PIN_NO_CHANGE));
+    pc_core_init(&core, t, &readable);
+    if (board_err != ESP_OK)
+        core.faults |= PC_FAULT_CONFIG;
+    loop_done_ms = t;
+    ESP_ERROR_CHECK(esp_timer_create(&guard_args, &guard_timer));
+    ESP_ERROR_CHECK(esp_timer_start_periodic(guard_timer, GUARD_PERIOD_MS * 1000));
+    /* core 1, above the other application tasks; the task watchdog panics if it stalls */
+    if (xTaskCreatePinnedToCore(control_task, "control", 4096, NULL, configMAX_PRIORITIES - 2,
+                                NULL, 1) != pdPASS)
+        esp_restart();
 }
