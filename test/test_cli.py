@@ -25,7 +25,8 @@ def test_simulate_json_metrics(tmp_path, capsys):
     assert main(['simulate', '--profile', str(prof), '--json',
                  '--metrics-json', str(tmp_path / 'm.json')]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == TRACKING + ['samples', 'invalid_samples']
+    assert list(out) == TRACKING + ['samples', 'invalid_samples', 'true_air']
+    assert list(out['true_air']) == TRACKING + ['samples', 'invalid_samples']
     assert out['samples'] == 3601 and out['invalid_samples'] == 0
     assert json.loads((tmp_path / 'm.json').read_text()) == out
     assert 0.0 < out['mae'] < 1.0   # a 30-min ramp: the lag of a type-1 loop (~3 min)
@@ -107,6 +108,7 @@ def test_simulate_batch_gives_each_scenarios_own_metrics(capsys):
     assert main(['simulate', '--plant', 'fopdt', '--duration-h', '0.5', '--seed', '5',
                  '--ambient', '22', '--json']) == 0
     single = json.loads(capsys.readouterr().out)
+    del single['true_air']                     # a batch records the measured air only
     assert rows[3]['metrics'] == pytest.approx(single, abs=1e-12)
     assert main(['simulate', '--batch', '2', '--ambients', '18;22']) == 2
     assert "--ambients '18;22'" in capsys.readouterr().err

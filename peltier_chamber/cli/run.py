@@ -12,7 +12,8 @@ HELP = ('the main job: the ROS graph plays a profile to its end')
 
 def add_arguments(p) -> None:
     from ..nodes.bringup import add_chamber_arguments
-    add_chamber_arguments(p, log_level='warn')
+    from ..core.trial_spec import SIM_PLANTS
+    add_chamber_arguments(p, log_level='warn', plants=SIM_PLANTS)
     p.add_argument('--bag', help='bag directory (default out/bags/trial-<date>-<time>)')
     p.add_argument('--storage', default='mcap', choices=['mcap', 'sqlite3'])
     p.add_argument('--no-bag', action='store_true', help='do not record')
@@ -43,11 +44,6 @@ def run(args) -> int:
     from ..nodes.trial import run_graph
     from ..recording.bag import check_writable
     specs = specs_from_args(args)
-    if args.plant == 'hardware':
-        print('run: error: a hardware trial runs in real time; start it with chamber_bringup '
-              '--plant hardware --port DEV and record it with the recorder node (run drives '
-              'simulated trials to their end)', file=sys.stderr)
-        return 2
     bags = _bag_dirs(args, specs)
     for bag, spec in zip(bags, specs):
         check_writable(bag)            # refused before anything starts

@@ -11,18 +11,8 @@ HELP = ('the trial in the offline engine')
 
 
 def add_arguments(p) -> None:
-    p.add_argument('--profile', help='profile CSV (default: bundled 24-h cold-chain trace)')
-    p.add_argument('--controller', default='optimized', help='parameter set of '
-                   'config/controllers.yaml: optimized (Table 8), baseline-zn, baseline-simc, ...')
-    p.add_argument('--plant', default='physical', choices=['physical', 'fopdt'],
-                   help='physical: the nonlinear plant of eqs 12-16 (config/plant.yaml, default); '
-                   'fopdt: the identified switched FOPDT plant of Table 5')
-    p.add_argument('--ambient', type=float, default=20.0, help='ambient temperature, °C')
-    p.add_argument('--load-kg', type=float, default=0.0, help='product load in the chamber, kg '
-                   '(physical plant; the paper validated with ~4 kg of cherry tomatoes)')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--interpolation', default='linear', choices=['linear', 'hold'])
-    p.add_argument('--duration-h', type=float, help='stop after this many hours')
+    from ..core.trial_spec import add_trial_arguments
+    add_trial_arguments(p)
     p.add_argument('--batch', type=int, default=1, help='N > 1: seeds seed..seed+N-1 as one '
                    'vectorised batch (with --profiles / --ambients: every combination)')
     p.add_argument('--profiles', nargs='+', help='several profiles, one batch')
@@ -32,16 +22,16 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..core.engine import TrialConfig, simulate
-    from ..core.profiles import load_profile
+    from ..core.engine import simulate
+    from ..core.metrics import trial_metrics
+    from ..core.trial_spec import spec_from_args
     if args.batch > 1 or args.profiles or args.ambients:
         return _simulate_batch(args)
-    profile = load_profile(args.profile or default_profile())
-    cfg = TrialConfig(profile, controller_set=args.controller, plant=args.plant,
-                      ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
-                      duration_s=args.duration_h * 3600.0 if args.duration_h else None,
-                      plant_overrides={'load_mass_kg': args.load_kg} if args.load_kg else {})
+    cfg = spec_from_args(args).engine_config()
+    profile = cfg.profile
     result = simulate(cfg, progress=not args.json and sys.stderr.isatty())
+    # the measured air (as a bag records it), and the plant's true air (simulation only)
+    result.metrics['true_air'] = trial_metrics(result.air_true_c, result.reference_c)
     if args.json:
         write_json(result.metrics, '-')
     else:
@@ -50,7 +40,8 @@ def run(args) -> int:
         print(f'  {result.t_s.size} samples in {result.wall_s:.2f} s '
               f'({result.steps_per_s:,.0f} steps/s, {result.t_s[-1] / result.wall_s:,.0f}x real time)')
         for key, label, unit in METRIC_LABELS:
-            print(f'  {label:6s} {result.metrics[key]:10.4f} {unit}')
+            print(f'  {label:6s} {result.metrics[key]:10.4f} {unit}   (true air '
+                  f'{result.metrics["true_air"][key]:.4f})')
     if args.metrics_json:
         write_json(result.metrics, args.metrics_json)
     return 0
@@ -60,7 +51,9 @@ def _simulate_batch(args) -> int:
     """Scenarios = profiles x ambients x seeds, as one vectorised batch."""
     import itertools
     import numpy as np
-    from ..core.engine import TrialConfig, simulate_batch
+    from dataclasses import replace
+    from ..core.engine import simulate_batch
+    from ..core.trial_spec import spec_from_args
     from ..core.errors import ConfigError
     from ..core.profiles import load_profile
     profiles = [load_profile(p) for p in (args.profiles or [args.profile or default_profile()])]
@@ -73,11 +66,8 @@ def _simulate_batch(args) -> int:
         raise ConfigError(f'--batch {args.batch}: the number of seeds must be >= 1')
     seeds = range(args.seed, args.seed + args.batch)
     combos = list(itertools.product(profiles, ambients, seeds))
-    cfgs = [TrialConfig(p, controller_set=args.controller, plant=args.plant, ambient_c=a,
-                        seed=sd, interpolation=args.interpolation,
-                        duration_s=args.duration_h * 3600.0 if args.duration_h else None,
-                        plant_overrides={'load_mass_kg': args.load_kg} if args.load_kg else {})
-            for p, a, sd in combos]
+    base = spec_from_args(args).engine_config()
+    cfgs = [replace(base, profile=p, ambient_c=a, seed=sd) for p, a, sd in combos]
     result = simulate_batch(cfgs, progress=not args.json and sys.stderr.isatty())
     rows = [{'profile': p.source, 'ambient_c': a, 'seed': sd, 'metrics': m}
             for (p, a, sd), m in zip(combos, result.metrics)]

@@ -20,16 +20,21 @@ from .lockstep import LockstepPlant
 from .playback import Playback
 from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams
 from .profiles import Profile
+from .trial_spec import DEFAULT as _D
 
 
 @dataclass(frozen=True)
 class TrialConfig:
+    """What the engine runs: a :class:`~peltier_chamber.core.trial_spec.TrialSpec` resolved (its
+    profile loaded; :meth:`TrialSpec.engine_config`), with the engine-only settings (sensor
+    models, cascade and plant overrides, door openings). Defaults are the TrialSpec's."""
+
     profile: Profile
-    controller_set: str = 'optimized'
-    plant: str = 'physical'
-    ambient_c: float = 20.0
-    seed: int = 0
-    interpolation: str = 'linear'
+    controller_set: str = _D.controller_set
+    plant: str = _D.plant
+    ambient_c: float = _D.ambient_c
+    seed: int = _D.seed
+    interpolation: str = _D.interpolation
     air_sensor: SensorParams = AIR_SHTC3
     face_sensor: SensorParams = FACE_NTC
     duration_s: float | None = None

@@ -16,6 +16,7 @@ import argparse
 import importlib
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -23,6 +24,8 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from ..core.errors import ConfigError
+from ..core.trial_spec import DEFAULT, SIM_PLANTS, TrialSpec, add_trial_arguments, spec_from_args
 from .common import make_executor  # noqa: F401  (the graph's executor, used by main)
 
 NODE_MODULES = {
@@ -45,22 +48,15 @@ NODE_MAINS = {name: _lazy_main(mod) for name, mod in NODE_MODULES.items()}
 
 
 @dataclass(frozen=True)
-class ChamberSpec:
-    """What one simulated chamber runs; defaults are those shared by ``run`` and ``simulate``."""
+class ChamberSpec(TrialSpec):
+    """One chamber of the graph: the trial (:class:`~peltier_chamber.core.trial_spec.TrialSpec`,
+    whose defaults ``run`` and ``simulate`` share) and where it runs: namespace, clock topic,
+    log level, the ESP32's port (``--plant hardware``), the bag a recorder node writes, and
+    per-node parameter overrides."""
 
     namespace: str = '/chamber'
-    profile: str = ''                 # empty: the bundled 24-h trace
-    controller_set: str = 'optimized'
-    plant: str = 'physical'
-    ambient_c: float = 20.0
-    seed: int = 0
-    interpolation: str = 'linear'
-    real_time_factor: float = 0.0
-    duration_s: float | None = None   # default: the profile's duration
-    initial_air_c: float | None = None  # default: the reference at t = 0
     clock_topic: str = '/clock'
     log_level: str = 'info'
-    load_kg: float = 0.0
     port: str = ''                     # --plant hardware: the ESP32's serial device
     bag: str = ''                      # chamber_bringup --bag: a recorder node in the chamber
     storage: str = 'mcap'
@@ -68,10 +64,8 @@ class ChamberSpec:
 
     def resolved(self) -> 'ChamberSpec':
         """Validate the profile (refused before anything starts) and fill the defaults."""
-        from ..core.profiles import load_profile
-        from .reference_player import default_profile_path
-        path = self.profile or default_profile_path()
-        prof = load_profile(path)
+        path = self.profile_path
+        prof = self.load_profile()
         duration = prof.duration_s if self.duration_s is None else self.duration_s
         air0 = float(prof.at(0.0, self.interpolation)) if self.initial_air_c is None \
             else self.initial_air_c
@@ -249,49 +243,43 @@ def write_trial_json(bag: Path, spec: ChamberSpec, command: str, **extra) -> Non
     """``trial.json`` next to the bag parts: how the trial was made."""
     import json
     from .. import __version__
-    info = {'profile': spec.profile, 'controller_set': spec.controller_set, 'plant': spec.plant,
-            'port': spec.port, 'ambient_c': spec.ambient_c, 'seed': spec.seed,
-            'load_kg': spec.load_kg, 'interpolation': spec.interpolation,
-            'duration_s': spec.duration_s, 'initial_air_c': spec.initial_air_c,
-            'namespace': spec.namespace, 'storage': spec.storage,
-            'real_time_factor': spec.real_time_factor, 'software_version': __version__,
-            'command': command, **extra}
+    info = {**spec.to_json(), 'software_version': __version__, 'command': command, **extra}
     (Path(bag) / 'trial.json').write_text(json.dumps(info, indent=2) + '\n')
 
 
-def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info') -> None:
+def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info',
+                          plants=SIM_PLANTS + ('hardware',)) -> None:
+    """The options of a graph trial: the trial's (:func:`add_trial_arguments`) and where it runs."""
+    add_trial_arguments(ap, plants)
     ap.add_argument('--namespace', action='append', help='chamber namespace (default /chamber);'
                     ' repeat to run several chambers at once')
-    ap.add_argument('--profile', default='', help='profile CSV (default: bundled 24-h trace)')
-    ap.add_argument('--controller', default='optimized', help='set of config/controllers.yaml')
-    ap.add_argument('--plant', default='physical', choices=['physical', 'fopdt', 'hardware'],
-                    help='physical (eqs 12-16, default) or fopdt (Table 5) simulated plant, or '
-                    'hardware: the chamber\'s ESP32 on --port')
-    ap.add_argument('--port', default='', help='serial device of the ESP32 (--plant hardware)')
-    ap.add_argument('--ambient', type=float, default=20.0, help='ambient temperature, degC')
-    ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--load-kg', type=float, default=0.0, help='product load, kg (physical plant)')
-    ap.add_argument('--interpolation', default='linear', choices=['linear', 'hold'])
-    ap.add_argument('--real-time-factor', type=float, default=0.0,
+    if 'hardware' in plants:
+        ap.add_argument('--port', default='', help='serial device of the ESP32 (--plant hardware)')
+    ap.add_argument('--real-time-factor', type=float, default=DEFAULT.real_time_factor,
                     help='0: as fast as possible (default); F > 0: F times real time')
-    ap.add_argument('--duration-h', type=float, help='stop after this many hours')
     ap.add_argument('--processes', action='store_true', help='one OS process per node')
     ap.add_argument('--log-level', default=log_level, choices=['debug', 'info', 'warn', 'error'],
                     help=f'log level of the nodes (default {log_level})')
 
 
 def specs_from_args(args) -> list[ChamberSpec]:
-    if args.plant == 'hardware' and not args.port:
-        raise ValueError('--plant hardware needs --port DEV (the ESP32\'s serial device)')
-    names = args.namespace or ['/chamber']
-    base = ChamberSpec(profile=args.profile, controller_set=args.controller, plant=args.plant,
-                       ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
-                       real_time_factor=args.real_time_factor, log_level=args.log_level,
-                       load_kg=args.load_kg, port=args.port,
-                       duration_s=args.duration_h * 3600.0 if args.duration_h else None)
-    specs = [replace(base, namespace=n if n.startswith('/') else '/' + n).resolved()
-             for n in names]
+    port = getattr(args, 'port', '')
+    if args.plant == 'hardware' and not port:
+        raise ConfigError('--plant hardware needs --port DEV (the ESP32\'s serial device)')
+    names = args.namespace or [ChamberSpec.namespace]
+    trial = spec_from_args(args)
+    base = ChamberSpec(**trial.to_json(), log_level=args.log_level, port=port)
+    specs = []
+    for n in names:
+        n = n if n.startswith('/') else '/' + n
+        if not _NAMESPACE.fullmatch(n):
+            raise ConfigError(f'--namespace {n!r}: a ROS namespace (/name or /a/b: letters, '
+                              'digits and underscores, no empty or leading-digit parts)')
+        specs.append(replace(base, namespace=n).resolved())
     return with_clock_topics(specs)
+
+
+_NAMESPACE = re.compile(r'(/[A-Za-z_][A-Za-z0-9_]*)+')
 
 
 def with_recorders(specs: list[ChamberSpec], root, storage: str) -> list[ChamberSpec]:

@@ -1,0 +1,154 @@
+"""One trial specification: what a trial plays, on which chamber, with which controller.
+
+:class:`TrialSpec` holds the defaults shared by ``peltier-chamber simulate``, ``peltier-chamber
+run`` and ``chamber_bringup`` (the same command line gives the same trial in the offline engine
+and in the ROS graph), validates itself naming the command-line option of each field, and is
+what ``trial.json`` records. The engine's :class:`~peltier_chamber.core.engine.TrialConfig` and
+the graph's ``ChamberSpec`` are built from it; :func:`add_trial_arguments` gives every parser the
+same options with the same defaults.
+
+>>> TrialSpec().plant, TrialSpec().ambient_c
+('physical', 20.0)
+>>> TrialSpec(ambient_c=200.0)
+Traceback (most recent call last):
+...
+peltier_chamber.core.errors.ConfigError: --ambient 200.0: the ambient must be in [-40, 60] °C
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import asdict, dataclass, fields
+
+from .errors import ConfigError
+
+SIM_PLANTS = ('physical', 'fopdt')
+INTERPOLATIONS = ('linear', 'hold')
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """A trial: profile (a CSV path; empty: the bundled 24-h trace), controller set of
+    ``config/controllers.yaml``, plant (``physical``, ``fopdt`` or ``hardware``), ambient (°C),
+    seed of every random source, interpolation between profile samples, duration (None: the
+    profile's), initial air (None: the first reference), product load (kg), real-time factor
+    (0: as fast as possible), preview feedforward on/off, and pre-conditioning on/off."""
+
+    profile: str = ''
+    controller_set: str = 'optimized'
+    plant: str = 'physical'
+    ambient_c: float = 20.0
+    seed: int = 0
+    interpolation: str = 'linear'
+    duration_s: float | None = None
+    initial_air_c: float | None = None
+    load_kg: float = 0.0
+    real_time_factor: float = 0.0
+    preview: bool = True
+    precondition: bool = False
+
+    def __post_init__(self) -> None:
+        def bad(option, value, allowed):
+            raise ConfigError(f'{option} {value!r}: {allowed}')
+        if self.plant not in SIM_PLANTS + ('hardware',):
+            bad('--plant', self.plant, f'one of {SIM_PLANTS + ("hardware",)}')
+        if not (isinstance(self.ambient_c, (int, float)) and -40.0 <= self.ambient_c <= 60.0):
+            bad('--ambient', self.ambient_c, 'the ambient must be in [-40, 60] °C')
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**31):
+            bad('--seed', self.seed, 'an integer in [0, 2^31)')
+        if self.interpolation not in INTERPOLATIONS:
+            bad('--interpolation', self.interpolation, f'one of {INTERPOLATIONS}')
+        if self.duration_s is not None and not (math.isfinite(self.duration_s)
+                                                and self.duration_s > 0):
+            bad('--duration-h', self.duration_s / 3600.0 if math.isfinite(self.duration_s)
+                else self.duration_s, 'a duration > 0 h')
+        if self.initial_air_c is not None and not (-40.0 <= self.initial_air_c <= 100.0):
+            bad('--initial-air', self.initial_air_c, 'in [-40, 100] °C')
+        if not (math.isfinite(self.load_kg) and 0.0 <= self.load_kg <= 1000.0):
+            bad('--load-kg', self.load_kg, 'a product load in [0, 1000] kg')
+        if self.load_kg and self.plant != 'physical':
+            bad('--load-kg', self.load_kg, f'a product load needs --plant physical (not '
+                f'{self.plant})')
+        if not (math.isfinite(self.real_time_factor) and self.real_time_factor >= 0):
+            bad('--real-time-factor', self.real_time_factor,
+                '0 (as fast as possible) or a factor > 0')
+
+    @property
+    def profile_path(self) -> str:
+        if self.profile:
+            return str(self.profile)
+        from .config import config_dir
+        return str(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+
+    def load_profile(self, limits=None):
+        """The validated profile (refused with file, line and reason)."""
+        from .profiles import load_profile
+        return load_profile(self.profile_path, limits) if limits else load_profile(
+            self.profile_path)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict, source: str = 'trial.json') -> 'TrialSpec':
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f'{source}: unknown trial field(s) {unknown}')
+        return cls(**data)
+
+    def engine_config(self, **extra):
+        """The offline engine's :class:`~peltier_chamber.core.engine.TrialConfig` of this trial."""
+        from .engine import TrialConfig
+        if self.plant not in SIM_PLANTS:
+            raise ConfigError(f'--plant {self.plant}: the offline engine simulates one of '
+                              f'{SIM_PLANTS}')
+        return TrialConfig(self.load_profile(), controller_set=self.controller_set,
+                           plant=self.plant, ambient_c=self.ambient_c, seed=self.seed,
+                           interpolation=self.interpolation, duration_s=self.duration_s,
+                           initial_air_c=self.initial_air_c,
+                           plant_overrides={'load_mass_kg': self.load_kg} if self.load_kg else {},
+                           **extra)
+
+
+DEFAULT = TrialSpec()
+
+
+def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:
+    """The trial options shared by ``simulate``, ``run`` and ``chamber_bringup`` (defaults from
+    :class:`TrialSpec`); ``plants`` lists what this command accepts for ``--plant``."""
+    d = DEFAULT
+    ap.add_argument('--profile', default=d.profile,
+                    help='profile CSV (default: the bundled 24-h cold-chain trace)')
+    ap.add_argument('--controller', default=d.controller_set, help='parameter set of '
+                    'config/controllers.yaml: optimized (Table 8), baseline-zn, baseline-simc, ...')
+    helps = {'physical': 'physical: the nonlinear plant of eqs 12-16 (config/plant.yaml, default)',
+             'fopdt': 'fopdt: the identified switched FOPDT plant of Table 5',
+             'hardware': "hardware: the chamber's ESP32 on --port"}
+    ap.add_argument('--plant', default=d.plant, choices=list(plants),
+                    help='; '.join(helps[p] for p in plants))
+    ap.add_argument('--ambient', type=float, default=d.ambient_c, help='ambient temperature, °C')
+    ap.add_argument('--seed', type=int, default=d.seed)
+    ap.add_argument('--interpolation', default=d.interpolation, choices=list(INTERPOLATIONS))
+    ap.add_argument('--duration-h', type=float, help='stop after this many hours')
+    ap.add_argument('--load-kg', type=float, default=d.load_kg, help='product load in the '
+                    'chamber, kg (physical plant; the paper validated with ~4 kg of tomatoes)')
+    ap.add_argument('--no-preview', action='store_true',
+                    help="the paper's pure cascade, without the feedforward from the known trace")
+    ap.add_argument('--precondition', action='store_true',
+                    help='bring the chamber to the first reference and hold it until settled '
+                    '(±0.2 °C for 10 min) before the profile clock starts')
+
+
+def spec_from_args(args, **extra) -> TrialSpec:
+    """The :class:`TrialSpec` of parsed :func:`add_trial_arguments` options."""
+    duration = args.duration_h
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f'--duration-h {duration!r}: a duration > 0 h')
+    return TrialSpec(profile=args.profile, controller_set=args.controller, plant=args.plant,
+                     ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
+                     duration_s=duration * 3600.0 if duration is not None else None,
+                     load_kg=args.load_kg, preview=not args.no_preview,
+                     precondition=args.precondition,
+                     real_time_factor=getattr(args, 'real_time_factor', DEFAULT.real_time_factor),
+                     **extra)

@@ -1,0 +1,50 @@
+"""TrialSpec: one set of trial defaults, validated with the command-line option's name."""
+import argparse
+
+import pytest
+import yaml
+
+from peltier_chamber.core.config import config_dir
+from peltier_chamber.core.errors import ConfigError
+from peltier_chamber.core.trial_spec import DEFAULT, TrialSpec, add_trial_arguments, spec_from_args
+
+
+@pytest.mark.parametrize('field, value, option', [
+    ('ambient_c', 200.0, '--ambient 200.0'), ('load_kg', -3.0, '--load-kg -3.0'),
+    ('duration_s', -3600.0, '--duration-h -1.0'), ('real_time_factor', -1.0,
+                                                   '--real-time-factor -1.0'),
+    ('plant', 'steam', "--plant 'steam'"), ('seed', -1, '--seed -1'),
+])
+def test_bad_values_name_the_option(field, value, option):
+    with pytest.raises(ConfigError) as exc:
+        TrialSpec(**{field: value})
+    assert str(exc.value).startswith(option)
+
+
+def test_a_load_needs_the_physical_plant():
+    with pytest.raises(ConfigError, match='needs --plant physical'):
+        TrialSpec(plant='fopdt', load_kg=4.0)
+
+
+def test_parsed_defaults_are_the_specs_and_round_trip_through_json():
+    ap = argparse.ArgumentParser()
+    add_trial_arguments(ap)
+    spec = spec_from_args(ap.parse_args([]))
+    assert spec == DEFAULT
+    s2 = spec_from_args(ap.parse_args(['--ambient', '15', '--no-preview', '--duration-h', '2']))
+    assert (s2.ambient_c, s2.preview, s2.duration_s) == (15.0, False, 7200.0)
+    assert TrialSpec.from_json(s2.to_json()) == s2
+    with pytest.raises(ConfigError, match=r"unknown trial field\(s\) \['kpp'\]"):
+        TrialSpec.from_json({**s2.to_json(), 'kpp': 1})
+
+
+def test_the_params_file_states_the_same_defaults():
+    """config/chamber.yaml is a ROS params file users start from: its trial values are the
+    TrialSpec's."""
+    doc = yaml.safe_load((config_dir() / 'chamber.yaml').read_text())
+    sim = doc['/**/plant_sim']['ros__parameters']
+    assert (sim['plant'], sim['ambient_c'], sim['seed'], sim['real_time_factor']) == (
+        DEFAULT.plant, DEFAULT.ambient_c, DEFAULT.seed, DEFAULT.real_time_factor)
+    assert doc['/**/air_loop']['ros__parameters']['controller_set'] == DEFAULT.controller_set
+    assert doc['/**/reference_player']['ros__parameters']['interpolation'] == \
+        DEFAULT.interpolation
