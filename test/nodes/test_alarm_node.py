@@ -40,6 +40,7 @@ class Collector:
     def __init__(self, ctx, ns='/chamber'):
         self.node = rclpy.create_node('collector', namespace=ns, context=ctx)
         self.samples = {}          # stamp ns -> {topic: value}
+        self.n_air = 0
         self.duty = []
         self.alarms = []
         self.diag = []
@@ -63,7 +64,12 @@ class Collector:
         return self.samples.setdefault(to_ns(stamp), {})
 
     def _temp(self, name):
-        return lambda m: self._rec(m.header.stamp).__setitem__(name, m.temperature)
+        def on(m):
+            rec = self._rec(m.header.stamp)
+            if name == 'air_temperature' and name not in rec:
+                self.n_air += 1
+            rec[name] = m.temperature
+        return on
 
     def _state(self, name):
         return lambda m: self._rec(m.header.stamp).__setitem__(name, (m.output, m.fault))
@@ -73,7 +79,7 @@ class Collector:
             self.diag.append((s.name, s.level, s.message))
 
     def count(self):
-        return sum(1 for r in self.samples.values() if 'air_temperature' in r)
+        return self.n_air
 
 
 def run_chamber(spec, make_nodes, *, during=None, timeout_s=120.0, settle_s=0.5):
