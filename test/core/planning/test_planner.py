@@ -1,0 +1,188 @@
+"""The plan (LP over a trace on the Table 5 model): hand-checked bounds, exact discretisation,
+windowing, refusals.
+
+Table 5 (config/models.yaml): G_T 0.5441 / 26.85 min / 1.17 min, G_Dh 144.93 / 8.84 / 0.83,
+G_Dc 34.67 / 18.17 / 1.00. At 20 degC ambient the lowest holdable air is the cooling floor
+20 - 0.5441 * 34.67 = 1.136053 degC (full cooling duty), the highest 20 + 0.5441 * 144.93.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from peltier_chamber.core.config import load_models
+from peltier_chamber.core.errors import ConfigError, PeltierChamberError
+from peltier_chamber.core.planning import PlanError, PlanParams, plan_profile, plan_reference
+from peltier_chamber.core.planning.discretise import air_chain, face_chain
+from peltier_chamber.core.profiles import load_profile
+from peltier_chamber.core.config import config_dir
+
+MODELS = load_models()
+FLOOR_C = 20.0 - 0.5441 * 34.67          # 1.136053 degC, by hand from Table 5 (0.5441 * 34.67 = 18.863947)
+
+
+def grid(hours, step_s=60.0):
+    return np.arange(int(round(hours * 3600 / step_s)) + 1) * step_s
+
+
+def simulate_chain(ch, u, k_end):
+    """Run the discretised chain x[k+1] = phi x + g0 u[k-n] + g1 u[k-n-1] from rest."""
+    x = np.zeros(ch.order)
+    out = [ch.c @ x]
+    get = lambda j: u[j] if j >= 0 else 0.0   # noqa: E731
+    for k in range(k_end):
+        x = ch.phi @ x + ch.g0 * get(k - ch.n) + ch.g1 * get(k - ch.n - 1)
+        out.append(ch.c @ x)
+    return np.array(out)
+
+
+def test_face_chain_is_the_exact_fopdt_step_response_with_a_fractional_delay():
+    # heating: Omega 144.93, tau 530.4 s, L 49.8 s (0.83 s of a 60-s step: N = 0, f = 49.8)
+    g = MODELS['G_Dh']
+    ch = face_chain(g, 1.0, 60.0)
+    assert ch.n == 0 and ch.dc_gain == pytest.approx(144.93)
+    y = simulate_chain(ch, np.full(40, 0.5), 40)
+    t = np.arange(41) * 60.0
+    exact = np.where(t > 49.8, 0.5 * 144.93 * (1 - np.exp(-(t - 49.8) / 530.4)), 0.0)
+    np.testing.assert_allclose(y, exact, atol=1e-9)
+
+
+def test_air_chain_is_the_exact_cascade_step_response():
+    # cooling face (34.67, 1090.2 s, 60 s) then G_T (0.5441, 1611 s, 70.2 s): total delay
+    # 130.2 s; step response of two lags: 1 - (T1 e^(-t/T1) - T2 e^(-t/T2)) / (T1 - T2)
+    ch = air_chain(MODELS['G_Dc'], MODELS['G_T'], -1.0, 60.0)
+    assert ch.n == 2
+    assert ch.dc_gain == pytest.approx(-0.5441 * 34.67)
+    y = simulate_chain(ch, np.ones(300), 300)
+    t = np.arange(301) * 60.0 - 130.2
+    t1, t2 = 18.17 * 60, 26.85 * 60
+    tp = np.maximum(t, 0)
+    shape = 1 - (t1 * np.exp(-tp / t1) - t2 * np.exp(-tp / t2)) / (t1 - t2)
+    np.testing.assert_allclose(y, np.where(t > 0, -0.5441 * 34.67 * shape, 0.0), atol=1e-9)
+
+
+def test_constant_reference_inside_the_range_has_a_zero_bound():
+    t = grid(4)
+    plan = plan_reference(t, np.full(t.size, 10.0), MODELS, PlanParams())
+    assert plan.bound_max_c < 1e-6 and plan.infeasible == ()
+    # the held duty by hand: air 10 = 20 - 0.5441 * 34.67 * d_c  ->  d_c = 0.53011 (in the
+    # last ~20 min the duties reach few or no tracked samples: the optimum is not unique there)
+    body = t < t[-1] - 1800
+    np.testing.assert_allclose(plan.duty_cool[body], 10.0 / (0.5441 * 34.67), atol=1e-4)
+    np.testing.assert_allclose(plan.face_c[body], 20 - 10.0 / 0.5441, atol=1e-3)
+    assert plan.duty_heat.max() < 1e-9
+
+
+def test_constant_reference_from_rest_is_zero_after_the_initial_transient():
+    # from rest (face at ambient, air at 10 degC) the air first drifts toward ambient: the
+    # transient lasts until the cooling face has pulled it back; then the error is ~0
+    t = grid(4)
+    plan = plan_reference(t, np.full(t.size, 10.0), MODELS, PlanParams(start='rest'))
+    err = np.abs(plan.error_c)
+    assert err[:10].max() > 0.01                  # the transient exists (dead time 130 s)
+    assert err[t >= 3600].max() < 1e-6            # and is over after an hour
+    assert len(plan.infeasible) <= 1
+
+
+def test_reference_below_the_cooling_floor_gives_the_floor_shortfall():
+    t = grid(3)
+    plan = plan_reference(t, np.full(t.size, -2.0), MODELS, PlanParams())
+    # settled at full cooling: the air sits on the floor, 3.136053 degC too warm everywhere
+    np.testing.assert_allclose(plan.air_c, FLOOR_C, atol=1e-6)
+    assert plan.bound_mae_c == pytest.approx(FLOOR_C + 2.0, abs=1e-6)
+    assert plan.bound_max_c == pytest.approx(3.136053, abs=1e-5)
+    np.testing.assert_allclose(plan.duty_cool[t < t[-1] - 1800], 1.0, atol=1e-9)
+    (seg,) = plan.infeasible
+    assert (seg.start_s, seg.end_s) == (0.0, t[-1])
+    assert seg.worst_error_c == pytest.approx(3.136053, abs=1e-5)
+    assert seg.shortfall == 'cannot cool enough'
+
+
+def test_dip_below_the_floor_is_one_segment_and_the_duty_saturates():
+    # 6 degC, a 30-min dip to -1 degC in the middle, 6 degC: the dip cannot be followed
+    t = grid(5)
+    ref = np.where((t >= 2 * 3600) & (t < 2.5 * 3600), -1.0, 6.0)
+    plan = plan_reference(t, ref, MODELS, PlanParams())
+    (seg,) = plan.infeasible
+    # the optimum knows the dip is coming: it pre-cools (the air leaves 6 degC before 2 h,
+    # trading error before the dip for less during it) and recovers within 30 min after
+    assert 1.5 * 3600 <= seg.start_s < 2 * 3600 and 2.5 * 3600 <= seg.end_s < 3 * 3600
+    assert plan.air_c[t == 2 * 3600][0] < 6.0 - 0.2
+    assert seg.worst_error_c > FLOOR_C + 1.0 - 1e-6     # never below the floor
+    assert plan.air_c.min() >= FLOOR_C - 1e-6
+    assert plan.duty_cool.max() == pytest.approx(1.0, abs=1e-9)
+
+
+def test_one_h_bridge_and_duty_limits():
+    t = grid(8)
+    p = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+    ref = p.at(t + 3 * 3600)
+    shared = plan_reference(t, ref, MODELS, PlanParams())
+    for plan in (shared, plan_reference(t, ref, MODELS, PlanParams(polarity='exclusive'))):
+        assert plan.duty_heat.min() >= 0 and plan.duty_cool.min() >= 0
+        assert (plan.duty_heat + plan.duty_cool).max() <= 1 + 1e-9
+        assert plan.face_c.min() >= -15 - 1e-6 and plan.face_c.max() <= 165 + 1e-6
+    excl = plan
+    assert np.minimum(excl.duty_heat, excl.duty_cool).max() < 1e-9   # one polarity per step
+    # exclusive polarity is a restriction of the shared LP: never a lower bound
+    assert excl.bound_mae_c >= shared.bound_mae_c - 1e-9
+
+
+def test_windowed_bound_is_within_tolerance_of_the_whole_trace_bound():
+    # 8 h of the bundled trace (from 3 h: door openings and a defrost); measured: whole
+    # 0.047539, 2-h windows with 1-h overlap 0.047539, 1-h windows with 30 min 0.047994
+    t = grid(8)
+    p = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+    ref = p.at(t + 3 * 3600)
+    whole = plan_reference(t, ref, MODELS, PlanParams(window_s=math.inf))
+    assert whole.windows == 1
+    windowed = plan_reference(t, ref, MODELS, PlanParams(window_s=2 * 3600.0,
+                                                         overlap_s=3600.0))
+    assert windowed.windows == 7
+    assert whole.bound_mae_c <= windowed.bound_mae_c + 1e-9   # the whole LP is optimal
+    assert windowed.bound_mae_c - whole.bound_mae_c < 0.001
+    short = plan_reference(t, ref, MODELS, PlanParams(window_s=1800.0, overlap_s=900.0))
+    assert short.bound_mae_c - whole.bound_mae_c > 0.003      # too little look-ahead shows
+    # the committed state is handed over: the windowed plan is continuous at the seams
+    assert np.abs(np.diff(windowed.air_c)).max() < np.abs(np.diff(ref)).max() + 0.5
+
+
+def test_bundled_24h_trace_against_the_issue_figure():
+    # issue 14 quotes MAE 0.138 degC for the whole-trace LP; settled at the first reference,
+    # linear playback, shared H-bridge: 0.13622 here (docs/tracking.md explains the 0.002)
+    p = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+    plan = plan_profile(p, MODELS, PlanParams())
+    assert plan.bound_mae_c == pytest.approx(0.1362, abs=0.001)
+    assert plan.t_s[-1] >= p.duration_s and plan.windows == 5
+    assert all(s.end_s >= s.start_s for s in plan.infeasible)
+    d = plan.to_dict()
+    assert {'bound_mae', 'bound_max', 'infeasible', 'trajectories'} <= set(d)
+
+
+def test_refusals_name_the_cause():
+    t = grid(1)
+    ref = np.full(t.size, 5.0)
+    with pytest.raises(PlanError, match='infeasible limits.*exclude the face at rest'):
+        plan_reference(t, ref, MODELS, PlanParams(face_min_c=25.0, face_max_c=165.0))
+    with pytest.raises(PlanError, match='trace too long for one LP: 60 steps'):
+        plan_reference(t, ref, MODELS, PlanParams(window_s=math.inf, max_lp_steps=50))
+    bad = ref.copy()
+    bad[3] = math.nan
+    with pytest.raises(PlanError, match='not finite at t = 180.0 s'):
+        plan_reference(t, bad, MODELS)
+    with pytest.raises(ConfigError, match='PlanParams.overlap_s'):
+        PlanParams(window_s=3600.0, overlap_s=3600.0)
+    with pytest.raises(ConfigError, match='PlanParams.start'):
+        PlanParams(start='warm')
+    assert issubclass(PlanError, PeltierChamberError) and issubclass(PlanError, ValueError)
+
+
+def test_solver_failure_is_a_plan_error(monkeypatch):
+    import peltier_chamber.core.planning.planner as planner
+
+    class Failed:
+        status, x, message = 4, None, 'HiGHS Status 0: Not Set'
+    monkeypatch.setattr(planner, 'linprog', lambda *a, **k: Failed())
+    t = grid(1)
+    with pytest.raises(PlanError, match=r'window 1 \(0.00-1.00 h\): HiGHS failed: numerical'):
+        plan_reference(t, np.full(t.size, 5.0), MODELS)
