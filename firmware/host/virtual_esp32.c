@@ -237,6 +237,8 @@ int main(int argc, char **argv)
     double speed = 1.0, ambient = 20.0, air0 = NAN, t0;
     const char *link = NULL;
     static device dev;
+    static char in[1024];
+    size_t in_len = 0;
     device *d = &dev;
     for (int i = 1; i < argc; i++) {
         const char *val = i + 1 < argc ? argv[i + 1] : NULL;
@@ -290,38 +292,52 @@ int main(int argc, char **argv)
         if (!lockstep_mode)
             d->t = (uint32_t)((wall_ms() - t0) * speed);    /* device time, ms */
         if (fds[1].revents & (POLLIN | POLLHUP)) {
-            char line[128];
-            unsigned long n_ms, commands = 0;
-            if (!fgets(line, sizeof line, stdin))
+            /* stdin by read(), not stdio: lines that arrive together are all handled now */
+            ssize_t got = read(0, in + in_len, sizeof in - 1 - in_len);
+            char *nl;
+            if (got <= 0)
                 break;                              /* stdin closed: the test is done */
-            if (strncmp(line, "nan", 3) == 0)
-                d->override_face = 2;
-            else if (strncmp(line, "airnan", 6) == 0)
-                d->override_air = 2;
-            else if (sscanf(line, "face %lf", &d->face_set) == 1 && isfinite(d->face_set))
-                d->override_face = 1;
-            else if (sscanf(line, "air %lf", &d->air_set) == 1 && isfinite(d->air_set))
-                d->override_air = 1;
-            else if (strncmp(line, "model", 5) == 0)
-                d->override_face = d->override_air = 0;
-            else if (strncmp(line, "unplug", 6) == 0 && d->master >= 0) {
-                close(d->master);                   /* the host's reads now fail */
-                d->master = -1;
-                if (link)
-                    unlink(link);
-            } else if (strncmp(line, "plug", 4) == 0 && d->master < 0) {
-                d->master = open_pty(link);
-                if (d->master < 0)
-                    return 1;
-                d->commands_at_plug = d->core.rx_commands;
-            } else if (strncmp(line, "status", 6) == 0) {
-                printf("STATUS %lu %d %u %ld %lu\n", (unsigned long)d->t, d->core.duty_applied,
-                       d->core.faults, lrint(100.0 * d->pl.air),
-                       (unsigned long)commands_since_plug(d));
-                fflush(stdout);
-            } else if (lockstep_mode && sscanf(line, "step %lu %lu", &n_ms, &commands) >= 1) {
-                lockstep(d, n_ms, commands, period);
+            in_len += (size_t)got;
+            in[in_len] = 0;
+            while ((nl = strchr(in, '\n')) != NULL) {
+                char line[128];
+                unsigned long n_ms, commands = 0;
+                size_t n = (size_t)(nl - in) + 1;
+                snprintf(line, sizeof line, "%.*s", (int)(n < sizeof line ? n : sizeof line - 1),
+                         in);
+                memmove(in, in + n, in_len - n + 1);
+                in_len -= n;
+                if (strncmp(line, "nan", 3) == 0)
+                    d->override_face = 2;
+                else if (strncmp(line, "airnan", 6) == 0)
+                    d->override_air = 2;
+                else if (sscanf(line, "face %lf", &d->face_set) == 1 && isfinite(d->face_set))
+                    d->override_face = 1;
+                else if (sscanf(line, "air %lf", &d->air_set) == 1 && isfinite(d->air_set))
+                    d->override_air = 1;
+                else if (strncmp(line, "model", 5) == 0)
+                    d->override_face = d->override_air = 0;
+                else if (strncmp(line, "unplug", 6) == 0 && d->master >= 0) {
+                    close(d->master);                   /* the host's reads now fail */
+                    d->master = -1;
+                    if (link)
+                        unlink(link);
+                } else if (strncmp(line, "plug", 4) == 0 && d->master < 0) {
+                    d->master = open_pty(link);
+                    if (d->master < 0)
+                        return 1;
+                    d->commands_at_plug = d->core.rx_commands;
+                } else if (strncmp(line, "status", 6) == 0) {
+                    printf("STATUS %lu %d %u %ld %lu\n", (unsigned long)d->t, d->core.duty_applied,
+                           d->core.faults, lrint(100.0 * d->pl.air),
+                           (unsigned long)commands_since_plug(d));
+                    fflush(stdout);
+                } else if (lockstep_mode && sscanf(line, "step %lu %lu", &n_ms, &commands) >= 1) {
+                    lockstep(d, n_ms, commands, period);
+                }
             }
+            if (in_len == sizeof in - 1)
+                in_len = 0;                         /* a line too long: dropped */
         }
         service_rx(d);
         if (!lockstep_mode)

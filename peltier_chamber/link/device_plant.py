@@ -9,6 +9,11 @@ simulated one. ``step(duty)`` commands the duty and returns at the next sample o
 time so the device's watchdog stays fed. A fault the firmware reports once the experiment drives
 the bridge (an interlock, a failed sensor) stops it with :class:`DeviceFault` naming the flags;
 the device then holds zero duty.
+
+A lockstep simulator of the device (the virtual ESP32's ``--lockstep``) advances device time
+only when told: ``on_command(commands_sent)`` is called once the command of each step is
+written, with the link's count of COMMAND frames, so it can let the device advance one sample
+once that command has arrived.
 """
 from __future__ import annotations
 
@@ -17,37 +22,38 @@ import queue
 import time
 from types import SimpleNamespace
 
+from collections.abc import Callable
+
+from ..core.control.duty import check_duty
 from ..core.errors import PeltierChamberError
 from . import protocol as p
 from .device_clock import DeviceTimeline
+from .protocol import fault_names
 from .transport import LinkError, SerialLink
 
-FAULT_NAMES = ('watchdog', 'face over-temperature', 'face under-temperature', 'air out of range',
-               'sensor failed', 'polarity dead time', 'disabled', 'bad configuration')
-# flags that stop an experiment (dead time is a normal pause at a reversal)
-STOP_FLAGS = 0b0001_1111
+# flags that stop an experiment (dead time is a normal pause at a reversal): watchdog, the
+# interlocks, a failed sensor, a lost handshake
+STOP_FLAGS = 0b1_0001_1111
 
 
 class DeviceFault(PeltierChamberError, RuntimeError):
     """The firmware stopped the experiment (interlock, sensor): zero duty."""
 
 
-def fault_names(flags: int) -> list[str]:
-    return [n for i, n in enumerate(FAULT_NAMES) if flags & (1 << i)]
-
-
 class DevicePlant:
     def __init__(self, port: str, *, dt_s: float = 1.0, baud: int = 115200,
                  watchdog_ms: int = 500, telemetry_period_ms: int = 100,
-                 face_limits_c: tuple = (-15.0, 165.0), air_limits_c: tuple = (-10.0, 60.0),
+                 face_limits_c: tuple = (-18.0, 65.0), air_limits_c: tuple = (-10.0, 60.0),
                  dead_time_ms: int = 200, heartbeat_s: float = 0.1,
-                 timeout_s: float = 5.0) -> None:
+                 timeout_s: float = 5.0,
+                 on_command: Callable[[int], None] | None = None) -> None:
         self.params = SimpleNamespace(dt_s=dt_s)
         self.port = port
         self._heartbeat_s = heartbeat_s
         self._timeout_s = timeout_s
         self._timeline = DeviceTimeline(dt_s, telemetry_period_ms)
         self._driving = False
+        self._on_command = on_command
         self.face_c = math.nan
         self.air_c = math.nan
         self.chamber_time_s = math.nan
@@ -72,6 +78,8 @@ class DevicePlant:
             try:
                 if duty is not None and now - last_sent >= self._heartbeat_s:
                     self.link.send(p.COMMAND, p.pack_command(duty, True))
+                    if last_sent == -math.inf and self._on_command is not None:
+                        self._on_command(self.link.commands_sent)
                     last_sent = now
                 if not self.link.alive:
                     raise LinkError(self.link.error)
@@ -102,8 +110,10 @@ class DevicePlant:
 
     def step(self, duty: float) -> None:
         """Apply ``duty`` until the next sample (``params.dt_s`` of chamber time)."""
-        if not (math.isfinite(duty) and -1.0 <= duty <= 1.0):
-            raise ValueError(f'DevicePlant.step: duty {duty!r} must be finite, in [-1, 1]')
+        _, why = check_duty(duty)
+        if why:        # an experiment's duty is programmed: a bad one is a bug, not a fault
+            raise ValueError(f'DevicePlant.step: {why}; an experiment needs a finite duty in '
+                             '[-1, 1]')
         self._await_sample(round(duty, 4))
 
     def close(self) -> None:

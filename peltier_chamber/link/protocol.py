@@ -10,6 +10,8 @@ import binascii
 import struct
 from dataclasses import dataclass, field
 
+from ..core.control.duty import safe_duty
+
 PROTOCOL_VERSION = 1
 FLAG, ESC = 0x7E, 0x7D
 HOST, DEVICE = 0x01, 0x02
@@ -20,9 +22,47 @@ HELLO, HELLO_ACK, TELEMETRY, COMMAND, CONFIG, HEARTBEAT, ACK = (
     0x01, 0x02, 0x10, 0x20, 0x21, 0x30, 0x31)
 # fixed data length per type (TELEMETRY: its fixed part; the sensor arrays follow)
 FIXED = {HELLO: 2, HELLO_ACK: 6, TELEMETRY: 22, COMMAND: 3, CONFIG: 14, HEARTBEAT: 4, ACK: 3}
-NAMES = {HELLO: 'HELLO', HELLO_ACK: 'HELLO_ACK', TELEMETRY: 'TELEMETRY', COMMAND: 'COMMAND',
-         CONFIG: 'CONFIG', HEARTBEAT: 'HEARTBEAT', ACK: 'ACK'}
 
+# the device's safe CONFIG ranges (firmware/core/chamber_core.h, PC_CFG_*), ms
+WATCHDOG_MS = (100, 2000)
+DEAD_TIME_MS = (100, 10000)
+TELEMETRY_MS = (10, 1000)
+
+# ACK status: 0 accepted, anything else a refusal (NACK) that says why (PROTOCOL.md)
+ACK_OK = 0
+ACK_STATUS = {
+    1: 'duty or enable out of range',
+    2: 'wrong state: no HELLO handshake yet',
+    3: 'protocol version mismatch',
+    4: f'watchdog_ms outside {WATCHDOG_MS[0]}-{WATCHDOG_MS[1]} ms',
+    5: f'dead_time_ms outside {DEAD_TIME_MS[0]}-{DEAD_TIME_MS[1]} ms',
+    6: 'face limits empty or outside what the face sensors can read',
+    7: 'air limits empty or outside what the air sensors can read',
+    8: f'telemetry_period_ms outside {TELEMETRY_MS[0]}-{TELEMETRY_MS[1]} ms',
+}
+
+# TELEMETRY fault flags, bit i = FAULT_NAMES[i] (PROTOCOL.md)
+FAULT_NAMES = ('watchdog', 'face over-temperature', 'face under-temperature', 'air out of range',
+               'sensor failed', 'polarity dead time', 'disabled', 'bad configuration',
+               'no handshake')
+
+
+def fault_names(flags: int) -> list[str]:
+    """The names of the fault flags set in ``flags``.
+
+    >>> fault_names(0b1_0001_0000)
+    ['sensor failed', 'no handshake']
+    """
+    return [n for i, n in enumerate(FAULT_NAMES) if flags & (1 << i)]
+
+
+def ack_status_name(status: int) -> str:
+    """What an ACK status means.
+
+    >>> ack_status_name(4)
+    'watchdog_ms outside 100-2000 ms'
+    """
+    return 'ok' if status == ACK_OK else ACK_STATUS.get(status, f'unknown status {status}')
 
 
 def crc32(data: bytes) -> int:
@@ -190,9 +230,9 @@ def from_centi(v: int) -> float:
 
 
 def duty_units(duty: float) -> int:
-    if duty != duty:
-        return 0                   # an actuator never receives NaN
-    return int(round(min(max(duty, -1.0), 1.0) * 10000))
+    """Duty (fraction, + heats) -> int16 0.01 % of full scale, by the one duty policy
+    (non-finite -> 0, clipped to [-1, 1]: an actuator never receives NaN)."""
+    return int(round(safe_duty(float(duty)) * 10000))
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """Serial transport of the protocol (pyserial, no rclpy): a reader thread feeds the decoder so
-the caller never blocks; the handshake; sequence-gap, rejection and round-trip statistics."""
+the caller never blocks; the handshake and the configuration (a refusal is a LinkError that
+names the refused field); sequence-gap, rejection, refusal and round-trip statistics."""
 from __future__ import annotations
 
 import queue
@@ -33,6 +34,9 @@ class SerialLink:
         self._rx_seq = None
         self._pending: dict[int, float] = {}     # command seq -> send time, for the RTT
         self.rtt_s = float('nan')
+        self.commands_sent = 0                   # COMMAND frames written (a lockstep test waits on it)
+        self.nacks = 0                           # refusals (ACK status != 0) received
+        self.last_nack = ''                      # what the last one said
         self._thread = threading.Thread(target=self._read, name=f'link {port}', daemon=True)
         self._thread.start()
 
@@ -53,10 +57,13 @@ class SerialLink:
                     self.lost += (f.seq - self._rx_seq) & 0xFFFF
                 self._rx_seq = (f.seq + 1) & 0xFFFF
                 if f.type == p.ACK:
-                    (acked,) = struct.unpack_from('<H', f.data)
+                    acked, status = struct.unpack_from('<HB', f.data)
                     sent = self._pending.pop(acked, None)
                     if sent is not None:
                         self.rtt_s = time.monotonic() - sent
+                    if status != p.ACK_OK:
+                        self.nacks += 1
+                        self.last_nack = p.ack_status_name(status)
                 self.frames.put(f)
 
     def send(self, msg_type: int, data: bytes) -> int:
@@ -74,6 +81,8 @@ class SerialLink:
                 self.error = f'{self.port}: {exc}'
                 self.alive = False
                 raise LinkError(self.error) from exc
+            if msg_type == p.COMMAND:
+                self.commands_sent += 1
         return seq
 
     def handshake(self, timeout_s: float = 2.0) -> p.Frame:
@@ -92,13 +101,33 @@ class SerialLink:
 
     def start(self, *, watchdog_ms: int, face_min_c: float, face_max_c: float,
               air_min_c: float, air_max_c: float, dead_time_ms: int,
-              telemetry_period_ms: int) -> p.Frame:
-        """Handshake, then the configuration (watchdog, limits, dead time, telemetry period);
-        returns the device's HELLO_ACK."""
+              telemetry_period_ms: int, timeout_s: float = 2.0) -> p.Frame:
+        """Handshake, then the configuration (watchdog, limits, dead time, telemetry period),
+        waiting for the device to accept it; returns the device's HELLO_ACK. A refusal is a
+        :class:`LinkError` naming what the device refused (and the values sent)."""
         hello = self.handshake()
-        self.send(p.CONFIG, p.pack_config(watchdog_ms, face_min_c, face_max_c, air_min_c,
-                                          air_max_c, dead_time_ms, telemetry_period_ms))
-        return hello
+        seq = self.send(p.CONFIG, p.pack_config(watchdog_ms, face_min_c, face_max_c, air_min_c,
+                                                air_max_c, dead_time_ms, telemetry_period_ms))
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                f = self.frames.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if f.type != p.ACK:
+                continue
+            acked, status = struct.unpack_from('<HB', f.data)
+            if acked != seq:
+                continue
+            if status != p.ACK_OK:
+                raise LinkError(
+                    f'{self.port}: the device refused the configuration: '
+                    f'{p.ack_status_name(status)} (sent watchdog_ms {watchdog_ms}, face '
+                    f'{face_min_c:g}...{face_max_c:g} degC, air {air_min_c:g}...{air_max_c:g} '
+                    f'degC, dead_time_ms {dead_time_ms}, telemetry_period_ms '
+                    f'{telemetry_period_ms})')
+            return hello
+        raise LinkError(f'{self.port}: no answer to CONFIG within {timeout_s} s')
 
     def close(self) -> None:
         self.alive = False

@@ -12,7 +12,15 @@ the node publishes ``/clock`` and one sample of the same sensor topics as ``plan
 (``air_temperature``, ``cell_temperature``, ``humidity``) stamped with it, so the other nodes
 run with ``use_sim_time`` exactly as in simulation (also on a virtual device running faster than
 real time). ``duty`` is forwarded to the device as soon as it arrives and repeated every
-``command_period_s`` of wall time (the watchdog's heartbeat).
+``command_period_s`` of wall time while it is fresh: received within two controller periods of
+chamber time. A controller node that stops publishing therefore stops the PWM: after two
+periods the node commands zero (disabled) once, says so with an ERROR, and the device's watchdog
+(only COMMAND frames feed it) holds zero whatever happens to the host.
+
+Configuration: the device accepts the watchdog (100-2,000 ms), dead time (>= 100 ms), telemetry
+period and limits only inside its safe ranges and what its sensors can read (the face NTCs read
+about -20...+70 degC, ``firmware/README.md``); a refusal fails configure with the device's
+reason by name.
 
 Link loss: ERROR on ``/diagnostics`` at once; nothing is published (no stale value as fresh, and
 no ``/clock``: the graph waits); the duty to send is reset to 0, which the device's watchdog has
@@ -34,21 +42,26 @@ from std_msgs.msg import Float64
 
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from ..core.control.duty import check_duty
 from ..link import protocol as p
 from ..link.device_clock import DeviceTimeline
 from ..link.transport import LinkError, SerialLink
-from .common import CLOCK_QOS, DATA_QOS, Diagnostics, Param, declare, spin_node, to_stamp
+from .common import Diagnostics, Param, declare, spin_node
+from .topics import TOPICS, humidity_msg, temperature_msg, to_stamp
 
 PARAMS = [
     Param('port', '', 'serial device (e.g. /dev/ttyACM0) or pyserial URL', read_only=True),
     Param('baud', 115200, 'baud rate', 1200, 4_000_000, read_only=True),
-    Param('watchdog_ms', 500, 'device zeroes the PWM when commands stop this long', 50, 10000,
+    Param('watchdog_ms', 500, 'device zeroes the PWM when commands stop this long',
+          *p.WATCHDOG_MS, read_only=True),
+    Param('telemetry_period_ms', 100, 'device telemetry period', *p.TELEMETRY_MS,
           read_only=True),
-    Param('telemetry_period_ms', 100, 'device telemetry period', 10, 10000, read_only=True),
-    Param('dead_time_ms', 200, 'zero-duty time at a polarity reversal', 0, 10000,
+    Param('dead_time_ms', 200, 'zero-duty time at a polarity reversal', *p.DEAD_TIME_MS,
           read_only=True),
-    Param('face_min_c', -15.0, 'face interlock, degC', -50.0, 200.0, read_only=True),
-    Param('face_max_c', 165.0, 'face interlock, degC', -50.0, 200.0, read_only=True),
+    Param('face_min_c', -18.0, 'face interlock, degC (inside what the face NTCs read)', -50.0,
+          200.0, read_only=True),
+    Param('face_max_c', 65.0, 'face interlock, degC (inside what the face NTCs read)', -50.0,
+          200.0, read_only=True),
     Param('air_min_c', -10.0, 'air interlock, degC', -50.0, 100.0, read_only=True),
     Param('air_max_c', 60.0, 'air interlock, degC', -50.0, 100.0, read_only=True),
     Param('command_period_s', 0.1, 'duty command / heartbeat period', 0.01, 1.0,
@@ -71,6 +84,10 @@ class HardwareInterface(LifecycleNode):
         self.diag = Diagnostics(self)
         self.diag.set('STALE', 'unconfigured')
         self._duty = 0.0
+        self._duty_t_s: float | None = None   # chamber time at which the duty arrived
+        self._stale_sent = False
+        self.duties_forwarded = 0
+        self._entities: list = []             # what configure created, for cleanup
         self._active = False
         self._backoff = 0.5
         self._retry_at = None
@@ -107,15 +124,31 @@ class HardwareInterface(LifecycleNode):
             self.get_logger().error(str(exc))
             self.diag.set('ERROR', str(exc))
             return TransitionCallbackReturn.FAILURE
-        self._air = self.create_lifecycle_publisher(Temperature, 'air_temperature', DATA_QOS)
-        self._cell = self.create_lifecycle_publisher(Temperature, 'cell_temperature', DATA_QOS)
-        self._hum = self.create_lifecycle_publisher(RelativeHumidity, 'humidity', DATA_QOS)
-        self._clock_pub = self.create_lifecycle_publisher(ClockMsg, '/clock', CLOCK_QOS)
-        self.create_subscription(Float64, 'duty', self._on_duty, DATA_QOS)
+        pub = self.create_lifecycle_publisher
+        self._air = pub(Temperature, 'air_temperature', TOPICS['air_temperature'].qos)
+        self._cell = pub(Temperature, 'cell_temperature', TOPICS['cell_temperature'].qos)
+        self._hum = pub(RelativeHumidity, 'humidity', TOPICS['humidity'].qos)
+        self._clock_pub = pub(ClockMsg, '/clock', TOPICS['/clock'].qos)
+        self._duty_sub = self.create_subscription(Float64, 'duty', self._on_duty,
+                                                  TOPICS['duty'].qos)
         self._rx_timer = self.create_timer(0.01, self._drain, clock=self._steady)
         self._tx_timer = self.create_timer(self.v['command_period_s'], self._command,
                                            clock=self._steady)
+        self._entities = [self._air, self._cell, self._hum, self._clock_pub, self._duty_sub,
+                          self._rx_timer, self._tx_timer]
         return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        """Destroy what configure created (publishers, the duty subscription, the timers), so
+        a second configure does not duplicate them."""
+        for e in self._entities:
+            if e in (self._air, self._cell, self._hum, self._clock_pub):
+                self.destroy_lifecycle_publisher(e)
+            elif e is self._duty_sub:
+                self.destroy_subscription(e)
+            else:
+                self.destroy_timer(e)
+        self._entities = []
 
     def on_activate(self, state) -> TransitionCallbackReturn:
         self._active = True
@@ -129,6 +162,7 @@ class HardwareInterface(LifecycleNode):
 
     def on_cleanup(self, state) -> TransitionCallbackReturn:
         self._disconnect()
+        self._release()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state) -> TransitionCallbackReturn:
@@ -136,6 +170,7 @@ class HardwareInterface(LifecycleNode):
         self._duty = 0.0
         self._send_command()
         self._disconnect()
+        self._release()
         return TransitionCallbackReturn.SUCCESS
 
     # --- link -----------------------------------------------------------------------------
@@ -165,6 +200,7 @@ class HardwareInterface(LifecycleNode):
         err = self.link.error if self.link else 'link closed'
         self._disconnect()
         self._duty = 0.0          # what the watchdog applies now; never resend the old command
+        self._duty_t_s = None
         self._retry_at = time.monotonic() + self._backoff
         self.get_logger().error(f'link lost ({err}); reconnecting in {self._backoff:.1f} s')
         self.diag.set('ERROR', f'link lost: {err}', link='lost')
@@ -183,9 +219,20 @@ class HardwareInterface(LifecycleNode):
     def _on_duty(self, msg: Float64) -> None:
         if self.link is None:
             return                # no link: the device holds zero (watchdog)
-        self._duty = msg.data if math.isfinite(msg.data) else 0.0
+        self._duty, why = check_duty(msg.data)
+        if why:
+            self.get_logger().warn(f'duty from the controller: {why}')
+        self._duty_t_s = self.chamber_clock.t_s
+        self._stale_sent = False
         if self._active:
             self._send_command()  # at once: the duty of this sample
+            self.duties_forwarded += 1
+
+    def _fresh(self) -> bool:
+        """The duty arrived within two controller periods of chamber time."""
+        t = self.chamber_clock.t_s
+        return (self._duty_t_s is not None and t is not None
+                and t - self._duty_t_s <= 2.0 * self.v['sample_period_s'])
 
     def _send_command(self) -> None:
         if self.link is not None and self.link.alive:
@@ -202,7 +249,25 @@ class HardwareInterface(LifecycleNode):
         if not self.link.alive:
             self._link_lost()
             return
-        self._send_command()
+        if not self._active or self._fresh():
+            self._send_command()
+        elif self._duty_t_s is not None and not self._stale_sent:
+            # the controller stopped: zero, disabled, once; then silence (the device's watchdog)
+            self._duty = 0.0
+            self._command_zero()
+            self._stale_sent = True
+            msg = (f'no duty from the controller for more than '
+                   f'{2 * self.v["sample_period_s"]:g} s of chamber time: zero commanded')
+            self.get_logger().error(msg)
+            self.diag.set('ERROR', msg)
+            self.diag.publish()
+
+    def _command_zero(self) -> None:
+        if self.link is not None and self.link.alive:
+            try:
+                self.link.send(p.COMMAND, p.pack_command(0.0, False))
+            except LinkError:
+                pass
 
     def _drain(self) -> None:
         link = self.link
@@ -225,26 +290,24 @@ class HardwareInterface(LifecycleNode):
             self.samples += 1
             stamp = to_stamp(t_s)
             self._clock_pub.publish(ClockMsg(clock=stamp))
-            for pub, values, frame in ((self._cell, t.face_c, 'module_face'),
-                                       (self._air, t.air_c, 'chamber_air')):
-                if values:
-                    m = Temperature(temperature=values[0], variance=0.0)
-                    m.header.stamp = stamp
-                    m.header.frame_id = frame
-                    pub.publish(m)
+            if t.face_c:
+                self._cell.publish(temperature_msg('cell_temperature', t.face_c[0], stamp=stamp))
+            if t.air_c:
+                self._air.publish(temperature_msg('air_temperature', t.air_c[0], stamp=stamp))
             if t.humidity == t.humidity:
-                h = RelativeHumidity(relative_humidity=t.humidity, variance=0.0)
-                h.header.stamp = stamp
-                self._hum.publish(h)
+                self._hum.publish(humidity_msg(t.humidity, stamp=stamp))
         link = self.link
+        if self._stale_sent:
+            return                # the ERROR of a silent controller stays until a duty comes
         level = 'WARN' if t.faults else 'OK'
-        self.diag.set(level, f'link up, device faults 0x{t.faults:04x}' if t.faults
+        self.diag.set(level, f'link up, device faults {p.fault_names(t.faults)}' if t.faults
                       else 'link up', link='up', chamber_time_s=self.chamber_clock.t_s,
                       samples=self.samples,
                       duty_applied=t.duty_applied, faults=t.faults,
                       frames_rejected=link.decoder.rejected, sequence_gaps=link.lost,
                       device_rx_rejected=t.rx_rejected, device_rx_lost=t.rx_lost,
-                      device_reboots=self.chamber_clock.reboots, rtt_ms=1e3 * link.rtt_s)
+                      device_reboots=self.chamber_clock.reboots, rtt_ms=1e3 * link.rtt_s,
+                      device_refusals=link.nacks, last_refusal=link.last_nack)
 
 
 def main(args=None) -> int:
