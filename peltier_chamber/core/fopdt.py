@@ -66,15 +66,5 @@ class FopdtModel:
         t = np.asarray(t_s, dtype=float) - self.dead_time_s
         return np.where(t > 0, self.gain * amplitude * (1.0 - np.exp(-np.maximum(t, 0) / self.tau_s)), 0.0)
 
-    def transfer_function(self, pade_order: int = 0):
-        """python-control ``TransferFunction`` in seconds (dead time by Pade if ``pade_order``)."""
-        import control
-        g = control.tf([self.gain], [self.tau_s, 1.0])
-        if pade_order:
-            num, den = control.pade(self.dead_time_s, pade_order)
-            g = g * control.tf(num, den)
-        return g
-
-
 def _finite(x) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)

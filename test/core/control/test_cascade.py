@@ -126,7 +126,8 @@ def test_non_finite_measurement_gives_zero_duty_fault_and_bumpless_resume():
         d = ctrl.step(float(k), 30.0, air, plant.face_c)
         if 3600 <= k < 3610:
             assert d == 0.0 and 'air temperature is not finite' in ctrl.fault
-            assert ctrl.face.state.fault is False or ctrl.fault
+            # the outer loop hands on no face reference, so the inner loop faults too
+            assert math.isnan(ctrl.face_reference_c) and 'face reference' in ctrl.face.fault
         duties.append(d)
         plant.step(d)
     assert ctrl.fault == ''

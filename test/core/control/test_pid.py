@@ -82,10 +82,23 @@ def test_filtered_derivative_noise_variance_matches_analytic_gain(eta):
     assert np.var(d[100:]) == pytest.approx(2 * g * g * sigma ** 2 / (1 + c), rel=0.03)
 
 
-def test_noise_variance_falls_with_eta():
-    kp, td, h = 1.0, 20.0, 1.0
-    var = [2 * (kp * td / (e * td + h)) ** 2 / (1 + e * td / (e * td + h)) for e in (0.05, 0.1, 0.3)]
-    assert var[0] > var[1] > var[2]
+@pytest.mark.parametrize('eta', [0.05, 0.1, 0.3])
+def test_derivative_noise_variance_matches_the_filter_and_falls_with_eta(eta):
+    """White measurement noise of variance s2 through the backward-Euler derivative
+    D_k = a D_(k-1) - g (y_k - y_(k-1)), a = Tf/(Tf + h), g = Kp Td/(Tf + h), Tf = eta Td:
+    an AR(1) filter driven by the MA(1) difference, whose variance is g^2 s2 2/(1 + a)."""
+    kp, td, h, sigma = 1.0, 20.0, 1.0, 0.1
+    pid = TwoDofPid(PidParams(kp=kp, ti_s=math.inf, td_s=td, lam=0.0, mu=0.0, eta=eta,
+                              kb_per_s=0.0, u_min=-1e9, u_max=1e9))
+    noise = np.random.default_rng(7).normal(0.0, sigma, 40000)
+    d = []
+    for y in noise:
+        pid.update(0.0, float(y), h)
+        d.append(pid.terms.d)
+    tf = eta * td
+    a, g = tf / (tf + h), kp * td / (tf + h)
+    expected = g * g * sigma ** 2 * 2.0 / (1.0 + a)
+    assert np.var(d[100:]) == pytest.approx(expected, rel=0.04)
 
 
 def test_reset_is_bumpless_and_retune_changes_nothing_at_the_last_inputs():
