@@ -477,7 +477,8 @@ class Decimator:
     [2.0, 4.5, 1.0]
     """
 
-    def __init__(self, names, *, max_bins: int = 4000, bin_s: float = 1.0) -> None:
+    def __init__(self, names, *, max_bins: int = 4000, bin_s: float = 1.0,
+                 t0_s: float | None = None) -> None:
         self.names = tuple(names)
         if not self.names or len(set(self.names)) != len(self.names):
             raise DataError(f'Decimator: channel names {names!r} must be distinct and not empty')
@@ -487,7 +488,7 @@ class Decimator:
             raise DataError(f'Decimator: bin_s = {bin_s!r}: must be a finite number > 0')
         self.max_bins = max_bins
         self.bin_s = float(bin_s)
-        self.t0_s: float | None = None
+        self.t0_s = None if t0_s is None else float(t0_s)   # default: the first time added
         c = len(self.names)
         self.lo = np.full((c, max_bins), np.inf)
         self.hi = np.full((c, max_bins), -np.inf)
@@ -537,6 +538,27 @@ class Decimator:
                 np.maximum.at(self.hi[c], i, w)
                 np.add.at(self.sum[c], i, w)
                 np.add.at(self.count[c], i, 1)
+
+    def merge(self, other: 'Decimator') -> None:
+        """Add the bins of ``other`` (same channels; same start and bin width, or one of the two
+        empty), e.g. the record of another part of the same trial."""
+        if other.t0_s is None or not other.used:
+            return
+        if self.names != other.names or self.max_bins != other.max_bins:
+            raise DataError('Decimator.merge: different channels or bin counts')
+        if self.t0_s is None:
+            self.t0_s = other.t0_s
+        while self.bin_s < other.bin_s:
+            self._coarsen()
+        if self.t0_s != other.t0_s or self.bin_s != other.bin_s:
+            raise DataError(f'Decimator.merge: bins differ (start {self.t0_s} / {other.t0_s} s, '
+                            f'width {self.bin_s} / {other.bin_s} s): give both the same t0_s '
+                            'and a bin_s wide enough for the whole record')
+        np.minimum(self.lo, other.lo, out=self.lo)
+        np.maximum(self.hi, other.hi, out=self.hi)
+        self.sum += other.sum
+        self.count += other.count
+        self.used = max(self.used, other.used)
 
     def _coarsen(self) -> None:
         h = self.max_bins // 2

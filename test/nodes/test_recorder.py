@@ -41,8 +41,10 @@ def test_24h_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path)
     # the report: the run's metrics to 1e-9, every figure a non-empty PNG
     out = tmp_path / 'report'
     m = write_report(bag, out)
-    for key in ('mae', 'medae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
-        assert abs(m[key] - trial.metrics[key]) <= 1e-9
+    for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
+        assert abs(m[key] - trial.metrics[key]) <= 1e-9, key
+    assert abs(m['medae'] - trial.metrics['medae']) <= 0.0005     # half a histogram bin
+    assert not m['partial'] and set(m['missing_samples'].values()) == {0}
     assert json.loads((out / 'metrics.json').read_text())['mae'] == m['mae']
     # electrical energy equals the plant's own integral (same trial offline, same samples)
     from peltier_chamber.core.chamber_sim import ChamberSim

@@ -1,0 +1,165 @@
+"""``peltier-chamber report BAG --out DIR``: metrics and the paper's figures from a trial bag.
+
+The bag is read part by part and message by message with ``rosbags`` (:mod:`.load`), its samples
+aligned by sample time as ``peltier-chamber run`` does and accumulated in constant memory
+(:mod:`.summary`), parts in parallel processes with ``jobs`` > 1; the figures come from a
+decimated record (:mod:`.figures`) and the page from :mod:`.page`. Written into ``out``:
+
+* ``metrics.json``: eqs (27)-(33) and (23)-(26) over the trial, the two regressions of the
+  figures, cumulative |duty| (the energy proxy) and, in simulation, the modules' electrical
+  energy; the trial's completeness (``partial``, ``partial_reasons``, ``missing_samples``);
+* ``series.csv``: every aligned sample (°C; duty as a signed fraction);
+* PNG figures in the manner of the paper's Figures 10-19, and ``index.html``.
+
+``docs/recording.md`` describes the bag, the keys and how partial trials are told.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..core.errors import ConfigError, DataError
+from ..core.metrics import INDEX_KEYS, TRACKING_KEYS
+from .load import COLUMNS, NEEDED, OPTIONAL, BagScan, load_series, scan_bag
+from .summary import Plan, csv_pieces, summarise_bag, zoom_windows
+
+__all__ = ['write_report', 'load_series', 'scan_bag', 'trial_completeness', 'NEEDED',
+           'OPTIONAL']
+
+CSV_HEADER = 'time_s,reference_c,air_c,face_c,face_reference_c,duty\n'
+
+
+def prepare_out(out) -> Path:
+    """The output directory, created; a :class:`ConfigError` naming ``--out`` if it cannot be."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / '.write-test'
+        probe.write_bytes(b'\0')
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f'--out {out}: cannot write there ({exc.strerror or exc}); choose a '
+                          'directory you can write') from exc
+    return out
+
+
+def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
+                       sample_time_s: float) -> dict:
+    """Whether the recorded trial is whole, and if not why: the parts that were never closed,
+    a trial that did not reach its end, a recorder that stopped on an error; and the samples
+    each topic is missing against the sample grid from the first to the last sample."""
+    reasons = []
+    if scan.unclosed:
+        names = ', '.join(p.name for p in scan.unclosed)
+        reasons.append(f'killed: {len(scan.unclosed)} part(s) never closed ({names}: no '
+                       'metadata.yaml), skipped')
+    rec = scan.info.get('recording', {})
+    if rec.get('failed'):
+        reasons.append(f'the recorder stopped on an error: {rec["failed"]}')
+    planned_s = scan.info.get('duration_s')
+    span_s = (last_ns - first_ns) / 1e9 if rows else 0.0
+    ended = flags.get('trial_complete') or flags.get('profile_complete')
+    if not ended:
+        if planned_s:
+            reasons.append(f'interrupted: {span_s / 3600:.2f} h of the planned '
+                           f'{planned_s / 3600:.2f} h recorded, the trial never reported '
+                           'its end (trial_complete / profile_complete)')
+        else:
+            reasons.append('interrupted: the trial never reported its end '
+                           '(trial_complete / profile_complete)')
+    expected = int(round(span_s / sample_time_s)) + 1 if rows and sample_time_s > 0 else rows
+    missing = {name: max(0, expected - scan.count(name)) for name in COLUMNS + ('duty',)
+               if scan.count(name) or name in NEEDED}
+    return {'partial': bool(reasons), 'partial_reasons': reasons,
+            'expected_samples': expected, 'missing_samples': missing,
+            'parts': len(scan.parts), 'unclosed_parts': [p.name for p in scan.unclosed]}
+
+
+def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
+    """The trial's accumulator and the ``metrics.json`` dictionary."""
+    t0 = scan.start_ns / 1e9
+    plan = Plan.for_span(t0, (scan.end_ns - scan.start_ns) / 1e9)
+    acc, power, n_power, flags, incomplete = summarise_bag(scan, plan, jobs=jobs,
+                                                           csv_dir=csv_dir)
+    if acc.rows < 2:
+        raise DataError(f'bag {scan.root}: fewer than 2 samples with both reference and air')
+    m = acc.track.result()
+    idx = acc.index.indices()
+    m.update(idx)
+    h = acc.sample_time_s()
+    m['sample_time_s'] = h
+    m['cumulative_abs_duty_h'] = acc.abs_duty.value * h / 3600.0
+    m['duration_h'] = (acc.last_ns - acc.first_ns) / 3.6e12
+    if n_power:                                   # simulation: the plant's electrical power
+        m['electrical_energy_wh'] = power.value * h / 3600.0
+    m['regression_air_on_reference'] = acc.track.regression()
+    m['regression_face_on_air'] = acc.face_fit.result()
+    m['medae_resolution_c'] = acc.track.hist.bin_c / 2
+    m.update(trial_completeness(scan, flags, acc.rows, acc.first_ns, acc.last_ns, h))
+    m['incomplete_sample_times'] = incomplete
+    return acc, plan, m
+
+
+def _write_csv(out: Path, csv_dir: Path, n_parts: int) -> None:
+    with open(out / 'series.csv', 'w') as dst:
+        dst.write(CSV_HEADER)
+        for piece in csv_pieces(csv_dir, n_parts):
+            if piece.exists():
+                with open(piece) as src:
+                    shutil.copyfileobj(src, dst, 1 << 20)
+
+
+def write_report(bag: str | os.PathLike, out: str | os.PathLike, title: str = '', *,
+                 namespace: str | None = None, jobs: int = 1, csv: bool = True) -> dict:
+    """The whole report of ``bag`` into ``out`` (see the module docstring); returns the metrics.
+
+    ``jobs``: processes reading parts at once (parts are independent; 2 on a 2-core host
+    halves the time of a 36-day bag). ``csv=False`` skips ``series.csv``.
+    """
+    from .figures import draw_all
+    from .page import write_page
+    scan = scan_bag(bag, namespace)
+    out = prepare_out(out)
+    csv_dir = out / '.rows' if csv else None
+    if csv_dir is not None:
+        shutil.rmtree(csv_dir, ignore_errors=True)
+        csv_dir.mkdir()
+    try:
+        acc, plan, m = compute(scan, jobs=jobs, csv_dir=csv_dir)
+        if csv_dir is not None:
+            _write_csv(out, csv_dir, len(scan.parts))
+    finally:
+        if csv_dir is not None:
+            shutil.rmtree(csv_dir, ignore_errors=True)
+    (out / 'metrics.json').write_text(json.dumps(_jsonable(m), indent=2) + '\n')
+    info = scan.info
+    title = title or (f'{Path(info.get("profile", str(bag))).name}: controller '
+                      f'{info.get("controller_set", "?")}, plant {info.get("plant", "?")}, '
+                      f'ambient {info.get("ambient_c", "?")} °C')
+    rec = acc.record.series()
+    transients = acc.transients.centres(3)
+    zooms = zoom_windows(scan, [c[1] for c in transients], plan.zoom_half_s)
+    figs, notes = draw_all(out, rec, zooms, transients, m, title, acc.record.bin_s,
+                           acc.track.hist.counts, acc.track.hist.bin_c)
+    write_page(out, bag, scan, m, title, figs, notes, csv=csv)
+    return m
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+METRIC_KEYS = TRACKING_KEYS + INDEX_KEYS

@@ -1,0 +1,315 @@
+"""The report's numbers from a stream of aligned rows, in constant memory.
+
+:class:`TrialAccumulator` takes chunks of rows (:class:`~peltier_chamber.report.load.Aligner`)
+and keeps the streaming metrics of eqs (23)-(33) (:class:`~peltier_chamber.core.metrics.
+StreamingMetrics`), the two regressions of the paper's figures, a :class:`~peltier_chamber.core.
+metrics.Decimator` record for the whole-trial figures, the largest reference transients (for the
+zooms), duty and power sums and the sample spacing. Accumulators of consecutive stretches of the
+trial merge, so parts can be summarised in separate processes (:func:`summarise`) and joined in
+time order (:func:`stitch`).
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.metrics import Decimator, StreamingMetrics, StreamingRegression, _Neumaier
+from .load import EDGE_S, FLAGS, Aligner, BagScan, PartInfo, read_events
+
+CHANNELS = ('reference', 'air', 'face', 'face_reference', 'duty', 'error')
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What every accumulator of one report shares: the record's bins."""
+
+    t0_s: float
+    bin_s: float
+    max_bins: int = 4000
+    zoom_half_s: float = 3600.0
+
+    @classmethod
+    def for_span(cls, t0_s: float, span_s: float, max_bins: int = 4000) -> 'Plan':
+        # wide enough that the whole trial fits: the bins of every part are the same
+        return cls(t0_s, max(1.0, math.ceil((span_s + 1.0) / (max_bins - 1))), max_bins)
+
+
+class TransientFinder:
+    """The ``keep`` largest per-sample reference changes, at least two zoom windows apart
+    (greedy, largest first), and the row before and after each."""
+
+    def __init__(self, half_window_s: float, keep: int = 12) -> None:
+        self.half_s = half_window_s
+        self.keep = keep
+        self.best: list[tuple[float, float, float, float]] = []   # (|step|, t_s, before, after)
+        self.first = None             # (t_s, ref) of the first row
+        self.last = None              # (t_s, ref) of the last row
+
+    def add(self, t_s, ref) -> None:
+        if t_s.size == 0:
+            return
+        if self.first is None:
+            self.first = (float(t_s[0]), float(ref[0]))
+            prev = ref[0]
+        else:
+            prev = self.last[1]
+        step = np.abs(np.diff(ref, prepend=prev))
+        step[~np.isfinite(step)] = 0.0
+        k = min(self.keep * 4, step.size)
+        idx = np.argpartition(step, step.size - k)[step.size - k:]
+        before = np.concatenate(([prev], ref[:-1]))
+        self._offer([(float(step[i]), float(t_s[i]), float(before[i]), float(ref[i]))
+                     for i in idx if step[i] > 0])
+        self.last = (float(t_s[-1]), float(ref[-1]))
+
+    def _offer(self, cands) -> None:
+        chosen = []
+        for c in sorted(self.best + cands, key=lambda c: (-c[0], c[1])):
+            if all(abs(c[1] - d[1]) > 2 * self.half_s for d in chosen):
+                chosen.append(c)
+                if len(chosen) == self.keep:
+                    break
+        self.best = chosen
+
+    def merge(self, other: 'TransientFinder') -> None:
+        if other.first is None:
+            return
+        cands = list(other.best)
+        if self.last is not None:
+            step = abs(other.first[1] - self.last[1])
+            if step > 0 and math.isfinite(step):
+                cands.append((step, other.first[0], self.last[1], other.first[1]))
+        else:
+            self.first = other.first
+        self._offer(cands)
+        self.last = other.last
+
+    def centres(self, n: int = 3) -> list[tuple[float, float, float, float]]:
+        return sorted(self.best[:n], key=lambda c: c[1])
+
+
+class TrialAccumulator:
+    """Everything the report computes from the rows of a stretch of the trial (see the module
+    docstring). ``csv`` (an open text file or None) gets every row as it comes."""
+
+    def __init__(self, plan: Plan, csv=None) -> None:
+        self.plan = plan
+        self.track = StreamingMetrics()                 # eqs (27)-(33), untimed
+        self.index = StreamingMetrics()                 # eqs (23)-(26), rows with a duty
+        self.face_fit = StreamingRegression()           # face on air (the paper: 1.57-1.84)
+        self.record = Decimator(CHANNELS, max_bins=plan.max_bins, bin_s=plan.bin_s,
+                                t0_s=plan.t0_s)
+        self.transients = TransientFinder(plan.zoom_half_s)
+        self.abs_duty = _Neumaier()
+        self.present = np.zeros(5, dtype=np.int64)      # finite values per column and duty
+        self.spacing: Counter = Counter()               # ns between consecutive rows
+        self.first_ns = None
+        self.last_ns = None
+        self.csv = csv
+
+    def add(self, t_ns: np.ndarray, v: np.ndarray) -> None:
+        """A chunk of rows: times (ns) and the ``(n, 5)`` values of :class:`Aligner`."""
+        if t_ns.size == 0:
+            return
+        t_s = t_ns / 1e9
+        ref, air, face, fref, duty = v.T
+        self.track.add(ref, air)
+        self.index.add(ref, air, t_s, 100.0 * duty)     # TV in % of duty, as Table 7
+        self.face_fit.add(air, face)
+        self.record.add(t_s, {'reference': ref, 'air': air, 'face': face,
+                              'face_reference': fref, 'duty': duty, 'error': air - ref})
+        self.transients.add(t_s, ref)
+        self.abs_duty.add(np.nansum(np.abs(duty)))
+        self.present += np.isfinite(v).sum(axis=0)
+        gaps = np.diff(t_ns, prepend=self.last_ns if self.last_ns is not None else t_ns[0])
+        self._count_spacing(gaps[1:] if self.last_ns is None else gaps)
+        if self.first_ns is None:
+            self.first_ns = int(t_ns[0])
+        self.last_ns = int(t_ns[-1])
+        if self.csv is not None:
+            np.savetxt(self.csv, np.column_stack([t_s, v]), delimiter=',', fmt='%.9g')
+
+    def _count_spacing(self, gaps) -> None:
+        vals, counts = np.unique(gaps, return_counts=True)
+        for g, c in zip(vals.tolist(), counts.tolist()):
+            self.spacing[g] += c
+        if len(self.spacing) > 256:                     # keep the common spacings only
+            self.spacing = Counter(dict(self.spacing.most_common(128)))
+
+    def merge(self, other: 'TrialAccumulator') -> None:
+        """Add ``other``, a stretch that follows this one in time."""
+        if other.first_ns is None:
+            return
+        self.track.merge(other.track)
+        self.index.merge(other.index)
+        self.face_fit.merge(other.face_fit)
+        self.record.merge(other.record)
+        self.transients.merge(other.transients)
+        self.abs_duty.merge(other.abs_duty)
+        self.present += other.present
+        self.spacing.update(other.spacing)
+        if self.last_ns is not None:
+            self.spacing[other.first_ns - self.last_ns] += 1
+        else:
+            self.first_ns = other.first_ns
+        self.last_ns = other.last_ns
+
+    @property
+    def rows(self) -> int:
+        return self.track.samples
+
+    def sample_time_s(self) -> float:
+        """The median spacing of consecutive rows (the trial's sample time)."""
+        if not self.spacing:
+            return math.nan
+        total = sum(self.spacing.values())
+        acc = 0
+        for g in sorted(self.spacing):
+            acc += self.spacing[g]
+            if 2 * acc >= total:
+                return g / 1e9
+        return math.nan
+
+
+@dataclass
+class PartResult:
+    acc: TrialAccumulator
+    head: list                  # events within EDGE_S of the part's start
+    tail: list                  # ... and of its end
+    duty_end: float             # duty in force at the end of the middle
+    power: _Neumaier
+    power_count: int
+    flags: dict
+    incomplete: int
+
+
+def summarise(scan: BagScan, part: PartInfo, plan: Plan, csv_path=None) -> PartResult:
+    """One part: its middle accumulated here, its edges returned as events for :func:`stitch`."""
+    csv = open(csv_path, 'w') if csv_path is not None else None
+    try:
+        acc = TrialAccumulator(plan, csv)
+        al = Aligner(acc.add)
+        head_until = part.start_ns + int(EDGE_S * 1e9)
+        tail_from = part.end_ns - int(EDGE_S * 1e9)
+        head, tail = [], []
+        power, n_power = _Neumaier(), 0
+        flags = dict.fromkeys(FLAGS, False)
+        event = al.event
+        for ev in read_events(scan, part):
+            t_ns, name, v = ev
+            if name == 'electrical_power':
+                power.add(v)
+                n_power += 1
+            elif name in flags:
+                flags[name] = flags[name] or bool(v)
+            elif t_ns < head_until:
+                head.append(ev)
+                if name == 'duty':
+                    al.duty = v
+            elif t_ns >= tail_from:
+                tail.append(ev)
+            else:
+                event(t_ns, name, v)
+        al.flush()
+    finally:
+        if csv is not None:
+            csv.close()
+    acc.csv = None
+    return PartResult(acc, head, tail, al.duty, power, n_power, flags, al.incomplete)
+
+
+def _summarise_job(args):
+    return summarise(*args)
+
+
+def stitch(results: list[PartResult], plan: Plan, csv_paths=None):
+    """Join the parts' results in time order: each boundary's rows from the tail of one part and
+    the head of the next, between the two middles. Returns the trial's accumulator, its power
+    sum and count, the flags and the count of incomplete sample times; ``csv_paths`` (one per
+    boundary, ``len(results) + 1``) get the boundary rows."""
+    total = TrialAccumulator(plan)
+    power, n_power = _Neumaier(), 0
+    flags = dict.fromkeys(FLAGS, False)
+    incomplete = 0
+    prev_tail, prev_duty = [], math.nan
+    for k in range(len(results) + 1):
+        res = results[k] if k < len(results) else None
+        events = sorted(prev_tail + (res.head if res else []), key=lambda e: e[0])
+        csv = open(csv_paths[k], 'w') if csv_paths else None
+        try:
+            edge = TrialAccumulator(plan, csv)
+            al = Aligner(edge.add, duty=prev_duty)
+            for t_ns, name, v in events:
+                al.event(t_ns, name, v)
+            al.flush()
+        finally:
+            if csv is not None:
+                csv.close()
+        edge.csv = None
+        total.merge(edge)
+        incomplete += al.incomplete
+        if res is None:
+            break
+        total.merge(res.acc)
+        power.merge(res.power)
+        n_power += res.power_count
+        incomplete += res.incomplete
+        flags = {f: flags[f] or res.flags[f] for f in FLAGS}
+        prev_tail, prev_duty = res.tail, res.duty_end
+    return total, power, n_power, flags, incomplete
+
+
+def summarise_bag(scan: BagScan, plan: Plan, *, jobs: int = 1, csv_dir=None):
+    """Every part summarised (``jobs`` processes when > 1) and stitched (:func:`stitch`).
+    With ``csv_dir``, the rows are written in pieces there and joined in order by the caller
+    (:func:`csv_pieces` gives their order)."""
+    n = len(scan.parts)
+    mids = [None] * n if csv_dir is None else [csv_dir / f'.rows_{k:04d}_b.csv' for k in range(n)]
+    args = [(scan, p, plan, m) for p, m in zip(scan.parts, mids)]
+    if jobs > 1 and n > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=min(jobs, n),
+                                 mp_context=multiprocessing.get_context('fork')) as pool:
+            results = list(pool.map(_summarise_job, args))
+    else:
+        results = [summarise(*a) for a in args]
+    edges = None if csv_dir is None else [csv_dir / f'.rows_{k:04d}_a.csv' for k in range(n + 1)]
+    return stitch(results, plan, edges)
+
+
+def csv_pieces(csv_dir, n_parts: int) -> list:
+    """The row files of :func:`summarise_bag`, in time order."""
+    out = []
+    for k in range(n_parts + 1):
+        out.append(csv_dir / f'.rows_{k:04d}_a.csv')
+        if k < n_parts:
+            out.append(csv_dir / f'.rows_{k:04d}_b.csv')
+    return out
+
+
+def zoom_windows(scan: BagScan, centres_s, half_s: float) -> list[dict[str, np.ndarray]]:
+    """Full-rate rows of ``t ± half_s`` around each centre (second, windowed read)."""
+    out = []
+    for c in centres_s:
+        lo, hi = int((c - half_s) * 1e9), int((c + half_s) * 1e9) + 1
+        times, rows = [], []
+        al = Aligner(lambda t, v: (times.append(t), rows.append(v)))
+        for part in scan.parts:
+            if part.end_ns < lo or part.start_ns > hi:
+                continue
+            for t_ns, name, v in read_events(scan, part, names=('reference', 'air_temperature',
+                                                                  'duty'),
+                                             start_ns=lo, stop_ns=hi):
+                al.event(t_ns, name, v)
+        al.flush()
+        if rows:
+            v = np.concatenate(rows)
+            out.append({'t_s': np.concatenate(times) / 1e9, 'reference': v[:, 0],
+                        'air': v[:, 1]})
+        else:
+            out.append({'t_s': np.empty(0), 'reference': np.empty(0), 'air': np.empty(0)})
+    return out
