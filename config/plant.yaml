@@ -34,6 +34,9 @@
         # C_c for 8 modules + the inner heatsink (~5 kg Al equivalent with its fins and fan).
         c_air_j_per_k: 11500.0
         c_cell_j_per_k: 4700.0
+      sink:                      # outer heatsink (0: outer face at ambient)
+        r_k_per_w: 0.0
+        c_j_per_k: 0.0
       load:                      # product in the chamber, its own node (0 kg: empty chamber)
         mass_kg: 0.0
         c_j_per_kg_k: 3980.0     # cherry tomatoes (the paper's validation load, ~4 kg)

@@ -1,16 +1,21 @@
-"""The nonlinear chamber plant of SPEC.md section 3 (eqs 12-16), calibrated on Tables 2 and 5.
+"""The nonlinear chamber plant: eqs (12)-(16) of the paper plus the outer heatsink as a node,
+calibrated on the hardware identification (Table 5); ``docs/models.md`` derives it.
 
 Nodes (temperatures in degC, capacities in J/K):
 
 * (12) air  C_a dT_a/dt = (T_c - T_a)/R_theta - AU (T_a - T_amb) - hA_L (T_a - T_L) + Q_door
-* (13) cell C_c dT_c/dt = N_c q_cell - (T_c - T_a)/R_theta + L_v m_cond
+* (13) cell C_c dT_c/dt = q_in - (T_c - T_a)/R_theta + L_v m_cond
+* sink      C_s dT_s/dt = (P_e - q_in) - (T_s - T_amb)/R_s   (outer heatsink, fan-forced)
 * load      C_L dT_L/dt = hA_L (T_a - T_L)             (product, e.g. 4 kg of tomatoes)
 * vapour    V d(rho_v)/dt = -m_cond + Vdot_door (rho_v,amb - rho_v)
 
-q_cell is eq. (14) with the current of eq. (15) and V_cell = V_CC |D| (eq. 16); D > 0 heats (the
-inner face is the module's hot side), D < 0 cools (the inner face is the cold side); the outer
-face is at ambient (external fan, SPEC 3). R_theta and AU are linear in their film temperature so
-that both Table 2 operating points hold exactly (``config/plant.yaml`` gives the derivation).
+q_in = N_c q_cell is eq. (14) with the current of eq. (15) and V_cell = V_CC |D| (eq. 16); D > 0
+heats (the inner face is the module's hot side), D < 0 cools (the inner face is the cold side).
+The paper puts the outer face at ambient; here it is the heatsink node, which receives what the
+modules release outside (eq. 4: P_e - q_in) and rejects it through its fan film R_s. In cooling
+it runs 30-35 K above ambient, which is what cuts the cooling to Table 5's Omega_cool; with
+``r_sink_k_per_w = 0`` the outer face is at ambient as in the paper. R_theta and AU may be
+linear in their film temperature (slopes; 0 in the default calibration).
 Condensation: the fan drives ``condensation_m3_per_s`` of air past the cold heatsink, whose
 vapour above saturation at T_c condenses (or freezes below 0 degC) and drains; its latent heat
 is released on the cell node. A door opening exchanges ``exchange_m3_per_s`` of chamber air with
@@ -30,6 +35,9 @@ import os
 from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import NamedTuple
+
+from scipy.optimize import brentq
 
 from ..arrays import clip, exp, positive_part, where
 from ..errors import ConfigError, require
@@ -63,6 +71,8 @@ class PhysicalPlantParams:
     au_slope_per_k: float
     c_air_j_per_k: float
     c_cell_j_per_k: float
+    r_sink_k_per_w: float
+    c_sink_j_per_k: float
     load_mass_kg: float
     load_c_j_per_kg_k: float
     load_ha_w_per_k: float
@@ -84,7 +94,8 @@ class PhysicalPlantParams:
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and math.isfinite(v) and v > 0,
                     'PhysicalPlantParams', name, v, 'a finite number > 0')
-        for name in ('load_mass_kg', 'load_ha_w_per_k', 'face_lag_s', 'face_delay_s',
+        for name in ('r_sink_k_per_w', 'c_sink_j_per_k', 'load_mass_kg', 'load_ha_w_per_k',
+                     'face_lag_s', 'face_delay_s',
                      'air_lag_s', 'air_delay_s', 'condensation_m3_per_s',
                      'door_exchange_m3_per_s'):
             v = getattr(self, name)
@@ -94,6 +105,9 @@ class PhysicalPlantParams:
             v = getattr(self, name)
             require(math.isfinite(v) and 0 <= v <= 1, 'PhysicalPlantParams', name, v,
                     'a fraction in [0, 1]')
+        require(self.r_sink_k_per_w == 0 or self.c_sink_j_per_k > 0, 'PhysicalPlantParams',
+                'c_sink_j_per_k', self.c_sink_j_per_k,
+                '> 0 when r_sink_k_per_w > 0 (a heatsink node needs a heat capacity)')
         require(isinstance(self.cells, int) and self.cells > 0, 'PhysicalPlantParams', 'cells',
                 self.cells, 'a positive integer')
         for t in (-40.0, 180.0):   # the film lines must stay physical over the whole range
@@ -117,7 +131,9 @@ _KEYS = {
     'thermal.r_theta_k_per_w': 'r_theta_k_per_w',
     'thermal.r_theta_slope_per_k': 'r_theta_slope_per_k', 'thermal.au_w_per_k': 'au_w_per_k',
     'thermal.au_slope_per_k': 'au_slope_per_k', 'thermal.c_air_j_per_k': 'c_air_j_per_k',
-    'thermal.c_cell_j_per_k': 'c_cell_j_per_k', 'load.mass_kg': 'load_mass_kg',
+    'thermal.c_cell_j_per_k': 'c_cell_j_per_k',
+    'sink.r_k_per_w': 'r_sink_k_per_w', 'sink.c_j_per_k': 'c_sink_j_per_k',
+    'load.mass_kg': 'load_mass_kg',
     'load.c_j_per_kg_k': 'load_c_j_per_kg_k', 'load.ha_w_per_k': 'load_ha_w_per_k',
     'sensors.face_lag_s': 'face_lag_s', 'sensors.face_delay_s': 'face_delay_s',
     'sensors.air_lag_s': 'air_lag_s', 'sensors.air_delay_s': 'air_delay_s',
@@ -180,6 +196,7 @@ class PhysicalPlant:
         self._a_face = 1.0 - math.exp(-h / p.face_lag_s) if p.face_lag_s > 0 else 1.0
         self._a_air = 1.0 - math.exp(-h / p.air_lag_s) if p.air_lag_s > 0 else 1.0
         self._c_load = p.load_mass_kg * p.load_c_j_per_kg_k
+        self._sink = p.r_sink_k_per_w > 0     # else the outer face is at ambient (SPEC 3)
         self.door_open = False
         self.reset(ambient_c)
 
@@ -190,6 +207,7 @@ class PhysicalPlant:
         p = self.params
         self.ambient_c = ambient_c
         self.cell_c = ambient_c if face_c is None else face_c
+        self.sink_c = ambient_c
         self.chamber_air_c = ambient_c if air_c is None else air_c
         self.load_c = self.chamber_air_c
         self.vapour_kg_m3 = p.initial_rh * saturation_vapour_density(self.chamber_air_c)
@@ -210,13 +228,17 @@ class PhysicalPlant:
     def relative_humidity(self) -> float:
         return clip(self.vapour_kg_m3 / saturation_vapour_density(self.chamber_air_c), 0.0, 1.0)
 
-    def module_flows(self, duty: float, cell_c: float) -> tuple[float, float, float, float]:
-        """(current A, electrical power W, heat into the chamber side W, heat absorbed W) of all
-        N_c modules at ``duty`` and inner face ``cell_c`` (eqs 2-4, 14-16)."""
+    def module_flows(self, duty: float, cell_c: float, sink_c: float | None = None
+                     ) -> tuple[float, float, float, float, float]:
+        """(current A, electrical power W, heat into the chamber side W, heat absorbed at the
+        cold side W, heat released at the hot side W) of all N_c modules at ``duty``, inner face
+        ``cell_c`` and outer heatsink ``sink_c`` (default: the plant's; eqs 2-4, 14-16)."""
         n = self.params.cells
         v = self.params.v_cc_v * abs(duty)                               # eq. (16)
         t_in = cell_c + KELVIN
-        t_out = self.ambient_c + KELVIN
+        if sink_c is None:
+            sink_c = self.sink_c if self._sink else self.ambient_c
+        t_out = sink_c + KELVIN
         heating = duty >= 0      # heating: inner face = hot side; cooling: the cold side
         t_h, t_c = where(heating, t_in, t_out), where(heating, t_out, t_in)
         r, k, s = self._r, self._k, self._s
@@ -235,7 +257,8 @@ class PhysicalPlant:
         p = self.params
         h = p.dt_s
         tc, ta, amb = self.cell_c, self.chamber_air_c, self.ambient_c
-        i, p_e, q_in, q_c, q_h = self.module_flows(duty, tc)
+        ts = self.sink_c if self._sink else amb
+        i, p_e, q_in, q_c, q_h = self.module_flows(duty, tc, ts)
         q_face = (tc - ta) / p.r_theta(tc, ta)
         q_wall = p.au(ta, amb) * (ta - amb)
         q_load = p.load_ha_w_per_k * (ta - self.load_c) if self._c_load > 0 else 0.0
@@ -251,6 +274,8 @@ class PhysicalPlant:
             q_door = RHO_CP_AIR * flow * (amb - ta)
             d_rho = d_rho + flow * (p.ambient_rh * saturation_vapour_density(amb) - rho)
         self.cell_c = tc + h * (q_in - q_face + q_latent) / p.c_cell_j_per_k       # eq. (13)
+        if self._sink:   # outer heatsink: gets P_e - q_in (eq. 4), fan-forced film to ambient
+            self.sink_c = ts + h * (p_e - q_in - (ts - amb) / p.r_sink_k_per_w) / p.c_sink_j_per_k
         self.chamber_air_c = ta + h * (q_face - q_wall - q_load + q_door) / p.c_air_j_per_k
         if self._c_load > 0:
             self.load_c = self.load_c + h * q_load / self._c_load
@@ -273,28 +298,45 @@ class PhysicalPlant:
         self.t_s += h
 
 
+class SteadyState(NamedTuple):
+    """A constant-duty equilibrium of the plant (degC, A, W)."""
+
+    cell_c: float
+    air_c: float
+    current_a: float
+    sink_c: float
+    power_w: float
+    heat_into_chamber_w: float
+
+
 def steady_state(params: PhysicalPlantParams, duty: float, ambient_c: float = 20.0
-                 ) -> tuple[float, float, float]:
-    """(cell degC, air degC, current A) at constant ``duty`` with no condensation: the root of
-    eqs (12)-(13) with dT/dt = 0 (nested bisection; both balances are monotone)."""
+                 ) -> SteadyState:
+    """The equilibrium at constant ``duty`` with no condensation and no load flow: the root of
+    eqs (12)-(13) and of the heatsink balance with every dT/dt = 0. Nested scalar roots
+    (``scipy.optimize.brentq``): for a given cell temperature the air and heatsink balances are
+    each monotone in their own node, and what is left is monotone in the cell temperature."""
     plant = PhysicalPlant(replace(params, condensation_m3_per_s=0.0), ambient_c)
     p = params
 
     def air_for(tc):   # air balance: (tc - ta)/R(tc, ta) = AU(ta) (ta - amb), monotone in ta
-        lo, hi = min(tc, ambient_c), max(tc, ambient_c)
-        for _ in range(100):
-            ta = 0.5 * (lo + hi)
-            f = (tc - ta) / p.r_theta(tc, ta) - p.au(ta, ambient_c) * (ta - ambient_c)
-            lo, hi = (ta, hi) if f > 0 else (lo, ta)
-        return 0.5 * (lo + hi)
+        if tc == ambient_c:
+            return tc
+        f = lambda ta: (tc - ta) / p.r_theta(tc, ta) - p.au(ta, ambient_c) * (ta - ambient_c)  # noqa: E731
+        return brentq(f, min(tc, ambient_c), max(tc, ambient_c), xtol=1e-12)
+
+    def sink_for(tc):  # heatsink balance: P_e - q_in = (ts - amb)/R_sink, decreasing in ts
+        if p.r_sink_k_per_w == 0:
+            return ambient_c
+
+        def f(ts):
+            _, p_e, q_in, _, _ = plant.module_flows(duty, tc, ts)
+            return p_e - q_in - (ts - ambient_c) / p.r_sink_k_per_w
+        return brentq(f, ambient_c - 300.0, ambient_c + 500.0, xtol=1e-12)
 
     def residual(tc):
-        ta = air_for(tc)
-        return plant.module_flows(duty, tc)[2] - (tc - ta) / p.r_theta(tc, ta)
-    lo, hi = ambient_c - 120.0, ambient_c + 250.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if residual(mid) > 0 else (lo, mid)
-    tc = 0.5 * (lo + hi)
-    return tc, air_for(tc), plant.module_flows(duty, tc)[0]
-
+        ta, ts = air_for(tc), sink_for(tc)
+        return plant.module_flows(duty, tc, ts)[2] - (tc - ta) / p.r_theta(tc, ta)
+    tc = brentq(residual, ambient_c - 150.0, ambient_c + 300.0, xtol=1e-10)
+    ts = sink_for(tc)
+    i, p_e, q_in, _, _ = plant.module_flows(duty, tc, ts)
+    return SteadyState(tc, air_for(tc), i, ts, p_e, q_in)

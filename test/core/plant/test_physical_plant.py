@@ -19,7 +19,7 @@ TABLE2 = {0.5: (2.37, 344.46, 335.32), -0.5: (2.92, 256.52, 263.00)}
 @pytest.mark.parametrize('duty', [0.5, -0.5])
 def test_table2_operating_points(duty):
     i0, cell0, air0 = TABLE2[duty]
-    cell, air, i = steady_state(P, duty)
+    cell, air, i = steady_state(P, duty)[:3]
     assert abs(i - i0) <= 0.02
     assert abs(cell + KELVIN - cell0) <= 0.1 and abs(air + KELVIN - air0) <= 0.1
     # and the time-marching plant settles there (no condensation: a dry chamber)
@@ -65,8 +65,8 @@ def test_identification_experiment_lands_near_table5():
     # the static face -> air gain (335.32 - 293.15) / (344.46 - 293.15) = 0.8219, and the
     # D = +-1 steady states give the Omega of this structure; the fit finds exactly these.
     assert gt.gain == pytest.approx(42.17 / 51.31, abs=0.005)
-    cell_h, _, _ = steady_state(P, 1.0)
-    cell_c, _, _ = steady_state(P, -1.0)
+    cell_h = steady_state(P, 1.0).cell_c
+    cell_c = steady_state(P, -1.0).cell_c
     assert gdh.gain == pytest.approx((cell_h - cell_c) / 2, rel=0.04)   # per unit of the step
     # Omega from the D = 0 state (SPEC 3): 114.45 / 55.99 degC against Table 5's 144.93 / 34.67
     assert cell_h - 20.0 == pytest.approx(114.45, abs=0.05)
@@ -85,7 +85,7 @@ def linearised(duty0):
         return [(q_in - (tc - ta) / r) / p.c_cell_j_per_k,
                 ((tc - ta) / r - p.au(ta, 20.0) * (ta - 20.0)) / p.c_air_j_per_k]
     sys = control.nlsys(rhs, None, states=2, inputs=1, outputs=2)
-    cell, air, _ = steady_state(P, duty0)
+    cell, air = steady_state(P, duty0)[:2]
     lin = control.linearize(sys, [cell, air], [duty0])
     g = control.ss2tf(lin)
     g_d = control.minreal(g[0, 0], verbose=False)
@@ -155,3 +155,48 @@ def test_bad_configuration_is_refused_with_the_key(tmp_path):
         with pytest.raises(ConfigError, match=key.replace('.', r'\.')) as err:
             load_plant_params(f)
         assert str(f) in str(err.value)
+
+
+SINK = dict(r_sink_k_per_w=0.0555, c_sink_j_per_k=6000.0)
+
+
+def test_heatsink_node_conserves_energy_every_step():
+    """With the outer heatsink as a node, the stored energy of cell, sink and air changes each
+    step by exactly P_e minus what leaves through the walls and the heatsink's fan film."""
+    p = replace(P, condensation_m3_per_s=0.0, **SINK)
+    plant = PhysicalPlant(p, 20.0)
+    rng = np.random.default_rng(5)
+
+    def stored():
+        return (p.c_cell_j_per_k * plant.cell_c + p.c_sink_j_per_k * plant.sink_c
+                + p.c_air_j_per_k * plant.chamber_air_c)
+    for d in rng.uniform(-1, 1, 2000):
+        e0, ta, ts = stored(), plant.chamber_air_c, plant.sink_c
+        plant.step(float(d))
+        out = p.au(ta, 20.0) * (ta - 20.0) + (ts - 20.0) / p.r_sink_k_per_w
+        assert stored() - e0 == pytest.approx(p.dt_s * (plant.power_w - out), abs=1e-6)
+    # in cooling the heatsink runs hot: it carries P_e + the heat pumped out of the chamber
+    for _ in range(6 * 3600):
+        plant.step(-1.0)
+    assert plant.sink_c > 40.0
+    ss = steady_state(p, -1.0)
+    assert plant.sink_c == pytest.approx(ss.sink_c, abs=0.05)
+    assert plant.cell_c == pytest.approx(ss.cell_c, abs=0.05)
+    assert ss.sink_c - 20.0 == pytest.approx(p.r_sink_k_per_w * (ss.power_w - ss.heat_into_chamber_w),
+                                             rel=1e-9)
+
+
+def test_zero_heatsink_resistance_is_the_outer_face_at_ambient():
+    """r_sink = 0 is eq. (14) as printed (outer face at T_inf); the heatsink then follows the
+    ambient, also when the ambient changes during a run."""
+    plant = PhysicalPlant(replace(P, r_sink_k_per_w=0.0), 20.0)
+    q = plant.module_flows(-0.5, -16.63, 20.0)
+    plant.ambient_c = 25.0                         # as plant_sim's ambient_c parameter does
+    assert plant.module_flows(-0.5, -16.63) == pytest.approx(
+        plant.module_flows(-0.5, -16.63, 25.0), rel=1e-12)
+    for _ in range(10):
+        plant.step(-0.5)
+    assert plant.heat_into_chamber_w == pytest.approx(
+        plant.module_flows(-0.5, plant.cell_c, 25.0)[2], rel=1e-3)
+    hot = PhysicalPlant(replace(P, **SINK), 20.0)
+    assert hot.module_flows(-0.5, -16.63, 40.0)[2] > q[2]    # a hotter sink cools less
