@@ -345,6 +345,91 @@ class LiveView(Node):
             super().destroy_node()
 
 
+# --- the Foxglove layout -----------------------------------------------------------------------
+
+_ERROR_SCRIPT = """\
+// Tracking error of the air loop (measured air - reference, degC), from the stamped
+// air_loop/state (r and y of the same sample).
+import { Input } from "./types.ts";
+
+type Output = { error_c: number; abs_error_c: number };
+
+export const inputs = ["NS/air_loop/state"];
+export const output = "/foxglove_scriptNS/tracking_error";
+
+export default function script(event: Input<"NS/air_loop/state">): Output {
+  const m = event.message as { reference: number; measurement: number };
+  const e = m.measurement - m.reference;
+  return { error_c: e, abs_error_c: Math.abs(e) };
+}
+"""
+
+
+def chamber_layout(namespace: str = '/chamber'):
+    """The Foxglove layout of one chamber (``config/foxglove/chamber_layout.json`` is this for
+    ``/chamber``), built with the SDK's ``foxglove.layouts``: air vs reference, faces, duty,
+    errors (tracking error, faults, saturation, branch), progress, diagnostics, alarms. Every
+    series is plotted on its log time, which is graph time live and in our bags alike."""
+    import foxglove.layouts as fl
+    ns = namespace.rstrip('/')
+
+    def plot(title, series, y_label=None):
+        return fl.PlotPanel(title=title, config=fl.PlotConfig(
+            paths=[fl.PlotSeries(value=v, label=lab, timestamp_method='receiveTime')
+                   for v, lab in series],
+            show_legend=True, legend_display='top', is_synced=True, x_axis_val='timestamp'))
+
+    def states(title, series):
+        return fl.StateTransitionsPanel(title=title, config=fl.StateTransitionsConfig(
+            paths=[fl.StateTransitionsSeries(value=v, label=lab, timestamp_method='receiveTime')
+                   for v, lab in series], is_synced=True, show_legend=True))
+
+    def item(content, proportion=1.0):
+        return fl.SplitItem(proportion=proportion, content=content)
+
+    left = fl.SplitContainer(direction='column', items=[
+        item(plot('air vs reference (degC)', [
+            (f'{ns}/reference.temperature', 'reference'),
+            (f'{ns}/air_temperature.temperature', 'air')]), 1.4),
+        item(plot('module faces (degC)', [
+            (f'{ns}/cell_reference.temperature', 'face reference'),
+            (f'{ns}/cell_temperature.temperature', 'face')])),
+        item(plot('duty (+ heats)', [(f'{ns}/duty.data', 'duty'),
+                                     (f'{ns}/face_loop/state.output_unclipped', 'unclipped')])),
+        item(plot('errors (degC)', [
+            (f'/foxglove_script{ns}/tracking_error.error_c', 'air - reference'),
+            (f'{ns}/face_loop/state.reference', 'face reference'),
+            (f'{ns}/face_loop/state.measurement', 'face measured')])),
+        item(states('faults, saturation, branch', [
+            (f'{ns}/air_loop/state.fault', 'air loop fault'),
+            (f'{ns}/face_loop/state.fault', 'face loop fault'),
+            (f'{ns}/face_loop/state.saturated', 'saturated'),
+            (f'{ns}/face_loop/state.branch', 'branch')]), 0.7),
+    ])
+    right = fl.SplitContainer(direction='column', items=[
+        item(fl.GaugePanel(title='trial progress', config=fl.GaugeConfig(
+            path=f'{ns}/progress.fraction', min_value=0.0, max_value=1.0, style='bar')), 0.4),
+        item(fl.DiagnosticsSummaryPanel(title='diagnostics', config=fl.DiagnosticsSummaryConfig(
+            topic_to_render='/diagnostics', sort_by_level=True))),
+        item(fl.DiagnosticsDetailPanel(title='diagnostic detail', config=fl.DiagnosticsDetailConfig(
+            topic_to_render='/diagnostics'))),
+        item(fl.RawMessagesPanel(title='alarms (latest event)', config=fl.RawMessagesConfig(
+            topic_path=f'{ns}/alarms.data'))),
+        item(fl.RawMessagesPanel(title='progress', config=fl.RawMessagesConfig(
+            topic_path=f'{ns}/progress')), 0.6),
+    ])
+    return fl.Layout(content=fl.SplitContainer(direction='row', items=[
+        item(left, 0.65), item(right, 0.35)]),
+        user_scripts={'tracking_error': fl.UserScript(
+            name='tracking error', source_code=_ERROR_SCRIPT.replace('NS', ns))})
+
+
+def layout_json(namespace: str = '/chamber') -> str:
+    """:func:`chamber_layout` as the JSON file the Foxglove app imports (indented)."""
+    import json
+    return json.dumps(json.loads(chamber_layout(namespace).to_json()), indent=2) + '\n'
+
+
 def _never(_msg) -> None:
     raise AssertionError('the live view\'s subscription node must not be spun')
 

@@ -260,3 +260,51 @@ def test_port_in_use_is_a_clear_error():
     finally:
         s.close()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_layout_file_is_the_generated_layout_and_names_only_served_fields():
+    """config/foxglove/chamber_layout.json is chamber_layout('/chamber') (regenerate it with
+    ``python -c "from peltier_chamber.nodes.live_view import layout_json; print(layout_json(),
+    end='')" > config/foxglove/chamber_layout.json``); every path it plots is a field of a
+    topic the live view serves (and a bag records), or of the layout's own script."""
+    from pathlib import Path
+    from peltier_chamber.nodes.live_view import layout_json
+    from peltier_chamber.nodes.topics import TOPICS
+    path = Path(__file__).resolve().parents[2] / 'config' / 'foxglove' / 'chamber_layout.json'
+    assert path.read_text() == layout_json('/chamber')
+    layout = json.loads(path.read_text())
+    paths = []
+
+    def walk(x):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                if k in ('value', 'path', 'topicPath', 'topicToRender') and isinstance(v, str):
+                    paths.append(v)
+                walk(v)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v)
+    walk(layout['content'])
+    assert len(paths) >= 18
+    types = {('/chamber/' + n if not n.startswith('/') else n): t.msg_class
+             for n, t in TOPICS.items()}
+    script = layout['userScripts']['tracking_error']['sourceCode']
+    for p in paths:
+        if p.startswith('/foxglove_script/'):
+            topic, _, field = p.partition('.')
+            assert f'export const output = "{topic}"' in script and field in script, p
+            continue
+        topic, _, field = p.partition('.')
+        if topic == '/chamber/progress':
+            from peltier_chamber.nodes.live_view import PROGRESS_SCHEMA
+            assert not field or field in PROGRESS_SCHEMA['properties'], p
+            continue
+        if topic == '/chamber/alarms':
+            assert field == 'data'
+            continue
+        assert topic in types, p
+        if field:
+            first = field.split('.')[0]
+            assert first in types[topic].get_fields_and_field_types(), p
+    # every input of the script is served too
+    assert 'inputs = ["/chamber/air_loop/state"]' in script
