@@ -195,8 +195,9 @@ def test_zero_heatsink_resistance_is_the_outer_face_at_ambient():
     assert plant.module_flows(-0.5, -16.63) == pytest.approx(
         plant.module_flows(-0.5, -16.63, 25.0), rel=1e-12)
     for _ in range(10):
+        cell = plant.cell_c
         plant.step(-0.5)
     assert plant.heat_into_chamber_w == pytest.approx(
-        plant.module_flows(-0.5, plant.cell_c, 25.0)[2], rel=1e-3)
+        plant.module_flows(-0.5, cell, 25.0)[2], rel=1e-12)
     hot = PhysicalPlant(replace(P, **SINK), 20.0)
     assert hot.module_flows(-0.5, -16.63, 40.0)[2] > q[2]    # a hotter sink cools less
