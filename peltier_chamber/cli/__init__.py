@@ -1,18 +1,20 @@
 """The ``peltier-chamber`` command (also ``python -m peltier_chamber``).
 
 One module per subcommand: each has ``NAME``, ``HELP``, ``add_arguments(parser)`` and
-``run(args) -> int``, and is listed once in ``COMMANDS``. A :class:`PeltierChamberError` (bad
-input, a refused configuration, a lost link) ends the command with one line on stderr and exit
-status 2.
+``run(args) -> int``, and is listed once in ``COMMANDS``. Whatever goes wrong on the operator's
+side ends the command with one line on stderr naming what to fix, and exit status 2
+(:func:`~peltier_chamber.cli.common.one_line_errors`): a :class:`PeltierChamberError` (bad input,
+a refused configuration, a lost link), an ``OSError`` (naming the path), a malformed params file.
+Ctrl-C ends it with one line and status 130.
 """
 from __future__ import annotations
 
 import argparse
 import sys
 
-from ..core.errors import PeltierChamberError
 from . import (check_profile, compare, identify, peltier_curves, profile, report, run,
                simulate, step_test, tune)
+from .common import one_line_errors
 
 COMMANDS = (simulate, run, peltier_curves, report, tune, compare, check_profile, step_test,
             identify, profile)
@@ -32,11 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (PeltierChamberError, ConnectionError) as exc:   # ConnectionError: the serial link
-        print(f'peltier-chamber {args.command}: error: {exc}', file=sys.stderr)
-        return 2
+    return one_line_errors(f'peltier-chamber {args.command}', args.func, args)
 
 
 if __name__ == '__main__':

@@ -72,3 +72,48 @@ def test_logger_exports_bom_crlf_offsets_and_their_mistakes(tmp_path):
     f.write_bytes(b'time_s,temperature_c\n0,4.1\n300,4\xb0C\n')
     with pytest.raises(ProfileError, match='not UTF-8 text'):
         load_profile(f)
+
+
+def test_negative_first_time_is_refused_and_a_positive_start_is_stated():
+    with pytest.raises(ProfileError, match=re.escape(
+            "p.csv:3: the first time_s is -60 s: times are seconds from the start")):
+        parse_profile('# c\ntime_s,temperature_c\n-60,4\n0,5\n', 'p.csv')
+    p = parse_profile('time_s,temperature_c\n3600,4\n3900,5\n', 'p.csv')
+    assert list(p.t_s) == [0.0, 300.0] and p.start_s == 3600.0
+    assert parse_profile('time_s,temperature_c\n0,4\n60,5\n').start_s == 0.0
+
+
+@pytest.mark.parametrize('name', ['cold_chain_24h.csv', 'cold_chain_36d.csv'])
+def test_generator_still_makes_the_bundled_traces(name):
+    """The generator's header names its arguments: regenerating gives the bundled file exactly
+    (the short-duration fixes changed nothing for these)."""
+    p = load_profile(config_dir() / 'profiles' / name)
+    args = dict(re.findall(r'(\w+)=([\d.]+)', p.comments[0]))
+    t, v, _ = generate_cold_chain(float(args['duration_h']), seed=int(args['seed']),
+                                  interval_min=float(args['interval_min']),
+                                  hold_c=float(args['hold_c']),
+                                  ambient_c=float(args['ambient_c']))
+    assert np.array_equal(t, p.t_s) and np.array_equal(v, p.temperature_c)
+
+
+@pytest.mark.parametrize('hours,samples,last_s', [
+    (0.1, 3, 360.0), (1.0, 13, 3600.0), (2.0, 25, 7200.0), (2.9, 36, 10440.0), (3.0, 37, 10800.0)])
+def test_generator_short_durations_end_at_the_duration(hours, samples, last_s):
+    t, v, _ = generate_cold_chain(hours, seed=2)
+    assert t.size == samples and t[-1] == last_s
+    assert np.all(np.diff(t) <= 300.0) and np.all(np.isfinite(v))
+    # it starts with the loading excursion: 2-5 K below the 20 degC ambient, plus noise
+    assert 14.8 <= v[0] <= 18.2
+
+
+@pytest.mark.parametrize('kwargs,fragment', [
+    (dict(duration_h=0.0), 'generate_cold_chain.duration_h = 0.0: must be at least one logger'),
+    (dict(duration_h=-1.0), 'duration_h = -1.0'),
+    (dict(duration_h=0.05), 'duration_h = 0.05'),
+    (dict(duration_h=float('inf')), 'duration_h = inf'),
+    (dict(duration_h=1.0, interval_min=0.5), 'interval_min = 0.5: must be a whole number'),
+])
+def test_generator_refuses_what_it_cannot_make(kwargs, fragment):
+    from peltier_chamber.core.errors import ConfigError
+    with pytest.raises(ConfigError, match=re.escape(fragment)):
+        generate_cold_chain(**kwargs)
