@@ -17,7 +17,7 @@
       max_measurement_age_s: 5.0 # older measurements are stale: zero duty and a fault flag
       air_filter_s: 20.0         # first-order filter on the air measurement before C_T: without
                                  # it, sensor noise through C_T's derivative (HF gain Kp/eta ~ 370)
-                                 # makes the duty chatter and rectify into a warm bias (SPEC 7)
+                                 # makes the duty chatter and rectify into a warm bias (docs/controller.md)
     sets:
       # Table 8: final settings, hardware-refined from SIMC.
       optimized:

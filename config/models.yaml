@@ -1,7 +1,7 @@
 # Identified FOPDT models of the chamber, Table 5 of Garrido-Lopez et al. (Sensors 2025, 25, 6689),
 # in the paper's units: gain, time constant and dead time in minutes.
 # G_T : face -> air (degC/degC). G_Dh / G_Dc: duty -> face, degC of face per unit duty, measured
-# from the D = 0 (ambient) steady state (SPEC.md section 3).
+# from the D = 0 (ambient) steady state (docs/models.md).
 /**:
   ros__parameters:
     models:

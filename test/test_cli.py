@@ -1,4 +1,4 @@
-"""The ``peltier-chamber`` command: JSON keys fixed by DESIGN.md, errors with exit status 2."""
+"""The ``peltier-chamber`` command: JSON keys fixed by docs/cli.md, errors with exit status 2."""
 import json
 import subprocess
 import sys

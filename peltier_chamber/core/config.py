@@ -1,7 +1,7 @@
 """Loading the YAML parameter files of ``config/`` (ROS 2 params-file format).
 
 The files keep the paper's units (minutes, 1/min) so they can be read against Tables 5, 6 and 8;
-this module is the boundary where they become seconds (STYLE.md, 3). Every error names the file
+this module is the boundary where they become seconds (``docs/units.md``). Every error names the file
 and the dotted key.
 """
 from __future__ import annotations

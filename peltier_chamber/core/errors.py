@@ -1,4 +1,4 @@
-"""The project's exceptions: one small module, each subclassing a built-in (STYLE.md, 7).
+"""The project's exceptions: one small module, each subclassing a built-in.
 
 ``ConfigError``, ``ProfileError`` and ``DataError`` are ``ValueError`` subclasses, so callers that
 only know the standard library can still catch them.

@@ -1,4 +1,4 @@
-"""First-order-plus-dead-time model G(s) = kappa e^(-theta s)/(T s + 1) (SPEC.md sections 3, 5).
+"""First-order-plus-dead-time model G(s) = kappa e^(-theta s)/(T s + 1) (eqs 19-20, Table 5).
 
 Shared by the Smith predictor, the tuning rules, identification and the identified plant.
 """

@@ -1,6 +1,6 @@
 """``reference_player``: plays a cold-chain profile against ROS time and publishes ``reference``.
 
-* The profile (DESIGN.md "Profiles") is validated when the node starts; a bad file stops the node
+* The profile (the CSV format of ``docs/profiles.md``) is validated when the node starts; a bad file stops the node
   with the file, line and reason before anything is published.
 * Simulation (``use_sim_time``): one reference per ``/clock`` message, stamped with that time, so
   the lockstep loops get exactly the sample of the offline engine. Hardware (wall time): a timer

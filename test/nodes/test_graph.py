@@ -55,7 +55,7 @@ def test_one_process_per_node_equals_the_offline_engine(tmp_path):
 
 
 def test_closed_loop_reaches_and_holds_a_setpoint(tmp_path):
-    # 20 degC -> 8 degC at t = 60 s, then a 3-h hold (inside the cooling authority, SPEC 3)
+    # 20 degC -> 8 degC at t = 60 s, then a 3-h hold (inside the cooling authority of Table 5)
     prof = write_profile(tmp_path / 'p.csv', [(0, 20), (60, 20), (61, 8), (3 * 3600, 8)])
     trial = run_graph([ChamberSpec(profile=prof)], timeout_s=240)[0]
     s = trial.series

@@ -1,4 +1,4 @@
-"""The algorithms import in a process where rclpy cannot be imported (STYLE.md, 1)."""
+"""The algorithms import in a process where rclpy cannot be imported ."""
 import subprocess
 import sys
 

@@ -1,4 +1,4 @@
-"""The cascade of SPEC.md section 4: outer air loop C_T, inner face loops C_Dh / C_Dc.
+"""The cascade of the paper's section 2.5 (``docs/controller.md``): outer air loop C_T, inner face loops C_Dh / C_Dc.
 
 * :class:`AirLoop` (outer, the ``air_loop`` node): chamber air temperature -> module-face
   temperature reference, limited to the face limits (the paper's -15...165 degC). When the inner
@@ -31,7 +31,7 @@ sample (:meth:`TwoDofPid.reset`), so at a switch the duty moves by the new law's
 Bad numbers
 -----------
 A non-finite or stale (older than ``max_age_s``) measurement or reference gives zero duty and a
-fault flag on that step (STYLE.md, 7); no controller state is updated from it, the Smith model
+fault flag on that step (``docs/controller.md``, "Bad numbers"); no controller state is updated from it, the Smith model
 records the zero input that was applied, and the loop re-initialises bumplessly when valid data
 returns. Time that does not increase is refused with :class:`ValueError`.
 
@@ -253,7 +253,7 @@ class AirLoop:
         return self._output
 
     def retune(self, tuning: LoopTuning) -> None:
-        """New gains without a bump (STYLE.md, 5); invalid tunings raise before anything changes."""
+        """New gains without a bump; invalid tunings raise before anything changes."""
         p = self._params
         new_pid = tuning.pid_params(p.face_min_c, p.face_max_c)
         self._pid.retune(new_pid)

@@ -1,6 +1,6 @@
 """Two-degree-of-freedom PID with derivative filter and back-calculation anti-windup, eq. (21).
 
-The control law of every loop of the cascade (SPEC.md section 4)::
+The control law of every loop of the cascade (the paper's section 2.5; ``docs/controller.md``)::
 
     U(s) = Kp [ (lam R - Y) + (R - Y)/(Ti s) + Td s/(eta Td s + 1) (mu R - Y) ]      # eq. (21)
 

@@ -1,4 +1,4 @@
-"""FOPDT identification from step-test data (SPEC.md section 3, Table 5).
+"""FOPDT identification from step-test data (the paper's section 2.6, Table 5; ``docs/models.md``).
 
 Two methods, both reported by ``peltier-chamber identify``:
 

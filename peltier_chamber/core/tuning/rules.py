@@ -12,7 +12,7 @@ Astrom, Hagglund (2006), Advanced PID Control, ISA, section 7.6 (AMIGO, PID).
 Skogestad (2003), J. Process Control 13, 291-309 (SIMC, series PID converted to parallel with
 tau_c = theta; Ti = min(T + theta/2, 8 theta) as in Table 3).
 Viteckova, Vitecek (2010), multiple dominant pole method for 2-DOF PID, as reconstructed in
-SPEC.md section 5 (a quadruple real dominant closed-loop pole, Table 4).
+the paper's section 2.6 (a quadruple real dominant closed-loop pole, Table 4).
 """
 from __future__ import annotations
 
