@@ -2,7 +2,11 @@
 
 * :class:`SensorParams`: a digital sensor: per-sensor calibration offset drawn once from
   ``accuracy_c`` (uniform), Gaussian repeatability noise and the output resolution. The chamber
-  air is an SHTC3 (+-0.2 degC accuracy, 0.1 degC repeatability, 0.01 degC resolution).
+  air is an SHTC3 (+-0.2 degC typical accuracy, 0.1 degC repeatability, 0.01 degC resolution).
+  Sensirion states repeatability as 3 times the standard deviation (3 sigma) of consecutive
+  readings at constant conditions, a measure of the noise on the sensor output (the footnote of
+  its SHT3x / SHT4x data sheets and of the SHTC3's Table 2), so the noise is 0.1 / 3 degC 1 sigma;
+  see ``docs/models.md``.
 * :class:`NtcAdcParams`: the module-face NTC (10 k, beta 3950) at the top of a divider to
   3.3 V with a fixed resistor to ground, read by the ESP32's 12-bit ADC (11 dB attenuation) with
   multisampling. The ADC is only usable between ~0.15 and ~2.45 V: outside that window the
@@ -102,7 +106,8 @@ class Ds18b20Params:
         _check('Ds18b20Params', self, ('resolution_c', 'accuracy_c', 'conversion_s'))
 
 
-AIR_SHTC3 = SensorParams(noise_sd_c=0.1, resolution_c=0.01, accuracy_c=0.2)
+SHTC3_REPEATABILITY_C = 0.1     # data sheet, 3 sigma of consecutive readings
+AIR_SHTC3 = SensorParams(noise_sd_c=SHTC3_REPEATABILITY_C / 3.0, resolution_c=0.01, accuracy_c=0.2)
 FACE_NTC = NtcAdcParams()
 AIR_DS18B20 = Ds18b20Params()
 EXACT = SensorParams()

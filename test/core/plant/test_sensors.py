@@ -50,11 +50,15 @@ def test_ds18b20_steps_delay_and_offset():
 
 
 def test_shtc3_accuracy_and_repeatability():
+    """Repeatability 0.1 degC is 3 sigma of consecutive readings (Sensirion's definition): 1 sigma
+    0.0333 with the 0.01 degC steps' sqrt(0.01^2 / 12) on top = 0.0335; 99.7 % of consecutive
+    readings of a constant air within +-0.1 degC of their mean."""
     offsets = []
     for seed in range(40):
         s = make_sensor(AIR_SHTC3, seed)
         r = np.array([s.measure(4.0) for _ in range(2000)])
-        assert 0.08 < r.std() < 0.12
+        assert 0.030 < r.std() < 0.037
+        assert np.mean(np.abs(r - r.mean()) <= 0.1 + 0.005) > 0.99
         offsets.append(r.mean() - 4.0)
     assert max(map(abs, offsets)) <= 0.2 + 0.01 and np.std(offsets) > 0.05
 
