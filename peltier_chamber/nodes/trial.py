@@ -1,7 +1,14 @@
 """The main job, ``peltier-chamber run``: bring up the graph, play the profile to its end, stop
-every node, return what went over the graph (aligned samples and the tracking metrics)."""
+every node, return what went over the graph (tracking metrics, a decimated record, and the
+aligned samples when asked).
+
+Memory is constant in the trial length (``docs/unattended.md``): the monitor keeps streaming
+metrics and a min / max / mean record per time bin; ``keep_series=True`` also keeps every
+aligned sample (what the graph-versus-engine tests compare to 1e-9).
+"""
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -15,15 +22,89 @@ from .common import make_executor
 
 @dataclass
 class GraphTrial:
+    """One chamber's trial: ``metrics`` are the array metrics of ``series`` when the series were
+    kept (exact MedAE), else ``stream_metrics`` (MedAE to half a 0.001 °C bin); ``record`` is the
+    decimated record (``t_s`` and ``<topic>_min/_max/_mean``); ``first_sample`` is the sample the
+    run started at (0, or where a resumed trial continued)."""
+
     spec: ChamberSpec
-    series: dict[str, np.ndarray]
+    series: dict[str, np.ndarray] | None
     metrics: dict
     wall_s: float
     samples: int
+    stream_metrics: dict | None = None
+    record: dict | None = None
+    first_sample: int = 0
+    incomplete_samples: int = 0
+    late_values: int = 0
+    accumulator: object = None           # the StreamingMetrics of this run's samples
 
     @property
     def steps_per_s(self) -> float:
         return self.samples / self.wall_s if self.wall_s > 0 else float('inf')
+
+
+def format_duration(s: float) -> str:
+    """``1 d 02:03:04`` / ``02:03:04`` (for progress lines)."""
+    if not math.isfinite(s):
+        return '--:--:--'
+    s = int(round(s))
+    d, s = divmod(s, 86400)
+    h, s = divmod(s, 3600)
+    m, s = divmod(s, 60)
+    return (f'{d} d ' if d else '') + f'{h:02d}:{m:02d}:{s:02d}'
+
+
+class Progress:
+    """The progress of ``run``: on a terminal (``mode='tty'``) one line rewritten at least once
+    a second; otherwise (``mode='lines'``) one line per 10 % of the trial. Each line: percent,
+    simulated time, steps/s, ETA, running MAE."""
+
+    def __init__(self, mode: str, total: int, dt_s: float, first: int = 0,
+                 stream=None, clock=time.perf_counter, period_s: float = 0.5) -> None:
+        if mode not in ('tty', 'lines'):
+            raise ValueError(f'Progress mode {mode!r}: tty or lines')
+        self.mode, self.total, self.dt_s, self.first = mode, max(total, 1), dt_s, first
+        self.stream = stream or sys.stderr
+        self.clock = clock
+        self.period_s = period_s
+        self.start = clock()
+        self._last = -math.inf
+        self._decile = int(10 * first / self.total)
+        self.lines = 0
+
+    def line(self, done: int, mae_c: float, now: float) -> str:
+        wall = now - self.start
+        run = max(done - self.first, 0)
+        rate = run / wall if wall > 0 else 0.0
+        eta = (self.total - done) / rate if rate > 0 else math.inf
+        mae = f'{mae_c:.4f} °C' if math.isfinite(mae_c) else '-'
+        return (f'run: {100.0 * done / self.total:5.1f} %  t = {format_duration(done * self.dt_s)}'
+                f'  {rate:,.0f} steps/s  ETA {format_duration(eta)}  MAE {mae}')
+
+    def update(self, done: int, mae_c: float) -> None:
+        now = self.clock()
+        if self.mode == 'tty':
+            if now - self._last >= self.period_s:
+                self._last = now
+                self.stream.write('\r' + self.line(done, mae_c, now) + '\x1b[K')
+                self.stream.flush()
+                self.lines += 1
+            return
+        decile = int(10 * done / self.total)
+        if decile > self._decile:
+            self._decile = decile
+            self.stream.write(self.line(done, mae_c, now) + '\n')
+            self.stream.flush()
+            self.lines += 1
+
+    def close(self, done: int, mae_c: float) -> None:
+        now = self.clock()
+        if self.mode == 'tty':
+            self.stream.write('\r' + self.line(done, mae_c, now) + '\x1b[K\n')
+        elif int(10 * done / self.total) > self._decile:
+            self.stream.write(self.line(done, mae_c, now) + '\n')
+        self.stream.flush()
 
 
 def _spin(ex, context, timeout_s: float = 0.05) -> None:
@@ -41,16 +122,39 @@ def _check(chambers) -> None:
         raise RuntimeError('; '.join(bad))
 
 
-def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bool = False,
+def _progress_mode(progress) -> str | None:
+    if progress is True:
+        return 'tty'
+    if progress in (None, False):
+        return None
+    return progress
+
+
+def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=False,
               timeout_s: float | None = None, discovery_timeout_s: float = 30.0,
-              bags: list | None = None, storage: str = 'mcap', flush_interval_s: float = 60.0
-              ) -> list[GraphTrial]:
-    """Run every chamber to its end; Ctrl-C stops all nodes cleanly and re-raises."""
+              bags: list | None = None, storage: str = 'mcap', flush_interval_s: float = 60.0,
+              keep_series: bool = True, resume: list | None = None,
+              on_started=None) -> list[GraphTrial]:
+    """Run every chamber to its end; Ctrl-C stops all nodes cleanly and re-raises.
+
+    ``progress``: False, ``'tty'`` (True) or ``'lines'`` (:class:`Progress`, on stderr).
+    ``keep_series``: also return every aligned sample (memory grows with the trial; False for
+    long trials). ``resume``: per chamber None or a
+    :class:`~peltier_chamber.nodes.resume.ResumePlan` (in-process chambers only): the plant,
+    profile clock and bag continue where the interrupted trial left off. ``on_started(chambers)``
+    is called once the trial has started (tests inject faults from there)."""
     import rclpy
     from rclpy.parameter import Parameter
     from .monitor import TrialMonitor
     specs = [s.resolved() for s in specs]
-    expected = [s.samples for s in specs]
+    plans = list(resume) if resume else [None] * len(specs)
+    if any(plans) and processes:
+        raise ValueError('resume: one process per node is not supported yet (plant_sim and '
+                         'reference_player take no start state as parameters); resume in one '
+                         'process')
+    firsts = [p.first_sample if p else 0 for p in plans]
+    totals = [s.samples for s in specs]
+    expected = [n - k0 for n, k0 in zip(totals, firsts)]
     context = rclpy.Context()
     rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
     chambers, monitors, recorders = [], [], []
@@ -61,23 +165,29 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
             tap = None
             if bags:
                 from .recorder import Recorder
+                staging = plans[i].recorder_staging() if plans[i] else None
                 rec = Recorder(namespace=s.namespace, context=context, cli_args=cli,
                                parameter_overrides=[
-                                   Parameter('bag', value=str(bags[i])),
+                                   Parameter('bag', value=str(staging or bags[i])),
                                    Parameter('storage', value=storage),
                                    Parameter('flush_interval_s', value=float(flush_interval_s))])
+                if plans[i]:
+                    plans[i].prepare_recorder(rec, staging)
                 recorders.append(rec)
                 ex.add_node(rec)
                 tap = rec.tap          # the monitor reads the recorder's batches
             # stamps carry the sample time: no /clock subscription (one callback less a sample)
-            mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli, tap=tap)
+            mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli, tap=tap,
+                               keep_series=keep_series)
             monitors.append(mon)
             ex.add_node(mon)
         specs = [replace(s, extra={**s.extra, 'plant_sim': {
             **s.extra.get('plant_sim', {}), 'autostart': False}}) for s in specs]
-        for s in specs:
+        for s, plan in zip(specs, plans):
             c = ProcessChamber(s) if processes else InProcessChamber(s, context)
             chambers.append(c)
+            if plan:
+                plan.apply_to_nodes(c.nodes)
             for n in getattr(c, 'nodes', []):
                 ex.add_node(n)
         # discovery: every node of every chamber is matched with this supervisor's monitor
@@ -92,7 +202,10 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
         for m in monitors:
             m.start_trial()
         start = time.perf_counter()
-        last_report = start
+        mode = _progress_mode(progress)
+        prog = Progress(mode, sum(totals), specs[0].dt_s, sum(firsts)) if mode else None
+        if on_started is not None:
+            on_started(chambers)
         while True:
             _spin(ex, context)
             now = time.perf_counter()
@@ -100,7 +213,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
                 # the last sample's face reference / duty may still be in flight
                 settle = now + 0.5
                 while (now < settle and not all(
-                        len(m.duty) >= n and m.count('cell_reference') >= n
+                        m.count('duty') >= n and m.count('cell_reference') >= n
                         for m, n in zip(monitors, expected))):
                     _spin(ex, context, 0.01)
                     now = time.perf_counter()
@@ -110,13 +223,10 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
             if timeout_s is not None and now - start > timeout_s:
                 raise TimeoutError(f'trial did not finish within {timeout_s} s of wall time '
                                    f'({[m.count() for m in monitors]} of {expected} samples)')
-            if progress and now - last_report > 1.0:
-                last_report = now
-                done = sum(m.count() for m in monitors) / sum(expected)
-                sys.stderr.write(f'\rrun: {100 * done:5.1f} %')
+            if prog is not None:
+                prog.update(sum(firsts) + sum(m.count() for m in monitors),
+                            monitors[0].aligner.mae_c)
         wall = time.perf_counter() - start
-        if progress:
-            sys.stderr.write('\rrun: 100.0 %\n')
         if recorders:                # let the recorder take the messages still queued
             quiet_until = time.perf_counter() + 0.3
             while time.perf_counter() < quiet_until:
@@ -125,15 +235,24 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress: bo
             if r.failed:
                 raise RuntimeError(f'recorder {r.get_namespace()}: {r.failed}')
         for m in monitors:
-            m.drain()
+            m.finish()
             if m.tap.lost:
                 raise RuntimeError(f'{m.get_namespace()}: messages lost on the graph: '
                                    f'{m.tap.lost}')
+        if prog is not None:
+            prog.close(sum(firsts) + sum(m.count() for m in monitors), monitors[0].aligner.mae_c)
         out = []
-        for s, m, n in zip(specs, monitors, expected):
-            a = m.arrays()
-            out.append(GraphTrial(s, a, trial_metrics(a['air_temperature'], a['reference']),
-                                  wall, len(a['t_s'])))
+        for s, m, k0, plan in zip(specs, monitors, firsts, plans):
+            al = m.aligner
+            acc = al.metrics
+            if plan is not None:
+                acc = plan.whole_trial_metrics(acc)
+            streamed = acc.result()
+            series = al.arrays() if keep_series else None
+            metrics = streamed if series is None or plan is not None else trial_metrics(
+                series['air_temperature'], series['reference'])
+            out.append(GraphTrial(s, series, metrics, wall, al.aligned, streamed,
+                                  al.decimated(), k0, al.incomplete, al.late, acc))
         return out
     finally:
         for c in chambers:
