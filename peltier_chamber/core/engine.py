@@ -6,6 +6,7 @@ read the sensors, compute the reference, step the controller, apply the duty for
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -14,10 +15,10 @@ import numpy as np
 
 from .config import cascade_params
 from .control import CascadeController, CascadeParams
-from .metrics import trial_metrics
+from .metrics import Decimator, StreamingMetrics, trial_metrics
 from .chamber_sim import PLANTS, ChamberSim, make_plant  # noqa: F401  (re-exported)
 from .lockstep import LockstepPlant
-from .playback import Playback
+from .playback import Playback, PreconditionParams
 from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams
 from .profiles import Profile
 from .trial_spec import DEFAULT as _D
@@ -42,6 +43,7 @@ class TrialConfig:
     overrides: dict = field(default_factory=dict)          # cascade settings
     plant_overrides: dict = field(default_factory=dict)    # e.g. {'load_mass_kg': 4.0}
     doors: tuple = ()                                      # ((start_s, duration_s), ...)
+    precondition: object = False          # bool, or PreconditionParams (core/playback.py)
 
 
 @dataclass
@@ -55,10 +57,28 @@ class TrialResult:
     duty: np.ndarray
     metrics: dict
     wall_s: float
+    profile_start_s: float = 0.0
 
     @property
     def steps_per_s(self) -> float:
         return self.t_s.size / self.wall_s if self.wall_s > 0 else float('inf')
+
+
+@dataclass
+class StreamedTrial:
+    """A trial run in constant memory (:func:`simulate` with ``record='stream'``): the full-rate
+    metrics of the measured and the true air (streaming sums, ``core/metrics.py``), and a
+    decimated record (min / max / mean per bin) for plots."""
+
+    metrics: dict
+    decimated: dict
+    samples: int
+    wall_s: float
+    profile_start_s: float = 0.0
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.samples / self.wall_s if self.wall_s > 0 else float('inf')
 
 
 class _Discard:
@@ -69,62 +89,165 @@ class _Discard:
 
 
 _DISCARD = _Discard()
+_CHUNK = 65536          # rows of a streamed trial's buffers
 
 
-def _run(plant: LockstepPlant, ctrl: CascadeController, ambient_c, t: np.ndarray, ref, out,
-         progress: bool, what: str) -> float:
+def _run(plant: LockstepPlant, ctrl: CascadeController, ambient_c, h: float, n: int, ref, out,
+         progress: bool, what: str, playback: Playback | None = None, sink=None,
+         chunk: int | None = None) -> tuple[float, int]:
     """The sample loop of :func:`simulate` and :func:`simulate_batch`: read the sensors, step
     the cascade, record, apply the duty (the lockstep cycle of ``plant_sim``, without its wall
-    clock). ``ref[k]`` is the reference of sample k (a float, or one per scenario); ``out``
-    receives (measured air, true air, measured face, face reference, duty) at row k. Returns
-    the wall time of the loop."""
-    air_m, air_t, face_m, face_r, duty = out
+    clock). Sample k is at time k h. The reference of sample k is ``ref[k]`` (a float, or one per
+    scenario) or, with ``playback``, what the playback gives for sample k (the player's path:
+    pre-conditioning sees the air measured at sample k - 1, as the ``reference_player`` node
+    does); the loop then ends at the sample that completes the profile. ``out`` receives
+    (measured air, true air, measured face, face reference, duty, reference) at row k, or at row
+    k mod ``chunk`` with ``sink(rows, k0)`` called for every filled chunk. Returns the wall time
+    and the number of samples run."""
+    air_m, air_t, face_m, face_r, duty, ref_rec = out
     ctrl.set_ambient(ambient_c)
-    n = t.size
     step = ctrl.step
-    t_l = t.tolist()
+    chunk = chunk or n
     report_every = max(n // 100, 1)
     start = time.perf_counter()
     readings = plant.readings
     apply = plant.apply
-    for k in range(n):
+    advance = playback.advance if playback is not None else None
+    prev_air = math.nan
+    k0 = 0
+    j = 0
+    k = 0
+    while k < n:
         r = readings()
         s = r.sample
         ya = r.air_c
         yf = r.face_c
-        air_t[k] = s.air_true_c
-        d = step(t_l[k], ref[k], ya, yf)
-        air_m[k] = ya
-        face_m[k] = yf
-        face_r[k] = ctrl.face_reference_c
-        duty[k] = d
+        t_k = k * h
+        if advance is None:
+            rk = ref[k]
+        else:
+            rk = advance(t_k, prev_air)
+            ref_rec[j] = rk
+        air_t[j] = s.air_true_c
+        d = step(t_k, rk, ya, yf)
+        air_m[j] = ya
+        face_m[j] = yf
+        face_r[j] = ctrl.face_reference_c
+        duty[j] = d
         apply(d)
+        prev_air = ya
+        k += 1
+        j += 1
         if progress and k % report_every == 0:
-            sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_l[k] / 3600:.1f} h{what})')
+            sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_k / 3600:.1f} h{what})')
+        if advance is not None and playback.completed_now:
+            break
+        if j == chunk and sink is not None:
+            sink(j, k0)
+            k0 = k
+            j = 0
+    if j and sink is not None:
+        sink(j, k0)
     wall = time.perf_counter() - start
     if progress:
         sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 30 + '\n')
-    return wall
+    return wall, k
 
 
-def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bool = False
-             ) -> TrialResult:
-    """Run one trial; metrics compare the *measured* air with the reference (as a bag would)."""
+def _precondition_params(cfg: TrialConfig) -> PreconditionParams:
+    return cfg.precondition if isinstance(cfg.precondition, PreconditionParams) else \
+        PreconditionParams(enabled=bool(cfg.precondition))
+
+
+def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bool = False,
+             record: str = 'full'):
+    """Run one trial; metrics compare the *measured* air with the reference (as a bag would).
+
+    ``record='full'`` (default) keeps every sample (:class:`TrialResult`); ``record='stream'``
+    keeps the full-rate metrics and a decimated record only, in constant memory for any trial
+    length (:class:`StreamedTrial`). With pre-conditioning (``cfg.precondition``) the trial
+    first holds the first reference until settled, and the metrics cover the profile part
+    (``metrics['precondition']`` reports the pre-conditioning apart)."""
+    if record not in ('full', 'stream'):
+        raise ValueError(f"simulate: record = {record!r}: 'full' or 'stream'")
     params = params or cascade_params(cfg.controller_set, **cfg.overrides)
     h = params.air.dt_s
     duration = cfg.duration_s if cfg.duration_s is not None else cfg.profile.duration_s
+    pc = _precondition_params(cfg)
     n = int(duration // h) + 1
-    t = np.arange(n) * h
-    ref = Playback(cfg.profile, cfg.interpolation).series(t)
-    air0 = float(ref[0]) if cfg.initial_air_c is None else cfg.initial_air_c
+    n_max = n + (int(pc.timeout_s // h) + 1 if pc.enabled else 0)
+    playback = Playback(cfg.profile, cfg.interpolation, pc)
+    first_ref = float(cfg.profile.at(0.0, cfg.interpolation))
+    air0 = first_ref if cfg.initial_air_c is None else cfg.initial_air_c
     sim = ChamberSim(cfg.plant, dt_s=h, ambient_c=cfg.ambient_c, seed=cfg.seed,
                      initial_air_c=air0, air_sensor=cfg.air_sensor, face_sensor=cfg.face_sensor,
                      doors=cfg.doors, plant_overrides=cfg.plant_overrides)
-    air_m, air_t, face_m, face_r, duty = (np.empty(n) for _ in range(5))
-    wall = _run(LockstepPlant(sim), CascadeController(params), cfg.ambient_c, t, ref.tolist(),
-                (air_m, air_t, face_m, face_r, duty), progress, '')
-    return TrialResult(t, ref, air_m, air_t, face_m, face_r, duty,
-                       trial_metrics(air_m, ref), wall)
+    plant, ctrl = LockstepPlant(sim), CascadeController(params)
+    per_sample = pc.enabled or record == 'stream'
+    if duration < cfg.profile.duration_s and per_sample:
+        playback = Playback(_cut(cfg.profile, duration), cfg.interpolation, pc)
+    if record == 'stream':
+        return _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress)
+    if per_sample:
+        bufs = tuple(np.empty(n_max) for _ in range(6))
+        wall, done = _run(plant, ctrl, cfg.ambient_c, h, n_max, None, bufs, progress, '',
+                          playback=playback)
+        air_m, air_t, face_m, face_r, duty, ref = (b[:done].copy() for b in bufs)
+        t = np.arange(done) * h
+    else:
+        t = np.arange(n) * h
+        ref = playback.series(t)
+        air_m, air_t, face_m, face_r, duty = (np.empty(n) for _ in range(5))
+        wall, _ = _run(plant, ctrl, cfg.ambient_c, h, n, ref.tolist(),
+                       (air_m, air_t, face_m, face_r, duty, _DISCARD), progress, '')
+    start = playback.profile_start_s or 0.0
+    part = t >= start
+    metrics = trial_metrics(air_m[part], ref[part])
+    if pc.enabled:
+        metrics['precondition'] = {'duration_s': start, 'samples': int((~part).sum()),
+                                   'timed_out': playback.precondition_timed_out}
+    result = TrialResult(t, ref, air_m, air_t, face_m, face_r, duty, metrics, wall)
+    result.profile_start_s = start
+    return result
+
+
+def _cut(profile: Profile, duration_s: float) -> Profile:
+    """The profile up to ``duration_s`` (the trial stops there)."""
+    keep = profile.t_s < duration_s
+    t = np.append(profile.t_s[keep], duration_s)
+    v = np.append(profile.temperature_c[keep], float(profile.at(duration_s)))
+    return Profile(t, v, profile.source, profile.comments)
+
+
+def _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress) -> StreamedTrial:
+    ch = min(_CHUNK, n_max)
+    bufs = tuple(np.empty(ch) for _ in range(6))
+    air_m, air_t, face_m, face_r, duty, ref = bufs
+    measured, true_air = StreamingMetrics(), StreamingMetrics()
+    names = ('reference', 'air', 'air_true', 'face', 'face_reference', 'duty')
+    dec = Decimator(names, max_bins=4000, bin_s=h, t0_s=0.0)
+
+    def sink(rows: int, k0: int) -> None:
+        t = (k0 + np.arange(rows)) * h
+        start = playback.profile_start_s
+        sl = slice(0, rows)
+        if start is None:
+            part = np.zeros(rows, dtype=bool)
+        else:
+            part = t >= start
+        measured.add(ref[sl][part], air_m[sl][part])
+        true_air.add(ref[sl][part], air_t[sl][part])
+        dec.add(t, {'reference': ref[sl], 'air': air_m[sl], 'air_true': air_t[sl],
+                    'face': face_m[sl], 'face_reference': face_r[sl], 'duty': duty[sl]})
+    wall, done = _run(plant, ctrl, cfg.ambient_c, h, n_max, None, bufs, progress, '',
+                      playback=playback, sink=sink, chunk=ch)
+    metrics = measured.result()
+    metrics['true_air'] = true_air.result()
+    start = playback.profile_start_s or 0.0
+    if playback.precondition.enabled:
+        metrics['precondition'] = {'duration_s': start, 'samples': int(round(start / h)),
+                                   'timed_out': playback.precondition_timed_out}
+    return StreamedTrial(metrics, dec.series(), done, wall, start)
 
 
 @dataclass
@@ -149,7 +272,7 @@ class BatchResult:
 
 # what the scenarios of one batch must share (one controller, one plant model, one clock)
 _SHARED = ('controller_set', 'plant', 'air_sensor', 'face_sensor', 'overrides',
-           'plant_overrides', 'doors')
+           'plant_overrides', 'doors', 'precondition')
 
 
 def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
@@ -171,6 +294,9 @@ def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
                 raise ValueError(f'simulate_batch: scenario {i} differs from scenario 0 in '
                                  f'{name} ({getattr(c, name)!r} vs {getattr(base, name)!r}); a '
                                  f'batch shares {", ".join(_SHARED)}')
+    if base.precondition:
+        raise ValueError('simulate_batch: a batch runs without pre-conditioning (its scenarios '
+                         'would start their profiles at different samples); use simulate')
     params = params or cascade_params(base.controller_set, **base.overrides)
     h = params.air.dt_s
     durations = {c.duration_s if c.duration_s is not None else c.profile.duration_s
@@ -188,7 +314,8 @@ def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
                      plant_overrides=base.plant_overrides)
     air_m = np.empty((n, len(cfgs)))
     duty = np.empty((n, len(cfgs)))
-    wall = _run(LockstepPlant(sim), CascadeController(params), ambient, t, ref,
-                (air_m, _DISCARD, _DISCARD, _DISCARD, duty), progress, f', {len(cfgs)} scenarios')
+    wall, _ = _run(LockstepPlant(sim), CascadeController(params), ambient, h, n, ref,
+                   (air_m, _DISCARD, _DISCARD, _DISCARD, duty, _DISCARD), progress,
+                   f', {len(cfgs)} scenarios')
     metrics = [trial_metrics(air_m[:, b], ref[:, b]) for b in range(len(cfgs))]
     return BatchResult(t, ref, air_m, duty, metrics, wall)

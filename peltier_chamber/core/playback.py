@@ -49,15 +49,18 @@ class Mode(Enum):
 class PreconditionParams:
     """Pre-conditioning: hold the first reference until |air - reference| <= ``tolerance_c`` for
     ``hold_s`` of chamber time, at most ``timeout_s`` (then the profile starts anyway and the
-    playback says so in :attr:`Playback.precondition_timed_out`)."""
+    playback says so in :attr:`Playback.precondition_timed_out`). The air is judged through a
+    first-order filter of ``filter_s``: the sensor's own noise (about 0.1 °C) would otherwise
+    break a ±0.2 °C hold every few minutes and the chamber would never count as settled."""
 
     enabled: bool = False
     tolerance_c: float = 0.2
     hold_s: float = 600.0
     timeout_s: float = 12 * 3600.0
+    filter_s: float = 60.0
 
     def __post_init__(self) -> None:
-        for name in ('tolerance_c', 'hold_s', 'timeout_s'):
+        for name in ('tolerance_c', 'hold_s', 'timeout_s', 'filter_s'):
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and math.isfinite(v) and v > 0,
                     'PreconditionParams', name, v, 'a finite number > 0')
@@ -82,6 +85,7 @@ class Playback:
         self.precondition_timed_out = False
         self._offset_s: float | None = None            # chamber time of profile time 0, moved on by holds
         self._settled_since: float | None = None
+        self._air_f = math.nan                          # the filtered air, pre-conditioning
         self.completed_now = False                     # True on the sample the profile ended
 
     @staticmethod
@@ -127,7 +131,13 @@ class Playback:
         if self.precondition_start_s is None:
             self.precondition_start_s = t_s
         first = float(self.profile.at(0.0, self.interpolation))
-        if math.isfinite(air_c) and abs(air_c - first) <= p.tolerance_c:
+        if math.isfinite(air_c):
+            if math.isfinite(self._air_f) and self.last_t_s is not None:
+                a = math.exp(-(t_s - self.last_t_s) / p.filter_s)
+                self._air_f = a * self._air_f + (1.0 - a) * air_c
+            else:
+                self._air_f = air_c
+        if math.isfinite(self._air_f) and abs(self._air_f - first) <= p.tolerance_c:
             if self._settled_since is None:
                 self._settled_since = t_s
         else:

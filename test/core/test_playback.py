@@ -66,7 +66,8 @@ def test_series_equals_advance_sample_by_sample():
 
 
 def test_precondition_holds_the_first_reference_until_settled():
-    pc = PreconditionParams(enabled=True, tolerance_c=0.2, hold_s=30.0, timeout_s=1e6)
+    pc = PreconditionParams(enabled=True, tolerance_c=0.2, hold_s=30.0, timeout_s=1e6,
+                            filter_s=1e-9)      # no filter: the raw air decides
     pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)
     air = [9.0] * 10 + [4.1] * 40                 # within 0.2 °C from t = 10 s
     values = [pb.advance(float(t), a) for t, a in enumerate(air)]
@@ -84,7 +85,17 @@ def test_precondition_gives_up_at_its_timeout_and_says_so():
     assert pb.profile_start_s == 50.0 and pb.precondition_timed_out
 
 
-@pytest.mark.parametrize('field', ['tolerance_c', 'hold_s', 'timeout_s'])
+def test_precondition_judges_the_filtered_air():
+    pc = PreconditionParams(enabled=True, tolerance_c=0.2, hold_s=100.0, filter_s=10.0)
+    pb = Playback(Profile(np.array([0.0, 1e4]), np.array([4.0, 4.0])), precondition=pc)
+    # alternating +-0.3 °C around the reference: every raw reading is out of the band, the
+    # 10-s filter's swing is 0.3 * (1 - a)/(1 + a) = 0.015 °C (a = exp(-0.1)), well inside
+    for t in range(0, 400):
+        pb.advance(float(t), 4.0 + (0.3 if t % 2 else -0.3))
+    assert pb.profile_start_s is not None and pb.profile_start_s < 200.0
+
+
+@pytest.mark.parametrize('field', ['tolerance_c', 'hold_s', 'timeout_s', 'filter_s'])
 def test_precondition_params_are_validated(field):
     with pytest.raises(PeltierChamberError, match=field):
         PreconditionParams(**{field: -1.0})
