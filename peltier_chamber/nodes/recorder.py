@@ -2,30 +2,42 @@
 
 Subscriptions are reliable with a deep queue (10,000 per topic), raw (the CDR bytes go to the bag
 as they came), so nothing is dropped silently; the offered QoS of each topic's publishers is
-stored. Timestamps are on the graph's clock: a message's header stamp where it has one, the
-``/clock`` value for clock messages, else the ``/clock`` value in force when the message was
-received (simulation) or its reception time (hardware: wall time).
-SIGINT / SIGTERM close the bag cleanly; an unwritable path stops the node before anything is
-recorded; a write error mid-trial (disk full) closes what was written and reports ERROR.
+stored. Every message is logged on the graph's clock (simulated, or the chamber's own on
+hardware), so each part's metadata gives its true start and duration (``docs/recording.md``):
+
+* a stamped sensor or loop-state message at its header stamp (the sample time);
+* ``/clock`` at its own value;
+* everything else (duty, power, ``setpoint``, ``profile_complete``, ``trial_complete``, and
+  ``/diagnostics``, whose stamps come from each node's clock, which may be wall time) at the
+  ``/clock`` value in force when it was received; a message received before the first
+  ``/clock`` is held and logged at the first one. Only a graph without any ``/clock`` (none
+  within 10 s of wall time or 10,000 messages) logs these at their reception time.
+
+SIGINT / SIGTERM close the bag cleanly (even in the middle of a part's rotation); an unwritable
+path stops the node before anything is recorded; a write error mid-trial (disk full) closes what
+was written, reports ERROR and notes it in ``trial.json``.
 """
 from __future__ import annotations
 
-import importlib
+import time
 from bisect import bisect_right
 from struct import unpack_from
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.node import Node
 
-from ..recording.bag import CHAMBER_TOPICS, RecordingError, RotatingBagWriter
+from ..recording.bag import RecordingError, RotatingBagWriter
 from .common import Diagnostics, Param, declare, spin_node
 from .tap import Tap, tap_qos
+from .topics import TOPICS
 
 LATCHED_RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                                 history=HistoryPolicy.KEEP_LAST, depth=10,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STAMPED = {'sensor_msgs/msg/Temperature', 'sensor_msgs/msg/RelativeHumidity',
-           'peltier_chamber_msgs/msg/LoopState', 'diagnostic_msgs/msg/DiagnosticArray'}
+
+# messages received before the first /clock wait for it, at most this long / this many
+HOLD_S = 10.0
+HOLD_MAX = 10000
 
 PARAMS = [
     Param('bag', '', 'bag directory to create (must not exist or be empty)', read_only=True),
@@ -40,11 +52,6 @@ PARAMS = [
     Param('drain_period_s', 0.05, 'steady time between two drains of the subscription queues, '
           's', 0.001, 1.0, read_only=True),
 ]
-
-
-def _msg_class(msgtype: str):
-    pkg, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
 def _to_rosbags_qos(info):
@@ -79,16 +86,21 @@ class Recorder(Node):
                        period_s=v['drain_period_s'], on_loss=self._report_loss)
         record_qos = tap_qos(v['queue_depth'])
         ns = self.get_namespace().rstrip('/')
-        for rel, msgtype in CHAMBER_TOPICS.items():
+        self._held = []               # (topic, raw, rx) received before the first /clock
+        self._clockless = False
+        self._started = time.monotonic()
+        for rel, topic in TOPICS.items():
             full = rel if rel.startswith('/') else f'{ns}/{rel}'
-            self.writer.add_topic(full, msgtype)
-            self._pending_qos[full] = msgtype
-            clock = msgtype == 'rosgraph_msgs/msg/Clock'
+            self.writer.add_topic(full, topic.type_name)
+            self._pending_qos[full] = topic.type_name
+            clock = rel == '/clock'
+            # a node's diagnostics are stamped on its own clock: log them on the graph's
             self._kind[full] = 'clock' if clock else \
-                'stamped' if msgtype in STAMPED else 'unstamped'
-            # /clock first: an unstamped message takes the clock in force when it was received.
-            # /diagnostics has a publisher per node, so its sequence numbers interleave.
-            self.tap.add(full, _msg_class(msgtype),
+                'stamped' if topic.stamped and rel != '/diagnostics' else 'received'
+            # /clock first: a message that is not stamped takes the clock in force when it
+            # was received. /diagnostics has a publisher per node: its sequence numbers
+            # interleave.
+            self.tap.add(full, topic.msg_class,
                          LATCHED_RECORD_QOS if rel.endswith('_complete') else record_qos,
                          first=clock, sequenced=rel != '/diagnostics')
         self.tap.consume(self._write)
@@ -108,14 +120,19 @@ class Recorder(Node):
         kind = self._kind
         clock_rx, clock_ns = [], []
         timed = []
+        held = self._held
         for topic, raw, info in batch:
             k = kind[topic]
-            if k == 'unstamped':
+            if k == 'received':
                 rx = info['received_timestamp']
                 i = bisect_right(clock_rx, rx) - 1
                 t_ns = clock_ns[i] if i >= 0 else self._clock_ns
-                if t_ns is None:          # no /clock at all (hardware): the reception time
-                    t_ns = rx
+                if t_ns is None:
+                    if self._clockless:   # a graph without /clock: the reception time
+                        t_ns = rx
+                    else:                 # no graph time yet: logged at the first /clock
+                        held.append((topic, raw, rx))
+                        continue
             else:
                 # the stamp (builtin_interfaces/Time) is the first field: read it from the CDR
                 # bytes (4-byte encapsulation header, then int32 sec, uint32 nanosec)
@@ -127,6 +144,14 @@ class Recorder(Node):
             timed.append((t_ns, topic, raw))
         if clock_ns:
             self._clock_ns = clock_ns[-1]
+            if held:
+                timed += [(clock_ns[0], topic, raw) for topic, raw, _ in held]
+                held.clear()
+        elif held and self._clock_ns is None and (
+                len(held) > HOLD_MAX or time.monotonic() - self._started > HOLD_S):
+            self._clockless = True       # no /clock came: stop holding, keep memory flat
+            timed += [(rx, topic, raw) for topic, raw, rx in held]
+            held.clear()
         if self._pending_qos and not self.writer.parts:
             self._refresh_qos()   # the first part's connections carry the offered QoS
         try:
@@ -136,7 +161,7 @@ class Recorder(Node):
             self.get_logger().error(f'{self.failed}; closing the bag')
             self.diag.set('ERROR', self.failed)
             try:
-                self.writer.close()
+                self.writer.close(failed=self.failed)
             except Exception:  # noqa: BLE001 - keep what is on disk
                 pass
 
@@ -153,10 +178,14 @@ class Recorder(Node):
                 del self._pending_qos[topic]
 
     def destroy_node(self) -> None:
-        self.tap.destroy()            # what is still queued goes into the bag
-        if not self.failed:
-            self.writer.close()
-        super().destroy_node()
+        try:
+            self.tap.destroy()        # what is still queued goes into the bag
+            if self._held and not self.failed:   # never saw a /clock: reception time
+                self.writer.write_batch([(rx, topic, raw) for topic, raw, rx in self._held])
+                self._held.clear()
+        finally:
+            self.writer.close(failed=self.failed)   # idempotent, also after a failure
+            super().destroy_node()
 
 
 def main(args=None) -> int:

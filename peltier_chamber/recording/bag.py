@@ -11,7 +11,9 @@ time order.
 """
 from __future__ import annotations
 
+import json
 import os
+import threading
 import time
 from dataclasses import dataclass
 from operator import itemgetter
@@ -26,25 +28,6 @@ from ..core.errors import PeltierChamberError
 
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 CUSTOM_MSGS = ('LoopState',)
-
-# relative topic (absolute ones start with /) -> message type, everything a trial publishes
-CHAMBER_TOPICS = {
-    'reference': 'sensor_msgs/msg/Temperature',
-    'air_temperature': 'sensor_msgs/msg/Temperature',
-    'cell_temperature': 'sensor_msgs/msg/Temperature',
-    'humidity': 'sensor_msgs/msg/RelativeHumidity',
-    'cell_reference': 'sensor_msgs/msg/Temperature',
-    'duty': 'std_msgs/msg/Float64',
-    'electrical_power': 'std_msgs/msg/Float64',
-    'setpoint': 'std_msgs/msg/Float64',
-    'air_loop/state': 'peltier_chamber_msgs/msg/LoopState',
-    'face_loop/state': 'peltier_chamber_msgs/msg/LoopState',
-    'profile_complete': 'std_msgs/msg/Bool',
-    'trial_complete': 'std_msgs/msg/Bool',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-}
-
 
 class RecordingError(PeltierChamberError):
     """The bag cannot be written (path, permissions, disk)."""
@@ -73,7 +56,7 @@ def make_typestore():
     return store
 
 
-SIDECAR = 'trial.json'     # how the trial was made, written by `peltier-chamber run`
+SIDECAR = 'trial.json'     # how the trial was made (peltier-chamber run), and its parts
 
 
 def check_writable(root: Path) -> None:
@@ -102,7 +85,23 @@ class _Topic:
 
 
 class RotatingBagWriter:
-    """Writes a trial as consecutive complete bag parts (see the module docstring)."""
+    """Writes a trial as consecutive complete bag parts (see the module docstring).
+
+    Every ``rosbags`` call (open, write, close of a part) runs in the writer's own thread while
+    the caller waits: SIGINT raises ``KeyboardInterrupt`` in the main thread at any bytecode,
+    and must not cut a part's rotation or close in half (a half-opened ``Writer`` then fails
+    its ``close`` on ``assert self.storage``, a half-closed one leaves a part without
+    metadata). An interrupt that arrives while a call runs is re-raised when the call has
+    finished, so the writer's state is always whole, and :meth:`close` is idempotent.
+
+    After each part is closed, ``trial.json`` in the bag directory gets a ``recording`` entry:
+    each part's wall-clock opening and closing time (UTC), graph-time span and message count.
+    ``on_rotate``, if set (on the class or the instance), is called as ``on_rotate(writer,
+    closed_part)`` in the writer's thread between closing a part and opening the next: a test
+    hook for the moment SIGINT is most harmful.
+    """
+
+    on_rotate = None
 
     def __init__(self, root: str | os.PathLike, *, storage: str = 'mcap', typestore=None,
                  split_duration_s: float = 86400.0, split_size_mb: float = 512.0,
@@ -124,12 +123,38 @@ class RotatingBagWriter:
         self._part_start_ns = None
         self._opened_wall = 0.0
         self.parts: list[Path] = []
+        self.records: list[dict] = []         # one per part: wall-clock and graph-time span
         self.messages = 0
+        self.closed = False
+        self.interrupts_deferred = 0          # KeyboardInterrupts that waited for a call
+        self.interrupted = threading.Event()  # set when the first one arrives
+        self._pool = None
+
+    # -- every rosbags call goes through here -------------------------------------------------
+    def _call(self, fn, *args):
+        """``fn(*args)`` in the writer thread; the caller waits for it to finish even when a
+        KeyboardInterrupt arrives meanwhile, then re-raises the interrupt."""
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix='bag-writer')
+        fut = self._pool.submit(fn, *args)
+        interrupt = None
+        while True:
+            try:
+                result = fut.result()
+                break
+            except KeyboardInterrupt as exc:
+                interrupt = exc
+                self.interrupts_deferred += 1
+                self.interrupted.set()
+        if interrupt is not None:
+            raise interrupt
+        return result
 
     def add_topic(self, topic: str, msgtype: str, offered_qos=()) -> None:
         self.topics[topic] = _Topic(msgtype, tuple(offered_qos))
         if self._writer is not None:
-            self._add_connection(topic)
+            self._call(self._add_connection, topic)
 
     def _add_connection(self, topic: str) -> None:
         t = self.topics[topic]
@@ -137,21 +162,42 @@ class RotatingBagWriter:
             topic, t.msgtype, typestore=self.typestore, offered_qos_profiles=list(t.qos))
 
     def _open(self, start_ns: int) -> None:
+        path = self.root / f'part_{self._part + 1:04d}'
+        w = Writer(path, version=9, storage_plugin=STORAGES[self.storage])
+        w.open()
         self._part += 1
-        path = self.root / f'part_{self._part:04d}'
-        self._writer = Writer(path, version=9, storage_plugin=STORAGES[self.storage])
-        self._writer.open()
+        self._writer = w
         self._conns = {}
         for topic in self.topics:
             self._add_connection(topic)
         self._part_start_ns = start_ns
         self._opened_wall = self._wall()
         self.parts.append(path)
+        self.records.append({'part': path.name, 'opened_utc': _utc_now(), 'closed_utc': None,
+                             'graph_start_ns': None, 'graph_end_ns': None, 'messages': 0})
 
     def _close_part(self) -> None:
         if self._writer is not None:
             w, self._writer = self._writer, None
             w.close()
+            self.records[-1]['closed_utc'] = _utc_now()
+            self._write_sidecar()
+
+    def _write_sidecar(self, failed: str = '') -> None:
+        path = self.root / SIDECAR
+        try:
+            info = json.loads(path.read_text()) if path.is_file() else {}
+        except (OSError, ValueError):
+            return                            # not ours to repair; the parts are what count
+        info['recording'] = {'storage': self.storage, 'closed': self.closed,
+                             'failed': failed, 'messages': self.messages,
+                             'parts': self.records}
+        tmp = path.with_suffix('.json.tmp')
+        try:
+            tmp.write_text(json.dumps(info, indent=2) + '\n')
+            tmp.replace(path)
+        except OSError:
+            pass                              # a full disk: the closed parts still count
 
     def _part_bytes(self) -> int:
         path = self.parts[-1]
@@ -169,38 +215,98 @@ class RotatingBagWriter:
         order within a part does not matter: readers order by time)."""
         if not batch:
             return
+        if self.closed:
+            raise RecordingError(f'bag {self.root}: written after it was closed')
+        self._call(self._write_batch, batch)
+
+    def _write_batch(self, batch: list) -> None:
         first = min(batch, key=itemgetter(0))[0]
+        last = max(batch, key=itemgetter(0))[0]
         if self._writer is None:
             self._open(first)
         elif self._wall() - self._opened_wall >= self._flush_s:
-            self.rotate(first)
+            self._rotate(first)
         limit = self._part_start_ns + self._split_ns
-        if max(batch, key=itemgetter(0))[0] >= limit:
+        if last >= limit:
             batch = sorted(batch, key=itemgetter(0))
         write, conns, topics = self._writer.write, self._conns, self.topics
+        rec = self.records[-1]
+        lo = hi = None
+        n = 0
         for t_ns, topic, data in batch:
             if t_ns >= limit:
-                self.rotate(t_ns)
+                rec.update(graph_start_ns=_lo(rec['graph_start_ns'], lo),
+                           graph_end_ns=_hi(rec['graph_end_ns'], hi),
+                           messages=rec['messages'] + n)
+                lo = hi = None
+                n = 0
+                self._rotate(t_ns)
+                rec = self.records[-1]
                 limit = self._part_start_ns + self._split_ns
                 write, conns = self._writer.write, self._conns
             write(conns[topic], t_ns, data)
             topics[topic].count += 1
+            n += 1
+            lo = t_ns if lo is None or t_ns < lo else lo
+            hi = t_ns if hi is None or t_ns > hi else hi
+        rec.update(graph_start_ns=_lo(rec['graph_start_ns'], lo),
+                   graph_end_ns=_hi(rec['graph_end_ns'], hi), messages=rec['messages'] + n)
         before, self.messages = self.messages, self.messages + len(batch)
         if self.messages // 4096 != before // 4096 and self._part_bytes() >= self._split_bytes:
             self._close_part()       # the next message opens the next part
 
     def rotate(self, t_ns: int) -> None:
         """Close the current part (complete on disk) and start the next at ``t_ns``."""
+        self._call(self._rotate, t_ns)
+
+    def _rotate(self, t_ns: int) -> None:
+        closed = self.parts[-1] if self._writer is not None else None
         self._close_part()
+        hook = vars(self).get('on_rotate') or type(self).on_rotate
+        if hook is not None and closed is not None:
+            hook(self, closed)
         self._open(t_ns)
 
-    def close(self) -> None:
-        self._close_part()
+    def close(self, failed: str = '') -> None:
+        """Close the open part (complete on disk) and record the parts in ``trial.json``;
+        ``failed``: why the recording stopped early. A second call does nothing."""
+        if self.closed:
+            return
+        self._call(self._close, failed)
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=False)
+
+    def _close(self, failed: str) -> None:
+        if self.closed:
+            return
+        try:
+            self._close_part()
+        finally:
+            self.closed = True
+            self._write_sidecar(failed)
 
     def abort(self) -> None:
-        if self._writer is not None:
-            w, self._writer = self._writer, None
-            w.abort()
+        def _abort():
+            if self._writer is not None:
+                w, self._writer = self._writer, None
+                w.abort()
+            self.closed = True
+        if not self.closed:
+            self._call(_abort)
+
+
+def _lo(a, b):
+    return b if a is None else a if b is None else min(a, b)
+
+
+def _hi(a, b):
+    return b if a is None else a if b is None else max(a, b)
+
+
+def _utc_now() -> str:
+    from datetime import datetime, timezone
+    return datetime.now(timezone.utc).isoformat(timespec='milliseconds')
 
 
 def held_at(t_query, t_events, values) -> np.ndarray:

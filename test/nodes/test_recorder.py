@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from peltier_chamber.core.errors import DataError
+from peltier_chamber.nodes.topics import to_stamp
 from peltier_chamber.nodes.bringup import ChamberSpec
 from peltier_chamber.nodes.trial import run_graph
 from peltier_chamber.recording.bag import RotatingBagWriter, complete_parts, read_messages
@@ -98,15 +99,42 @@ def contiguous_samples(bag):
     return air.size, len(stamps['reference'])
 
 
-def test_sigint_closes_a_complete_bag(tmp_path):
+# ``peltier-chamber run`` with SIGINT sent at the worst moment: by the bag writer itself, in
+# its thread, after it closed a part and before it opened the next; the hook then waits until
+# the main thread has taken the KeyboardInterrupt (or 60 s of wall time pass).
+SIGINT_MID_ROTATION = """
+import os, signal, sys
+from peltier_chamber.recording.bag import RotatingBagWriter
+hit = []
+def on_rotate(writer, closed):
+    hit.append(closed.name)
+    if len(hit) == 2:
+        os.kill(os.getpid(), signal.SIGINT)
+        print('SIGINT after closing', closed.name, 'taken mid-rotation:',
+              writer.interrupted.wait(60), file=sys.stderr, flush=True)
+RotatingBagWriter.on_rotate = on_rotate
+from peltier_chamber.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_sigint_mid_rotation_closes_a_complete_bag(tmp_path):
     env = isolated_env(offset=64)
-    p, bag = long_run(tmp_path, env)
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=30)
-    assert p.returncode == 130, err[-2000:]
+    prof = write_profile(tmp_path / 'p.csv', [(h * 3600, 5) for h in range(0, 7 * 24, 6)])
+    bag = tmp_path / 'bag'
+    p = start(['-c', SIGINT_MID_ROTATION, 'run', '--profile', prof, '--bag', str(bag),
+               '--flush-interval-s', '1', '--plant', 'fopdt'], env)
+    out, err = p.communicate(timeout=180)
+    assert p.returncode == 130, err[-3000:]
+    assert 'SIGINT after closing part_0001 taken mid-rotation: True' in err, err[-3000:]
+    assert 'Traceback' not in err and 'AssertionError' not in err, err[-3000:]
+    parts = sorted(bag.glob('part_*'))
+    assert len(parts) >= 3 and all((part / 'metadata.yaml').is_file() for part in parts)
     n_air, n_ref = contiguous_samples(bag)
-    assert n_air > 1000 and abs(n_air - n_ref) <= 1
-    assert all((part / 'metadata.yaml').is_file() for part in bag.glob('part_*'))
+    assert n_air > 100 and abs(n_air - n_ref) <= 1
+    rec = json.loads((bag / 'trial.json').read_text())['recording']
+    assert rec['closed'] and [r['part'] for r in rec['parts']] == [p.name for p in parts]
+    assert all(r['closed_utc'] for r in rec['parts'])
 
 
 def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
@@ -173,14 +201,19 @@ def test_a_write_error_mid_trial_closes_the_bag_with_an_error_and_keeps_what_was
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
+        from rosgraph_msgs.msg import Clock
+        from peltier_chamber.nodes.topics import CLOCK_QOS
         rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
             Parameter('bag', value=str(tmp_path / 'bag'))])
         node = rclpy.create_node('pub', namespace='c', context=ctx)
         pub = node.create_publisher(Float64, 'duty', DATA_QOS)
-        wait_for(lambda: pub.get_subscription_count() == 1, 10.0)
+        clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
+        wait_for(lambda: pub.get_subscription_count() == 1 and
+                 clock.get_subscription_count() == 1, 10.0)
+        clock.publish(Clock(clock=to_stamp(100.0)))   # the graph's time: the bag's time axis
         for k in range(5):
             pub.publish(Float64(data=k / 10))
-        assert rec.drain() == 5
+        assert rec.drain() == 6
 
         def disk_full(*_):
             raise OSError(errno.ENOSPC, 'No space left on device')
@@ -195,4 +228,39 @@ def test_a_write_error_mid_trial_closes_the_bag_with_an_error_and_keeps_what_was
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
-    assert [m.data for _, _, m in read_messages(tmp_path / 'bag')] == [0.0, 0.1, 0.2, 0.3, 0.4]
+    got = [(topic, t, getattr(m, 'data', None)) for topic, t, m in read_messages(tmp_path / 'bag')]
+    assert got == [('/clock', 100 * 10**9, None)] + [('/c/duty', 100 * 10**9, k / 10)
+                                                     for k in range(5)]
+    rec = json.loads((tmp_path / 'bag' / 'trial.json').read_text())['recording']
+    assert 'No space left on device' in rec['failed'] and rec['closed']
+
+
+def test_every_part_is_on_the_graph_clock_and_the_parts_tile_the_trial(tmp_path):
+    """Sensor topics, /diagnostics (stamped on each node's clock), profile_complete and
+    trial_complete (latched, received before the first /clock): all logged on the graph's
+    clock, so each part's metadata.yaml gives its real start and duration."""
+    import yaml
+    bag = tmp_path / 'bag'
+    spec = ChamberSpec(plant='fopdt', duration_s=7200.0)
+    trial = run_graph([spec], bags=[bag], flush_interval_s=1.0, timeout_s=300)[0]
+    assert trial.samples == 7201
+    parts = complete_parts(bag)
+    assert len(parts) >= 2                    # several seconds of wall time, 1-s flushes
+    spans = []
+    for part in parts:
+        meta = yaml.safe_load((part / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        start = meta['starting_time']['nanoseconds_since_epoch']
+        spans.append((start, start + meta['duration']['nanoseconds']))
+    assert spans[0][0] == 0 and spans[-1][1] == 7200 * 10**9      # the trial: 0 to 2 h
+    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:]))     # in order, no overlap
+    # every part is about as long as its share of the trial; none spans decades
+    assert sum(b - a for a, b in spans) <= 7200 * 10**9
+    seen = Counter()
+    for topic, t_ns, _ in read_messages(bag):
+        seen[topic] += 1
+        assert 0 <= t_ns <= 7200 * 10**9, (topic, t_ns)
+    assert seen['/diagnostics'] >= 1
+    assert seen['/chamber/profile_complete'] >= 1 and seen['/chamber/trial_complete'] >= 1
+    rec = json.loads((bag / 'trial.json').read_text())['recording']
+    assert rec['closed'] and len(rec['parts']) == len(parts)
+    assert [(r['graph_start_ns'], r['graph_end_ns']) for r in rec['parts']] == spans
