@@ -14,10 +14,11 @@ import sys
 
 from . import (check_profile, compare, identify, peltier_curves, profile, report, run,
                simulate, step_test, tune)
+from . import plan
 from .common import one_line_errors
 
 COMMANDS = (simulate, run, peltier_curves, report, tune, compare, check_profile, step_test,
-            identify, profile)
+            identify, profile, plan)
 
 
 def build_parser() -> argparse.ArgumentParser:

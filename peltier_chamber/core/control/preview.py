@@ -1,0 +1,267 @@
+"""Preview feedforward: the known future of the reference turned into a face reference.
+
+The cascade only reacts to the error; a replayed trace is known in advance. The feedforward
+inverts the identified model (Table 5, eq. 19) along the reference *ahead*::
+
+    f*(t) = T_amb + ( rbar(t + L_T) + tau_T * rdot(t + L_T) - T_amb ) / Gamma
+
+(the face trajectory that makes the air of G_T follow r exactly), with ``rbar`` / ``rdot`` the
+reference and its mean slope over a centred window of ``smoothing_s`` (exact on ramps; a logger
+step becomes a finite pulse instead of an impulse), clamped to the face the chamber can reach
+(the face limits and T_amb - Omega_c ... T_amb + Omega_h at full duty). The face loop reaches
+its reference with a lag, so the face reference sent now is f* looked ahead by that lag: the
+mean delay of the inner closed loop (:func:`face_loop_lag_s`).
+
+Feedback around the nominal trajectory
+--------------------------------------
+Added to the outer loop's output as it is, the feedforward would be a disturbance to C_T's
+Smith predictor and integral. Instead the air loop runs unchanged (the same :class:`AirLoop`,
+gains, filters, Smith predictor, anti-windup and fault policy) in coordinates relative to the
+nominal trajectory: the air the model predicts from the nominal face (``air_nominal``, the
+exact ZOH discretisation of G_T with its dead time)::
+
+    u         = AirLoop(r - air_nominal, air - air_nominal, face - face_nominal)
+    face_ref  = clip(u + f*(t + lag), face limits)
+
+With an exact model the air loop sees zero error and ``u`` stays at 0; with model error it
+corrects the difference between the chamber and the model, as it corrects any disturbance. Its
+error, ``(r - air_nominal) - (air - air_nominal) = r - air``, is the true tracking error.
+Without preview (:class:`PreviewAirLoop` built with ``preview=None``) it is the bare air loop,
+bit for bit.
+
+A non-finite value in the reference ahead is a bad reference: the sample faults as the air loop
+faults (zero duty downstream) and the nominal trajectory restarts from the measurements when
+valid data returns; so does a gap of more than two samples.
+
+References
+----------
+Garrido-Lopez et al., Sensors 2025, 25(21), 6689, eq. (19), eq. (21), Tables 5 and 8;
+K. J. Astrom, T. Hagglund, Advanced PID Control, ISA 2006, sec. 5.4 (feedforward, 2-DOF).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import require
+from ..fopdt import FopdtModel
+from .cascade import AirLoop, CascadeParams, LoopTuning
+
+
+def face_loop_lag_s(tuning: LoopTuning, model: FopdtModel) -> float:
+    """Mean delay of the face loop from face reference to face (s), model exact.
+
+    With the Smith predictor exact, face = e^(-L s) T(s) face_ref, T = G C_r / (1 + G C_y),
+    C_r, C_y the reference and measurement paths of eq. (21), G = Omega/(tau s + 1). The mean
+    delay -T'(0)/T(0) of that loop, by a first-order expansion at s = 0::
+
+        lag = L + T_i (1/(Omega K_p) + 1 - lambda)
+
+    (the derivative terms start at s^2 and do not enter). For Table 8: heating
+    49.8 + 408.6 (1/7.2465 + 0.27) = 216.6 s, cooling 60 + 433.2 (1/9.0142 + 0.31) = 242.4 s.
+    """
+    kk = model.gain * tuning.kp
+    return model.dead_time_s + tuning.ti_s * (1.0 / kk + 1.0 - tuning.lam)
+
+
+@dataclass(frozen=True)
+class PreviewParams:
+    """Models, limits and shaping of the feedforward (SI units, degC)."""
+
+    air_model: FopdtModel           # G_T, face -> air
+    heating_model: FopdtModel       # G_Dh
+    cooling_model: FopdtModel       # G_Dc
+    heating_lag_s: float            # face loop's lag, heating branch (face_loop_lag_s)
+    cooling_lag_s: float
+    dt_s: float = 1.0
+    face_min_c: float = -15.0
+    face_max_c: float = 165.0
+    duty_max: float = 1.0
+    smoothing_s: float = 120.0      # window of the reference slope (rdot)
+
+    def __post_init__(self) -> None:
+        o = 'PreviewParams'
+        for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s'):
+            v = getattr(self, name)
+            require(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, o, name, v,
+                    'a finite number >= 0 s')
+        require(math.isfinite(self.dt_s) and self.dt_s > 0, o, 'dt_s', self.dt_s,
+                'a finite number > 0 s')
+        require(self.smoothing_s >= self.dt_s, o, 'smoothing_s', self.smoothing_s,
+                f'at least one sample ({self.dt_s} s)')
+        require(math.isfinite(self.face_min_c) and math.isfinite(self.face_max_c)
+                and self.face_min_c < self.face_max_c, o, 'face_min_c',
+                (self.face_min_c, self.face_max_c), 'finite and below face_max_c')
+        require(math.isfinite(self.duty_max) and 0 < self.duty_max <= 1, o, 'duty_max',
+                self.duty_max, 'in (0, 1]')
+        require(self.air_model.gain > 0, o, 'air_model.gain', self.air_model.gain, '> 0')
+
+    @classmethod
+    def from_cascade(cls, cascade: CascadeParams, **overrides) -> 'PreviewParams':
+        """From the cascade's own models, limits and inner tunings (the lags by formula)."""
+        a, f = cascade.air, cascade.face
+        kw = dict(air_model=a.model, heating_model=f.heating_model,
+                  cooling_model=f.cooling_model,
+                  heating_lag_s=face_loop_lag_s(f.heating, f.heating_model),
+                  cooling_lag_s=face_loop_lag_s(f.cooling, f.cooling_model), dt_s=a.dt_s,
+                  face_min_c=a.face_min_c, face_max_c=a.face_max_c, duty_max=f.duty_max)
+        kw.update(overrides)
+        return cls(**kw)
+
+    @property
+    def horizon_s(self) -> float:
+        """How far ahead the reference is read."""
+        return (max(self.heating_lag_s, self.cooling_lag_s) + self.air_model.dead_time_s
+                + 0.5 * self.smoothing_s)
+
+    @property
+    def horizon_samples(self) -> int:
+        """The reference ahead must hold samples 0 .. horizon_samples (r(t) first)."""
+        return int(math.ceil(self.horizon_s / self.dt_s - 1e-9))
+
+
+@dataclass(frozen=True)
+class PreviewSample:
+    face_ff_c: float        # face reference the feedforward asks for now
+    face_nominal_c: float   # the face the nominal trajectory has now
+    air_nominal_c: float    # the air the model predicts from the nominal face
+
+
+class PreviewFeedforward:
+    """Per sample: the reference ahead -> feedforward face reference and nominal trajectory."""
+
+    def __init__(self, params: PreviewParams, ambient_c: float = 20.0) -> None:
+        self.params = params
+        p = params
+        g = p.air_model
+        # G_T with its dead time L_T = (n + f) h, exact ZOH (modified z-transform, as the
+        # Smith predictor): x[k+1] = a x[k] + g0 u[k-n] + g1 u[k-n-1]
+        h = p.dt_s
+        n = int(math.floor(g.dead_time_s / h + 1e-12))
+        f = g.dead_time_s - n * h
+        self._a = math.exp(-h / g.tau_s)
+        a1 = math.exp(-(h - f) / g.tau_s)
+        self._g0 = g.gain * (1.0 - a1)
+        self._g1 = g.gain * (a1 - self._a)
+        self._n = n
+        self._line = [0.0] * (n + 2)    # nominal face - ambient, newest last
+        self._x = 0.0                               # nominal air - ambient
+        self._t = None
+        self._need_init = True
+        self.set_ambient(ambient_c)
+
+    def set_ambient(self, ambient_c: float) -> None:
+        """The zero-duty face (the cascade's neutral face); the reachable face follows it."""
+        if math.isfinite(ambient_c):
+            p = self.params
+            self._amb = ambient_c
+            self._lo = max(p.face_min_c, ambient_c - p.cooling_model.gain * p.duty_max)
+            self._hi = min(p.face_max_c, ambient_c + p.heating_model.gain * p.duty_max)
+
+    def reset(self) -> None:
+        """Restart the nominal trajectory from the next sample's measurements."""
+        self._need_init = True
+
+    def _face(self, ahead: np.ndarray, offset_s: float) -> float:
+        """f*(t + offset_s): the model-inverse face, clamped to the reachable face."""
+        p = self.params
+        g = p.air_model
+        h = p.dt_s
+        c = offset_s + g.dead_time_s
+        a = max(c - 0.5 * p.smoothing_s, 0.0)
+        b = a + p.smoothing_s
+        idx = np.arange(ahead.size) * h
+        ra, rb, rc = np.interp((a, b, c), idx, ahead)
+        f = self._amb + (rc + g.tau_s * (rb - ra) / (b - a) - self._amb) / g.gain
+        return min(max(f, self._lo), self._hi)
+
+    def step(self, t_s: float, reference_ahead, air_c: float = math.nan,
+             face_c: float = math.nan) -> PreviewSample:
+        """This sample's feedforward. ``reference_ahead[i]`` is r(t_s + i dt_s), i = 0 ..
+        :attr:`PreviewParams.horizon_samples` (a shorter array is held at its last value, as
+        a profile holds after its end). ``air_c``, ``face_c`` (measured) seed the nominal
+        trajectory at the first sample and after a fault or gap. NaN outputs: a bad preview."""
+        p = self.params
+        ahead = np.asarray(reference_ahead, dtype=float).ravel()
+        if self._t is not None and t_s - self._t > 2.0 * p.dt_s:
+            self._need_init = True
+        self._t = t_s
+        if ahead.size == 0 or not np.all(np.isfinite(ahead)):
+            self._need_init = True
+            return PreviewSample(math.nan, math.nan, math.nan)
+        need = p.horizon_samples + 1
+        if ahead.size < need:
+            ahead = np.concatenate((ahead, np.full(need - ahead.size, ahead[-1])))
+        amb = self._amb
+        face_nom = self._face(ahead, 0.0)
+        ff = self._face(ahead, p.heating_lag_s)
+        if ff < amb:
+            ff = self._face(ahead, p.cooling_lag_s)
+        if self._need_init:
+            f0 = face_c if math.isfinite(face_c) else face_nom
+            a0 = air_c if math.isfinite(air_c) else amb + p.air_model.gain * (face_nom - amb)
+            self._line = [f0 - amb] * len(self._line)
+            self._x = a0 - amb
+            self._need_init = False
+        air_nom = amb + self._x
+        line = self._line
+        line.append(face_nom - amb)
+        del line[0]
+        # x[k+1] = phi x[k] + g0 u[k - n] + g1 u[k - n - 1]  (line[-1] is u[k])
+        self._x = self._a * self._x + self._g0 * line[-1 - self._n] + self._g1 * line[-2 - self._n]
+        return PreviewSample(ff, face_nom, air_nom)
+
+
+class PreviewAirLoop:
+    """The outer loop with preview: an :class:`AirLoop` run around the nominal trajectory.
+
+    ``preview=None`` is the bare air loop: :meth:`step` then calls ``AirLoop.step`` with
+    ``reference_ahead[0]`` and returns its output unchanged (bit for bit)."""
+
+    def __init__(self, air_loop: AirLoop, preview: PreviewFeedforward | None) -> None:
+        self.air = air_loop
+        self.preview = preview
+        self._output = math.nan
+        self._fault = ''
+        self.last: PreviewSample | None = None
+
+    @property
+    def output(self) -> float:
+        return self._output if self.preview is not None else self.air.output
+
+    @property
+    def fault(self) -> str:
+        return self._fault or self.air.fault
+
+    def set_ambient(self, ambient_c: float) -> None:
+        if self.preview is not None:
+            self.preview.set_ambient(ambient_c)
+
+    def step(self, t_s: float, reference_ahead, air_c: float, *, face_c: float = math.nan,
+             inner_saturated=False, air_stamp_s: float | None = None) -> float:
+        """Face reference for this sample (NaN with :attr:`fault` on a bad sample)."""
+        if self.preview is None:
+            return self.air.step(t_s, reference_ahead[0], air_c, face_c=face_c,
+                                 inner_saturated=inner_saturated, air_stamp_s=air_stamp_s)
+        pv = self.preview.step(t_s, reference_ahead, air_c, face_c)
+        self.last = pv
+        if not math.isfinite(pv.face_ff_c):
+            self._fault = 'reference preview is not finite'
+            self.air.step(t_s, math.nan, air_c, face_c=face_c, air_stamp_s=air_stamp_s)
+            self._output = math.nan
+            return math.nan
+        self._fault = ''
+        y0 = pv.air_nominal_c
+        u = self.air.step(t_s, float(reference_ahead[0]) - y0, air_c - y0,
+                          face_c=face_c - pv.face_nominal_c, inner_saturated=inner_saturated,
+                          air_stamp_s=air_stamp_s)
+        if not math.isfinite(u):
+            self.preview.reset()
+            self._output = math.nan
+            return math.nan
+        p = self.air.params
+        out = min(max(u + pv.face_ff_c, p.face_min_c), p.face_max_c)
+        self._output = out
+        return out
