@@ -5,7 +5,10 @@ figures read as ratios on a shared machine; then the peak memory of the trial's 
 batch mode (``simulate_batch``: scenarios of seeded sensors and ambients as one vectorised run)
 at several batch sizes, in scenario-steps/s and as a ratio to the single trial of the same run.
 Usage: python bench/bench_engine.py [hours] [batch_hours]   (864 = the 36-day trial at 1 s)
+       python bench/bench_engine.py --stream [hours]   the streamed record (record='stream'):
+       peak RSS of a fresh process for the full and the streamed record of the same trial
 """
+import subprocess
 import sys
 import time
 import resource
@@ -23,7 +26,27 @@ def rate(fn, n):
     return n / (time.perf_counter() - t0)
 
 
+def _one_trial(mode: str, hours: float) -> None:
+    t, v, _ = generate_cold_chain(hours, seed=0, interval_min=15.0 if hours > 48 else 5.0)
+    text = 'time_s,temperature_c\n' + '\n'.join(f'{a:.0f},{b:.1f}' for a, b in zip(t, v))
+    profile = parse_profile(text)
+    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    r = simulate(TrialConfig(profile, plant='physical'), record=mode)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    n = r.samples if mode == 'stream' else r.t_s.size
+    print(f'{mode:6s} record, {hours:g} h physical: {n} samples, {n / r.wall_s:,.0f} steps/s, '
+          f'MAE {r.metrics["mae"]:.5f} degC; peak RSS {peak / 1024:,.0f} MiB (imports and '
+          f'profile {base / 1024:,.0f} MiB, the trial {(peak - base) / 1024:,.0f} MiB)')
+
+
 def main():
+    if sys.argv[1:2] == ['--one']:
+        return _one_trial(sys.argv[2], float(sys.argv[3]))
+    if sys.argv[1:2] == ['--stream']:
+        hours = sys.argv[2] if len(sys.argv) > 2 else '864'
+        for mode in ('stream', 'full'):
+            subprocess.run([sys.executable, __file__, '--one', mode, hours], check=True)
+        return
     hours = float(sys.argv[1]) if len(sys.argv) > 1 else 24.0
     n = 200_000
     ctrl = CascadeController(cascade_params())
