@@ -11,9 +11,9 @@ the bridge (an interlock, a failed sensor) stops it with :class:`DeviceFault` na
 the device then holds zero duty.
 
 A lockstep simulator of the device (the virtual ESP32's ``--lockstep``) advances device time
-only when told: ``on_command(commands_sent)`` is called once the command of each step is
-written, with the link's count of COMMAND frames, so it can let the device advance one sample
-once that command has arrived.
+only when told: ``on_wait(commands_sent)`` is called each time the plant starts waiting for a
+sample (once at start, then once the command of each step is written), with the link's count of
+COMMAND frames, so it can let the device advance to the next sample once that command arrived.
 """
 from __future__ import annotations
 
@@ -46,14 +46,14 @@ class DevicePlant:
                  face_limits_c: tuple = (-18.0, 65.0), air_limits_c: tuple = (-10.0, 60.0),
                  dead_time_ms: int = 200, heartbeat_s: float = 0.1,
                  timeout_s: float = 5.0,
-                 on_command: Callable[[int], None] | None = None) -> None:
+                 on_wait: Callable[[int], None] | None = None) -> None:
         self.params = SimpleNamespace(dt_s=dt_s)
         self.port = port
         self._heartbeat_s = heartbeat_s
         self._timeout_s = timeout_s
         self._timeline = DeviceTimeline(dt_s, telemetry_period_ms)
         self._driving = False
-        self._on_command = on_command
+        self._on_wait = on_wait
         self.face_c = math.nan
         self.air_c = math.nan
         self.chamber_time_s = math.nan
@@ -64,6 +64,8 @@ class DevicePlant:
                             face_max_c=face_limits_c[1], air_min_c=air_limits_c[0],
                             air_max_c=air_limits_c[1], dead_time_ms=dead_time_ms,
                             telemetry_period_ms=telemetry_period_ms)
+            if on_wait is not None:
+                on_wait(self.link.commands_sent)
             self._await_sample(None)
         except BaseException:
             self.link.close()
@@ -78,8 +80,8 @@ class DevicePlant:
             try:
                 if duty is not None and now - last_sent >= self._heartbeat_s:
                     self.link.send(p.COMMAND, p.pack_command(duty, True))
-                    if last_sent == -math.inf and self._on_command is not None:
-                        self._on_command(self.link.commands_sent)
+                    if last_sent == -math.inf and self._on_wait is not None:
+                        self._on_wait(self.link.commands_sent)
                     last_sent = now
                 if not self.link.alive:
                     raise LinkError(self.link.error)

@@ -44,7 +44,9 @@ class SerialLink:
         import serial
         while self.alive:
             try:
-                data = self._serial.read(256)
+                # whatever has arrived, waiting (up to the timeout) only for the first byte: a
+                # fixed-size read would hold a frame back until the size or the timeout came
+                data = self._serial.read(self._serial.in_waiting or 1)
             except (serial.SerialException, OSError) as exc:
                 self.error = f'{self.port}: {exc}'
                 self.alive = False
