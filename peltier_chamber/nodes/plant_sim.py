@@ -42,7 +42,11 @@ PARAMS = [
     Param('seed', 0, 'seed of every random source of the sensors', 0, 2**31 - 1, read_only=True),
     Param('real_time_factor', 0.0, '0: as fast as the graph can go; F > 0: F times real time',
           0.0, 1e6),
-    Param('duration_s', 0.0, 'trial length, s (0: run until stopped)', 0.0, 1e9, read_only=True),
+    Param('duration_s', 0.0, 'trial length, s (0: run until stopped); counted from the '
+          'profile start when duration_from_profile_start is set', 0.0, 1e9, read_only=True),
+    Param('duration_from_profile_start', False, 'with a pre-conditioning player: the trial '
+          'ends duration_s after the chamber time the player publishes on profile_start',
+          read_only=True),
     Param('duty_timeout_s', 2.0, 'wall time to wait for the duty of a sample before applying 0',
           0.001, 600.0),
     Param('wait_cell_subscribers', 2, 'start once cell_temperature has this many subscribers',
@@ -74,8 +78,11 @@ class PlantSim(Node):
                          plant_overrides={'load_mass_kg': v['load_mass_kg']}
                          if v['load_mass_kg'] else None)
         dt = v['dt_s']
+        self._duration_s = v['duration_s']
+        from_start = v['duration_from_profile_start'] and self._duration_s > 0
         self.stepper = LockstepPlant(
-            sim, samples=int(v['duration_s'] // dt) + 1 if v['duration_s'] > 0 else None,
+            sim, samples=int(v['duration_s'] // dt) + 1 if v['duration_s'] > 0 and not from_start
+            else None,
             real_time_factor=v['real_time_factor'], duty_timeout_s=v['duty_timeout_s'])
         for key in ('fault_air', 'fault_face'):
             self.stepper.set_fault(key[6:], v[key])
@@ -97,6 +104,9 @@ class PlantSim(Node):
         self._done_pub = self.create_publisher(Bool, 'trial_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
         self._duty_sub = self.create_subscription(Float64, 'duty', self._on_duty, DATA_QOS)
+        if from_start:
+            self.create_subscription(Float64, 'profile_start', self._on_profile_start,
+                                     LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_params)
         self.diag = Diagnostics(self)
         self.diag.set('OK', 'waiting for the controllers', plant=v['plant'])
@@ -114,6 +124,13 @@ class PlantSim(Node):
     @property
     def bad_duties(self) -> int:
         return self.stepper.bad_duties
+
+    def _on_profile_start(self, msg: Float64) -> None:
+        """The profile started at chamber time msg.data: the trial ends duration_s later."""
+        if math.isfinite(msg.data) and self.stepper.samples is None:
+            self.stepper.samples = int((msg.data + self._duration_s) // self.sim.dt_s) + 1
+            self.get_logger().info(f'profile started at t = {msg.data:.0f} s: the trial ends '
+                                   f'after sample {self.stepper.samples - 1}')
 
     def _on_start(self, request, response):
         self._start_requested = True

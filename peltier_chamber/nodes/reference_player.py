@@ -25,10 +25,10 @@ from std_srvs.srv import Trigger
 from peltier_chamber_msgs.srv import LoadProfile
 
 from ..core.errors import PeltierChamberError
-from ..core.playback import Playback
+from ..core.playback import Mode, Playback, PreconditionParams
 from ..core.profiles import ProfileLimits, load_profile
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node
-from .topics import TOPICS, from_stamp, temperature_msg
+from .topics import TOPICS, from_stamp, temperature_msg, to_ns
 
 
 def default_profile_path() -> str:
@@ -47,6 +47,16 @@ PARAMS = [
           read_only=True),
     Param('max_gap_s', 6 * 3600.0, 'longest gap between profile samples, s', 1.0, 1e7,
           read_only=True),
+    Param('precondition', False, 'hold the first reference until the air has settled, then '
+          'start the profile clock (docs/node_graph.md, "Pre-conditioning")', read_only=True),
+    Param('precondition_tolerance_c', 0.2, 'settled: |air - first reference| within this, °C',
+          0.01, 10.0, read_only=True),
+    Param('precondition_hold_s', 600.0, 'settled: for this long, s', 1.0, 86400.0,
+          read_only=True),
+    Param('precondition_timeout_s', 12 * 3600.0, 'start the profile anyway after this, s',
+          1.0, 1e6, read_only=True),
+    Param('precondition_filter_s', 60.0, 'first-order filter of the air judged, s', 0.001,
+          3600.0, read_only=True),
 ]
 
 
@@ -58,8 +68,17 @@ class ReferencePlayer(Node):
         p = declare(self, PARAMS)
         self._limits = ProfileLimits(p['min_c'], p['max_c'], p['max_gap_s'])
         profile = load_profile(p['profile'] or default_profile_path(), self._limits)
-        self.playback = Playback(profile, p['interpolation'])
+        pc = PreconditionParams(p['precondition'], p['precondition_tolerance_c'],
+                                p['precondition_hold_s'], p['precondition_timeout_s'],
+                                p['precondition_filter_s'])
+        self.playback = Playback(profile, p['interpolation'], pc)
         self._published = 0
+        # pre-conditioning judges the air of the previous sample (as the offline engine does):
+        # a clock that comes before that sample's air waits for it (at most one newer clock)
+        self._air: dict[int, float] = {}
+        self._prev_ns: int | None = None
+        self._pending: float | None = None
+        self._start_pub = self.create_publisher(Float64, 'profile_start', LATCHED_QOS)
         self._pub = self.create_publisher(TOPICS['reference'].msg_class, 'reference', DATA_QOS)
         self._done_pub = self.create_publisher(Bool, 'profile_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
@@ -68,6 +87,9 @@ class ReferencePlayer(Node):
         self.create_service(Trigger, '~/resume', self._on_resume)
         self.create_service(LoadProfile, '~/load_profile', self._on_load)
         self._diag = Diagnostics(self)
+        if pc.enabled:
+            self.create_subscription(TOPICS['air_temperature'].msg_class, 'air_temperature',
+                                     self._on_air, DATA_QOS)
         self._sim = self.get_parameter('use_sim_time').value
         if self._sim:
             self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
@@ -84,11 +106,44 @@ class ReferencePlayer(Node):
     def _on_timer(self) -> None:
         self._publish_at(self.get_clock().now().nanoseconds / 1e9)
 
+    def _on_air(self, msg) -> None:
+        ns = to_ns(msg.header.stamp)
+        self._air[ns] = msg.temperature
+        if len(self._air) > 8:
+            self._air.pop(min(self._air))
+        if self._pending is not None and ns == self._prev_ns:
+            t, self._pending = self._pending, None
+            self._publish_at(t)
+
     def _publish_at(self, t_s: float) -> None:
         pb = self.playback
-        value = pb.advance(t_s)
+        air = math.nan
+        if pb.mode is Mode.PRECONDITION:
+            if self._pending is not None and t_s > self._pending:
+                pending, self._pending = self._pending, None    # its air never came: judge
+                self._advance(pending, math.nan)                # that sample without it
+            if self._prev_ns is not None:
+                air = self._air.get(self._prev_ns, None)
+                if air is None:
+                    self._pending = t_s
+                    return
+        self._advance(t_s, air)
+
+    def _advance(self, t_s: float, air_c: float) -> None:
+        pb = self.playback
+        was_started = pb.profile_start_s is not None
+        value = pb.advance(t_s, air_c)
         if value is None:
             return                  # the same sample twice (or time going back): publish once
+        self._prev_ns = round(t_s * 1e9)
+        if not was_started and pb.profile_start_s is not None:
+            self._start_pub.publish(Float64(data=pb.profile_start_s))
+            if pb.precondition.enabled:
+                self.get_logger().info(
+                    f'pre-conditioning done at t = {t_s:.0f} s'
+                    + (' (timed out: the air never settled)' if pb.precondition_timed_out
+                       else '') + ': the profile starts')
+                self._update_diag()
         if pb.completed_now:
             self._done_pub.publish(Bool(data=True))
             self.get_logger().info(f'profile complete at t = {t_s:.0f} s')
@@ -145,7 +200,10 @@ class ReferencePlayer(Node):
     def _update_diag(self) -> None:
         pb = self.playback
         text, mode = pb.status()
-        self._diag.set('OK', text, mode=mode, profile=pb.profile.source,
+        level = 'WARN' if pb.precondition_timed_out else 'OK'
+        self._diag.set(level, text, mode=mode, profile=pb.profile.source,
+                       profile_start_s=pb.profile_start_s if pb.profile_start_s is not None
+                       else math.nan,
                        profile_time_s=pb.profile_time_s, profile_duration_s=pb.profile.duration_s,
                        reference_c=pb.value)
 

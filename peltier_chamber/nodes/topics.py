@@ -71,6 +71,7 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic('air_loop/state', _LS, DATA_QOS, True, 'air_loop'),
     Topic('face_loop/state', _LS, DATA_QOS, True, 'face_loop'),
     Topic('profile_complete', _B, LATCHED_QOS, False, 'reference_player'),
+    Topic('profile_start', _F, LATCHED_QOS, False, 'reference_player'),
     Topic('trial_complete', _B, LATCHED_QOS, False, 'plant_sim'),
     Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS, True,
           'every node'),

@@ -89,3 +89,23 @@ def test_a_dead_air_sensor_gives_zero_duty_and_faults(tmp_path):
     assert np.all(np.isnan(trial.series['cell_reference']))   # the outer loop refuses to act
     assert np.all(trial.series['duty'] == 0.0)                   # and the modules get zero
     assert math.isnan(trial.metrics['mae'])
+
+
+def test_preconditioning_over_the_graph_equals_the_offline_engine(tmp_path):
+    """The player holds the first reference until the air has settled (judging the air of the
+    previous sample, as the engine does), publishes profile_start, and plant_sim ends the trial
+    the profile's duration later: the same samples as the engine's pre-conditioned trial."""
+    prof = write_profile(tmp_path / 'p.csv', [(0, 8), (600, 8), (601, 12), (1200, 12)])
+    pc = {'precondition': True, 'precondition_hold_s': 300.0}
+    spec = ChamberSpec(profile=prof, plant='fopdt', initial_air_c=11.0, extra={
+        'reference_player': pc, 'plant_sim': {'duration_from_profile_start': True}})
+    trial = run_graph([spec], timeout_s=240)[0]
+    from peltier_chamber.core.playback import PreconditionParams
+    eng = simulate(TrialConfig(load_profile(prof), plant='fopdt', initial_air_c=11.0,
+                               precondition=PreconditionParams(True, hold_s=300.0)))
+    assert 300.0 < eng.profile_start_s < 3600.0
+    assert trial.samples == eng.t_s.size
+    for topic, field in SERIES.items():
+        got, want = trial.series[topic], getattr(eng, field)
+        assert got.shape == want.shape, topic
+        assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
