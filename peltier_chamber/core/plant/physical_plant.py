@@ -202,12 +202,13 @@ class PhysicalPlant:
 
     # --- state ------------------------------------------------------------------------------
     def reset(self, ambient_c: float, face_c: float | None = None,
-              air_c: float | None = None) -> None:
-        """At rest: cell at ``face_c``, air and load at ``air_c`` (defaults: ambient)."""
+              air_c: float | None = None, sink_c: float | None = None) -> None:
+        """At rest: cell at ``face_c``, air and load at ``air_c``, outer heatsink at ``sink_c``
+        (defaults: ambient)."""
         p = self.params
         self.ambient_c = ambient_c
         self.cell_c = ambient_c if face_c is None else face_c
-        self.sink_c = ambient_c
+        self.sink_c = ambient_c if sink_c is None else sink_c
         self.chamber_air_c = ambient_c if air_c is None else air_c
         self.load_c = self.chamber_air_c
         self.vapour_kg_m3 = p.initial_rh * saturation_vapour_density(self.chamber_air_c)

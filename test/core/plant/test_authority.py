@@ -1,0 +1,91 @@
+"""The chamber's authority: floor and ceiling from the plant's equilibria, achievable rates from a
+hold, and the parts of a profile beyond them (synthetic profiles with hand-computed excesses)."""
+import numpy as np
+import pytest
+
+from peltier_chamber.core.errors import ConfigError
+from peltier_chamber.core.plant.authority import (chamber_authority, hold_duty,
+                                                  profile_beyond_authority)
+from peltier_chamber.core.plant.physical_plant import load_plant_params, steady_state
+from peltier_chamber.core.profiles import Profile
+
+P = load_plant_params()
+A20 = chamber_authority(P, 20.0, points=9)
+
+
+def test_floor_is_the_coldest_equilibrium_and_the_ceiling_full_heating():
+    # 20 degC ambient: full cooling holds 1.43 degC (Table 5's FOPDT model: 20 - 0.5441 * 34.67
+    # = 1.14), but -0.8 holds 0.64: past it the Joule heat on the 0.0555 K/W heatsink costs more
+    # than the current pumps (the sink runs at 41 degC at -0.8, 53 at -1)
+    full = steady_state(P, -1.0).air_c
+    assert full == pytest.approx(1.43, abs=0.01)
+    assert A20.lowest_c == pytest.approx(0.63, abs=0.02)
+    assert -0.9 < A20.floor_duty < -0.75
+    for d in (A20.floor_duty - 0.05, A20.floor_duty + 0.05, -1.0):
+        assert steady_state(P, d).air_c > A20.lowest_c
+    assert A20.highest_c == pytest.approx(94.04, abs=0.01)
+    # the floor moves less than the ambient: floor = T_amb - Gamma Omega_cool, and Omega_cool
+    # rises with the ambient (34.27 at 20 degC, 30.36 at 5 degC, identified on this plant)
+    a5 = chamber_authority(P, 5.0, points=3)
+    full5 = steady_state(P, -1.0, 5.0).air_c
+    assert full5 == pytest.approx(-11.45, abs=0.01)
+    assert full - full5 == pytest.approx(15.0 - 0.5414 * (34.27 - 30.36), abs=0.05)
+    assert a5.lowest_c < full5
+
+
+def test_hold_duty_holds_the_temperature():
+    for t in (2.0, 5.0, 8.0, 40.0):
+        d = hold_duty(P, t, 20.0)
+        assert steady_state(P, d, 20.0).air_c == pytest.approx(t, abs=1e-4)
+    assert hold_duty(P, 5.0, 20.0) == pytest.approx(-0.425, abs=0.005)
+    # the air barely moves over the last 40 % of the cooling duty: 2 degC needs -0.60
+    assert hold_duty(P, 2.0, 20.0) == pytest.approx(-0.597, abs=0.005)
+
+
+def test_rates_are_bounded_by_the_equilibria_and_vanish_at_the_ends():
+    a = A20
+    w_h = a.window_s / 3600.0
+    # the air cannot pass the equilibrium of the full duty within the window
+    assert np.all(-a.cooling_c_per_h * w_h <= a.air_c - a.lowest_c + 1e-9)
+    assert np.all(a.cooling_c_per_h <= 0) and np.all(a.warming_c_per_h >= 0)
+    assert np.all(a.warming_c_per_h * w_h <= a.highest_c - a.air_c + 1e-9)
+    assert a.cooling_c_per_h[0] == 0.0 and a.warming_c_per_h[-1] == 0.0
+    # cooling gets harder towards the floor, heating is ~10x stronger near cold-chain holds
+    assert np.all(np.diff(a.cooling_c_per_h) < 0)
+    assert a.rate_at(5.0, True) > 10 * -a.rate_at(5.0, False)
+    assert -a.rate_at(5.0, False) == pytest.approx(4.9, abs=0.3)
+
+
+def test_a_profile_beyond_the_floor_and_the_cooling_rate_is_flagged_with_times():
+    # 0-2 h hold at 10, a drop to 4 degC in 10 min, 4 h hold, then 0 degC (below the floor) for
+    # 2 h, then a slow ramp to 6 degC in 6 h (within authority)
+    t = np.array([0, 2, 2 + 1 / 6, 6, 6.01, 8, 14]) * 3600.0
+    v = np.array([10, 10, 4, 4, 0.0, 0.0, 6.0])
+    ex = profile_beyond_authority(Profile(t, v), A20, step_s=60.0)
+    kinds = [e.kind for e in ex]
+    assert kinds.count('below floor') == 1 and kinds.count('cooling too fast') >= 1
+    below = next(e for e in ex if e.kind == 'below floor')
+    assert below.worst_c == pytest.approx(A20.lowest_c - 0.0, abs=1e-6)
+    # below from ~6.01 h (4 -> 0 in 0.01 h) to 8 h + floor / (1 degC/h) on the 6-h ramp
+    assert 6.0 * 3600 <= below.start_s <= 6.02 * 3600
+    assert below.end_s == pytest.approx((8.0 + A20.lowest_c) * 3600, abs=61)
+    drop = next(e for e in ex if e.kind == 'cooling too fast' and e.start_s < 3 * 3600)
+    # worst at the drop's start: the reference falls 6 degC in the window, the plant from a hold
+    # at 10 degC manages rate(10) * 0.5 h
+    can = -A20.rate_at(10.0, False) * 0.5
+    assert drop.worst_c == pytest.approx(6.0 - can, abs=0.15)
+    assert 1.4 * 3600 < drop.start_s <= 2 * 3600 and drop.end_s <= 2.2 * 3600
+    # the 6-h ramp up is within authority: nothing flagged after 8.5 h
+    assert all(e.start_s < 8.5 * 3600 for e in ex)
+
+
+def test_a_profile_within_authority_has_no_excursion():
+    t = np.array([0.0, 6 * 3600, 12 * 3600])
+    assert profile_beyond_authority(Profile(t, np.array([5.0, 3.0, 8.0])), A20) == []
+
+
+def test_bad_arguments_are_refused_with_the_field():
+    with pytest.raises(ConfigError, match='ambient_c'):
+        chamber_authority(P, float('nan'))
+    with pytest.raises(ConfigError, match='window_s'):
+        chamber_authority(P, 20.0, window_s=0.0)
