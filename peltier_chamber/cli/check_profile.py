@@ -1,10 +1,15 @@
-"""``peltier-chamber check-profile``: validate a profile CSV."""
+"""``peltier-chamber check-profile``: validate a profile CSV and check it against the chamber's
+authority at an ambient (``core/plant/authority.py`` on the physical plant of
+``config/plant.yaml``): the lowest and highest holdable air temperature, the fastest warming
+and cooling near the profile's temperatures, and every part of the profile beyond them, with
+times and by how much. A profile beyond the authority is still valid (exit 0); ``--strict``
+makes it exit 1."""
 from __future__ import annotations
 
-
+import math
 
 NAME = 'check-profile'
-HELP = ('validate a profile CSV')
+HELP = 'validate a profile CSV and check it against the chamber\'s authority'
 
 
 def add_arguments(p) -> None:
@@ -12,20 +17,69 @@ def add_arguments(p) -> None:
     p.add_argument('--min-c', type=float, default=-10.0)
     p.add_argument('--max-c', type=float, default=60.0)
     p.add_argument('--max-gap-s', type=float, default=6 * 3600.0)
-    p.add_argument('--ambient', type=float, default=20.0)
+    p.add_argument('--ambient', type=float, default=20.0, help='room temperature, degC')
+    p.add_argument('--load-kg', type=float, default=0.0,
+                   help='product in the chamber (slows the rates, not the floor)')
+    p.add_argument('--window-min', type=float, default=30.0,
+                   help='window of the rate check, minutes (default 30)')
+    p.add_argument('--interpolation', choices=('linear', 'hold'), default='linear')
+    p.add_argument('--strict', action='store_true', help='exit 1 when beyond the authority')
+    p.add_argument('--json', action='store_true')
+
+
+def _h(t_s: float) -> str:
+    return f'{t_s / 3600:.2f} h'
 
 
 def run(args) -> int:
+    from ..core.errors import ConfigError
+    from ..core.plant.authority import chamber_authority, profile_beyond_authority
+    from ..core.plant.physical_plant import load_plant_params, steady_state
     from ..core.profiles import ProfileLimits, load_profile
     limits = ProfileLimits(min_c=args.min_c, max_c=args.max_c, max_gap_s=args.max_gap_s)
     p = load_profile(args.csv, limits)
-    print(f'{args.csv}: OK, {p.t_s.size} samples over {p.duration_s / 3600:.2f} h, '
-          f'{p.temperature_c.min():.2f} .. {p.temperature_c.max():.2f} °C')
-    # authority on the identified model (SPEC.md 3): lowest holdable air at this ambient
-    from ..core.config import load_models
-    m = load_models()
-    lowest = args.ambient - m['G_T'].gain * m['G_Dc'].gain
-    if p.temperature_c.min() < lowest + 0.5:
-        print(f'  warning: holds below {lowest + 0.5:.1f} °C are at or past the cooling authority '
-              f'of the identified chamber at {args.ambient} °C ambient (lowest ~{lowest:.1f} °C)')
-    return 0
+    if not (math.isfinite(args.load_kg) and args.load_kg >= 0):
+        raise ConfigError(f'--load-kg {args.load_kg}: must be a finite mass >= 0')
+    params = load_plant_params(load_mass_kg=args.load_kg)
+    a = chamber_authority(params, args.ambient, window_s=args.window_min * 60.0)
+    beyond = profile_beyond_authority(p, a, interpolation=args.interpolation)
+    full_cool = steady_state(params, -1.0, args.ambient).air_c
+    lo_t, hi_t = float(p.temperature_c.min()), float(p.temperature_c.max())
+    near = sorted({round(v, 1) for v in (lo_t, float(p.temperature_c.mean()), hi_t)})
+    if args.json:
+        from .common import write_json
+        write_json({
+            'profile': {'path': str(args.csv), 'samples': int(p.t_s.size),
+                        'duration_h': p.duration_s / 3600, 'min_c': lo_t, 'max_c': hi_t},
+            'authority': {'ambient_c': args.ambient, 'load_kg': args.load_kg,
+                          'lowest_c': a.lowest_c, 'floor_duty': a.floor_duty,
+                          'full_cooling_c': full_cool, 'highest_c': a.highest_c,
+                          'window_min': args.window_min,
+                          'rates': [{'air_c': t, 'warming_c_per_h': float(a.rate_at(t, True)),
+                                     'cooling_c_per_h': float(a.rate_at(t, False))}
+                                    for t in near]},
+            'beyond': [{'kind': e.kind, 'start_h': e.start_s / 3600, 'end_h': e.end_s / 3600,
+                        'worst_h': e.worst_s / 3600, 'worst_c': e.worst_c} for e in beyond]},
+            '-')
+    else:
+        print(f'{args.csv}: OK, {p.t_s.size} samples over {p.duration_s / 3600:.2f} h, '
+              f'{lo_t:.2f} .. {hi_t:.2f} °C')
+        print(f'chamber authority at {args.ambient:g} °C ambient (physical plant, '
+              f'load {args.load_kg:g} kg):')
+        print(f'  holdable air {a.lowest_c:.2f} .. {a.highest_c:.2f} °C (the floor at duty '
+              f'{a.floor_duty:+.2f}; full cooling holds {full_cool:.2f} °C)')
+        for t in near:
+            print(f'  from a hold at {t:6.1f} °C: fastest warming {a.rate_at(t, True):+6.1f} °C/h, '
+                  f'cooling {a.rate_at(t, False):+6.1f} °C/h (mean over {args.window_min:g} min)')
+        if not beyond:
+            print('  the whole profile is within the authority')
+        else:
+            print(f'  warning: {len(beyond)} part(s) of the profile beyond the authority:')
+            for e in beyond[:20]:
+                unit = '°C' if e.kind in ('below floor', 'above ceiling') else \
+                    f'°C in {args.window_min:g} min'
+                print(f'    {_h(e.start_s):>9} .. {_h(e.end_s):<9} {e.kind:16s} by up to '
+                      f'{e.worst_c:.2f} {unit} (at {_h(e.worst_s)})')
+            if len(beyond) > 20:
+                print(f'    ... and {len(beyond) - 20} more (--json lists all)')
+    return 1 if (beyond and args.strict) else 0

@@ -89,3 +89,17 @@ def test_bad_arguments_are_refused_with_the_field():
         chamber_authority(P, float('nan'))
     with pytest.raises(ConfigError, match='window_s'):
         chamber_authority(P, 20.0, window_s=0.0)
+
+
+def test_check_profile_command_reports_the_authority_and_the_excursions(tmp_path, capsys):
+    from peltier_chamber.cli import main
+    f = tmp_path / 'p.csv'
+    f.write_text('time_s,temperature_c\n0,5.0\n7200,5.0\n7260,0.0\n14400,0.0\n21600,5.0\n')
+    assert main(['check-profile', str(f)]) == 0
+    out = capsys.readouterr().out
+    assert 'holdable air 0.6' in out and '94.04 °C' in out
+    assert 'below floor' in out and '2.0' in out           # from ~2.0 h (5 -> 0 in 60 s)
+    assert main(['check-profile', str(f), '--strict']) == 1
+    capsys.readouterr()
+    assert main(['check-profile', str(f), '--ambient', '5']) == 0   # floor -11.5: holdable
+    assert 'below floor' not in capsys.readouterr().out
