@@ -413,9 +413,36 @@ class FaceLoop:
             if mask.any():
                 self._smith.set_model(*self._model(branch), where_=mask)
 
+    def _initialise(self, target, face_ref_c, face_c) -> None:
+        """(Re-)start from zero duty: the branch of the target's sign, both laws and the Smith
+        predictor reset to the measured face (bumpless after a fault, a gap or at start)."""
+        self._signal = target
+        self._t_switch = -math.inf  # the first change after (re-)initialisation is free
+        heating = target >= 0
+        self._switch(heating, heating != self._heating)
+        self._smith.reset(0.0, face_c)
+        for pid in self._pids.values():
+            pid.reset(0.0, face_ref_c, face_c)
+        self._need_init = False
+
+    def _update_branch(self, t_s: float, target) -> None:
+        """Filter the switching signal and change branch where conditions 1-3 hold."""
+        p = self._params
+        h = p.dt_s
+        alpha = h / (p.switch_filter_s + h)  # backward Euler low-pass of the switch signal
+        self._signal = self._signal + alpha * (target - self._signal)
+        pid_h, pid_c = self._pids[Branch.HEATING], self._pids[Branch.COOLING]
+        changed = self._switching(t_s, where(self._heating, pid_h.unclipped, pid_c.unclipped))
+        if any_true(changed):
+            self._t_switch = where(changed, t_s, self._t_switch)
+            self._switches = self._switches + changed
+            self._switch(self._heating ^ changed, changed)
+
     def step(self, t_s: float, face_ref_c: float, face_c: float, *,
              face_stamp_s: float | None = None, ref_stamp_s: float | None = None) -> float:
-        """Signed duty in [-duty_max, duty_max] for this sample (0 on a fault)."""
+        """Signed duty in [-duty_max, duty_max] for this sample (0 on a fault): the input
+        check, the branch (initialise or switch), then the active law through the Smith
+        predictor; the same code for one scenario and for a batch (arrays)."""
         _check_time('FaceLoop', self._t, t_s)
         p = self._params
         if _gap(self._t, t_s, p.dt_s):
@@ -433,25 +460,11 @@ class FaceLoop:
         self._fault = ''
         h = p.dt_s
         target = face_ref_c - self._neutral_c
-        pid_h, pid_c = self._pids[Branch.HEATING], self._pids[Branch.COOLING]
         if self._need_init:
-            self._signal = target
-            self._t_switch = -math.inf  # the first change after (re-)initialisation is free
-            heating = target >= 0
-            self._switch(heating, heating != self._heating)
-            self._smith.reset(0.0, face_c)
-            pid_h.reset(0.0, face_ref_c, face_c)
-            pid_c.reset(0.0, face_ref_c, face_c)
-            self._need_init = False
+            self._initialise(target, face_ref_c, face_c)
         else:
-            alpha = h / (p.switch_filter_s + h)  # backward Euler low-pass of the switch signal
-            self._signal = self._signal + alpha * (target - self._signal)
-            changed = self._switching(
-                t_s, where(self._heating, pid_h.unclipped, pid_c.unclipped))
-            if any_true(changed):
-                self._t_switch = where(changed, t_s, self._t_switch)
-                self._switches = self._switches + changed
-                self._switch(self._heating ^ changed, changed)
+            self._update_branch(t_s, target)
+        pid_h, pid_c = self._pids[Branch.HEATING], self._pids[Branch.COOLING]
         y_hat = self._smith.predict(face_c)
         if not p.smith_predictor:
             y_hat = face_c
