@@ -18,7 +18,7 @@ def run(args) -> int:
     from ..core.tuning.rules import METHODS, tune_all
     table = tune_all(load_models(args.models))
     if args.json:
-        write_json({loop: {m: t.as_json() for m, t in methods.items()}
+        write_json({loop: {m: t.in_unit(60.0) for m, t in methods.items()}
                      for loop, methods in table.items()}, '-')
         return 0
     print('Table 6: initial settings from config/models.yaml (times in minutes)')
@@ -26,6 +26,6 @@ def run(args) -> int:
           ('kp', 'ti', 'td', 'lambda', 'mu', 'eta', 'kb', 'nu')))
     for loop, methods in table.items():
         for m in METHODS:
-            vals = methods[m].as_json().values()
+            vals = methods[m].in_unit(60.0).values()
             print(f'{loop:5s} {m:6s} ' + ' '.join(f'{v:8.3f}' for v in vals))
     return 0

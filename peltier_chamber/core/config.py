@@ -13,13 +13,13 @@ from typing import Any, Mapping
 
 import yaml
 
-from .control.cascade import AirLoopParams, CascadeParams, FaceLoopParams, LoopTuning
+from .control.cascade import GAINS, AirLoopParams, CascadeParams, FaceLoopParams, LoopTuning
 from .errors import ConfigError
 from .fopdt import FopdtModel
 
 LOOPS = ('C_T', 'C_Dh', 'C_Dc')
 MODELS = ('G_T', 'G_Dh', 'G_Dc')
-_TUNING_KEYS = ('kp', 'ti_min', 'td_min', 'lambda', 'mu', 'eta', 'kb_per_min', 'nu')
+_TUNING_KEYS = tuple(key for _, _, key, _ in GAINS)   # the paper's units (minutes)
 
 
 def config_dir() -> Path:
@@ -89,9 +89,7 @@ def tuning_from_mapping(m: Mapping, path: Path, where: str) -> LoopTuning:
         raise ConfigError(f'{path}: {where} must be a mapping of {list(_TUNING_KEYS)}')
     _check_keys(m, _TUNING_KEYS, path, where)
     v = {k: _number(m, k, path, where + '.') for k in _TUNING_KEYS}
-    return _wrap(path, where, lambda: LoopTuning.from_minutes(
-        v['kp'], v['ti_min'], v['td_min'], v['lambda'], v['mu'], v['eta'], v['kb_per_min'],
-        v['nu']))
+    return _wrap(path, where, lambda: LoopTuning.from_unit(60.0, *(v[k] for k in _TUNING_KEYS)))
 
 
 def load_models(path: str | os.PathLike | None = None) -> dict[str, FopdtModel]:

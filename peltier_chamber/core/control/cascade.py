@@ -64,6 +64,14 @@ class Branch(Enum):
     COOLING = 'cooling'
 
 
+# The eight gains of one loop, written once: the LoopTuning field (SI), the paper's name (Tables
+# 6 and 8, the tuning JSON), the key in config/controllers.yaml (minutes) and the power of the
+# time unit in the gain (T_i, T_d: time; K_b: 1/time).
+GAINS = (('kp', 'kp', 'kp', 0), ('ti_s', 'ti', 'ti_min', 1), ('td_s', 'td', 'td_min', 1),
+         ('lam', 'lambda', 'lambda', 0), ('mu', 'mu', 'mu', 0), ('eta', 'eta', 'eta', 0),
+         ('kb_per_s', 'kb', 'kb_per_min', -1), ('nu', 'nu', 'nu', 0))
+
+
 @dataclass(frozen=True)
 class LoopTuning:
     """One column of Tables 6 / 8 in SI units (the loader converts the paper's minutes).
@@ -90,8 +98,20 @@ class LoopTuning:
     def from_minutes(cls, kp: float, ti_min: float, td_min: float, lam: float, mu: float,
                      eta: float, kb_per_min: float, nu: float) -> 'LoopTuning':
         """Build from the paper's units: T_i, T_d in minutes, K_b in 1/min."""
-        return cls(kp=kp, ti_s=ti_min * 60.0, td_s=td_min * 60.0, lam=lam, mu=mu, eta=eta,
-                   kb_per_s=kb_per_min / 60.0, nu=nu)
+        return cls.from_unit(60.0, kp, ti_min, td_min, lam, mu, eta, kb_per_min, nu)
+
+    @classmethod
+    def from_unit(cls, unit_s: float, *values: float) -> 'LoopTuning':
+        """Build from the eight gains in the order of :data:`GAINS`, times in a unit of
+        ``unit_s`` seconds (60: the paper's minutes)."""
+        return cls(**{field: v * unit_s ** power
+                      for (field, _, _, power), v in zip(GAINS, values)})
+
+    def in_unit(self, unit_s: float) -> dict[str, float]:
+        """The eight gains with the paper's names (tuning JSON keys), times in a unit of
+        ``unit_s`` seconds."""
+        return {name: getattr(self, field) / unit_s ** power
+                for field, name, _, power in GAINS}
 
     def pid_params(self, u_min: float, u_max: float) -> PidParams:
         return PidParams(kp=self.kp, ti_s=self.ti_s, td_s=self.td_s, lam=self.lam, mu=self.mu,

@@ -17,8 +17,7 @@ the paper's section 2.6 (a quadruple real dominant closed-loop pole, Table 4).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
-
+from ..control.cascade import LoopTuning
 from ..errors import require
 
 METHODS = ('ZN', 'CC', 'CHR', 'AMIGO', 'SIMC', 'MDPM')
@@ -28,25 +27,6 @@ DEFAULT_LAMBDA = 0.7
 DEFAULT_MU = 0.0
 DEFAULT_ETA = 0.05
 DEFAULT_NU = 0.5
-
-
-@dataclass(frozen=True)
-class Tuning:
-    """One loop's 2-DOF PID settings in the model's time unit (Table 6's row names)."""
-
-    kp: float
-    ti: float
-    td: float
-    lam: float
-    mu: float
-    eta: float
-    kb: float
-    nu: float
-
-    def as_json(self) -> dict:
-        d = asdict(self)
-        d['lambda'] = d.pop('lam')
-        return {k: d[k] for k in ('kp', 'ti', 'td', 'lambda', 'mu', 'eta', 'kb', 'nu')}
 
 
 def _check(kappa: float, T: float, theta: float) -> None:
@@ -120,8 +100,10 @@ RULES = {'ZN': ziegler_nichols, 'CC': cohen_coon, 'CHR': chien_hrones_reswick, '
          'SIMC': simc}
 
 
-def tune(kappa: float, T: float, theta: float) -> dict[str, Tuning]:
-    """Table 6 for one loop: every method with the paper's auxiliary defaults.
+def tune(kappa: float, T: float, theta: float, unit_s: float = 60.0) -> dict[str, LoopTuning]:
+    """Table 6 for one loop: every method with the paper's auxiliary defaults, for a model whose
+    times are in a unit of ``unit_s`` seconds (the paper's minutes by default); the settings are
+    :class:`LoopTuning` (SI; ``LoopTuning.in_unit(60)`` gives Table 6's numbers).
 
     K_b = 1/sqrt(Ti Td) of the (unrounded) MDPM set for every method, as in Table 6.
     """
@@ -130,13 +112,15 @@ def tune(kappa: float, T: float, theta: float) -> dict[str, Tuning]:
     out = {}
     for name, rule in RULES.items():
         k, i, d = rule(kappa, T, theta)
-        out[name] = Tuning(abs(k), i, d, DEFAULT_LAMBDA, DEFAULT_MU, DEFAULT_ETA, kb, DEFAULT_NU)
-    out['MDPM'] = Tuning(abs(kp), ti, td, lam, mu, DEFAULT_ETA, kb, DEFAULT_NU)
+        out[name] = LoopTuning.from_unit(unit_s, abs(k), i, d, DEFAULT_LAMBDA, DEFAULT_MU,
+                                         DEFAULT_ETA, kb, DEFAULT_NU)
+    out['MDPM'] = LoopTuning.from_unit(unit_s, abs(kp), ti, td, lam, mu, DEFAULT_ETA, kb,
+                                       DEFAULT_NU)
     return out
 
 
-def tune_all(models_min: dict) -> dict[str, dict[str, Tuning]]:
-    """Table 6 from Table 5: {'C_T', 'C_Dh', 'C_Dc'} -> method -> Tuning (minutes).
+def tune_all(models_min: dict) -> dict[str, dict[str, LoopTuning]]:
+    """Table 6 from Table 5: {'C_T', 'C_Dh', 'C_Dc'} -> method -> LoopTuning (tuned in minutes).
 
     ``models_min`` maps 'G_T', 'G_Dh', 'G_Dc' to FopdtModel (converted to minutes here).
     """

@@ -27,17 +27,17 @@ def table():
 @pytest.mark.parametrize('loop', TABLE6)
 @pytest.mark.parametrize('method', ['ZN', 'CC', 'CHR', 'AMIGO', 'SIMC', 'MDPM'])
 def test_every_cell_of_table6(table, loop, method):
-    t = table[loop][method]
+    t = table[loop][method].in_unit(60.0)       # Table 6 is in minutes
     kp, ti, td = TABLE6[loop][method]
-    assert t.kp == pytest.approx(kp, abs=0.01)
-    assert t.ti == pytest.approx(ti, abs=0.01)
-    assert t.td == pytest.approx(td, abs=0.01)
+    assert t["kp"] == pytest.approx(kp, abs=0.01)
+    assert t["ti"] == pytest.approx(ti, abs=0.01)
+    assert t["td"] == pytest.approx(td, abs=0.01)
     lam, mu = MDPM_WEIGHTS[loop] if method == 'MDPM' else (0.70, 0.00)
-    assert t.lam == pytest.approx(lam, abs=0.01)
-    assert t.mu == pytest.approx(mu, abs=0.01)
+    assert t["lambda"] == pytest.approx(lam, abs=0.01)
+    assert t["mu"] == pytest.approx(mu, abs=0.01)
     eta, kb, nu = AUX[loop]
-    assert (t.eta, t.nu) == (eta, nu)
-    assert t.kb == pytest.approx(kb, abs=0.01)
+    assert (t["eta"], t["nu"]) == (eta, nu)
+    assert t["kb"] == pytest.approx(kb, abs=0.01)
 
 
 @pytest.mark.parametrize('loop,model', [('C_T', 'G_T'), ('C_Dh', 'G_Dh'), ('C_Dc', 'G_Dc')])
@@ -47,7 +47,7 @@ def test_mdpm_dominant_pole(loop, model):
 
 
 def test_json_shape(table):
-    row = table['C_T']['SIMC'].as_json()
+    row = table['C_T']['SIMC'].in_unit(60.0)
     assert list(row) == ['kp', 'ti', 'td', 'lambda', 'mu', 'eta', 'kb', 'nu']
 
 
