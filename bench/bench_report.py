@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import struct
 import shutil
 import subprocess
@@ -162,9 +163,11 @@ def main() -> None:
                 't0 = time.perf_counter()\n'
                 f'm = write_report({str(bag)!r}, {str(out)!r}, jobs={a.jobs})\n'
                 'wall = time.perf_counter() - t0\n'
-                'me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n'
-                'ch = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024\n'
-                'print(f"{wall:.1f} {me:.0f} {ch:.0f} {m[\'samples\']} {m[\'mae\']:.6f}")\n')
+                'me = resource.getrusage(resource.RUSAGE_SELF)\n'
+                'ch = resource.getrusage(resource.RUSAGE_CHILDREN)\n'
+                'cpu = me.ru_utime + me.ru_stime + ch.ru_utime + ch.ru_stime\n'
+                'print(f"{wall:.1f} {me.ru_maxrss / 1024:.0f} {ch.ru_maxrss / 1024:.0f} "\n'
+                '      f"{m[\'samples\']} {m[\'mae\']:.6f} {cpu:.1f}")\n')
         t0 = time.perf_counter()
         res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                              cwd=ROOT)
@@ -172,9 +175,12 @@ def main() -> None:
         if res.returncode:
             print(res.stderr[-3000:])
             sys.exit(1)
-        wall, me, ch, samples, mae = res.stdout.split()
+        wall, me, ch, samples, mae, cpu = res.stdout.split()
+        load = os.getloadavg()[0]
         print(f'report --jobs {a.jobs}: {int(samples):,} samples, MAE {mae} °C')
-        print(f'  wall time {float(wall):.1f} s (process {total:.1f} s, target <= 180 s)')
+        print(f'  wall time {float(wall):.1f} s (process {total:.1f} s, target <= 180 s), '
+              f'CPU time {float(cpu):.1f} s (all processes); load average {load:.1f} on '
+              f'{os.cpu_count()} cores')
         print(f'  peak RSS: report process {me} MiB, largest worker {ch} MiB; at most '
               f'{float(me) + a.jobs * float(ch):.0f} MiB together (target <= 500 MB)')
         size = sum(f.stat().st_size for f in out.iterdir())

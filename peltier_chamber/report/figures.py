@@ -41,11 +41,31 @@ def _band(ax, t_h, s, name, color, label, lw=0.8):
     ax.plot(t_h, mean, color=color, lw=lw, label=label)
 
 
-def describe_transient(c) -> str:
-    """A zoom's title: what the reference does there."""
+def describe_transient(c, window: dict | None = None) -> str:
+    """A zoom's title: what the reference does there. ``c``: (|step|, t_s, before, after) of
+    the steepest sample; ``window``: the zoom's full-rate ``t_s`` / ``reference``, from which
+    the whole monotone change through that sample is measured (start and end value, duration,
+    steepest rate)."""
     step, t_s, before, after = c
     kind = 'rise' if after > before else 'drop'
-    return f'reference {kind} {before:.2f} → {after:.2f} °C in one sample, at {t_s / 3600:.2f} h'
+    if window is None or window['t_s'].size < 2:
+        return f'reference {kind} {before:.2f} → {after:.2f} °C in one sample, at ' \
+               f'{t_s / 3600:.2f} h'
+    t, r = window['t_s'], window['reference']
+    sign = 1.0 if after > before else -1.0
+    i = int(np.clip(np.searchsorted(t, t_s), 0, t.size - 1))
+    lo = i
+    while lo > 0 and sign * (r[lo] - r[lo - 1]) > 0:
+        lo -= 1
+    hi = i
+    while hi + 1 < t.size and sign * (r[hi + 1] - r[hi]) > 0:
+        hi += 1
+    dur_s = t[hi] - t[lo]
+    dt = np.median(np.diff(t)) if t.size > 1 else 1.0
+    rate = sign * step / dt * 60.0
+    dur = f'{dur_s / 60:.0f} min' if dur_s >= 60 else f'{dur_s:.0f} s'
+    return (f'reference {kind} {r[lo]:.2f} → {r[hi]:.2f} °C over {dur} (steepest '
+            f'{rate:+.2f} °C/min), at {t_s / 3600:.2f} h')
 
 
 def draw_all(out, rec: dict, zooms: list, transients: list, m: dict, title: str,
@@ -81,8 +101,8 @@ def draw_all(out, rec: dict, zooms: list, transients: list, m: dict, title: str,
             ax.plot(z['t_s'] / 3600, z['air'], color='tab:blue', lw=0.8, label='air')
             err = np.nanmax(np.abs(z['air'] - z['reference'])) if z['t_s'].size else math.nan
             ax.set(xlabel='time (h)', ylabel='temperature (°C)')
-            ax.set_title(f'{describe_transient(c)}\nlargest |air − reference| {err:.2f} °C',
-                         fontsize=9)
+            ax.set_title(f'{describe_transient(c, z)}\nlargest |air − reference| {err:.2f} °C',
+                         fontsize=8)
             ax.grid(alpha=0.3)
         axes[0][0].legend(loc='best')
         save(fig, 'zoom.png', 'The largest reference changes, ±1 h around each, full rate')

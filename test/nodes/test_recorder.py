@@ -56,9 +56,14 @@ def test_24h_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path)
         energy_j += sim.plant.power_w * sim.dt_s
     assert m['electrical_energy_wh'] == pytest.approx(energy_j / 3600.0, rel=1e-9)
     assert m['cumulative_abs_duty_h'] == pytest.approx(np.sum(np.abs(s['duty'])) / 3600)
-    for png in ('tracking', 'zoom', 'face_duty', 'scatter', 'residuals', 'face_air'):
+    for png in ('tracking', 'zoom', 'face_duty', 'scatter', 'residuals'):
         data = (out / f'{png}.png').read_bytes()
         assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000, png
+    # the face-vs-air line only when it explains the face (R2 >= 0.5), else the page says why
+    face_fit = m['regression_face_on_air']
+    assert (out / 'face_air.png').exists() == (face_fit['r2'] >= 0.5)
+    if face_fit['r2'] < 0.5:
+        assert 'No face-vs-air regression figure' in (out / 'index.html').read_text()
     assert 'metrics' in (out / 'index.html').read_text().lower()
     # the Foxglove decoding path: mcap + mcap-ros2-support, custom LoopState included
     from mcap.reader import make_reader

@@ -153,6 +153,13 @@ def test_figures_units_and_zoom_titles(tmp_path):
     assert step[1] == 5000.0
     assert describe_transient(step) == ('reference rise 3.67 → 11.67 °C in one sample, at '
                                         '1.39 h')
+    # on a ramp: the whole monotone change through the steepest sample, from the zoom's rows
+    t = np.arange(0.0, 7200.0)
+    # 6 degC down in 30 min, the middle 10 min at 4 degC / 10 min (0.4 degC/min)
+    ramp = np.interp(t, [0, 3000, 3600, 4200, 4800, 7200], [8.0, 8.0, 7.0, 3.0, 2.0, 2.0])
+    c = (abs(ramp[3900] - ramp[3899]), 3900.0, ramp[3899], ramp[3900])
+    assert describe_transient(c, {'t_s': t, 'reference': ramp}) == (
+        'reference drop 8.00 → 2.00 °C over 30 min (steepest -0.40 °C/min), at 1.08 h')
 
 
 def test_a_partial_trial_is_told_and_missing_samples_counted(tmp_path):
