@@ -66,5 +66,28 @@ class FopdtModel:
         t = np.asarray(t_s, dtype=float) - self.dead_time_s
         return np.where(t > 0, self.gain * amplitude * (1.0 - np.exp(-np.maximum(t, 0) / self.tau_s)), 0.0)
 
+def zoh_coefficients(gain: float, tau_s: float, dead_time_s: float, dt_s: float
+                     ) -> tuple[float, int, float, float]:
+    """The exact zero-order-hold discretisation of kappa e^(-theta s)/(T s + 1) at the sample
+    time h, with a fractional dead time theta = (m + f) h, 0 <= f < 1 (modified z-transform)::
+
+        x_(k+1) = a x_k + b0 u_(k-m) + b1 u_(k-m-1),  a = e^(-h/T), a1 = e^(-(1-f) h/T),
+        b0 = kappa (1 - a1), b1 = kappa (a1 - a)
+
+    Returns (a, m, b0, b1); an integer delay (f = 0) gives b1 = 0, the pure shift. The Smith
+    predictor (eq. 22), the identification's simulation-error fit and the planner use it.
+
+    >>> a, m, b0, b1 = zoh_coefficients(2.0, 10.0, 2.5, 1.0)
+    >>> m, round(a, 6), round(b0 + b1, 6) == round(2.0 * (1 - a), 6)
+    (2, 0.904837, True)
+    """
+    delay = dead_time_s / dt_s
+    m = int(delay)
+    f = delay - m
+    a = math.exp(-dt_s / tau_s)
+    a1 = math.exp(-(1.0 - f) * dt_s / tau_s)
+    return a, m, gain * (1.0 - a1), gain * (a1 - a)
+
+
 def _finite(x) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)

@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from ..arrays import is_batch, where
-from ..fopdt import FopdtModel
+from ..fopdt import FopdtModel, zoh_coefficients
 
 
 class SmithPredictor:
@@ -72,21 +72,17 @@ class SmithPredictor:
         if not (math.isfinite(nu) and nu > 0):
             raise ValueError(f'SmithPredictor: nu = {nu!r}: must be a finite number > 0')
         h = self._h
-        delay = model.dead_time_s / h
-        m = int(delay)
-        f = delay - m
+        a, m, bd0, bd1 = zoh_coefficients(model.gain, model.tau_s, model.dead_time_s, h)
         if m + 2 > len(self._buf):
             raise ValueError(f'SmithPredictor: dead time {model.dead_time_s} s exceeds the delay '
                              f'line sized for {(len(self._buf) - 2) * h} s (max_dead_time_s)')
-        a = math.exp(-h / model.tau_s)
-        a1 = math.exp(-(1.0 - f) * h / model.tau_s)
         self._model = model
         self._nu = nu
         self._a = a
         self._b = model.gain * (1.0 - a)
         self._m = m
-        self._bd0 = model.gain * (1.0 - a1)
-        self._bd1 = model.gain * (a1 - a)
+        self._bd0 = bd0
+        self._bd1 = bd1
         self._af = math.exp(-h / (nu * model.dead_time_s))
 
     @property

@@ -23,7 +23,7 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from ..errors import DataError
-from ..fopdt import FopdtModel
+from ..fopdt import FopdtModel, zoh_coefficients
 
 
 @dataclass(frozen=True)
@@ -48,15 +48,11 @@ def _uniform_dt(t_s: np.ndarray) -> float:
 def simulate_fopdt(u, h: float, gain: float, tau_s: float, dead_time_s: float) -> np.ndarray:
     """Response (deviation) to the sampled, zero-order-held input deviation ``u``."""
     u = np.asarray(u, dtype=float)
-    delay = dead_time_s / h
-    m = int(delay)
-    f = delay - m
-    a = math.exp(-h / tau_s)
-    a1 = math.exp(-(1.0 - f) * h / tau_s)
+    a, m, b0, b1 = zoh_coefficients(gain, tau_s, dead_time_s, h)
 
     def shifted(k):
         return np.concatenate([np.zeros(min(k, u.size)), u[:max(u.size - k, 0)]])
-    drive = gain * (1 - a1) * shifted(m) + gain * (a1 - a) * shifted(m + 1)
+    drive = b0 * shifted(m) + b1 * shifted(m + 1)
     return lfilter([0.0, 1.0], [1.0, -a], drive)
 
 
