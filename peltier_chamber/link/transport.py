@@ -34,7 +34,7 @@ class SerialLink:
         self._rx_seq = None
         self._pending: dict[int, float] = {}     # command seq -> send time, for the RTT
         self.rtt_s = float('nan')
-        self.commands_sent = 0                   # COMMAND frames written (a lockstep test waits on it)
+        self.commands_sent = 0                   # COMMAND frames written (lockstep waits on it)
         self.nacks = 0                           # refusals (ACK status != 0) received
         self.last_nack = ''                      # what the last one said
         self._thread = threading.Thread(target=self._read, name=f'link {port}', daemon=True)

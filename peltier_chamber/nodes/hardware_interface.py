@@ -30,7 +30,6 @@ control resumes without a duty step.
 """
 from __future__ import annotations
 
-import math
 import queue
 import time
 
@@ -278,14 +277,16 @@ class HardwareInterface(LifecycleNode):
                 f = link.frames.get_nowait()
             except queue.Empty:
                 break
-            if f.type == p.TELEMETRY and self._active:
-                self._publish(p.Telemetry.unpack(f.data))
+            if f.type == p.TELEMETRY:
+                t = p.Telemetry.unpack(f.data)
+                self.last_telemetry = t       # also inactive: what the device says now
+                if self._active:
+                    self._publish(t)
         if link.alive and time.monotonic() - link.last_rx_wall > 1.0 and link.last_rx_wall:
             self.diag.set('STALE', 'no telemetry for more than 1 s')
 
     def _publish(self, t: p.Telemetry) -> None:
         t_s = self._timeline.sample_time(t.device_time_ms, time.monotonic())
-        self.last_telemetry = t
         if t_s is not None:
             self.samples += 1
             stamp = to_stamp(t_s)

@@ -1,9 +1,9 @@
 """hardware_interface against the virtual ESP32 (the firmware core on a pty): telemetry becomes
-the sensor topics, duty reaches the device, the device's faults and watchdog take effect."""
+the sensor topics, duty reaches the device, the device's faults and watchdog take effect. The
+device runs in lockstep (device time advances only when the test says so, so the results do
+not depend on the machine's load), except one short real-time smoke test (chamber_bringup)."""
 import math
-import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,27 +17,27 @@ from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import Temperature  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
-from peltier_chamber.nodes.common import DATA_QOS  # noqa: E402
 from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402
 
-OK = TransitionCallbackReturn.SUCCESS
 from peltier_chamber.nodes.hardware_interface import HardwareInterface  # noqa: E402
+from peltier_chamber.nodes.topics import DATA_QOS, from_stamp  # noqa: E402
 
+OK = TransitionCallbackReturn.SUCCESS
 
 
 @pytest.fixture
 def device():
-    """The virtual ESP32 in real time."""
+    """The virtual ESP32 in real time (the smoke test)."""
     dev = VirtualDevice()
     yield dev.proc, dev.pty
     dev.close()
 
 
 @pytest.fixture
-def fast_device():
-    """The virtual ESP32 with device time 20x faster than wall time."""
-    dev = VirtualDevice('--speed', '20', '--period-ms', '1')
-    yield dev.proc, dev.pty
+def lockstep_device():
+    """The virtual ESP32 in lockstep: device time advances only by the test's steps."""
+    dev = VirtualDevice('--period-ms', '100', lockstep=True)
+    yield dev
     dev.close()
 
 
@@ -54,72 +54,136 @@ def graph(monkeypatch):
 
 
 def spin_until(ex, pred, timeout_s, what):
+    """Spin until ``pred()``: it waits for messages already on their way (the timeout only
+    catches a broken test; device time does not pass meanwhile in lockstep)."""
     deadline = time.monotonic() + timeout_s
     while not pred():
         assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        ex.spin_once(timeout_sec=0.02)
+        ex.spin_once(timeout_sec=0.005)
 
 
-def test_telemetry_duty_faults_and_watchdog_through_the_virtual_device(fast_device, graph):
-    proc, pty = fast_device
+def advance(ex, dev, hw, ms):
+    """Lockstep: once every command the node has written has reached the device, advance
+    device time by ``ms`` and wait until the node has taken in the telemetry of that time."""
+    commands = hw.link.commands_sent if hw.link is not None else 0
+    t = dev.step(ms, commands, spin=lambda: ex.spin_once(timeout_sec=0))
+    if hw.link is not None:
+        spin_until(ex, lambda: hw.last_telemetry is not None
+                   and hw.last_telemetry.device_time_ms == t, 10, f'the telemetry of {t} ms')
+    return t
+
+
+def face_fopdt(t_s, duty, t_on_s, ambient=20.0):
+    """Table 5's heating face model (config/models.yaml: 144.93 degC per unit duty, 8.84 min,
+    0.83 min dead time) after a duty step at t_on_s from the ambient steady state."""
+    lag = t_s - t_on_s - 0.83 * 60
+    return ambient if lag <= 0 else ambient + 144.93 * duty * (1 - math.exp(-lag / (8.84 * 60)))
+
+
+def test_telemetry_duty_faults_freshness_and_cleanup_in_lockstep(lockstep_device, graph):
+    dev = lockstep_device
     ctx, ex = graph
-    # 20x: watchdog 5 s of device time = 0.25 s of wall time, heartbeat every 0.02 s of wall
     hw = HardwareInterface(context=ctx, namespace='/chamber', parameter_overrides=[
-        Parameter('port', value=pty), Parameter('watchdog_ms', value=5000),
-        Parameter('command_period_s', value=0.02)])
+        Parameter('port', value=dev.pty), Parameter('watchdog_ms', value=2000)])
     tool = rclpy.create_node('tool', context=ctx)
     ex.add_node(hw)
     ex.add_node(tool)
     cells, airs = [], []
-    tool.create_subscription(Temperature, '/chamber/cell_temperature',
-                             lambda m: cells.append(m.temperature), DATA_QOS)
+    tool.create_subscription(Temperature, '/chamber/cell_temperature', lambda m: cells.append(
+        (from_stamp(m.header.stamp), m.temperature)), DATA_QOS)
     tool.create_subscription(Temperature, '/chamber/air_temperature',
                              lambda m: airs.append(m.temperature), DATA_QOS)
     duty = tool.create_publisher(Float64, '/chamber/duty', DATA_QOS)
+    base = (len(list(hw.publishers)), len(list(hw.subscriptions)), len(list(hw.timers)))
     try:
         assert hw.trigger_configure() == OK
         assert hw.device.type == 0x02                          # HELLO_ACK: version matched
-        t_end = time.monotonic() + 0.4
-        while time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.02)
+        made = (len(list(hw.publishers)), len(list(hw.subscriptions)), len(list(hw.timers)))
+        advance(ex, dev, hw, 100)
         assert cells == []                                     # inactive: nothing published
         assert hw.trigger_activate() == OK
-        spin_until(ex, lambda: len(cells) > 5, 5, 'telemetry as topics')
-        assert abs(cells[-1] - 20.0) < 0.5 and abs(airs[-1] - 20.0) < 0.5
-        # +50 % duty: after the 50 s dead time the virtual face (Table 5 heating model) rises
-        # towards 20 + 144.93 * 0.5 degC with its 8.84 min time constant
         spin_until(ex, lambda: duty.get_subscription_count() > 0, 5, 'duty matched')
-        duty.publish(Float64(data=0.5))
-        spin_until(ex, lambda: cells[-1] > 22.0, 10, 'the face heating')
+        # the first frame taken (0.2 s) anchors the 1-s sample grid: each later step of 1000 ms
+        # ends on a sample
+        advance(ex, dev, hw, 100)
+        spin_until(ex, lambda: len(cells) == 1 and len(airs) == 1, 5, 'the first sample')
+        assert cells[0] == (0.2, 20.0) and airs == [20.0]      # the Table 5 plant at ambient
+        # +50 % duty, published each sample as a controller does: the virtual face follows
+        # Table 5's heating model (dead time 49.8 s, 8.84 min) to 0.05 degC
+        t_on = None
+        for k in range(90):
+            n = hw.duties_forwarded
+            duty.publish(Float64(data=0.5))
+            spin_until(ex, lambda: hw.duties_forwarded == n + 1, 5, 'the duty forwarded')
+            t_on = dev.t_ms / 1000 if t_on is None else t_on
+            advance(ex, dev, hw, 1000)
+        spin_until(ex, lambda: len(cells) == 91, 5, 'the samples')
         t = hw.last_telemetry
         assert t.duty_applied == 0.5 and t.faults == 0
+        t_last, face_last = cells[-1]
+        want = face_fopdt(t_last, 0.5, t_on)
+        print(f'lockstep face at {t_last:.1f} s: {face_last:.2f} degC, Table 5 model '
+              f'{want:.2f} degC')
+        assert want > 23.0 and abs(face_last - want) < 0.05
+        assert all(abs(b[0] - a[0] - 1.0) < 1e-9 for a, b in zip(cells, cells[1:]))
         # a dead NTC: the device zeroes the PWM and flags it; the host publishes NaN
-        proc.stdin.write('nan\n')
-        proc.stdin.flush()
-        spin_until(ex, lambda: math.isnan(cells[-1]), 5, 'the NaN face reading')
-        spin_until(ex, lambda: hw.last_telemetry.duty_applied == 0.0, 5, 'zero duty')
-        assert hw.last_telemetry.faults & (1 << 4)             # sensor fault
-        proc.stdin.write('model\n')
-        proc.stdin.flush()
-        # deactivate: zero duty, disabled; then silence: the device's watchdog holds zero
+        n = hw.duties_forwarded
+        duty.publish(Float64(data=0.5))
+        spin_until(ex, lambda: hw.duties_forwarded == n + 1, 5, 'the duty forwarded')
+        dev.send('nan')
+        advance(ex, dev, hw, 1000)
+        spin_until(ex, lambda: math.isnan(cells[-1][1]), 5, 'the NaN face reading')
+        assert hw.last_telemetry.duty_applied == 0.0 and hw.last_telemetry.faults & (1 << 4)
+        dev.send('model')
+        # the controller goes silent: the node repeats the last duty for two sample periods of
+        # chamber time, then commands zero (disabled) once and reports ERROR
+        n = hw.duties_forwarded
+        duty.publish(Float64(data=0.5))
+        spin_until(ex, lambda: hw.duties_forwarded == n + 1, 5, 'the duty forwarded')
+        advance(ex, dev, hw, 1000)
+        advance(ex, dev, hw, 1000)
+        assert hw.last_telemetry.duty_applied == 0.5 and not hw._stale_sent
+        advance(ex, dev, hw, 1000)
+        spin_until(ex, lambda: hw._stale_sent, 5, 'the stale duty stopped')
+        assert 'no duty from the controller' in hw.diag.message
+        advance(ex, dev, hw, 100)
+        st = dev.status()
+        assert st['duty'] == 0.0 and st['faults'] & (1 << 6)    # zero, disabled by the host
+        # deactivate: nothing published; cleanup releases what configure made
         assert hw.trigger_deactivate() == OK
         n = len(cells)
-        t_end = time.monotonic() + 0.4
-        while time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.02)
-        assert len(cells) == n                                 # nothing published inactive
+        advance(ex, dev, hw, 1000)
+        assert len(cells) == n
+        assert hw.trigger_cleanup() == OK
+        assert (len(list(hw.publishers)), len(list(hw.subscriptions)),
+                len(list(hw.timers))) == base
+        # a second configure makes the same entities once, not twice
+        assert hw.trigger_configure() == OK
+        assert (len(list(hw.publishers)), len(list(hw.subscriptions)),
+                len(list(hw.timers))) == made
+        assert hw.count_publishers('/chamber/cell_temperature') == 1
+        assert hw.count_subscribers('/chamber/duty') == 1
         assert hw.trigger_cleanup() == OK
     finally:
         hw.destroy_node()
         tool.destroy_node()
     # telemetry slower than the controllers' sample time is refused at configure, by name
     slow = HardwareInterface(context=ctx, namespace='/chamber', parameter_overrides=[
-        Parameter('port', value=pty), Parameter('telemetry_period_ms', value=2000)])
+        Parameter('port', value=dev.pty), Parameter('sample_period_s', value=0.05)])
     try:
         assert slow.trigger_configure() != OK
-        assert 'telemetry_period_ms 2000' in slow.diag.message and slow.link is None
+        assert 'telemetry_period_ms 100' in slow.diag.message and slow.link is None
     finally:
         slow.destroy_node()
+    # a face limit the NTCs cannot read: the device refuses it and the node says why
+    hot = HardwareInterface(context=ctx, namespace='/chamber', parameter_overrides=[
+        Parameter('port', value=dev.pty), Parameter('face_max_c', value=165.0)])
+    try:
+        assert hot.trigger_configure() != OK
+        assert ('refused the configuration: face limits empty or outside what the face '
+                'sensors can read') in hot.diag.message and hot.link is None
+    finally:
+        hot.destroy_node()
 
 
 def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkeypatch):
@@ -169,33 +233,31 @@ def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkey
     assert np.all(np.diff(got['/clock']) > 0)
 
 
-SPEED = 30          # device time / wall time: a 10 ms stall of either process on a loaded
-                    # machine is 0.3 s of device time, inside the sampler's +-0.25 s and jitter
 HOLD_C = 14.0       # ambient 20 degC: cooling, steady duty -0.32
 
 
 def test_end_to_end_hold_lose_the_link_and_resume_without_a_duty_step(tmp_path, monkeypatch):
-    """hardware_interface + reference player + both loops against the virtual ESP32 running 30x
-    faster than real time (Table 5 plant, starting at its steady state for HOLD_C): hold it
-    for 11 device-minutes; unplug: ERROR within 2 s, the device zeroes the duty (watchdog);
-    plug back: samples and commands resume within 5 s, the duty restarts from the zero the
-    device applied (no step), and the hold is regained."""
+    """hardware_interface + reference player + both loops against the virtual ESP32 in
+    lockstep (Table 5 plant, starting at its steady state for HOLD_C; device time advances one
+    sample once the duty of the last sample has reached the device): hold it for 11
+    device-minutes; unplug: ERROR within 2 s of wall time, 60 s of device time pass and the
+    device's watchdog zeroes the duty; plug back: samples and commands resume, the duty
+    restarts from the zero the device applied (no step), and the hold is regained."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber, make_executor
-    from peltier_chamber.nodes.common import from_stamp
+    from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber
+    from peltier_chamber.nodes.common import make_executor
     from test.nodes.graph_helpers import write_profile
     for k, v in isolated_env(offset=85).items():
         if k.startswith('ROS_'):
             monkeypatch.setenv(k, v)
     link = tmp_path / 'ttyESP32'
-    dev = VirtualDevice('--speed', str(SPEED), '--period-ms', '1', '--link', str(link),
-                        '--air0', str(HOLD_C))
+    dev = VirtualDevice('--period-ms', '100', '--link', str(link), '--air0', str(HOLD_C),
+                        lockstep=True)
     prof = write_profile(tmp_path / 'p.csv', [(0, HOLD_C), (21600, HOLD_C)])
-    # device time runs 30x: watchdog 6 s of device time = 0.2 s of wall time, and the wall-time
-    # heartbeat every 0.01 s (0.3 s of device time)
+    # lockstep: one command per sample reaches the device, so the watchdog must outlast a
+    # sample (1 s); 2 s is the longest the firmware accepts
     spec = ChamberSpec(profile=prof, plant='hardware', port=str(link), extra={
-        'hardware_interface': {'watchdog_ms': 6000, 'command_period_s': 0.01,
-                               'telemetry_period_ms': 500}}).resolved()
+        'hardware_interface': {'watchdog_ms': 2000}}).resolved()
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     ex = make_executor(ctx)
@@ -217,62 +279,66 @@ def test_end_to_end_hold_lose_the_link_and_resume_without_a_duty_step(tmp_path, 
             (time.monotonic(), s.level, s.message) for s in m.status
             if s.name == '/chamber/hardware_interface'), 10)
 
-        def spin_until(pred, timeout_s, what):
-            deadline = time.monotonic() + timeout_s
-            while not pred():
-                assert time.monotonic() < deadline, f'timed out waiting for {what}'
-                ex.spin_once(timeout_sec=0.01)
+        def sample(ms=1000):
+            """Advance one sample; return when the duty of that sample has been forwarded."""
+            n = hw.duties_forwarded
+            advance(ex, dev, hw, ms)
+            spin_until(ex, lambda: hw.duties_forwarded > n and len(duty) >= hw.duties_forwarded,
+                       30, f'the duty of the sample at {dev.t_ms} ms')
 
-        spin_until(lambda: len(air) > 0, 30, 'the first sample')
+        spin_until(ex, lambda: hw._active and hw.link is not None, 30, 'the chamber active')
+        sample(100)                       # the first frame (0.1 s) anchors the sample grid
+        while air[-1][0] < air[0][0] + 660:
+            sample()
         t0 = air[0][0]
-        spin_until(lambda: air[-1][0] >= t0 + 660, 120, '11 minutes of device time')
-        # --- the hold: a sample every second of device time (a few ms of scheduling delay of
-        # the device process are hundreds of ms of device time at 30x), the air within
+        # --- the hold: a sample every second of device time exactly (lockstep), the air within
         # 0.2 degC of the setpoint. The controllers start from zero duty in a steady state that
         # needs -0.32: the offline cascade on the Table 5 plant from the same start deviates
         # by 0.155 degC in its first 11 minutes, and so does this one.
         hold = [(t, v) for t, v in air if t <= t0 + 660]
-        dt = np.diff([t for t, _ in hold])[1:]       # the first sample starts the grid
-        assert len(hold) >= 650 and abs(np.median(dt) - 1.0) < 0.02
-        # the sampler takes the frame nearest each grid point (+-0.25 s at 2 Hz telemetry):
-        # a late frame shifts one sample, not the grid
-        assert dt.min() > 0.5 and dt.max() < 1.5
+        dt = np.diff([t for t, _ in hold])
+        assert len(hold) == 661 and np.all(np.abs(dt - 1.0) < 1e-9)
+        assert len(duty) == len(air)                          # one duty per sample
         assert all(abs(v - HOLD_C) < 0.2 for _, v in hold)
         d_before = duty[-1][1]
         assert -0.75 < d_before < -0.3                     # cooling
-        # --- unplug: ERROR on /diagnostics within 2 s, the device holds zero duty
+        # --- unplug: ERROR on /diagnostics within 2 s, nothing published; 59.9 s of device
+        # time pass and the device's watchdog holds zero duty
         n_air = len(air)
+        dev.step(0, hw.link.commands_sent)     # the last sample's duty has reached the device
         dev.send('unplug')
         t_unplug = time.monotonic()
-        spin_until(lambda: any(lvl == b'\x02' and t >= t_unplug for t, lvl, _ in diag), 5,
+        spin_until(ex, lambda: any(lvl == b'\x02' and t >= t_unplug for t, lvl, _ in diag), 5,
                    'an ERROR diagnostic')
         t_error = next(t for t, lvl, _ in diag if lvl == b'\x02' and t >= t_unplug)
         assert t_error - t_unplug < 2.0
-        spin_until(lambda: time.monotonic() > t_unplug + 1.5, 5, 'the outage')
+        dev.step(59_900)
         st = dev.status()
         assert st['duty'] == 0.0 and st['faults'] & 1       # zero duty by the watchdog
-        assert len(air) <= n_air + 2                       # nothing published without a link
-        # --- plug back: samples and commands within 5 s
-        n_air, n_duty = len(air), len(duty)
+        assert len(air) == n_air                           # nothing published without a link
+        # --- plug back: the node reconnects (backoff of at most 2 s of wall time)
+        n_duty = len(duty)
         dev.send('plug')
         t_plug = time.monotonic()
-        spin_until(lambda: len(air) > n_air + 2 and len(duty) > n_duty + 2, 5,
-                   'samples and duty after the link returned')
+        spin_until(ex, lambda: hw.link is not None, 10, 'the reconnection')
         t_resume = time.monotonic()
-        assert t_resume - t_plug < 5.0
+        sample(100)                       # 60 s after the last sample: back on the grid
+        while len(air) < n_air + 600:
+            sample()
         t_back = air[n_air][0]
-        assert t_back - air[n_air - 1][0] > 30              # the gap shows in chamber time
-        spin_until(lambda: air[-1][0] >= t_back + 600, 60, '10 more minutes of device time')
+        assert t_back - air[n_air - 1][0] == pytest.approx(60.0)   # the gap in chamber time
         after = [d for t, d in duty[n_duty:]]
         # no duty step: the command restarts at the zero the device applied and moves by the
         # law's own small increments, not back to the old command
         assert abs(after[0]) < 0.02
-        assert max(abs(b - a) for a, b in zip(after[:60], after[1:61])) < 0.02
-        print(f'e2e: hold max |err| {max(abs(v - HOLD_C) for _, v in hold):.3f} degC over '
-              f'{hold[-1][0] - hold[0][0]:.0f} s; ERROR after {t_error - t_unplug:.3f} s; '
-              f'resumed {t_resume - t_plug:.3f} s after plug; gap {t_back - air[n_air - 1][0]:.0f}'
-              f' s; duty before {d_before:.3f}, first after {after[0]:.4f}, largest step '
-              f'{max(abs(b - a) for a, b in zip(after[:60], after[1:61])):.4f}')
+        step = max(abs(b - a) for a, b in zip(after[:60], after[1:61]))
+        assert step < 0.02
+        print(f'e2e lockstep: hold max |err| {max(abs(v - HOLD_C) for _, v in hold):.3f} degC '
+              f'over {hold[-1][0] - hold[0][0]:.0f} s; ERROR after {t_error - t_unplug:.3f} s; '
+              f'reconnected {t_resume - t_plug:.3f} s after plug; gap '
+              f'{t_back - air[n_air - 1][0]:.0f} s; duty before {d_before:.3f}, first after '
+              f'{after[0]:.4f}, largest step {step:.4f}; after: max |err| '
+              f'{max(abs(v - HOLD_C) for t, v in air if t >= t_back):.3f} degC')
         assert face_loop.loop.resumes == 1
         # the hold is kept through the outage and regained
         assert all(abs(v - HOLD_C) < 0.5 for t, v in air if t >= t_back)
