@@ -47,7 +47,11 @@ idf-check:
 	  echo "idf-check: skipped: Debian's libnewlib-dev is not installed (tools/bootstrap.sh installs it as root)"; \
 	else \
 	  for f in $(IDF_SRCS); do "$(IDF_HEADERS)/check.sh" $(IDF_FLAGS) $$f || exit 1; done; \
-	  echo "idf-check: $(words $(IDF_SRCS)) files compile against ESP-IDF v5.5.5 (esp32) with -Wall -Wextra -Werror"; \
+	  for k in $$(grep -o '^CONFIG_[A-Z0-9_]*' esp32/sdkconfig.defaults); do \
+	    grep -q "^$$k=\|^# $$k is not set" "$(IDF_HEADERS)/config/sdkconfig" || \
+	      { echo "idf-check: esp32/sdkconfig.defaults: $$k is not an ESP-IDF v5.5.5 option" >&2; exit 1; }; \
+	  done; \
+	  echo "idf-check: $(words $(IDF_SRCS)) files compile against ESP-IDF v5.5.5 (esp32) with -Wall -Wextra -Werror; every sdkconfig.defaults option exists"; \
 	  $(MAKE) --no-print-directory idf-check-selftest; \
 	fi
 

@@ -41,6 +41,8 @@ void pc_core_init(pc_core *c, uint32_t now_ms, const pc_readable *readable)
     pc_decoder_init(&c->dec);
 }
 
+void pc_core_board_fault(pc_core *c) { c->board_faults |= PC_FAULT_CONFIG; }
+
 uint8_t pc_config_check(const pc_config *k, const pc_readable *r)
 {
     if (k->watchdog_ms < PC_CFG_WATCHDOG_MIN_MS || k->watchdog_ms > PC_CFG_WATCHDOG_MAX_MS)
@@ -166,6 +168,7 @@ int16_t pc_core_step(pc_core *c, uint32_t now_ms, const pc_sensors *s)
         faults |= PC_FAULT_WATCHDOG;
     if (c->hello_ok != 1)
         faults |= PC_FAULT_NO_HANDSHAKE;
+    faults |= c->board_faults;
     if (!c->enabled)
         faults |= PC_FAULT_DISABLED;
     if (s->n_face == 0 || s->n_air == 0)
@@ -187,7 +190,7 @@ int16_t pc_core_step(pc_core *c, uint32_t now_ms, const pc_sensors *s)
     /* any doubt, or a temperature past its limit: zero duty (the modules never run at power
      * unattended or out of range); the flags say why */
     if (faults & (PC_FAULT_WATCHDOG | PC_FAULT_NO_HANDSHAKE | PC_FAULT_DISABLED | PC_FAULT_SENSOR |
-                  PC_FAULT_AIR_RANGE | PC_FAULT_FACE_HOT | PC_FAULT_FACE_COLD))
+                  PC_FAULT_AIR_RANGE | PC_FAULT_FACE_HOT | PC_FAULT_FACE_COLD | PC_FAULT_CONFIG))
         duty = 0;
     /* polarity dead time: a reversal passes through zero for dead_time_ms; going back to the
      * polarity last driven needs none */

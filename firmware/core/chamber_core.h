@@ -70,6 +70,7 @@ typedef struct {
     int polarity;                          /* driving now: +1 heating, -1 cooling, 0 none */
     int last_polarity;                     /* the last polarity driven */
     uint16_t faults;
+    uint16_t board_faults;                 /* set by the glue (PC_FAULT_CONFIG), kept */
     uint32_t rx_ok, rx_rejected, rx_lost, rx_commands;
     uint16_t next_rx_seq;
     int rx_seq_known;
@@ -87,6 +88,9 @@ uint8_t pc_config_check(const pc_config *k, const pc_readable *readable);
 /* Handle one received byte; a reply (ACK / HELLO_ACK) is encoded into tx, *tx_len its size. */
 void pc_core_rx_byte(pc_core *c, uint8_t byte, uint32_t now_ms, uint8_t *tx, size_t cap,
                      size_t *tx_len);
+/* The board's own initialisation failed (a driver, the ADC calibration): PC_FAULT_CONFIG from
+ * now on, zero duty. */
+void pc_core_board_fault(pc_core *c);
 /* One control tick: the duty to drive now (0 on any doubt), faults updated. */
 int16_t pc_core_step(pc_core *c, uint32_t now_ms, const pc_sensors *s);
 /* A TELEMETRY frame when one is due (every telemetry_period_ms), else 0. */

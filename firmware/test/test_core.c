@@ -262,8 +262,13 @@ static void test_interlocks(const pc_readable *r)
     CHECK(pc_core_step(&c, t + 3, &air_failed) == 0 && (c.faults & PC_FAULT_SENSOR),
           "one failed air sensor of two: zero and a fault");
     CHECK(pc_core_step(&c, t + 4, &s) == 4000 && c.faults == 0, "sensors back: driving");
-    command(&c, 0, 0, t + 5);
-    CHECK(pc_core_step(&c, t + 5, &s) == 0 && (c.faults & PC_FAULT_DISABLED), "disabled");
+    pc_core_board_fault(&c);
+    CHECK(pc_core_step(&c, t + 5, &s) == 0 && (c.faults & PC_FAULT_CONFIG),
+          "a failed board initialisation: zero, flagged, every tick");
+    CHECK(pc_core_step(&c, t + 6, &s) == 0 && (c.faults & PC_FAULT_CONFIG), "and it stays");
+    c.board_faults = 0;
+    command(&c, 0, 0, t + 7);
+    CHECK(pc_core_step(&c, t + 7, &s) == 0 && (c.faults & PC_FAULT_DISABLED), "disabled");
 }
 
 static void test_dead_time(const pc_readable *r)

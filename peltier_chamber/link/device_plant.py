@@ -32,8 +32,8 @@ from .protocol import fault_names
 from .transport import LinkError, SerialLink
 
 # flags that stop an experiment (dead time is a normal pause at a reversal): watchdog, the
-# interlocks, a failed sensor, a lost handshake
-STOP_FLAGS = 0b1_0001_1111
+# interlocks, a failed sensor, a failed board, a lost handshake
+STOP_FLAGS = 0b1_1001_1111
 
 
 class DeviceFault(PeltierChamberError, RuntimeError):

@@ -43,7 +43,7 @@ ACK_STATUS = {
 
 # TELEMETRY fault flags, bit i = FAULT_NAMES[i] (PROTOCOL.md)
 FAULT_NAMES = ('watchdog', 'face over-temperature', 'face under-temperature', 'air out of range',
-               'sensor failed', 'polarity dead time', 'disabled', 'bad configuration',
+               'sensor failed', 'polarity dead time', 'disabled', 'board initialisation failed',
                'no handshake')
 
 

@@ -103,7 +103,7 @@ void app_main(void)
                                  UART_PIN_NO_CHANGE, UART_PIN_NO_CHANGE));
     pc_core_init(&core, t, &readable);
     if (board_err != ESP_OK)
-        core.faults |= PC_FAULT_CONFIG;
+        pc_core_board_fault(&core);
     loop_done_ms = t;
     ESP_ERROR_CHECK(esp_timer_create(&guard_args, &guard_timer));
     ESP_ERROR_CHECK(esp_timer_start_periodic(guard_timer, GUARD_PERIOD_MS * 1000));
