@@ -3,6 +3,7 @@
 ``ConfigError``, ``ProfileError`` and ``DataError`` are ``ValueError`` subclasses, so callers that
 only know the standard library can still catch them.
 """
+import math
 
 
 class PeltierChamberError(Exception):
@@ -19,6 +20,16 @@ class ProfileError(PeltierChamberError, ValueError):
 
 class DataError(PeltierChamberError, ValueError):
     """Measured data cannot support the requested computation (identification, metrics)."""
+
+
+def is_finite_number(x) -> bool:
+    """True for a finite int or float (not a bool, not NaN or infinite): the one check of a
+    configured number.
+
+    >>> is_finite_number(2.5), is_finite_number(float('nan')), is_finite_number('1')
+    (True, False, False)
+    """
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def require(ok: bool, owner: str, field: str, value, allowed: str) -> None:

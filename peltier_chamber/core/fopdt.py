@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .errors import require
+from .errors import is_finite_number, require
 
 
 @dataclass(frozen=True)
@@ -40,11 +40,11 @@ class FopdtModel:
     dead_time_s: float
 
     def __post_init__(self) -> None:
-        require(_finite(self.gain) and self.gain != 0, 'FopdtModel', 'gain', self.gain,
+        require(is_finite_number(self.gain) and self.gain != 0, 'FopdtModel', 'gain', self.gain,
                 'finite and non-zero')
-        require(_finite(self.tau_s) and self.tau_s > 0, 'FopdtModel', 'tau_s', self.tau_s,
+        require(is_finite_number(self.tau_s) and self.tau_s > 0, 'FopdtModel', 'tau_s', self.tau_s,
                 'a finite time constant > 0 s')
-        require(_finite(self.dead_time_s) and self.dead_time_s > 0, 'FopdtModel', 'dead_time_s',
+        require(is_finite_number(self.dead_time_s) and self.dead_time_s > 0, 'FopdtModel', 'dead_time_s',
                 self.dead_time_s, 'a finite dead time > 0 s')
 
     @classmethod
@@ -88,6 +88,3 @@ def zoh_coefficients(gain: float, tau_s: float, dead_time_s: float, dt_s: float
     a1 = math.exp(-(1.0 - f) * dt_s / tau_s)
     return a, m, gain * (1.0 - a1), gain * (a1 - a)
 
-
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)

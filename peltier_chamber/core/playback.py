@@ -33,7 +33,7 @@ from enum import Enum
 
 import numpy as np
 
-from .errors import PeltierChamberError, require
+from .errors import PeltierChamberError, is_finite_number, require
 from .profiles import INTERPOLATIONS, Profile
 
 
@@ -62,7 +62,7 @@ class PreconditionParams:
     def __post_init__(self) -> None:
         for name in ('tolerance_c', 'hold_s', 'timeout_s', 'filter_s'):
             v = getattr(self, name)
-            require(isinstance(v, (int, float)) and math.isfinite(v) and v > 0,
+            require(is_finite_number(v) and v > 0,
                     'PreconditionParams', name, v, 'a finite number > 0')
 
 

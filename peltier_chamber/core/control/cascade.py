@@ -51,7 +51,7 @@ from enum import Enum
 import numpy as np
 
 from ..arrays import all_finite, any_true, clip, is_batch, where
-from ..errors import require
+from ..errors import is_finite_number, require
 from ..fopdt import FopdtModel
 from .pid import PidParams, TwoDofPid
 from .smith import SmithPredictor
@@ -91,7 +91,7 @@ class LoopTuning:
     def __post_init__(self) -> None:
         # PidParams validates the PID fields with their names; nu is the predictor's.
         self.pid_params(-1.0, 1.0)
-        require(isinstance(self.nu, (int, float)) and math.isfinite(self.nu) and self.nu > 0,
+        require(is_finite_number(self.nu) and self.nu > 0,
                 'LoopTuning', 'nu', self.nu, 'a finite number > 0')
 
     @classmethod

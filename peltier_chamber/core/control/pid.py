@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass, replace
 
 from ..arrays import all_finite, clip, where
-from ..errors import require
+from ..errors import is_finite_number, require
 
 _OWNER = 'PidParams'
 
@@ -80,15 +80,15 @@ class PidParams:
     u_max: float = math.inf
 
     def __post_init__(self) -> None:
-        require(_finite(self.kp) and self.kp > 0, _OWNER, 'kp', self.kp, 'a finite number > 0')
+        require(is_finite_number(self.kp) and self.kp > 0, _OWNER, 'kp', self.kp, 'a finite number > 0')
         require(isinstance(self.ti_s, (int, float)) and not math.isnan(self.ti_s)
                 and self.ti_s > 0, _OWNER, 'ti_s', self.ti_s, '> 0 s (inf disables integral)')
-        require(_finite(self.td_s) and self.td_s >= 0, _OWNER, 'td_s', self.td_s,
+        require(is_finite_number(self.td_s) and self.td_s >= 0, _OWNER, 'td_s', self.td_s,
                 'a finite number >= 0 s')
-        require(_finite(self.lam) and 0 <= self.lam <= 1, _OWNER, 'lam', self.lam, 'in [0, 1]')
-        require(_finite(self.mu) and 0 <= self.mu <= 1, _OWNER, 'mu', self.mu, 'in [0, 1]')
-        require(_finite(self.eta) and 0 < self.eta <= 1, _OWNER, 'eta', self.eta, 'in (0, 1]')
-        require(_finite(self.kb_per_s) and self.kb_per_s >= 0, _OWNER, 'kb_per_s',
+        require(is_finite_number(self.lam) and 0 <= self.lam <= 1, _OWNER, 'lam', self.lam, 'in [0, 1]')
+        require(is_finite_number(self.mu) and 0 <= self.mu <= 1, _OWNER, 'mu', self.mu, 'in [0, 1]')
+        require(is_finite_number(self.eta) and 0 < self.eta <= 1, _OWNER, 'eta', self.eta, 'in (0, 1]')
+        require(is_finite_number(self.kb_per_s) and self.kb_per_s >= 0, _OWNER, 'kb_per_s',
                 self.kb_per_s, 'a finite number >= 0 1/s')
         require(not math.isnan(self.u_min) and not math.isnan(self.u_max)
                 and self.u_min < self.u_max, _OWNER, 'u_min', (self.u_min, self.u_max),
@@ -264,6 +264,3 @@ class TwoDofPid:
         """The last sample's reference, measurement, P, I, D, unclipped and applied output."""
         return PidTerms(self._r, self._y, self._pterm, self._i, self._d, self._v, self._applied)
 
-
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)
