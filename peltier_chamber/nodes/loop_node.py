@@ -4,12 +4,22 @@ A loop computes sample k when its trigger measurement (stamp t_k) and every othe
 sample have arrived (:class:`~.sync.SampleGate`); inputs older than ``max_age_s`` of ROS time
 reach the core as NaN, so the core's fault handling (zero output, fault flag, bumpless restart)
 is the only one. ``sync_timeout_s`` of wall time bounds the wait when a peer is missing.
+
+Isolation: a loop is only right on its own chamber's clock. When its clock topic (``/clock``
+remapped, e.g. ``/a/clock``) has more than one publisher (another chamber or simulation on this
+ROS domain), or the ROS clock or the trigger's stamps go backwards, the loop's inputs are treated
+as invalid: zero output (face_loop: duty 0; air_loop: no face reference), the fault flag with
+the reason in ``~/state``, and ERROR on ``/diagnostics``, until the clock topic has one
+publisher again and ``clock_hold_s`` of wall time passed without a backward step. The core then
+restarts bumplessly, as after any fault.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 
 from peltier_chamber_msgs.msg import LoopState
@@ -22,6 +32,8 @@ GATE_PARAMS = [
           'false: compute on each trigger with the latest inputs (hardware)', read_only=True),
     Param('sync_timeout_s', 1.0, 'longest wall-time wait for a late input before computing '
           'with the latest values (and a WARN)', 0.001, 60.0),
+    Param('clock_hold_s', 2.0, 'after the clock went backwards, the output stays zero (fault) '
+          'until this much wall time passed without another backward step, s', 0.0, 600.0),
 ]
 
 
@@ -38,12 +50,66 @@ class LoopNode(Node):
         self.state_pub = self.create_publisher(LoopState, '~/state', DATA_QOS)
         self.diag = Diagnostics(self)
         self._last_input_wall = wall_s()
+        # isolation (module docstring): the clock topic's publishers, backward steps
+        self.clock_topic = self.resolve_topic_name('/clock')
+        self.clock_fault = ''
+        self.clock_backsteps = 0
+        self._backstep_wall: float | None = None
+        self._clock_hold_s = 2.0
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=False), post_callback=self._on_clock_jump)
 
     def setup_gate(self, values: dict) -> None:
         self._lockstep = bool(values['lockstep'])
         self._timeout_s = float(values['sync_timeout_s'])
+        self._clock_hold_s = float(values.get('clock_hold_s', self._clock_hold_s))
+        self.add_on_set_parameters_callback(self._on_gate_params)
         self.create_timer(min(self._timeout_s / 4, 0.25), self._on_watch,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_gate_params(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+        for p in params:
+            if p.name == 'clock_hold_s':
+                self._clock_hold_s = float(p.value)
+        return SetParametersResult(successful=True)
+
+    # --- isolation ------------------------------------------------------------------------------
+    def _on_clock_jump(self, jump) -> None:
+        self._backstep(jump.delta.nanoseconds / 1e9, f'the clock ({self.clock_topic})')
+
+    def _backstep(self, delta_s: float, what: str) -> None:
+        self.clock_backsteps += 1
+        self._backstep_wall = wall_s()
+        self._set_clock_fault(f'{what} went backwards by {-delta_s:.6g} s '
+                              f'({self.clock_backsteps} backward steps): another clock or '
+                              'chamber on this ROS domain? output zeroed')
+
+    def check_clock(self) -> str:
+        """Re-evaluate the isolation fault (steady timer); returns the reason, '' when clear."""
+        n = self.count_publishers(self.clock_topic)
+        if n > 1:
+            names = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                           for i in self.get_publishers_info_by_topic(self.clock_topic))
+            self._set_clock_fault(f'{n} publishers on {self.clock_topic} ({", ".join(names)}): '
+                                  'another chamber or simulation on this ROS domain; output '
+                                  'zeroed until one is left')
+        elif self._backstep_wall is not None and \
+                wall_s() - self._backstep_wall < self._clock_hold_s:
+            pass                                  # the backward-step fault holds
+        elif self.clock_fault:
+            self.get_logger().info(f'{self.clock_topic} is single again: output resumes '
+                                   '(bumpless restart)')
+            self.clock_fault = ''
+            self.diag.set('OK', 'clock single again: running')
+        return self.clock_fault
+
+    def _set_clock_fault(self, reason: str) -> None:
+        if reason != self.clock_fault:
+            self.get_logger().error(reason)
+        self.clock_fault = reason
+        self.diag.set('ERROR', f'fault: {reason}', clock_backsteps=self.clock_backsteps)
 
     def add_input(self, msg_type, topic: str, name: str, *, trigger: bool = False,
                   lag_s: float = 0.0, required: bool = True, value=None) -> None:
@@ -53,7 +119,12 @@ class LoopNode(Node):
 
         def callback(msg, name=name, get=get):
             self._last_input_wall = wall_s()
-            self.gate.update(name, from_stamp(msg.header.stamp), get(msg))
+            stamp = from_stamp(msg.header.stamp)
+            if trigger:
+                last = self.gate.stamp(name)
+                if stamp < last - self.gate.tolerance_s:
+                    self._backstep(stamp - last, f'the {topic} stamp')
+            self.gate.update(name, stamp, get(msg))
             if trigger or self.gate.pending is not None:
                 self._try()
         if trigger:
@@ -77,19 +148,22 @@ class LoopNode(Node):
         self.samples += 1
 
     def _on_watch(self) -> None:
+        self.check_clock()
         if self.gate.pending is not None and self.gate.timed_out(wall_s(), self._timeout_s):
             self._try(force=True)
-        if self.samples and wall_s() - self._last_input_wall > 5.0:
+        if self.samples and wall_s() - self._last_input_wall > 5.0 and not self.clock_fault:
             self.diag.set('STALE', 'no input for more than 5 s of wall time')
 
     def fresh(self, name: str, t_s: float, max_age_s: float) -> float:
         """The input's value at sample ``t_s``, NaN when missing or older than ``max_age_s``."""
         v = self.gate.value(name)
-        if v is None or t_s - self.gate.stamp(name) > max_age_s:
-            return math.nan
+        if v is None or t_s - self.gate.stamp(name) > max_age_s or self.clock_fault:
+            return math.nan          # a clock fault: the core's fault path zeroes the output
         return v
 
     def publish_state(self, t_s: float, snap) -> None:
+        if self.clock_fault:
+            snap = dataclasses.replace(snap, fault=True, fault_reason=self.clock_fault)
         m = LoopState(loop=snap.loop, branch=snap.branch, reference=snap.reference,
                       measurement=snap.measurement, prediction=snap.prediction,
                       p_term=snap.p_term, i_term=snap.i_term, d_term=snap.d_term,
@@ -101,7 +175,9 @@ class LoopNode(Node):
         self.state_pub.publish(m)
 
     def report(self, t_s: float, snap, **values) -> None:
-        if snap.fault:
+        if self.clock_fault:
+            self.diag.set('ERROR', f'fault: {self.clock_fault}', **values)
+        elif snap.fault:
             self.diag.set('ERROR', f'fault: {snap.fault_reason}', **values)
         elif snap.saturated:
             self.diag.set('WARN', f'output saturated at {snap.output:.4g}', **values)

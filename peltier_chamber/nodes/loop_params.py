@@ -5,6 +5,13 @@ named set of ``config/controllers.yaml`` (parameter ``controller_set``, Table 8 
 params file only needs what differs. A ``ros2 param set`` of a gain builds the new
 :class:`LoopTuning` first; if the core refuses it (e.g. ``ti_s <= 0``) the change is refused with
 the core's reason and nothing changes, otherwise the loop is retuned bumplessly.
+
+``controller_set`` at run time switches the loop to the gains of that set, bumplessly, in one
+parameter change: the gain parameters (those of ``TUNING_FIELDS``; not ``neutral_face_c`` or
+``sync_timeout_s``) take the set's values (``ros2 param get`` shows them), and
+gains given in the same request win over the set's. A set whose read-only values (sample time,
+models, limits) differ from the running set's is refused with the first difference (restart the
+node to change those); an unknown set is refused with the list of sets.
 """
 from __future__ import annotations
 
@@ -52,22 +59,78 @@ def model_from(values: dict, prefix: str) -> FopdtModel:
     return FopdtModel(*(float(values[prefix + name]) for name, *_ in MODEL_FIELDS))
 
 
+def loop_specs(names, controller_set: str) -> list[Param]:
+    """Every declared parameter of the loop whose tunable ``names`` these are (``heating.kp``:
+    face_loop, ``kp``: air_loop), with the defaults of ``controller_set``."""
+    if 'heating.kp' in names:
+        from .face_loop import face_params
+        return face_params(controller_set)
+    from .air_loop import air_params
+    return air_params(controller_set)
+
+
 class Retuner:
     """The on-set-parameters callback of a loop node.
 
     ``apply(values)`` receives every current value with the requested changes merged in; it must
-    raise (ValueError / PeltierChamberError) to refuse, or apply the change.
+    raise (ValueError / PeltierChamberError) to refuse, or apply the change. ``specs(set)`` gives
+    the loop's parameters with the defaults of a controller set (default :func:`loop_specs`): a
+    change of ``controller_set`` becomes the change of every gain to that set's values.
     """
 
-    def __init__(self, node, names: list[str], apply) -> None:
+    def __init__(self, node, names: list[str], apply, specs=None) -> None:
         self._node = node
-        self._names = names
+        self._names = list(names)
         self._apply = apply
+        self._specs = specs or (lambda cset: loop_specs(self._names, cset))
+        node.add_pre_set_parameters_callback(self.expand)
         node.add_on_set_parameters_callback(self)
 
+    def expand(self, params):
+        """Pre-set callback: ``controller_set`` brings the set's gains along (gains named in the
+        same request keep their requested values). A set that cannot be applied passes through
+        unexpanded, and :meth:`__call__` refuses it with the reason."""
+        from rclpy.parameter import Parameter
+        new = [p for p in params if p.name == 'controller_set']
+        if not new:
+            return params
+        try:
+            gains = self._set_gains(new[-1].value)
+        except (PeltierChamberError, ValueError, TypeError):
+            return params
+        given = {p.name for p in params}
+        return list(params) + [Parameter(n, value=v) for n, v in gains.items() if n not in given]
+
+    def _set_gains(self, cset) -> dict:
+        """The tunable values of set ``cset``; raises when the set cannot be switched to."""
+        if not isinstance(cset, str):
+            raise TypeError(f'controller_set = {cset!r}: the name of a set')
+        node = self._node
+        running = node.get_parameter('controller_set').value
+        new = {p.name: p for p in self._specs(cset)}
+        old = {p.name: p for p in self._specs(running)}
+        for name, p in new.items():
+            if p.read_only and name in old and old[name].default != p.default:
+                raise PeltierChamberError(
+                    f'controller_set {cset!r}: its {name} = {p.default!r} differs from '
+                    f'{old[name].default!r} of the running set {running!r}, and {name} is '
+                    f'read-only: restart the node with controller_set:={cset}')
+        gains = {name for name, *_ in TUNING_FIELDS}
+        return {n: p.default for n, p in new.items()
+                if n in self._names and n.rsplit('.', 1)[-1] in gains}
+
     def __call__(self, params) -> SetParametersResult:
+        sets = [p.value for p in params if p.name == 'controller_set']
+        if sets:
+            try:
+                self._set_gains(sets[-1])
+            except (PeltierChamberError, ValueError, TypeError) as exc:
+                self._node.get_logger().warning(f'controller_set change refused: {exc}')
+                return SetParametersResult(successful=False, reason=str(exc))
         changes = {p.name: p.value for p in params if p.name in self._names}
         if not changes:
+            if sets:
+                self._node.get_logger().info(f'controller_set {sets[-1]!r}: same gains')
             return SetParametersResult(successful=True)
         values = {n: self._node.get_parameter(n).value for n in self._names}
         values.update(changes)
@@ -76,5 +139,6 @@ class Retuner:
         except (PeltierChamberError, ValueError, TypeError) as exc:
             self._node.get_logger().warning(f'parameter change {changes} refused: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
-        self._node.get_logger().info(f'retuned: {changes}')
+        what = f'controller_set {sets[-1]!r}: ' if sets else ''
+        self._node.get_logger().info(f'{what}retuned: {changes}')
         return SetParametersResult(successful=True)
