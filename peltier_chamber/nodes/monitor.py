@@ -193,8 +193,27 @@ class TrialMonitor(Node):
         self.tap.consume(self._read)
         self._start = self.create_client(Trigger, 'plant_sim/start')
         # a steady heartbeat: rclpy's EventsExecutor.spin_once(timeout) does not return on its
-        # timeout when nothing happens, so the supervisor's loop always gets an event
-        self.create_timer(0.02, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # timeout when nothing happens, and spin_until_future_complete(timeout) does not return
+        # on its timeout while events keep coming (a lockstep trial ran 21 s in one call): the
+        # heartbeat completes the supervisor's wake-up future (:meth:`wake_future`)
+        self._wake: list = []
+        self.create_timer(0.02, self._on_heartbeat,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def wake_future(self):
+        """A future that the next heartbeat (at most 20 ms of steady time) completes: spin
+        the supervisor's executor until it is done."""
+        from rclpy.task import Future
+        f = Future()
+        self._wake.append(f)
+        return f
+
+    def _on_heartbeat(self) -> None:
+        if self._wake:
+            wake, self._wake = self._wake, []
+            for f in wake:
+                if not f.done():
+                    f.set_result(True)
 
     def _subscribe(self, topic, msg_type, qos, handler) -> None:
         self._subs.append(self.tap.add(topic, msg_type, qos))

@@ -107,11 +107,22 @@ class Progress:
         self.stream.flush()
 
 
-def _spin(ex, context, timeout_s: float = 0.05) -> None:
+def _spin(ex, context, timeout_s: float = 0.05, monitor=None) -> None:
+    """One turn of the supervisor's loop: at most ``timeout_s`` (about: the monitor's heartbeat
+    ends the turn within 20 ms of steady time; without it a busy EventsExecutor ignores the
+    timeout)."""
     from rclpy.executors import ExternalShutdownException
     from .common import spin_once
     try:
-        spin_once(ex, timeout_s, context.ok)
+        if monitor is None:
+            spin_once(ex, timeout_s, context.ok)
+        else:
+            try:
+                ex.spin_until_future_complete(monitor.wake_future(), timeout_sec=timeout_s)
+            except RuntimeError:
+                if context.ok():
+                    raise
+                raise ExternalShutdownException() from None
     except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy shut the context down
         raise KeyboardInterrupt from None
 
@@ -137,7 +148,8 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
               on_started=None) -> list[GraphTrial]:
     """Run every chamber to its end; Ctrl-C stops all nodes cleanly and re-raises.
 
-    ``progress``: False, ``'tty'`` (True) or ``'lines'`` (:class:`Progress`, on stderr).
+    ``progress``: False, ``'tty'`` (True) or ``'lines'`` (:class:`Progress`, on stderr), or an
+    object with ``update(done_samples, mae_c)`` and ``close(done_samples, mae_c)``.
     ``keep_series``: also return every aligned sample (memory grows with the trial; False for
     long trials). ``resume``: per chamber None or a
     :class:`~peltier_chamber.nodes.resume.ResumePlan` (in-process chambers only): the plant,
@@ -202,12 +214,15 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         for m in monitors:
             m.start_trial()
         start = time.perf_counter()
-        mode = _progress_mode(progress)
-        prog = Progress(mode, sum(totals), specs[0].dt_s, sum(firsts)) if mode else None
+        if hasattr(progress, 'update'):        # a caller's own tracker (bench_soak)
+            prog = progress
+        else:
+            mode = _progress_mode(progress)
+            prog = Progress(mode, sum(totals), specs[0].dt_s, sum(firsts)) if mode else None
         if on_started is not None:
             on_started(chambers)
         while True:
-            _spin(ex, context)
+            _spin(ex, context, monitor=monitors[0])
             now = time.perf_counter()
             if all(m.complete and m.count() >= n for m, n in zip(monitors, expected)):
                 # the last sample's face reference / duty may still be in flight
