@@ -233,10 +233,13 @@ class HardwareInterface(LifecycleNode):
         return (self._duty_t_s is not None and t is not None
                 and t - self._duty_t_s <= 2.0 * self.v['sample_period_s'])
 
-    def _send_command(self) -> None:
+    def _send_command(self, enable: bool | None = None) -> None:
+        """COMMAND the current duty (enabled while active, unless ``enable`` says otherwise);
+        a failed write shows as a lost link at the next command tick."""
         if self.link is not None and self.link.alive:
             try:
-                self.link.send(p.COMMAND, p.pack_command(self._duty, self._active))
+                self.link.send(p.COMMAND, p.pack_command(
+                    self._duty, self._active if enable is None else enable))
             except LinkError:
                 pass
 
@@ -253,20 +256,13 @@ class HardwareInterface(LifecycleNode):
         elif self._duty_t_s is not None and not self._stale_sent:
             # the controller stopped: zero, disabled, once; then silence (the device's watchdog)
             self._duty = 0.0
-            self._command_zero()
+            self._send_command(enable=False)
             self._stale_sent = True
             msg = (f'no duty from the controller for more than '
                    f'{2 * self.v["sample_period_s"]:g} s of chamber time: zero commanded')
             self.get_logger().error(msg)
             self.diag.set('ERROR', msg)
             self.diag.publish()
-
-    def _command_zero(self) -> None:
-        if self.link is not None and self.link.alive:
-            try:
-                self.link.send(p.COMMAND, p.pack_command(0.0, False))
-            except LinkError:
-                pass
 
     def _drain(self) -> None:
         link = self.link
