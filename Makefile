@@ -28,7 +28,9 @@ test-python: bootstrap
 # the firmware's host tests and the compile check of its ESP-IDF glue (skipped, saying so, when
 # the ESP-IDF headers are absent)
 test-firmware:
-	@if [ -f firmware/Makefile ]; then $(MAKE) --no-print-directory -C firmware test idf-check; fi
+	@if [ -f firmware/Makefile ]; then \
+	  py=$(CURDIR)/.venv/bin/python; [ -x "$$py" ] || py=python3; \
+	  $(MAKE) --no-print-directory -C firmware test idf-check PYTHON="$$py"; fi
 
 bench: bootstrap
 	@$(ENV); for b in bench/bench_*.py; do echo "== $$b"; python "$$b"; done

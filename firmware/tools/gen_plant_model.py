@@ -8,7 +8,10 @@ project uses; test/link/test_virtual_device.py checks that the constants equal t
 """
 import sys
 
-import yaml
+try:
+    import yaml
+except ImportError:
+    sys.exit('gen_plant_model.py: PyYAML is missing (make PYTHON=<the project venv python>)')
 
 # C name -> (model, field, factor to SI seconds)
 FIELDS = {

@@ -49,7 +49,7 @@ from .common import Diagnostics, Param, declare, spin_node
 from .topics import TOPICS, humidity_msg, temperature_msg, to_stamp
 
 PARAMS = [
-    Param('port', '', 'serial device (e.g. /dev/ttyACM0) or pyserial URL', read_only=True),
+    Param('port', '', 'serial device (e.g. /dev/ttyUSB0) or pyserial URL', read_only=True),
     Param('baud', 115200, 'baud rate', 1200, 4_000_000, read_only=True),
     Param('watchdog_ms', 500, 'device zeroes the PWM when commands stop this long',
           *p.WATCHDOG_MS, read_only=True),
