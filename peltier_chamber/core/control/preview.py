@@ -80,9 +80,12 @@ class PreviewParams:
     face_max_c: float = 165.0
     duty_max: float = 1.0
     smoothing_s: float = 120.0      # window of the reference slope (rdot)
+    anticipation: float = 1.0       # scale of the dynamic part (f* - static inverse of r now)
 
     def __post_init__(self) -> None:
         o = 'PreviewParams'
+        require(isinstance(self.anticipation, (int, float)) and 0 <= self.anticipation <= 1,
+                o, 'anticipation', self.anticipation, 'in [0, 1]')
         for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s'):
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, o, name, v,
@@ -199,6 +202,10 @@ class PreviewFeedforward:
         ff = self._face(ahead, p.heating_lag_s)
         if ff < amb:
             ff = self._face(ahead, p.cooling_lag_s)
+        if p.anticipation != 1.0:
+            static = min(max(amb + (ahead[0] - amb) / p.air_model.gain, self._lo), self._hi)
+            ff = static + p.anticipation * (ff - static)
+            face_nom = static + p.anticipation * (face_nom - static)
         if self._need_init:
             f0 = face_c if math.isfinite(face_c) else face_nom
             a0 = air_c if math.isfinite(air_c) else amb + p.air_model.gain * (face_nom - amb)
@@ -240,10 +247,16 @@ class PreviewAirLoop:
             self.preview.set_ambient(ambient_c)
 
     def step(self, t_s: float, reference_ahead, air_c: float, *, face_c: float = math.nan,
-             inner_saturated=False, air_stamp_s: float | None = None) -> float:
-        """Face reference for this sample (NaN with :attr:`fault` on a bad sample)."""
+             inner_saturated=False, air_stamp_s: float | None = None,
+             reference_c: float | None = None) -> float:
+        """Face reference for this sample (NaN with :attr:`fault` on a bad sample).
+
+        ``reference_ahead[i]``: the trajectory to invert at t_s + i dt_s (the reference as the
+        player will play it, or the plan's air); ``reference_c``: what the feedback tracks
+        (default ``reference_ahead[0]``)."""
+        r = float(reference_ahead[0]) if reference_c is None else reference_c
         if self.preview is None:
-            return self.air.step(t_s, reference_ahead[0], air_c, face_c=face_c,
+            return self.air.step(t_s, r, air_c, face_c=face_c,
                                  inner_saturated=inner_saturated, air_stamp_s=air_stamp_s)
         pv = self.preview.step(t_s, reference_ahead, air_c, face_c)
         self.last = pv
@@ -254,7 +267,7 @@ class PreviewAirLoop:
             return math.nan
         self._fault = ''
         y0 = pv.air_nominal_c
-        u = self.air.step(t_s, float(reference_ahead[0]) - y0, air_c - y0,
+        u = self.air.step(t_s, r - y0, air_c - y0,
                           face_c=face_c - pv.face_nominal_c, inner_saturated=inner_saturated,
                           air_stamp_s=air_stamp_s)
         if not math.isfinite(u):

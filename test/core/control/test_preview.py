@@ -1,0 +1,229 @@
+"""Preview feedforward: model inverse by hand, bit-identical when off, the ramp lag, the trace
+with and without preview on both plants, robustness to +-20 % model error.
+
+The harness chains AirLoop (through PreviewAirLoop) + FaceLoop + a simulated chamber by hand,
+as CascadeController.step does (air loop first, told whether the face loop saturated), with
+the reference ahead sliced from the trace sampled at 1 s.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from peltier_chamber.core.chamber_sim import ChamberSim
+from peltier_chamber.core.config import cascade_params, config_dir, load_models
+from peltier_chamber.core.control import AirLoop, FaceLoop
+from peltier_chamber.core.control.preview import (PreviewAirLoop, PreviewFeedforward,
+                                                  PreviewParams, face_loop_lag_s)
+from peltier_chamber.core.errors import ConfigError
+from peltier_chamber.core.fopdt import FopdtModel
+from peltier_chamber.core.planning import PlanParams, plan_reference
+from peltier_chamber.core.plant.fopdt_plant import FopdtPlant, FopdtPlantParams
+from peltier_chamber.core.plant.sensors import SensorParams
+from peltier_chamber.core.profiles import load_profile
+
+PARAMS = cascade_params()                 # Table 8 gains, Table 5 models, 1-s sample
+PREVIEW = PreviewParams.from_cascade(PARAMS)
+GAMMA, TAU_T, L_T = 0.5441, 26.85 * 60, 1.17 * 60
+IDEAL = dict(air_sensor=SensorParams(), face_sensor=SensorParams())
+
+
+def run(ref, *, preview, plant='fopdt', plant_models=None, ideal=True, seed=0, target=None):
+    """One trial of the cascade on ``ref`` (1-s samples); returns (true air, duty).
+    ``target``: what the preview inverts and the feedback tracks (default ``ref``; the plan's
+    air for the recommended wiring)."""
+    sim = ChamberSim(plant, dt_s=1.0, ambient_c=20.0, seed=seed, initial_air_c=float(ref[0]),
+                     **(IDEAL if ideal else {}))
+    if plant_models is not None:        # the identified plant with other constants
+        sim.plant = FopdtPlant(FopdtPlantParams.from_models(plant_models, 1.0), 20.0)
+        sim.plant.reset(20.0, face_c=20.0, air_c=float(ref[0]))
+    face = FaceLoop(PARAMS.face)
+    face.set_neutral(20.0)
+    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(PREVIEW) if preview else None)
+    h = PREVIEW.horizon_samples + 1
+    target = ref if target is None else target
+    pad = np.concatenate((target, np.full(h, target[-1])))
+    air = np.empty(ref.size)
+    duty = np.empty(ref.size)
+    for k in range(ref.size):
+        s = sim.sample()
+        f = outer.step(float(k), pad[k:k + h], s.air_c, face_c=s.face_c,
+                       inner_saturated=face.saturated)
+        d = face.step(float(k), f, s.face_c)
+        air[k], duty[k] = s.air_true_c, d
+        sim.apply(d)
+    return air, duty
+
+
+def trace(start_h, hours):
+    p = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+    return p.at(np.arange(int(hours * 3600) + 1.0) + start_h * 3600)
+
+
+def planned_air(ref):
+    """The plan's air (LP on the Table 5 model, 60-s grid) at the 1-s samples of ``ref``."""
+    t = np.arange(ref.size, dtype=float)
+    grid = np.arange(0.0, t[-1] + 60.0, 60.0)
+    plan = plan_reference(grid, np.interp(grid, t, ref), load_models(),
+                          PlanParams(polarity='exclusive'))
+    return plan.air_at(t)
+
+
+def test_face_loop_lag_from_table_8():
+    # L + T_i (1/(Omega K_p) + 1 - lambda): heating 49.8 + 408.6 (1/7.2465 + 0.27),
+    # cooling 60 + 433.2 (1/9.0142 + 0.31)
+    assert PREVIEW.heating_lag_s == pytest.approx(49.8 + 408.6 * (1 / 7.2465 + 0.27), abs=1e-3)
+    assert PREVIEW.cooling_lag_s == pytest.approx(60 + 433.2 * (1 / 9.0142 + 0.31), abs=1e-3)
+    f = PARAMS.face
+    assert face_loop_lag_s(f.heating, f.heating_model) == pytest.approx(216.51, abs=0.01)
+    # horizon: longest lag + L_T + half the smoothing window
+    assert PREVIEW.horizon_samples == math.ceil(242.35 + 70.2 + 60.0)
+
+
+def test_model_inverse_by_hand():
+    ff = PreviewFeedforward(PREVIEW, ambient_c=20.0)
+    # a hold at 10 degC: face = 20 + (10 - 20)/0.5441 = 1.6210; nominal air starts at the
+    # measured air and the model holds it there
+    s = ff.step(0.0, np.full(400, 10.0), air_c=10.0, face_c=1.6210)
+    assert s.face_ff_c == pytest.approx(20 - 10 / GAMMA, abs=1e-9)
+    assert s.face_nominal_c == pytest.approx(20 - 10 / GAMMA, abs=1e-9)
+    for k in range(1, 200):
+        s = ff.step(float(k), np.full(400, 10.0))
+    assert s.air_nominal_c == pytest.approx(10.0, abs=1e-3)
+    # a ramp of -0.1 degC/min: f*(t + lag) = 20 + (r(t + lag + L_T) + tau_T slope - 20)/Gamma
+    slope = -0.1 / 60
+    ahead = 10.0 + slope * np.arange(400)
+    s = PreviewFeedforward(PREVIEW).step(0.0, ahead)
+    lag = PREVIEW.cooling_lag_s                 # the face is below ambient: cooling branch
+    want = 20 + (10 + slope * (lag + L_T) + TAU_T * slope - 20) / GAMMA
+    assert s.face_ff_c == pytest.approx(want, abs=1e-9)
+    assert s.face_nominal_c == pytest.approx(20 + (10 + slope * L_T + TAU_T * slope - 20)
+                                             / GAMMA, abs=1e-9)
+    # anticipation 0: no dynamic part, the static inverse of the reference now
+    s0 = PreviewFeedforward(PreviewParams.from_cascade(PARAMS, anticipation=0.0)).step(0.0, ahead)
+    assert s0.face_ff_c == pytest.approx(20 + (10 - 20) / GAMMA, abs=1e-9)
+
+
+def test_feedforward_is_clamped_to_the_reachable_face():
+    ff = PreviewFeedforward(PREVIEW, ambient_c=20.0)
+    assert ff.step(0.0, np.full(400, -5.0)).face_ff_c == pytest.approx(20 - 34.67)
+    assert ff.step(1.0, np.full(400, 100.0)).face_ff_c == pytest.approx(20 + 144.93)  # full heat
+    ff.set_ambient(25.0)
+    assert ff.step(2.0, np.full(400, -5.0)).face_ff_c == pytest.approx(25 - 34.67)
+    # a short array is held at its last value (the profile holds after its end)
+    assert ff.step(3.0, [10.0]).face_ff_c == pytest.approx(25 + (10 - 25) / GAMMA)
+
+
+def test_bad_preview_faults_like_a_bad_reference_and_recovers():
+    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(PREVIEW))
+    ahead = np.full(400, 8.0)
+    assert math.isfinite(outer.step(0.0, ahead, 8.0, face_c=5.0))
+    bad = ahead.copy()
+    bad[200] = math.nan
+    assert math.isnan(outer.step(1.0, bad, 8.0, face_c=5.0))
+    assert outer.fault == 'reference preview is not finite'
+    out = outer.step(2.0, ahead, 8.0, face_c=5.0)
+    assert math.isfinite(out) and outer.fault == ''
+    assert math.isnan(outer.step(3.0, ahead, math.nan, face_c=5.0))   # bad air: the loop's
+    assert 'air temperature is not finite' in outer.fault             # own fault policy
+    with pytest.raises(ConfigError, match='PreviewParams.smoothing_s'):
+        PreviewParams.from_cascade(PARAMS, smoothing_s=-1.0)
+
+
+def test_preview_off_is_the_bare_air_loop_bit_for_bit():
+    ref = trace(3.0, 1.0)
+    sim_a = ChamberSim('physical', dt_s=1.0, ambient_c=20.0, seed=3, initial_air_c=ref[0])
+    sim_b = ChamberSim('physical', dt_s=1.0, ambient_c=20.0, seed=3, initial_air_c=ref[0])
+    bare, face_a = AirLoop(PARAMS.air), FaceLoop(PARAMS.face)
+    wrapped, face_b = PreviewAirLoop(AirLoop(PARAMS.air), None), FaceLoop(PARAMS.face)
+    for k in range(ref.size):
+        sa, sb = sim_a.sample(), sim_b.sample()
+        fa = bare.step(float(k), ref[k], sa.air_c, face_c=sa.face_c,
+                       inner_saturated=face_a.saturated)
+        fb = wrapped.step(float(k), ref[k:k + 400], sb.air_c, face_c=sb.face_c,
+                          inner_saturated=face_b.saturated)
+        assert fa == fb
+        da, db = face_a.step(float(k), fa, sa.face_c), face_b.step(float(k), fb, sb.face_c)
+        assert da == db
+        sim_a.apply(da)
+        sim_b.apply(db)
+
+
+def ramp_lag_s(air, ref, start, end, slope):
+    """Mean lag (s) of the air behind the reference over samples [start, end)."""
+    return float(np.mean(air[start:end] - ref[start:end]) / -slope)
+
+
+def test_ramp_lag_is_within_one_sample_with_preview():
+    # 5 h hold at 10 degC (the start-up transient dies out), then -1 degC/h for 6 h. The
+    # model (the fopdt plant is Table 5 itself) predicts zero lag with an exact inverse; the
+    # pure cascade lags by its closed loop's mean delay (~6.5 min measured). The corner of the
+    # ramp excites the cascade's slow mode (period ~20 min, decaying ~3x per hour): the lag
+    # is read 3-5 h into the ramp (measured: 0.10, -0.11, -0.13, -0.08 s per half hour)
+    hold, ramp = 5 * 3600, 6 * 3600
+    t = np.arange(hold + ramp + 1.0)
+    ref = np.interp(t, [0, hold, hold + ramp], [10.0, 10.0, 4.0])
+    slope = -6.0 / ramp
+    a, b = hold + 3 * 3600, hold + 5 * 3600
+    air_off, _ = run(ref, preview=False)
+    air_on, _ = run(ref, preview=True)
+    lag_off = ramp_lag_s(air_off, ref, a, b, slope)
+    lag_on = ramp_lag_s(air_on, ref, a, b, slope)
+    assert lag_off > 300.0
+    assert abs(lag_on) <= 1.0                      # one sample
+    # every half hour of that stretch, not only on average
+    for w in range(a, b, 1800):
+        assert abs(ramp_lag_s(air_on, ref, w, w + 1800, slope)) <= 1.0
+    assert np.abs(air_on - ref)[a:b].max() < 0.01 * lag_off * -slope
+
+
+def test_trace_mae_with_and_without_preview_on_both_plants():
+    # 4 h of the bundled trace (19-23 h: a defrost and door openings), sensors with noise;
+    # preview from the raw reference (model inverse) and from the plan's air
+    ref = trace(19.0, 4.0)
+    plan_air = planned_air(ref)
+    out = {}
+    for plant in ('fopdt', 'physical'):
+        for mode, kw in (('off', dict(preview=False)), ('inverse', dict(preview=True)),
+                         ('plan', dict(preview=True, target=plan_air))):
+            air, duty = run(ref, plant=plant, ideal=False, **kw)
+            out[plant, mode] = np.abs(air - ref).mean()
+    print('4-h MAE (true air):', {k: round(v, 4) for k, v in out.items()})
+    for plant in ('fopdt', 'physical'):
+        assert out[plant, 'inverse'] < 0.75 * out[plant, 'off']
+        assert out[plant, 'plan'] < 0.75 * out[plant, 'off']
+
+
+@pytest.mark.parametrize('what,factor', [('gain', 0.8), ('gain', 1.2), ('tau', 0.8),
+                                         ('tau', 1.2), ('dead', 0.8), ('dead', 1.2)])
+def test_model_error_of_20_percent_is_never_worse_and_does_not_oscillate(what, factor):
+    # the chamber differs from the model the feedforward inverts and the plan was made on:
+    # the fopdt plant with one kind of constant scaled for all three FOPDTs; 4 h of the trace
+    # then a 1.5-h hold; preview from the plan's air (the recommended wiring)
+    base = load_models()
+    scale = {'gain': (factor, 1, 1), 'tau': (1, factor, 1), 'dead': (1, 1, factor)}[what]
+    models = {k: FopdtModel(v.gain * scale[0], v.tau_s * scale[1], v.dead_time_s * scale[2])
+              for k, v in base.items()}
+    ref = np.concatenate((trace(19.0, 4.0), np.full(5400, 6.0)))
+    air_off, duty_off = run(ref, preview=False, plant_models=models)
+    air_on, duty_on = run(ref, preview=True, plant_models=models, target=planned_air(ref))
+    mae_off, mae_on = np.abs(air_off - ref).mean(), np.abs(air_on - ref).mean()
+    print(f'{what} x{factor}: MAE off {mae_off:.4f} preview {mae_on:.4f}')
+    if what == 'gain' and factor < 1:
+        # the known exception (docs/tracking.md): all three gains -20 % put that chamber's
+        # cooling floor at 20 - 0.435 * 27.7 = 7.9 degC, above the whole slice; both are
+        # saturated most of the time and preview can be slightly worse (18-24 h: 3.236 vs
+        # 3.192 degC; the whole 24-h trace: 3.596 vs 3.605, better)
+        assert mae_on <= 1.03 * mae_off
+    else:
+        assert mae_on <= mae_off
+    # no oscillation: on the final hold the error dies out (last 30 min below the 30 min
+    # before) and the duty keeps one polarity
+    tail = np.abs(air_on - ref)[-1800:]
+    before = np.abs(air_on - ref)[-3600:-1800]
+    assert tail.max() <= before.max() + 1e-9
+    assert np.all(duty_on[-1800:] <= 0) or np.all(duty_on[-1800:] >= 0)
+    # and is small by then (x0.8 gains: the 6 degC hold is below that chamber's floor, both
+    # sit on it; gains x1.2: 0.14 degC 1 h into the hold, the pure cascade 0.11)
+    if what != 'gain' or factor > 1:
+        assert tail.max() < 0.2
