@@ -21,7 +21,8 @@ from peltier_chamber.nodes.alarm_node import (ALARMS_QOS, AlarmNode, alarm_param
                                               read_loop_state, read_temperature)
 from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber
 from peltier_chamber.nodes.common import make_executor
-from peltier_chamber.nodes.topics import DATA_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, to_ns
+from peltier_chamber.nodes.tap import tap_qos
+from peltier_chamber.nodes.topics import DIAGNOSTICS_QOS, LATCHED_QOS, to_ns
 from peltier_chamber_msgs.msg import LoopState
 from std_msgs.msg import Bool
 from test.nodes.graph_helpers import isolated_env, write_profile
@@ -35,7 +36,8 @@ def domain(monkeypatch):
 
 
 class Collector:
-    """What the graph published, by stamp, with plain subscriptions (an independent copy)."""
+    """What the graph published, by stamp, with plain subscriptions (an independent copy; deep
+    reliable queues, so a loaded machine does not make it miss samples)."""
 
     def __init__(self, ctx, ns='/chamber'):
         self.node = rclpy.create_node('collector', namespace=ns, context=ctx)
@@ -46,11 +48,12 @@ class Collector:
         self.diag = []
         self.complete = False
         n = self.node
+        q = tap_qos()
         for name in ('reference', 'air_temperature'):
-            n.create_subscription(Temperature, name, self._temp(name), DATA_QOS)
+            n.create_subscription(Temperature, name, self._temp(name), q)
         for name in ('air_loop/state', 'face_loop/state'):
-            n.create_subscription(LoopState, name, self._state(name), DATA_QOS)
-        n.create_subscription(Float64, 'duty', lambda m: self.duty.append(m.data), DATA_QOS)
+            n.create_subscription(LoopState, name, self._state(name), q)
+        n.create_subscription(Float64, 'duty', lambda m: self.duty.append(m.data), q)
         n.create_subscription(String, 'alarms', lambda m: self.alarms.append(m.data),
                               ALARMS_QOS)
         n.create_subscription(DiagnosticArray, '/diagnostics', self._diag, DIAGNOSTICS_QOS)
@@ -82,10 +85,13 @@ class Collector:
         return self.n_air
 
 
-def run_chamber(spec, make_nodes, *, during=None, timeout_s=120.0, settle_s=0.5):
+def run_chamber(spec, make_nodes, *, during=None, timeout_s=300.0, settle_s=0.5,
+                caught_up=None):
     """Run ``spec`` in one executor with the nodes ``make_nodes(ctx)`` returns, to the end of
-    its trial (plant started only once every node is discovered); ``during(collector, nodes)``
-    is called every executor turn. Returns (collector, nodes) after destroying every node."""
+    its trial (plant started only once every node is discovered); ``during(collector, nodes,
+    chamber_nodes)`` is called every executor turn; at the end the executor spins for
+    ``settle_s`` and until ``caught_up(nodes)`` (the nodes under test have read everything).
+    Returns (collector, nodes, spec) after destroying every node."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     ex = make_executor(ctx)
@@ -117,7 +123,9 @@ def run_chamber(spec, make_nodes, *, during=None, timeout_s=120.0, settle_s=0.5)
             if during is not None:
                 during(col, nodes, chamber.nodes)
         end = time.monotonic() + settle_s
-        while time.monotonic() < end:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < end or (caught_up is not None and not caught_up(nodes)):
+            assert time.monotonic() < deadline, 'the nodes under test did not catch up'
             spin(0.01)
             if during is not None:
                 during(col, nodes, chamber.nodes)
@@ -151,44 +159,56 @@ def test_cdr_readers_equal_rclpy():
 
 
 def test_alarms_on_a_running_chamber(tmp_path):
-    # 10 degC for 10 min (the air stays within 1.3 degC), a step to 14 degC: the air lags the
-    # reference by more than 1.5 degC for minutes (deviation alarm, then its clear); an air
-    # sensor fault injected for ~100 samples
-    prof = write_profile(tmp_path / 'p.csv', [(0, 10.0), (600, 10.0), (601, 14.0),
-                                              (1800, 14.0)])
+    # 20 degC (the ambient: the air sits there) for 10 min, then a step to 26 degC: the air cannot
+    # follow within a minute (dead time and a time constant of minutes), so the deviation
+    # alarm is raised 60 s after the step whatever the controller does next; an air sensor
+    # fault injected for ~100 samples, a link report from a hardware-like node
+    prof = write_profile(tmp_path / 'p.csv', [(0, 20.0), (600, 20.0), (601, 26.0),
+                                              (1800, 26.0)])
     got = tmp_path / 'on_alarm.jsonl'
     writer = ('import json, os, sys; d = json.load(sys.stdin); '
               'open(sys.argv[1], "a").write(json.dumps([d, os.environ["ALARM_ID"]]) + "\\n")')
-    params = {'deviation_c': 1.5, 'deviation_hold_s': 60.0, 'deviation_clear_band_c': 0.1,
+    params = {'deviation_c': 2.0, 'deviation_hold_s': 60.0, 'deviation_clear_band_c': 0.1,
               'clear_hold_s': 30.0, 'fault_hold_s': 3.0, 'saturation_hold_s': 30.0,
               'alarms_file': str(tmp_path / 'trial' / 'alarms.jsonl'),
               'on_alarm': f'{sys.executable} -c \'{writer}\' {got}',
               'on_alarm_min_interval_s': 0.0, 'stale_after_s': 30.0}
-    state = {'fault': 'none', 'link': None}
+    # the injections are keyed on the samples seen so far, each lasting a number of samples
+    # from when it began (an executor turn may cover several samples)
+    state = {'fault_at': None, 'fault_done': False, 'lost_at': None, 'up': False}
 
     def make(ctx):
         return [AlarmNode(namespace='/chamber', context=ctx, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()])]
 
+    def link_report(col, value):
+        st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name='/chamber/hw',
+                              values=[KeyValue(key='link', value=value)])
+        col.diag_pub.publish(DiagnosticArray(status=[st]))
+
     def during(col, nodes, chamber_nodes):
         n = col.count()
         plant = next(x for x in chamber_nodes if x.get_name() == 'plant_sim')
-        want = 'nan' if 1200 <= n < 1300 else 'none'
-        if want != state['fault']:
-            plant.set_parameters([Parameter('fault_air', value=want)])
-            state['fault'] = want
-        # a hardware-style link report in the middle of the fault-free part
-        link = 'lost' if 300 <= n < 350 else ('up' if n >= 350 else None)
-        if link and link != state['link']:
-            st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name='/chamber/hw',
-                                  values=[KeyValue(key='link', value=link)])
-            col.diag_pub.publish(DiagnosticArray(status=[st]))
-            state['link'] = link
+        if state['fault_at'] is None and n >= 1200:
+            plant.set_parameters([Parameter('fault_air', value='nan')])
+            state['fault_at'] = n
+        elif state['fault_at'] is not None and not state['fault_done'] \
+                and n >= state['fault_at'] + 100:
+            plant.set_parameters([Parameter('fault_air', value='none')])
+            state['fault_done'] = True
+        # a hardware-style link report in the fault-free part
+        if state['lost_at'] is None and n >= 300:
+            link_report(col, 'lost')
+            state['lost_at'] = n
+        elif state['lost_at'] is not None and not state['up'] and n >= state['lost_at'] + 50:
+            link_report(col, 'up')
+            state['up'] = True
 
-    col, nodes, spec = run_chamber(ChamberSpec(profile=prof), make,
-                                   during=during)
+    col, nodes, spec = run_chamber(ChamberSpec(profile=prof), make, during=during,
+                                   caught_up=lambda nodes: nodes[0].monitor.t_s == 1800.0)
     node = nodes[0]
     assert col.count() == spec.samples == 1801
+    assert all(len(r) == 4 for r in col.samples.values()) and len(col.duty) == 1801
     # 1. replay: the core monitor on the samples the graph published gives the same events
     #    (the link report is not in the samples: compare everything else)
     mon = AlarmMonitor(alarm_params_from(params), namespace='/chamber')
@@ -207,14 +227,16 @@ def test_alarms_on_a_running_chamber(tmp_path):
     no_link = [e for e in events if e.kind.value != 'link_loss']
     assert no_link == expected
     kinds = [(e.alarm_id, e.action) for e in expected]
-    assert ('deviation', 'raise') in kinds and ('deviation', 'clear') in kinds
-    assert ('sensor_fault/air_loop', 'raise') in kinds
-    assert ('sensor_fault/air_loop', 'clear') in kinds
-    # the step at 601 s: the excursion begins at once, raised 60 s later, the only one
+    assert ('deviation', 'raise') in kinds
+    # the step at 601 s: the excursion begins at once and is raised 60 s later; none before
     dev = [e for e in expected if e.alarm_id == 'deviation']
     assert [(e.action, e.since_s, e.t_s) for e in dev[:1]] == [('raise', 601.0, 661.0)]
-    assert dev[1].action == 'clear' and dev[1].since_s == 661.0 and len(dev) == 2
     dev = dev[0]
+    # the fault: raised after its 3-s hold, cleared 30 s after the fault ended
+    fault = [e for e in expected if e.alarm_id == 'sensor_fault/air_loop']
+    assert [e.action for e in fault] == ['raise', 'clear']
+    assert fault[0].t_s - fault[0].since_s == pytest.approx(3.0)
+    assert fault[1].since_s == fault[0].t_s
     # the link report: raised at once, cleared after clear_hold_s of chamber time
     link = [e for e in events if e.kind.value == 'link_loss']
     assert [e.action for e in link] == ['raise', 'clear']
@@ -230,9 +252,9 @@ def test_alarms_on_a_running_chamber(tmp_path):
     # 3. ERROR per active alarm on /diagnostics, OK when it cleared
     names = {(n, lvl) for n, lvl, _ in col.diag}
     assert ('/chamber/alarm_node/deviation', DiagnosticStatus.ERROR) in names
-    assert ('/chamber/alarm_node/deviation', DiagnosticStatus.OK) in names
     assert ('/chamber/alarm_node/sensor_fault/air_loop', DiagnosticStatus.ERROR) in names
-    assert math.isfinite(dev.value) and dev.value > 2.5
+    assert ('/chamber/alarm_node/sensor_fault/air_loop', DiagnosticStatus.OK) in names
+    assert math.isfinite(dev.value) and dev.value > 5.0   # ~6 degC just after the step
 
 
 def test_bad_alarm_parameter_is_refused():

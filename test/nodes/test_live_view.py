@@ -207,7 +207,7 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
         th.join(10)
     assert good.error is None, good.error
     # the graph ran to its end while the bad clients came and went
-    assert col.count() == spec.samples == 7201
+    assert col.count() == spec.samples == 7201 and len(col.duty) == 7201
     assert len(state['bad']) == 3
     # every air temperature the client decoded is the graph's sample at that stamp, and its
     # log time is that stamp
