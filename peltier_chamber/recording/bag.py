@@ -11,6 +11,7 @@ time order.
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import threading
@@ -45,8 +46,10 @@ def msg_dir() -> Path:
     raise RecordingError('cannot find the peltier_chamber_msgs message definitions')
 
 
+@functools.lru_cache(maxsize=1)
 def make_typestore():
-    """Jazzy's standard types plus the custom messages of peltier_chamber_msgs."""
+    """Jazzy's standard types plus the custom messages of peltier_chamber_msgs (built once per
+    process, about a second: callers share it and must not register more types in it)."""
     store = get_typestore(Stores.ROS2_JAZZY)
     types = {}
     for name in CUSTOM_MSGS:

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..core.errors import ConfigError, DataError
 from ..core.metrics import INDEX_KEYS, TRACKING_KEYS
-from .load import COLUMNS, NEEDED, OPTIONAL, BagScan, load_series, scan_bag
+from .load import COLUMNS, NEEDED, OPTIONAL, BagScan, load_series, read_events, scan_bag
 from .summary import Plan, csv_pieces, summarise_bag, zoom_windows
 
 __all__ = ['write_report', 'load_series', 'scan_bag', 'trial_completeness', 'NEEDED',
@@ -82,8 +82,13 @@ def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
 
 def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     """The trial's accumulator and the ``metrics.json`` dictionary."""
-    t0 = scan.start_ns / 1e9
-    plan = Plan.for_span(t0, (scan.end_ns - scan.start_ns) / 1e9)
+    # the record's bins start at the first air sample (not at the parts' first message: a bag
+    # recorded before the one-time-axis fix may hold wall-clock times); each part's record
+    # widens its bins as it needs and the records merge at the widest
+    events = read_events(scan, scan.parts[0], names=('air_temperature',))
+    first = next(events, None)
+    events.close()
+    plan = Plan(first[0] / 1e9 if first else scan.start_ns / 1e9, 1.0)
     acc, power, n_power, flags, incomplete = summarise_bag(scan, plan, jobs=jobs,
                                                            csv_dir=csv_dir)
     if acc.rows < 2:
@@ -126,6 +131,8 @@ def write_report(bag: str | os.PathLike, out: str | os.PathLike, title: str = ''
     scan = scan_bag(bag, namespace)
     out = prepare_out(out)
     csv_dir = out / '.rows' if csv else None
+    if not csv:
+        (out / 'series.csv').unlink(missing_ok=True)     # not a stale one from another bag
     if csv_dir is not None:
         shutil.rmtree(csv_dir, ignore_errors=True)
         csv_dir.mkdir()

@@ -24,17 +24,14 @@ CHANNELS = ('reference', 'air', 'face', 'face_reference', 'duty', 'error')
 
 @dataclass(frozen=True)
 class Plan:
-    """What every accumulator of one report shares: the record's bins."""
+    """What every accumulator of one report shares: the record's start and first bin width
+    (each part's record doubles it as it needs; records merge at the widest)."""
 
     t0_s: float
     bin_s: float
     max_bins: int = 4000
     zoom_half_s: float = 3600.0
 
-    @classmethod
-    def for_span(cls, t0_s: float, span_s: float, max_bins: int = 4000) -> 'Plan':
-        # wide enough that the whole trial fits: the bins of every part are the same
-        return cls(t0_s, max(1.0, math.ceil((span_s + 1.0) / (max_bins - 1))), max_bins)
 
 
 class TransientFinder:
