@@ -308,3 +308,33 @@ def test_layout_file_is_the_generated_layout_and_names_only_served_fields():
             assert first in types[topic].get_fields_and_field_types(), p
     # every input of the script is served too
     assert 'inputs = ["/chamber/air_loop/state"]' in script
+
+
+def test_several_chambers_on_one_server():
+    """namespaces ['/a', '/b']: every topic of each chamber, each with its own <ns>/clock, and
+    the shared /diagnostics once."""
+    import rclpy
+    from websockets.sync.client import connect
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    lv = None
+    try:
+        lv = LiveView(context=ctx, parameter_overrides=[
+            Parameter('port', value=0), Parameter('namespaces', value=['/a', 'b'])])
+        with connect(f'ws://127.0.0.1:{lv.port}', subprotocols=[SUBPROTOCOL],
+                     open_timeout=10) as ws:
+            adv = {}
+            while 'advertise' not in adv:
+                d = json.loads(ws.recv(timeout=10))
+                adv[d['op']] = d
+        topics = sorted(c['topic'] for c in adv['advertise']['channels'])
+        for ns in ('/a', '/b'):
+            for rel in ('air_temperature', 'duty', 'face_loop/state', 'clock', 'alarms',
+                        'progress', 'trial_complete'):
+                assert f'{ns}/{rel}' in topics
+        assert topics.count('/diagnostics') == 1 and '/clock' not in topics
+        assert len(topics) == 2 * 15 + 1     # 15 per chamber (its clock included) + diagnostics
+    finally:
+        if lv is not None:
+            lv.destroy_node()
+        rclpy.try_shutdown(context=ctx)
