@@ -333,7 +333,9 @@ def test_several_chambers_on_one_server():
                         'progress', 'trial_complete'):
                 assert f'{ns}/{rel}' in topics
         assert topics.count('/diagnostics') == 1 and '/clock' not in topics
-        assert len(topics) == 2 * 15 + 1     # 15 per chamber (its clock included) + diagnostics
+        from peltier_chamber.nodes.topics import TOPICS
+        per_chamber = sum(not n.startswith('/') for n in TOPICS) + 3   # + clock, alarms, progress
+        assert len(topics) == 2 * per_chamber + 1                       # + /diagnostics
     finally:
         if lv is not None:
             lv.destroy_node()
