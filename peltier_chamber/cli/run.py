@@ -1,4 +1,10 @@
-"""``peltier-chamber run``: the main job: the ROS graph plays a profile to its end."""
+"""``peltier-chamber run``: the main job: the ROS graph plays a profile to its end.
+
+The header is printed when the run starts; progress goes to stderr (a live line on a terminal,
+a line per 10 % otherwise); the metrics come from the constant-memory monitor
+(``docs/unattended.md``). ``--resume DIR`` continues an interrupted simulated trial in its
+folder (:mod:`peltier_chamber.nodes.resume`).
+"""
 from __future__ import annotations
 
 import sys
@@ -21,6 +27,9 @@ def add_arguments(p) -> None:
                    help='wall time between bag parts: the most a hard kill can lose')
     p.add_argument('--json', action='store_true', help='print the metrics as JSON')
     p.add_argument('--metrics-json', help='also write the metrics JSON to this file')
+    p.add_argument('--resume', metavar='TRIAL_DIR',
+                   help='continue an interrupted simulated trial from its trial.json and its '
+                   'last complete bag part (new parts appended in the same folder)')
 
 
 def _bag_dirs(args, specs) -> list:
@@ -32,26 +41,81 @@ def _bag_dirs(args, specs) -> list:
                     specs)
 
 
+def _command() -> str:
+    return 'peltier-chamber ' + ' '.join(sys.argv[1:])
+
+
 def _write_trial_json(bag: Path, spec, args) -> None:
     from dataclasses import replace
     from ..nodes.bringup import write_trial_json
-    write_trial_json(bag, replace(spec, storage=args.storage),
-                     'peltier-chamber ' + ' '.join(sys.argv[1:]), processes=bool(args.processes))
+    from ..nodes.resume import record_start
+    write_trial_json(bag, replace(spec, storage=args.storage), _command(),
+                     processes=bool(args.processes))
+    record_start(bag, _command())
+
+
+def header(spec, processes: bool = False, plan=None) -> str:
+    s = spec
+    line = (f'run: {s.namespace}: profile {s.profile} ({s.duration_s / 3600:.1f} h), controller '
+            f'{s.controller_set}, plant {s.plant}, ambient {s.ambient_c} °C, seed {s.seed}'
+            f'{", one process per node" if processes else ""}')
+    if plan is not None:
+        line += (f'\n  resuming at sample {plan.first_sample} (t = {plan.t_s / 3600:.2f} h, '
+                 f'profile time {plan.profile_time_s / 3600:.2f} h) from '
+                 f'{plan.complete_parts[-1]}; new parts from part_{plan.next_part:04d}'
+                 + (f'; unclosed part left as it is: {", ".join(plan.unclosed_parts)}'
+                    if plan.unclosed_parts else ''))
+    return line
+
+
+def _resume_plan(args):
+    """The plan of ``--resume`` (refused with a one-line reason, nothing changed)."""
+    from ..core.errors import ConfigError
+    from ..core.trial_spec import DEFAULT
+    from ..nodes.resume import plan_resume
+    for flag, bad in (('--bag', args.bag), ('--no-bag', args.no_bag),
+                      ('--processes', args.processes),
+                      ('--namespace', args.namespace and len(args.namespace) > 1)):
+        if bad:
+            raise ConfigError(f'--resume {args.resume}: {flag} cannot be used with a resume '
+                              '(the trial folder is the bag; one chamber, in one process)')
+    # options given on the command line (not their defaults) must match the trial
+    return plan_resume(
+        args.resume,
+        profile=args.profile or None,
+        controller_set=args.controller if args.controller != DEFAULT.controller_set else None,
+        plant=args.plant if args.plant != DEFAULT.plant else None)
 
 
 def run(args) -> int:
+    from dataclasses import replace
     from ..nodes.bringup import specs_from_args
     from ..nodes.trial import run_graph
     from ..recording.bag import check_writable
-    specs = specs_from_args(args)
-    bags = _bag_dirs(args, specs)
-    for bag, spec in zip(bags, specs):
-        check_writable(bag)            # refused before anything starts
-        _write_trial_json(bag, spec, args)
+    plan = None
+    if args.resume:
+        plan = _resume_plan(args)
+        specs = [replace(plan.spec, log_level=args.log_level,
+                         real_time_factor=args.real_time_factor)]
+        bags = [Path(args.resume)]
+        storage = plan.spec.storage
+    else:
+        specs = specs_from_args(args)
+        bags = _bag_dirs(args, specs)
+        storage = args.storage
+        for bag, spec in zip(bags, specs):
+            check_writable(bag)            # refused before anything starts
+            _write_trial_json(bag, spec, args)
+    out = sys.stderr if args.json else sys.stdout
+    for s in specs:
+        print(header(s, args.processes, plan), file=out, flush=True)
+    if plan is not None:
+        plan.record(_command())
     try:
-        trials = run_graph(specs, processes=args.processes, bags=bags, storage=args.storage,
-                           flush_interval_s=args.flush_interval_s,
-                           progress=not args.json and sys.stderr.isatty())
+        trials = run_graph(specs, processes=args.processes, bags=bags, storage=storage,
+                           flush_interval_s=args.flush_interval_s, keep_series=False,
+                           resume=[plan] if plan else None,
+                           progress='tty' if sys.stderr.isatty() else 'lines')
     except KeyboardInterrupt:
         print('run: interrupted, every node stopped', file=sys.stderr)
         return 130
@@ -59,15 +123,14 @@ def run(args) -> int:
         if args.json:
             continue
         s = tr.spec
-        print(f'run: {s.namespace}: profile {s.profile} ({s.duration_s / 3600:.1f} h), controller '
-              f'{s.controller_set}, plant {s.plant}, ambient {s.ambient_c} °C, seed {s.seed}'
-              f'{", one process per node" if args.processes else ""}')
-        print(f'  {tr.samples} samples in {tr.wall_s:.2f} s ({tr.steps_per_s:,.0f} steps/s, '
-              f'{s.duration_s / tr.wall_s:,.0f}x real time)')
+        print(f'run: {s.namespace}: {tr.samples} samples in {tr.wall_s:.2f} s '
+              f'({tr.steps_per_s:,.0f} steps/s, {tr.samples * s.dt_s / tr.wall_s:,.0f}x real '
+              'time)' + (f'; metrics over the whole trial ({tr.metrics["samples"]} samples)'
+                         if plan else ''))
         for key, label, unit in METRIC_LABELS:
             print(f'  {label:6s} {tr.metrics[key]:10.4f} {unit}')
     for bag in bags:
-        print(f'  bag: {bag}', file=sys.stderr if args.json else sys.stdout)
+        print(f'  bag: {bag}', file=out)
     metrics = trials[0].metrics if len(trials) == 1 else {
         tr.spec.namespace: tr.metrics for tr in trials}
     if args.json:

@@ -1,0 +1,367 @@
+"""Resume an interrupted simulated trial from its folder (``peltier-chamber run --resume DIR``).
+
+A trial folder holds ``trial.json`` (how the trial was made) and consecutive bag parts
+``part_0000/``, ``part_0001/``, ... of which every closed one is complete on disk; a hard kill
+leaves at most the part being written without its ``metadata.yaml``. :func:`plan_resume` reads
+the folder and refuses, with one line naming the file and what is wrong and without changing
+anything, a folder that is not a trial, a ``trial.json`` of a newer version, a damaged part (a
+part without metadata that is not the last, a part that does not read to its end), a hardware
+trial, a trial that is already complete, and a resume whose profile (path or content), controller
+set or plant differ from the original. Otherwise it returns a :class:`ResumePlan`:
+
+* **Where**: the resume sample k_r = 1 + the last sample whose air, face, reference, face
+  reference and duty are all in the complete parts. Samples before k_r come from the bag;
+  k_r onward are simulated again (what the unclosed part held is not read, and not deleted).
+* **Plant state**: ``plant_sim`` reports the true air and face (``air_true_c``,
+  ``face_true_c``, at sample ``sample``) on ``/diagnostics`` every 256 samples; the plan takes the
+  last such report k_d <= k_r - 1 from the last complete part(s), resets a plant to it and
+  replays the recorded duties of samples k_d .. k_r - 1 on it, so the resumed plant starts at
+  sample k_r with the air and face the original trial had there, up to the states the bag does
+  not hold (``docs/unattended.md``: the physical plant's heatsink and product load restart at the
+  values ``reset`` gives them at k_d; the sensors' noise sequence restarts from the seed).
+* **Profile clock**: profile time at k_r = k_r dt - the offset of the original trial's profile
+  clock (0 for a trial without holds; the reference player's last diagnostics must agree).
+* **Loops**: new loop nodes, from rest (zero integrators, zero duty): the same start as a
+  fresh trial, the bumpless start of ``docs/unattended.md``.
+* **Bag**: new parts are appended after the highest part index present; nothing is overwritten
+  (rosbags refuses an existing part path).
+* **Metrics**: the samples of the complete parts are read once into a
+  :class:`~peltier_chamber.core.metrics.StreamingMetrics` and merged with the resumed run's, so
+  the printed metrics cover the whole trial.
+
+``trial.json`` gets a ``starts`` list: the original start and each resume (wall time, command,
+first sample, parts).
+"""
+from __future__ import annotations
+
+import hashlib
+from collections import deque
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+from ..core.errors import PeltierChamberError
+from ..core.metrics import StreamingMetrics
+from .bringup import ChamberSpec
+
+TRIAL_JSON = 'trial.json'
+TRIAL_JSON_VERSION = 1          # the trial.json layout this software reads and writes
+STAMPED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
+PLANT_DIAG_EVERY = 256          # plant_sim's diagnostics carry the true state every 256 samples
+
+
+class ResumeError(PeltierChamberError):
+    """A resume refused: the message names the file and what is wrong."""
+
+
+def profile_sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def utc_now() -> str:
+    return time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + '.tmp')
+    tmp.write_text(json.dumps(data, indent=2) + '\n')
+    os.replace(tmp, path)
+
+
+def record_start(folder, command: str, **extra) -> None:
+    """Add the original start to ``trial.json``'s ``starts`` list (``peltier-chamber run`` and
+    ``chamber_bringup`` call it right after writing ``trial.json``)."""
+    path = Path(folder) / TRIAL_JSON
+    info = json.loads(path.read_text())
+    info.setdefault('trial_json_version', TRIAL_JSON_VERSION)
+    entry = {'kind': 'start', 'wall_time_utc': utc_now(), 'command': command,
+             'first_sample': 0, **extra}
+    prof = info.get('profile')
+    if prof and Path(prof).is_file():
+        entry['profile_sha256'] = profile_sha256(prof)
+    info['starts'] = info.get('starts', []) + [entry]
+    _write_json_atomic(path, info)
+
+
+@dataclass
+class ResumePlan:
+    """Everything a resumed run needs (see the module docstring)."""
+
+    folder: Path
+    spec: ChamberSpec
+    first_sample: int                  # k_r
+    state_sample: int                  # k_d: the plant_sim report the state comes from
+    air_c: float                       # true air and face at k_d
+    face_c: float
+    duties: list[float]                # recorded duties of k_d .. k_r - 1
+    profile_time_s: float              # profile clock at k_r
+    next_part: int                     # index of the first new part
+    complete_parts: list[str]
+    unclosed_parts: list[str]
+    previous: StreamingMetrics = field(repr=False, default_factory=StreamingMetrics)
+    missing_duties: int = 0
+    info: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def t_s(self) -> float:
+        return self.first_sample * self.spec.dt_s
+
+    # --- hooks of run_graph (in-process chambers) ----------------------------------------------
+    def recorder_staging(self) -> Path:
+        """An empty directory to construct the recorder in (it refuses a non-empty folder); its
+        writer is then pointed at the trial folder (:meth:`prepare_recorder`)."""
+        return Path(tempfile.mkdtemp(prefix='resume-staging-'))
+
+    def prepare_recorder(self, recorder, staging: Path) -> None:
+        w = recorder.writer
+        if w.parts:
+            raise ResumeError(f'{self.folder}: the recorder opened a part before the resume '
+                              'could point it at the trial folder')
+        w.root = self.folder
+        w._part = self.next_part - 1          # the next _open() writes part_<next_part>
+        shutil.rmtree(staging, ignore_errors=True)
+
+    def apply_to_nodes(self, nodes) -> None:
+        """Put the plant at sample k_r with the replayed state and the profile clock at its
+        recorded position (the loops start from rest)."""
+        from ..core.control.duty import safe_duty
+        by_name = {n.get_name(): n for n in nodes}
+        sim = by_name['plant_sim'].sim
+        plant = sim.plant
+        plant.reset(float(plant.ambient_c), face_c=self.face_c, air_c=self.air_c)
+        for d in self.duties:
+            plant.step(safe_duty(d))
+        sim.k = self.first_sample
+        by_name['reference_player'].playback.profile_time_s = self.profile_time_s
+
+    def whole_trial_metrics(self, run: StreamingMetrics) -> StreamingMetrics:
+        """The metrics of the samples before k_r (from the bag) merged with the resumed run's."""
+        import copy
+        acc = copy.deepcopy(self.previous)
+        acc.merge(run)
+        return acc
+
+    def record(self, command: str) -> None:
+        """Append this resume to ``trial.json``'s ``starts`` (call once the plan is accepted,
+        before the graph starts)."""
+        path = self.folder / TRIAL_JSON
+        info = json.loads(path.read_text())
+        info.setdefault('trial_json_version', TRIAL_JSON_VERSION)
+        starts = info.get('starts') or [{'kind': 'start', 'first_sample': 0,
+                                         'command': info.get('command', '')}]
+        starts.append({
+            'kind': 'resume', 'wall_time_utc': utc_now(), 'command': command,
+            'first_sample': self.first_sample, 't_s': self.t_s,
+            'profile_time_s': self.profile_time_s, 'first_part': f'part_{self.next_part:04d}',
+            'complete_parts': self.complete_parts, 'unclosed_parts': self.unclosed_parts,
+            'plant_state': {'sample': self.state_sample, 'air_true_c': self.air_c,
+                            'face_true_c': self.face_c, 'replayed_duties': len(self.duties),
+                            'missing_duties': self.missing_duties}})
+        info['starts'] = starts
+        _write_json_atomic(path, info)
+
+
+def _refuse(where, what: str):
+    raise ResumeError(f'{where}: {what}')
+
+
+def read_trial_json(folder: Path) -> dict:
+    if not folder.is_dir():
+        _refuse(folder, 'not a trial folder (no such directory)')
+    path = folder / TRIAL_JSON
+    if not path.is_file():
+        _refuse(folder, f'not a trial folder (no {TRIAL_JSON})')
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        _refuse(path, f'unreadable: {exc}')
+    if not isinstance(info, dict):
+        _refuse(path, 'not a JSON object')
+    version = info.get('trial_json_version', 1)
+    if not isinstance(version, int) or version > TRIAL_JSON_VERSION:
+        _refuse(path, f'trial_json_version {version!r} is newer than this software reads '
+                f'({TRIAL_JSON_VERSION}): resume with the software that started the trial')
+    return info
+
+
+def spec_of(info: dict, path: Path) -> ChamberSpec:
+    names = {f.name for f in fields(ChamberSpec)}
+    try:
+        return ChamberSpec(**{k: v for k, v in info.items() if k in names})
+    except (TypeError, ValueError, PeltierChamberError) as exc:
+        _refuse(path, f'not a trial specification: {exc}')
+
+
+def _parts(folder: Path) -> tuple[list[Path], list[Path], int]:
+    parts = sorted(p for p in folder.glob('part_*') if p.is_dir())
+    if not parts:
+        _refuse(folder, 'no bag part (part_0000/ ...) to resume from')
+    complete, unclosed = [], []
+    for i, p in enumerate(parts):
+        if (p / 'metadata.yaml').is_file():
+            complete.append(p)
+        elif i == len(parts) - 1:
+            unclosed.append(p)            # the part being written when the trial stopped
+        else:
+            _refuse(p, 'no metadata.yaml, and it is not the last part: a damaged part '
+                    '(only the part open when the trial stopped may be unclosed)')
+    if not complete:
+        _refuse(folder, 'no complete bag part (every part lacks its metadata.yaml)')
+    last = max(int(p.name.split('_')[1]) for p in parts)
+    return complete, unclosed, last + 1
+
+
+def _values(status) -> dict:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def _scan(parts: list[Path], spec: ChamberSpec):
+    """One pass over the complete parts, in time order: the metrics of the aligned samples
+    (each part checked to read to its end), the last aligned sample, duties by sample, and the
+    nodes' last diagnostics."""
+    from rosbags.highlevel import AnyReader
+    from ..recording.bag import make_typestore
+    ns = spec.namespace.rstrip('/')
+    topics = {f'{ns}/{n}' for n in STAMPED} | {f'{ns}/duty', '/diagnostics'}
+    dt = spec.dt_s
+    store = make_typestore()
+    pending: dict[int, list] = {}
+    metrics = StreamingMetrics()
+    tail = deque()
+    last_aligned = -1
+    duties: dict[int, float] = {}
+    plant_diags, player_diags = [], []
+    index = {f'{ns}/{n}': i for i, n in enumerate(STAMPED)}
+    for part in parts:
+        try:
+            with AnyReader([part], default_typestore=store) as reader:
+                conns = [c for c in reader.connections if c.topic in topics]
+                for conn, t_ns, raw in reader.messages(connections=conns):
+                    msg = reader.deserialize(raw, conn.msgtype)
+                    topic = conn.topic
+                    if topic == '/diagnostics':
+                        for st in msg.status:
+                            if st.name == f'{ns}/plant_sim':
+                                plant_diags.append(_values(st))
+                            elif st.name == f'{ns}/reference_player':
+                                v = _values(st)
+                                v['_t_s'] = msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9
+                                player_diags.append(v)
+                        continue
+                    if topic.endswith('/duty'):
+                        duties[int(round(t_ns / 1e9 / dt))] = float(msg.data)
+                        continue
+                    k = int(round((msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9) / dt))
+                    row = pending.setdefault(k, [None] * 4)
+                    row[index[topic]] = float(msg.temperature)
+                    if None not in row:
+                        del pending[k]
+                        tail.append((k, row[0], row[1]))
+                        if len(tail) > 64:            # held back: k_r may fall among them
+                            metrics.add(*tail.popleft()[1:])
+                        last_aligned = max(last_aligned, k)
+                    if len(pending) > 8192:          # a topic that dropped out: bounded
+                        for old in sorted(pending)[:4096]:
+                            del pending[old]
+        except PeltierChamberError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any reader failure is a damaged part
+            _refuse(part, f'damaged part (it does not read to its end: '
+                    f'{type(exc).__name__}: {exc})')
+    return metrics, tail, last_aligned, duties, plant_diags, player_diags
+
+
+def plan_resume(folder, *, profile: str | None = None, controller_set: str | None = None,
+                plant: str | None = None) -> ResumePlan:
+    """Check a trial folder and plan its resume (see the module docstring); ``profile``,
+    ``controller_set``, ``plant``: what the resuming command asked for (None: not given),
+    refused when it differs from the original. Nothing in the folder is changed."""
+    folder = Path(folder)
+    info = read_trial_json(folder)
+    path = folder / TRIAL_JSON
+    spec = spec_of(info, path)
+    if spec.plant not in ('physical', 'fopdt'):
+        _refuse(path, f'plant {spec.plant!r}: only a simulated trial can be resumed here (on '
+                'hardware the profile clock would continue at the planned wall-clock position: '
+                'not implemented, docs/unattended.md)')
+    for option, given, original in (('--profile', profile, spec.profile),
+                                    ('--controller', controller_set, spec.controller_set),
+                                    ('--plant', plant, spec.plant)):
+        if given is not None and given != original:
+            same_file = option == '--profile' and original and Path(given).is_file() and \
+                Path(original).is_file() and Path(given).resolve() == Path(original).resolve()
+            if not same_file:
+                _refuse(path, f'{option} {given!r} differs from the trial\'s {original!r}: a '
+                        'resume continues the same trial')
+    prof = spec.profile_path
+    if not Path(prof).is_file():
+        _refuse(path, f'the trial\'s profile {prof} is missing')
+    recorded = [s.get('profile_sha256') for s in info.get('starts', []) if
+                s.get('profile_sha256')]
+    if recorded and recorded[0] != profile_sha256(prof):
+        _refuse(prof, 'the profile file changed since the trial started (SHA-256 differs)')
+    try:
+        spec = spec.resolved()
+    except PeltierChamberError as exc:
+        _refuse(prof, str(exc))
+    complete, unclosed, next_part = _parts(folder)
+    metrics, tail, last, duties, plant_diags, player_diags = _scan(complete, spec)
+    if last < 0:
+        _refuse(folder, 'the complete parts hold no whole sample (air, face, reference, face '
+                'reference) to resume from')
+    # the last sample with its duty too
+    k_r = last + 1
+    while k_r > 0 and (k_r - 1) not in duties:
+        k_r -= 1
+    if k_r >= spec.samples:
+        _refuse(folder, f'nothing to resume: the trial is complete ({spec.samples} samples)')
+    # the plant state: the last plant_sim report at or before k_r - 1 with its duties recorded
+    first_duty = min(duties) if duties else k_r
+    state = None
+    for v in reversed(plant_diags):
+        try:
+            k_d = int(v['sample'])
+            air, face = float(v['air_true_c']), float(v['face_true_c'])
+        except (KeyError, ValueError):
+            continue
+        if first_duty <= k_d <= k_r - 1 and math.isfinite(air) and math.isfinite(face):
+            state = (k_d, air, face)
+            break
+    if state is None:
+        _refuse(folder, f'no plant_sim state report (/diagnostics air_true_c, face_true_c) in '
+                f'the complete parts between sample {first_duty} and {k_r - 1}')
+    k_d, air, face = state
+    replay = [duties.get(k, 0.0) for k in range(k_d, k_r)]
+    missing = sum(1 for k in range(k_d, k_r) if k not in duties)
+    # the profile clock: offset 0 unless the player says otherwise
+    dt = spec.dt_s
+    offset = 0.0
+    for v in reversed(player_diags):
+        try:
+            pt, t_d, mode = float(v['profile_time_s']), v['_t_s'], v.get('mode', 'profile')
+        except (KeyError, ValueError):
+            continue
+        if mode not in ('profile', 'complete'):
+            _refuse(folder, f'the reference player was in mode {mode!r} (a pause or a manual '
+                    'hold): a resume continues the profile clock of an uninterrupted '
+                    'playback only')
+        # the values are at most 64 published samples older than the report's stamp
+        if 'sample_t_s' in v:
+            offset = float(v['sample_t_s']) - pt
+        elif mode == 'profile' and not (-1.0 <= t_d - pt <= 64 * dt + 600.0):
+            _refuse(folder, f'the profile clock ({pt:.0f} s at t = {t_d:.0f} s) does not run '
+                    'with the chamber clock: the trial had holds, which a resume cannot '
+                    'place')
+        break
+    profile_time = max(k_r * dt - offset, 0.0)
+    for k, ref, air_c in tail:               # the last aligned samples, before k_r only
+        if k < k_r:
+            metrics.add(ref, air_c)
+    return ResumePlan(folder, replace(spec, bag=''), k_r, k_d, air, face, replay,
+                      profile_time, next_part, [p.name for p in complete],
+                      [p.name for p in unclosed], metrics, missing, info)

@@ -1,0 +1,189 @@
+"""Resume of an interrupted simulated trial (``peltier-chamber run --resume``): a trial killed
+with SIGKILL mid-way is continued in its folder; parts, sample continuity, plant state and
+metrics are checked; every refusal leaves the folder unchanged."""
+import hashlib
+import json
+import shutil
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from peltier_chamber.core.engine import TrialConfig, simulate
+from peltier_chamber.core.profiles import load_profile
+from peltier_chamber.nodes.resume import ResumeError, plan_resume
+from peltier_chamber.recording.bag import read_messages
+from test.nodes.graph_helpers import REPO, isolated_env, start, wait_for, write_profile
+
+HOURS = 3
+
+
+def folder_digest(folder):
+    """Every file's path, size and SHA-256 (a refused resume must not change any)."""
+    out = {}
+    for f in sorted(folder.rglob('*')):
+        if f.is_file():
+            out[str(f.relative_to(folder))] = hashlib.sha256(f.read_bytes()).hexdigest()
+    return out
+
+
+@pytest.fixture(scope='module')
+def killed(tmp_path_factory):
+    """A 3-h trial on the physical plant, SIGKILLed after its third complete part."""
+    tmp = tmp_path_factory.mktemp('resume')
+    prof = write_profile(tmp / 'p.csv', [(0, 12), (1800, 12), (1801, 6), (5400, 6),
+                                         (5401, 16), (HOURS * 3600, 16)])
+    bag = tmp / 'trial'
+    env = isolated_env(offset=71)
+    p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
+               '--flush-interval-s', '1', '--real-time-factor', '2000'], env)
+    try:
+        wait_for(lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3
+                 or p.poll() is not None, 120, what='three complete parts')
+        assert p.poll() is None, p.communicate()[1][-2000:]
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    # the one-process-per-node mode is not used: its children die with the parent
+    return tmp, prof, bag
+
+
+def stamps_and_values(bag, name):
+    t, v = [], []
+    for topic, _, msg in read_messages(bag, topics=[f'/chamber/{name}']):
+        t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+        v.append(msg.temperature)
+    return np.array(t), np.array(v)
+
+
+def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
+    tmp, prof, src = killed
+    bag = tmp_path / 'trial'
+    shutil.copytree(src, bag)
+    before = folder_digest(bag)
+    old_parts = sorted(p.name for p in bag.glob('part_*'))
+    plan = plan_resume(bag)
+    n = HOURS * 3600 + 1
+    assert 0 < plan.first_sample < n
+    assert plan.next_part == len(old_parts)
+    assert plan.profile_time_s == pytest.approx(plan.first_sample * 1.0)
+    assert 0 <= plan.first_sample - 1 - plan.state_sample < 600   # a report every 256 samples
+    env = isolated_env(offset=72)
+    out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume', str(bag),
+                          '--json', '--flush-interval-s', '2'], env=env, cwd=REPO,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert f'resuming at sample {plan.first_sample}' in out.stderr
+    metrics = json.loads(out.stdout)
+    # the old parts are untouched, the new ones come after them
+    after = folder_digest(bag)
+    for name, digest in before.items():
+        if name != 'trial.json':
+            assert after[name] == digest, name
+    new_parts = sorted(p.name for p in bag.glob('part_*') if p.name not in old_parts)
+    assert new_parts and new_parts[0] == f'part_{len(old_parts):04d}'
+    assert all((bag / p / 'metadata.yaml').is_file() for p in new_parts)
+    info = json.loads((bag / 'trial.json').read_text())
+    assert [s['kind'] for s in info['starts']] == ['start', 'resume']
+    assert info['starts'][1]['first_sample'] == plan.first_sample
+    assert info['starts'][1]['first_part'] == new_parts[0]
+    # every sample 0 .. n-1 once in the complete parts: no gap, no duplicate
+    t, air = stamps_and_values(bag, 'air_temperature')
+    tr, ref = stamps_and_values(bag, 'reference')
+    assert np.array_equal(np.unique(t), np.arange(n, dtype=float)) and t.size == n
+    assert np.array_equal(np.sort(tr), np.arange(n, dtype=float))
+    # the reference continues at the recorded profile time: equal to the uninterrupted trial
+    eng = simulate(TrialConfig(load_profile(prof)))
+    order = np.argsort(tr)
+    np.testing.assert_allclose(ref[order], eng.reference_c, atol=1e-12)
+    # before the resume the samples are the uninterrupted trial's own (the graph equals the
+    # engine); after it the plant starts from the replayed state: its first 10 min stay within
+    # noise + the hidden-state error of the uninterrupted trial
+    order = np.argsort(t)
+    air = air[order]
+    k = plan.first_sample
+    np.testing.assert_allclose(air[:k], eng.air_measured_c[:k], atol=1e-9)
+    after10 = np.abs(air[k:k + 600] - eng.air_measured_c[k:k + 600])
+    assert np.mean(after10) < 0.1 and np.max(after10) < 0.4, (np.mean(after10), after10.max())
+    # the whole-trial metrics: every sample, close to the uninterrupted trial's
+    assert metrics['samples'] == n and metrics['invalid_samples'] == 0
+    assert metrics['mae'] == pytest.approx(eng.metrics['mae'], rel=0.05)
+    assert metrics['rmse'] == pytest.approx(eng.metrics['rmse'], rel=0.05)
+    from peltier_chamber.core.metrics import trial_metrics
+    exact = trial_metrics(air, ref[np.argsort(tr)])
+    for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
+        assert metrics[key] == pytest.approx(exact[key], rel=1e-9, abs=1e-12), key
+    assert abs(metrics['medae'] - exact['medae']) <= 0.0005
+
+
+def refused(bag, match, **kw):
+    before = folder_digest(bag)
+    with pytest.raises(ResumeError, match=match):
+        plan_resume(bag, **kw)
+    assert folder_digest(bag) == before
+
+
+def test_refusals_name_the_file_and_change_nothing(killed, tmp_path):
+    tmp, prof, src = killed
+    refused(tmp_path / 'nothing', 'no such directory')
+    (tmp_path / 'empty').mkdir()
+    refused(tmp_path / 'empty', r'not a trial folder \(no trial.json\)')
+    # a newer trial.json
+    newer = tmp_path / 'newer'
+    shutil.copytree(src, newer)
+    info = json.loads((newer / 'trial.json').read_text())
+    info['trial_json_version'] = 99
+    (newer / 'trial.json').write_text(json.dumps(info))
+    refused(newer, r'trial.json: trial_json_version 99 is newer')
+    # a different controller set, plant or profile
+    for kw, what in (({'controller_set': 'baseline-zn'}, '--controller'),
+                     ({'plant': 'fopdt'}, '--plant'),
+                     ({'profile': str(REPO / 'config/profiles/cold_chain_24h.csv')},
+                      '--profile')):
+        refused(src, f'{what} .* differs from the trial', **kw)
+    # the profile file edited since the start
+    edited = tmp_path / 'edited'
+    shutil.copytree(src, edited)
+    info = json.loads((edited / 'trial.json').read_text())
+    prof2 = tmp_path / 'p2.csv'
+    prof2.write_text((tmp / 'p.csv').read_text() + '10801,17\n')
+    info['profile'] = str(prof2)
+    (edited / 'trial.json').write_text(json.dumps(info))
+    refused(edited, 'p2.csv: the profile file changed')
+    # a part without metadata that is not the last one
+    holed = tmp_path / 'holed'
+    shutil.copytree(src, holed)
+    (holed / 'part_0001' / 'metadata.yaml').unlink()
+    refused(holed, r'part_0001: no metadata.yaml, and it is not the last part')
+    # a truncated MCAP in a complete part
+    cut = tmp_path / 'cut'
+    shutil.copytree(src, cut)
+    mcap = next((cut / 'part_0001').glob('*.mcap'))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:len(data) // 2])
+    refused(cut, r'part_0001: damaged part')
+    # a finished trial
+    done = tmp_path / 'done'
+    done.mkdir()
+    shutil.copy(src / 'trial.json', done / 'trial.json')
+    info = json.loads((done / 'trial.json').read_text())
+    info['duration_s'] = 100.0                 # shorter than what the parts already hold
+    (done / 'trial.json').write_text(json.dumps(info))
+    shutil.copytree(src / 'part_0000', done / 'part_0000')
+    refused(done, 'nothing to resume: the trial is complete')
+
+
+def test_run_resume_refusal_is_one_line_with_status_2(killed, tmp_path):
+    _, _, src = killed
+    env = isolated_env(offset=73)
+    out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
+                          str(src), '--controller', 'baseline-zn'], env=env, cwd=REPO,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert 'Traceback' not in out.stderr
+    assert '--controller \'baseline-zn\' differs' in out.stderr.strip().splitlines()[-1]
