@@ -37,7 +37,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..core.errors import ConfigError
 from .alarm_node import ALARMS_QOS, ALARMS_TOPIC
 from .common import Diagnostics, Param, declare, spin_node
-from .topics import LATCHED_QOS, NS_PER_S, TOPICS
+from .topics import NS_PER_S, TOPICS
 
 PARAMS = [
     Param('host', '127.0.0.1', 'address the Foxglove WebSocket server listens on (no '
@@ -160,9 +160,9 @@ class LiveView(Node):
                     full = rel
                 else:
                     full = f'{ns}/{rel}'
-                every = rel == '/diagnostics' or rel.endswith('_complete')
-                qos = (LATCHED_QOS if rel.endswith('_complete') else
-                       _EVERY_QOS if every else _SAMPLE_QOS)
+                latched = t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                every = rel == '/diagnostics' or latched
+                qos = t.qos if latched else _EVERY_QOS if every else _SAMPLE_QOS
                 self._add(full, t.type_name, t.msg_class, qos, t.stamped, every, state)
             from std_msgs.msg import String
             self._add(f'{ns}/{ALARMS_TOPIC}', 'std_msgs/msg/String', String, ALARMS_QOS, False,
@@ -305,7 +305,7 @@ class LiveView(Node):
         if name == ALARMS_TOPIC:
             e = json.loads(msg.data)
             (st['alarms'].add if e['action'] == 'raise' else st['alarms'].discard)(e['alarm_id'])
-        else:
+        elif name in ('profile_complete', 'trial_complete'):
             st[name] = st[name] or bool(msg.data)
 
     def _publish_progress(self) -> None:
