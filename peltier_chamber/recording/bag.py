@@ -62,10 +62,11 @@ def make_typestore():
 SIDECAR = 'trial.json'     # how the trial was made (peltier-chamber run), and its parts
 
 
-def check_writable(root: Path) -> None:
-    """Refuse an unusable bag path before the trial starts."""
+def check_writable(root: Path, allow_parts: bool = False) -> None:
+    """Refuse an unusable bag path before the trial starts (``allow_parts``: a trial folder
+    that new parts will be appended to)."""
     root = Path(root)
-    if root.exists() and any(p.name != SIDECAR for p in root.iterdir()):
+    if root.exists() and not allow_parts and any(p.name != SIDECAR for p in root.iterdir()):
         raise RecordingError(f'bag {root}: exists and is not empty (choose a new directory)')
     try:
         root.mkdir(parents=True, exist_ok=True)
@@ -98,7 +99,10 @@ class RotatingBagWriter:
     finished, so the writer's state is always whole, and :meth:`close` is idempotent.
 
     After each part is closed, ``trial.json`` in the bag directory gets a ``recording`` entry:
-    each part's wall-clock opening and closing time (UTC), graph-time span and message count.
+    each part's wall-clock opening and closing time (UTC), graph-time span and message count
+    (the entries of parts written by an earlier run of the trial are kept). ``append=True``
+    continues an existing trial folder: new parts are numbered after the highest one there, and
+    no part is ever overwritten (rosbags refuses an existing part directory).
     ``on_rotate``, if set (on the class or the instance), is called as ``on_rotate(writer,
     closed_part)`` in the writer's thread between closing a part and opening the next: a test
     hook for the moment SIGINT is most harmful.
@@ -108,11 +112,15 @@ class RotatingBagWriter:
 
     def __init__(self, root: str | os.PathLike, *, storage: str = 'mcap', typestore=None,
                  split_duration_s: float = 86400.0, split_size_mb: float = 512.0,
-                 flush_interval_s: float = 60.0, wall_clock=time.monotonic) -> None:
+                 flush_interval_s: float = 60.0, wall_clock=time.monotonic,
+                 append: bool = False) -> None:
         if storage not in STORAGES:
             raise RecordingError(f'storage {storage!r}: must be one of {sorted(STORAGES)}')
         self.root = Path(root)
-        check_writable(self.root)
+        if append and self.root.is_dir():      # a resumed trial: new parts after the last
+            check_writable(self.root, allow_parts=True)
+        else:
+            check_writable(self.root)
         self.storage = storage
         self.typestore = typestore or make_typestore()
         self._split_ns = int(split_duration_s * 1e9)
@@ -122,7 +130,8 @@ class RotatingBagWriter:
         self.topics: dict[str, _Topic] = {}
         self._writer = None
         self._conns = {}
-        self._part = -1
+        self._part = max([int(p.name[5:]) for p in self.root.glob('part_[0-9]*')
+                          if p.name[5:].isdigit()], default=-1)
         self._part_start_ns = None
         self._opened_wall = 0.0
         self.parts: list[Path] = []
@@ -192,9 +201,12 @@ class RotatingBagWriter:
             info = json.loads(path.read_text()) if path.is_file() else {}
         except (OSError, ValueError):
             return                            # not ours to repair; the parts are what count
+        mine = {r['part'] for r in self.records}
+        earlier = [r for r in info.get('recording', {}).get('parts', [])
+                   if isinstance(r, dict) and r.get('part') not in mine]   # a resumed trial's
         info['recording'] = {'storage': self.storage, 'closed': self.closed,
                              'failed': failed, 'messages': self.messages,
-                             'parts': self.records}
+                             'parts': earlier + self.records}
         tmp = path.with_suffix('.json.tmp')
         try:
             tmp.write_text(json.dumps(info, indent=2) + '\n')

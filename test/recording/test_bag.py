@@ -105,3 +105,30 @@ def test_unwritable_or_used_path_is_refused(tmp_path):
         RotatingBagWriter('/proc/peltier-bag')
     with pytest.raises(RecordingError, match='no complete rosbag2 bag'):
         complete_parts(tmp_path)
+
+
+def test_append_continues_after_the_last_part_and_keeps_the_earlier_records(tmp_path):
+    import json
+    store = make_typestore()
+    root = tmp_path / 'bag'
+    w = RotatingBagWriter(root, typestore=store)
+    w.add_topic('/c/reference', 'sensor_msgs/msg/Temperature')
+    for k in range(3):
+        w.write('/c/reference', k * 10**9, temperature(store, k * 10**9, 4.0))
+        w.rotate((k + 1) * 10**9)
+    w.close()
+    (root / 'part_0003').rename(root / 'part_0007')       # a gap in the numbering: still after
+    with pytest.raises(RecordingError, match='not empty'):
+        RotatingBagWriter(root, typestore=store)
+    w2 = RotatingBagWriter(root, typestore=store, append=True)
+    w2.add_topic('/c/reference', 'sensor_msgs/msg/Temperature')
+    w2.write('/c/reference', 10 * 10**9, temperature(store, 10 * 10**9, 5.0))
+    w2.close()
+    assert [p.name for p in w2.parts] == ['part_0008']
+    rec = json.loads((root / 'trial.json').read_text())['recording']
+    assert [r['part'] for r in rec['parts']] == ['part_0000', 'part_0001', 'part_0002',
+                                                 'part_0003', 'part_0008']
+    assert rec['parts'][-1]['graph_start_ns'] == 10 * 10**9 and rec['closed']
+    w2.close()                                            # idempotent
+    with pytest.raises(RecordingError, match='after it was closed'):
+        w2.write('/c/reference', 11 * 10**9, temperature(store, 11 * 10**9, 5.0))
