@@ -345,6 +345,42 @@ class LiveView(Node):
             super().destroy_node()
 
 
+DEFAULT_HOST, DEFAULT_PORT = '127.0.0.1', 8765
+
+
+def parse_host_port(text: str | None, option: str = '--foxglove') -> tuple[str, int]:
+    """``HOST:PORT``, ``HOST``, ``:PORT`` or ``[IPv6]:PORT`` -> (host, port); empty or None:
+    the defaults (localhost only, 8765). A bad value is a :class:`ConfigError` naming
+    ``option``.
+
+    >>> parse_host_port('')
+    ('127.0.0.1', 8765)
+    >>> parse_host_port('0.0.0.0:9000')
+    ('0.0.0.0', 9000)
+    >>> parse_host_port('[::1]:9001')
+    ('::1', 9001)
+    """
+    text = (text or '').strip()
+    if not text:
+        return DEFAULT_HOST, DEFAULT_PORT
+    host, port_s = text, ''
+    if text.startswith('['):
+        end = text.find(']')
+        if end < 0 or (text[end + 1:] and not text[end + 1:].startswith(':')):
+            raise ConfigError(f'{option} {text!r}: expected [IPV6]:PORT')
+        host, port_s = text[1:end], text[end + 2:]
+    elif text.count(':') == 1:
+        host, port_s = text.split(':')
+    elif ':' in text:
+        raise ConfigError(f'{option} {text!r}: an IPv6 address goes in brackets: [ADDR]:PORT')
+    host = host or DEFAULT_HOST
+    if not port_s:
+        return host, DEFAULT_PORT
+    if not port_s.isdigit() or not 0 <= int(port_s) <= 65535:
+        raise ConfigError(f'{option} {text!r}: the port must be an integer in 0..65535')
+    return host, int(port_s)
+
+
 # --- the Foxglove layout -----------------------------------------------------------------------
 
 _ERROR_SCRIPT = """\

@@ -340,3 +340,24 @@ def test_several_chambers_on_one_server():
         if lv is not None:
             lv.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize('text, expected', [
+    ('', ('127.0.0.1', 8765)), (None, ('127.0.0.1', 8765)), ('localhost', ('localhost', 8765)),
+    (':9000', ('127.0.0.1', 9000)), ('0.0.0.0:0', ('0.0.0.0', 0)), ('[::1]', ('::1', 8765)),
+    ('[::]:8766', ('::', 8766)),
+])
+def test_parse_host_port(text, expected):
+    from peltier_chamber.nodes.live_view import parse_host_port
+    assert parse_host_port(text) == expected
+
+
+@pytest.mark.parametrize('text, why', [
+    ('host:port', 'integer in 0..65535'), ('h:70000', 'integer in 0..65535'),
+    ('::1:8765', 'in brackets'), ('[::1', 'IPV6'),
+])
+def test_parse_host_port_refuses_naming_the_option(text, why):
+    from peltier_chamber.core.errors import ConfigError
+    from peltier_chamber.nodes.live_view import parse_host_port
+    with pytest.raises(ConfigError, match=f'--foxglove .*{why}'):
+        parse_host_port(text)
