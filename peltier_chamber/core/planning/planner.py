@@ -184,21 +184,23 @@ class Plan:
 class _Model:
     """The four chains on the grid and the column/row layout of one window's LP."""
 
-    def __init__(self, models: Mapping[str, FopdtModel], step_s: float) -> None:
+    def __init__(self, models: Mapping[str, FopdtModel], step_s: float,
+                 face_in_lp: bool = True) -> None:
         g_t, g_h, g_c = models['G_T'], models['G_Dh'], models['G_Dc']
-        # chain order: face heat, face cool, air heat, air cool; input 0 = d_h, 1 = d_c
-        self.chains: list[DelayedChain] = [face_chain(g_h, 1.0, step_s),
-                                           face_chain(g_c, -1.0, step_s),
-                                           air_chain(g_h, g_t, 1.0, step_s),
+        # chain order: air heat, air cool [, face heat, face cool]; input 0 = d_h, 1 = d_c
+        self.face_chains = [face_chain(g_h, 1.0, step_s), face_chain(g_c, -1.0, step_s)]
+        self.chains: list[DelayedChain] = [air_chain(g_h, g_t, 1.0, step_s),
                                            air_chain(g_c, g_t, -1.0, step_s)]
         self.inputs = (0, 1, 0, 1)
+        if face_in_lp:
+            self.chains += self.face_chains
         self.offsets = np.cumsum([0] + [c.order for c in self.chains])[:-1]
         self.m = int(sum(c.order for c in self.chains))
-        self.past = max(c.n for c in self.chains) + 1      # duty history the chains read
+        self.past = max(c.n for c in self.chains + self.face_chains) + 1   # duty history read
         self.face_row = np.zeros(self.m)
         self.air_row = np.zeros(self.m)
         for i, (ch, o) in enumerate(zip(self.chains, self.offsets)):
-            row = self.face_row if i < 2 else self.air_row
+            row = self.air_row if i < 2 else self.face_row
             row[o:o + ch.order] = ch.c
         self._cache: dict = {}
 
@@ -213,8 +215,8 @@ class _Model:
     def holding_duty(self, air_offset_c: float, duty_max: float) -> tuple[float, float]:
         """(d_h, d_c) that hold the air ``air_offset_c`` above ambient (eq. 19 and Table 5
         static gains), clipped to ``duty_max`` when the chamber cannot hold it."""
-        gain_h = self.chains[2].dc_gain        # Gamma * Omega_h
-        gain_c = -self.chains[3].dc_gain       # Gamma * Omega_c
+        gain_h = self.chains[0].dc_gain        # Gamma * Omega_h
+        gain_c = -self.chains[1].dc_gain       # Gamma * Omega_c
         if air_offset_c >= 0:
             return min(air_offset_c / gain_h, duty_max), 0.0
         return 0.0, min(-air_offset_c / gain_c, duty_max)
@@ -291,6 +293,17 @@ def _solve(cost, a_ub, b_ub, a_eq, lb, ub, time_limit_s):
     return res
 
 
+def _run_chain(ch: DelayedChain, u: np.ndarray, u_before: float, x0: float) -> np.ndarray:
+    """Output of a first-order chain at grid points 0 .. len(u), from state ``x0`` with the
+    duty ``u_before`` held before step 0."""
+    from scipy.signal import lfilter
+    full = np.concatenate((np.full(ch.n + 1, u_before), u))
+    drive = ch.g0[0] * full[1:][:u.size] + ch.g1[0] * full[:-1][:u.size]
+    phi = ch.phi[0, 0]
+    x = lfilter([1.0], [1.0, -phi], drive, zi=[phi * x0])[0]
+    return np.concatenate(([x0], x))
+
+
 def _checked(res, where: str):
     if res.status != 0 or res.x is None:
         cause = {1: 'iteration or time limit reached', 2: 'the constraints are infeasible',
@@ -344,7 +357,15 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
         raise PlanError(f'plan: infeasible limits: the face limits [{params.face_min_c}, '
                         f'{params.face_max_c}] degC exclude the face at rest (the ambient, '
                         f'{amb} degC)')
-    model = _Model(models or default_models(), h)
+    models = models or default_models()
+    # the face is a sum of chains with positive step responses driven by duties in
+    # [0, duty_max]: it stays within ambient - Omega_c ... ambient + Omega_h, so where that range
+    # is inside the face limits they cannot bind and the face chains leave the LP (a third
+    # fewer variables); the face trajectory is then computed from the planned duties
+    reach_lo = amb - models['G_Dc'].gain * params.duty_max
+    reach_hi = amb + models['G_Dh'].gain * params.duty_max
+    face_in_lp = reach_lo < params.face_min_c or reach_hi > params.face_max_c
+    model = _Model(models, h, face_in_lp)
     n_total = t_s.size - 1
     if math.isfinite(params.window_s):
         n_win = max(int(round(params.window_s / h)), 1)
@@ -362,11 +383,12 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
     if params.start == 'rest':
         x0 = np.zeros(model.m)
         air0 = ref[0] if params.initial_air_c is None else params.initial_air_c
-        x0[model.offsets[2] + 1] = air0 - amb    # the air's free response from air0
+        x0[model.offsets[0] + 1] = air0 - amb    # the air's free response from air0
     else:
         d0 = model.holding_duty(ref[0] - amb, params.duty_max)
         past_u[:] = d0
         x0 = model.steady_state(*d0)
+    initial_u = past_u[0].copy()
     start = time.perf_counter()
     k0 = 0
     windows = 0
@@ -414,7 +436,12 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
     solve_s = time.perf_counter() - start
 
     air = amb + x_all @ model.air_row
-    face = amb + x_all @ model.face_row
+    if face_in_lp:
+        face = amb + x_all @ model.face_row
+    else:
+        face = amb + sum(_run_chain(ch, u_all[:, inp], initial_u[inp],
+                                    ch.dc_gain * initial_u[inp])   # settled, or 0 at rest
+                         for ch, inp in zip(model.face_chains, (0, 1)))
     d_h = np.append(u_all[:, 0], u_all[-1, 0]).clip(0.0, params.duty_max)
     d_c = np.append(u_all[:, 1], u_all[-1, 1]).clip(0.0, params.duty_max)
     return Plan(t_s, ref, air, face, d_h, d_c, params, windows, solve_s,
