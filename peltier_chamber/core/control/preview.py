@@ -175,8 +175,16 @@ class PreviewFeedforward:
         c = offset_s + g.dead_time_s
         a = max(c - 0.5 * p.smoothing_s, 0.0)
         b = a + p.smoothing_s
-        idx = np.arange(ahead.size) * h
-        ra, rb, rc = np.interp((a, b, c), idx, ahead)
+        last = ahead.size - 1
+
+        def at(x_s: float) -> float:          # linear between the samples, held at the end
+            i = x_s / h
+            k = min(int(i), last)
+            if k >= last:
+                return float(ahead[last])
+            w = i - k
+            return float(ahead[k] * (1.0 - w) + ahead[k + 1] * w)
+        ra, rb, rc = at(a), at(b), at(c)
         f = self._amb + (rc + g.tau_s * (rb - ra) / (b - a) - self._amb) / g.gain
         return min(max(f, self._lo), self._hi)
 
