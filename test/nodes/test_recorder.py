@@ -145,13 +145,23 @@ def test_sigint_mid_rotation_closes_a_complete_bag(tmp_path):
 def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
     env = isolated_env(offset=65)
     p, bag = long_run(tmp_path, env)
-    time.sleep(1.5)
+    wait_for(lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3 or p.poll() is not None,
+             90, what='a third flushed part')          # the kill lands inside a later part
     p.kill()
     p.communicate(timeout=30)
-    n_parts = len(complete_parts(bag))
-    assert n_parts >= 2
+    parts = sorted(bag.glob('part_*'))
+    closed = complete_parts(bag)
+    unclosed = [part for part in parts if part not in closed]     # the part being written
+    assert len(closed) >= 3 and len(unclosed) <= 1
+    counts = Counter(t for t, _, _ in read_messages(bag))
     n_air, _ = contiguous_samples(bag)     # everything of the closed parts, in order
-    assert n_air > 1000
+    assert n_air == counts['/chamber/air_temperature'] > 100
+    from peltier_chamber.report import write_report
+    m = write_report(bag, tmp_path / 'report', csv=False)
+    assert m['partial'] and m['unclosed_parts'] == [part.name for part in unclosed]
+    assert m['partial_reasons'][-1].startswith('interrupted: ')     # no trial_complete
+    if unclosed:
+        assert m['partial_reasons'][0].startswith('killed: 1 part(s) never closed')
 
 
 def test_a_bag_without_the_needed_topics_is_refused_with_their_names(tmp_path):
