@@ -135,6 +135,12 @@ def test_telemetry_duty_faults_freshness_and_cleanup_in_lockstep(lockstep_device
         spin_until(ex, lambda: math.isnan(cells[-1][1]), 5, 'the NaN face reading')
         assert hw.last_telemetry.duty_applied == 0.0 and hw.last_telemetry.faults & (1 << 4)
         dev.send('model')
+        # a NaN duty from a broken controller reaches the device as 0 (the one duty policy)
+        n = hw.duties_forwarded
+        duty.publish(Float64(data=math.nan))
+        spin_until(ex, lambda: hw.duties_forwarded == n + 1, 5, 'the duty forwarded')
+        advance(ex, dev, hw, 1000)
+        assert hw.last_telemetry.duty_applied == 0.0 and hw.last_telemetry.faults == 0
         # the controller goes silent: the node repeats the last duty for two sample periods of
         # chamber time, then commands zero (disabled) once and reports ERROR
         n = hw.duties_forwarded
