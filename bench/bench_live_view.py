@@ -8,7 +8,8 @@ median ratio of wall times is the figure (target <= 1.10); the order of the two 
 from pair to pair. Also printed: the messages the
 client received and what decimation kept.
 
-Usage: python bench/bench_live_view.py [hours] [pairs] [max_rate_hz]
+Usage: python bench/bench_live_view.py [hours] [pairs] [max_rate_hz] [alarms]
+(``alarms``: also the alarm node's cost, in pairs of its own)
 """
 import json
 import os
@@ -59,7 +60,7 @@ def _cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def run_once(prof: str, with_view: bool, rate_hz: float):
+def run_once(prof: str, with_view: bool, rate_hz: float, with_alarms: bool = False):
     import rclpy
     from rclpy.parameter import Parameter
     from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber
@@ -76,6 +77,9 @@ def run_once(prof: str, with_view: bool, rate_hz: float):
         nodes.append(mon)
         chamber = InProcessChamber(spec, ctx)
         nodes += chamber.nodes
+        if with_alarms:
+            from peltier_chamber.nodes.alarm_node import AlarmNode
+            nodes.append(AlarmNode(namespace=spec.namespace, context=ctx))
         if with_view:
             from peltier_chamber.nodes.live_view import LiveView
             lv = LiveView(namespace=spec.namespace, context=ctx, parameter_overrides=[
@@ -87,7 +91,8 @@ def run_once(prof: str, with_view: bool, rate_hz: float):
         for n in nodes:
             ex.add_node(n)
         deadline = time.monotonic() + 30
-        while not mon.matched() or (lv is not None and len(lv.subscribed_topics) < len(lv._served)):
+        while (not mon.matched() or (lv is not None and len(lv.subscribed_topics) < len(lv._served))
+               or not all(getattr(n, 'matched', lambda: True)() for n in nodes)):
             spin_once(ex, 0.05, ctx.ok)
             if time.monotonic() > deadline:
                 raise TimeoutError('graph or client not ready')
@@ -114,6 +119,22 @@ def run_once(prof: str, with_view: bool, rate_hz: float):
         if chamber is not None:
             chamber.destroy()
         rclpy.try_shutdown(context=ctx)
+
+
+def _alarm_pairs(prof: str, pairs: int) -> None:
+    """The alarm node's cost on the same graph (it reads every sample, through a tap)."""
+    walls, cpus = [], []
+    for i in range(pairs):
+        order = (False, True) if i % 2 == 0 else (True, False)
+        res = {a: run_once(prof, False, 10.0, with_alarms=a)[0] for a in order}
+        walls.append(res[True][0] / res[False][0])
+        cpus.append(res[True][1] / res[False][1])
+    walls.sort()
+    cpus.sort()
+    print(f'lockstep graph + alarm node, {pairs} interleaved pairs: wall time median '
+          f'{walls[pairs // 2]:.3f} x without (pairs {", ".join(f"{100 * (q - 1):.1f}" for q in walls)} %), '
+          f'CPU time median {cpus[pairs // 2]:.3f} x (pairs '
+          f'{", ".join(f"{100 * (q - 1):.1f}" for q in cpus)} %)')
 
 
 def main() -> None:
@@ -143,6 +164,8 @@ def main() -> None:
                   f'with the view {view:.2f} s (CPU {vcpu:.2f} s): wall ratio {view / plain:.3f}'
                   f', CPU ratio {vcpu / pcpu:.3f}; client got {got["n"]} messages, '
                   f'{got["bytes"] / 1024:.0f} KiB', flush=True)
+        if len(sys.argv) > 4 and sys.argv[4] == 'alarms':
+            _alarm_pairs(prof, pairs)
         ratios.sort()
         cpu_ratios.sort()
         med = ratios[len(ratios) // 2]
