@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import ConfigError, DataError
-from ..core.metrics import INDEX_KEYS, TRACKING_KEYS
 from .load import COLUMNS, NEEDED, OPTIONAL, BagScan, load_series, read_events, scan_bag
 from .summary import Plan, csv_pieces, summarise_bag, zoom_windows
 
@@ -168,5 +167,3 @@ def _jsonable(v):
         return int(v)
     return v
 
-
-METRIC_KEYS = TRACKING_KEYS + INDEX_KEYS

@@ -1,7 +1,5 @@
 """Recording a lockstep trial: zero loss, independent decoding, interruption, and the report."""
 import json
-import signal
-import subprocess
 import time
 from collections import Counter
 
