@@ -37,8 +37,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import NamedTuple
 
-from scipy.optimize import brentq
-
 from ..arrays import clip, exp, positive_part, where
 from ..errors import ConfigError, require
 from . import clamp_duty
