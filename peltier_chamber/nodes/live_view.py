@@ -28,6 +28,7 @@ from __future__ import annotations
 import threading
 import time
 from bisect import bisect_right
+from functools import lru_cache
 from struct import unpack_from
 
 from rclpy.clock import Clock, ClockType
@@ -78,25 +79,44 @@ PROGRESS_SCHEMA = {
 }
 
 
-def _ros2msg_schema(type_name: str):
-    import foxglove
+@lru_cache(maxsize=1)
+def _typestore():
     from ..recording.bag import make_typestore
-    store = _ros2msg_schema.store = getattr(_ros2msg_schema, 'store', None) or make_typestore()
-    text, _ = store.generate_msgdef(type_name, ros_version=2)
+    return make_typestore()
+
+
+def _ros2msg_schema(type_name: str):
+    """The ``ros2msg`` schema of a type, as a bag embeds it (rosbags' message definition)."""
+    import foxglove
+    text, _ = _typestore().generate_msgdef(type_name, ros_version=2)
     return foxglove.Schema(name=type_name, encoding='ros2msg', data=text.encode())
+
+
+class _ClockState:
+    """One chamber clock as the view sees it: the last value, the subscription (while needed),
+    and the reception times and values of the clocks taken at the last tick (with the end of
+    the tick before)."""
+
+    __slots__ = ('last_ns', 'sub', 'rx', 'ns')
+
+    def __init__(self) -> None:
+        self.last_ns: int | None = None
+        self.sub = None
+        self.rx: list[int] = []
+        self.ns: list[int] = []
 
 
 class _Served:
     """One served ROS topic: its channel, its ROS subscription while a client wants it."""
 
     __slots__ = ('topic', 'type_name', 'msg_class', 'qos', 'stamped', 'every', 'channel',
-                 'sub', 'clock_ns', 'sent')
+                 'sub', 'clock', 'sent')
 
-    def __init__(self, topic, type_name, msg_class, qos, stamped, every, channel, clock_ns):
+    def __init__(self, topic, type_name, msg_class, qos, stamped, every, channel, clock):
         self.topic, self.type_name, self.msg_class = topic, type_name, msg_class
         self.qos, self.stamped, self.every, self.channel = qos, stamped, every, channel
         self.sub = None
-        self.clock_ns = clock_ns      # the chamber's clock state (shared list [ns])
+        self.clock: _ClockState = clock   # the clock of this topic's chamber
         self.sent = 0
 
 
@@ -142,13 +162,13 @@ class LiveView(Node):
         self._fox = foxglove.Context()
         self._listener = _Listener()
         self._served: dict[str, _Served] = {}
-        self._clocks: dict[str, list] = {}     # clock topic -> [last ns, subscription, rx list]
+        self._clocks: dict[str, _ClockState] = {}     # clock topic -> its state
         self._complete: dict[str, dict] = {}
         self._companion = Node('live_view_subs', namespace=self.get_namespace(),
                                context=self.context, start_parameter_services=False)
         for ns in names:
             clock = '/clock' if len(names) == 1 else f'{ns}/clock'
-            state = self._clocks.setdefault(clock, [None, None, [], []])
+            state = self._clocks.setdefault(clock, _ClockState())
             for rel, t in TOPICS.items():
                 if rel == '/clock':
                     if clock in self._served:
@@ -225,24 +245,23 @@ class LiveView(Node):
         progress = {self._progress_clock[ns] for ns in self._progress
                     if f'{ns}/progress' in wanted}
         for clock, state in self._clocks.items():
-            used = clock in progress or any(s.sub is not None and s.clock_ns is state
+            used = clock in progress or any(s.sub is not None and s.clock is state
                                             and not s.every for s in self._served.values())
-            if used and state[1] is None:
+            if used and state.sub is None:
                 from rosgraph_msgs.msg import Clock as ClockMsg
-                state[1] = self._companion.create_subscription(ClockMsg, clock, _never,
+                state.sub = self._companion.create_subscription(ClockMsg, clock, _never,
                                                                _CLOCK_QOS, raw=True)
-            elif not used and state[1] is not None:
-                self._companion.destroy_subscription(state[1])
-                state[1] = None
+            elif not used and state.sub is not None:
+                self._companion.destroy_subscription(state.sub)
+                state.sub = None
 
     def _take_clocks(self) -> None:
         """Every clock message since the last tick, after the data of this tick was taken, so
-        each unstamped message finds the clock in force when it arrived (``state``: [last ns,
-        subscription, reception times, clock values]; the end of the previous tick's clocks is
-        kept, since a message may have arrived between its data and its clocks)."""
+        each unstamped message finds the clock in force when it arrived (the end of the previous
+        tick's clocks is kept: a message may have arrived between its data and its clocks)."""
         for state in self._clocks.values():
-            sub = state[1]
-            rx, ns = state[2][-_CLOCK_KEEP:], state[3][-_CLOCK_KEEP:]
+            sub = state.sub
+            rx, ns = state.rx[-_CLOCK_KEEP:], state.ns[-_CLOCK_KEEP:]
             if sub is not None:
                 take, cls = sub.handle.take_message, sub.msg_type
                 while True:
@@ -253,9 +272,9 @@ class LiveView(Node):
                     sec, nsec = unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
                     rx.append(info['received_timestamp'])
                     ns.append(sec * NS_PER_S + nsec)
-            state[2], state[3] = rx, ns
+            state.rx, state.ns = rx, ns
             if ns:
-                state[0] = ns[-1]
+                state.last_ns = ns[-1]
 
     def _tick(self) -> None:
         if self._listener.changed.is_set():
@@ -274,17 +293,17 @@ class LiveView(Node):
                 taken.append((s, got[0], got[1]))
         self._take_clocks()
         for s, raw, info in taken:
-            self._forward(s, raw, info, s.clock_ns)
-        latest = [st[0] for st in self._clocks.values() if st[0] is not None]
+            self._forward(s, raw, info)
+        latest = [st.last_ns for st in self._clocks.values() if st.last_ns is not None]
         if latest:
             self.server.broadcast_time(max(latest))
 
-    def _forward(self, s: _Served, raw: bytes, info: dict, state) -> None:
+    def _forward(self, s: _Served, raw: bytes, info: dict) -> None:
         if s.stamped:
             sec, nsec = unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
             t_ns = sec * NS_PER_S + nsec
         else:
-            rx, ns = state[2], state[3]
+            rx, ns = s.clock.rx, s.clock.ns
             i = bisect_right(rx, info['received_timestamp']) - 1
             # before the first clock of this tick (or with no clock at all: hardware before
             # its first sample): the reception time
@@ -311,7 +330,7 @@ class LiveView(Node):
     def _publish_progress(self) -> None:
         now = time.monotonic()
         for ns, ch in self._progress.items():
-            t_ns = self._clocks[self._progress_clock[ns]][0]
+            t_ns = self._clocks[self._progress_clock[ns]].last_ns
             if t_ns is None or not ch.has_sinks():
                 continue
             t_s = t_ns / NS_PER_S

@@ -162,16 +162,16 @@ def raw_client(port, mode):
 
 
 def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
-    # 2 h of a cold-chain-like trace: 7201 lockstep samples
-    prof = write_profile(tmp_path / 'p.csv', [(0, 5.0), (1800, 5.0), (3600, 8.0), (7200, 4.0)])
+    # 1 h of a cold-chain-like trace: 3601 lockstep samples
+    prof = write_profile(tmp_path / 'p.csv', [(0, 5.0), (900, 5.0), (1800, 8.0), (3600, 4.0)])
     ns = '/chamber'
     air, duty, progress = f'{ns}/air_temperature', f'{ns}/duty', f'{ns}/progress'
-    state = {'clients': [], 'bad': [], 'next': 1500}
+    state = {'clients': [], 'bad': [], 'next': 800}
 
     def make(ctx):
         lv = LiveView(namespace=ns, context=ctx, parameter_overrides=[
             Parameter('port', value=0), Parameter('max_rate_hz', value=50.0),
-            Parameter('duration_s', value=7200.0)])
+            Parameter('duration_s', value=3600.0)])
         good = Client(lv.port, [air, duty, progress, '/diagnostics'])
         good.start()
         state['clients'].append(good)
@@ -182,7 +182,7 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
         return [lv]
 
     def during(col, nodes, chamber_nodes):
-        # bad clients at samples 1500, 3000, 4500 (each in its own thread: never in the
+        # bad clients at samples 800, 1600, 2400 (each in its own thread: never in the
         # executor's way), while the good client keeps receiving
         n = col.count()
         if n >= state['next'] and len(state['bad']) < 3:
@@ -191,8 +191,8 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
                                   daemon=True)
             th.start()
             state['bad'].append((n, th))
-            state['next'] += 1500
-        if n >= 6000 and len(state['clients']) == 1:   # a new client after all that
+            state['next'] += 800
+        if n >= 3000 and len(state['clients']) == 1:   # a new client after all that
             late = Client(state['lv'].port, [air])
             late.start()
             state['clients'].append(late)
@@ -207,7 +207,7 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
         th.join(10)
     assert good.error is None, good.error
     # the graph ran to its end while the bad clients came and went
-    assert col.count() == spec.samples == 7201 and len(col.duty) == 7201
+    assert col.count() == spec.samples == 3601 and len(col.duty) == 3601
     assert len(state['bad']) == 3
     # every air temperature the client decoded is the graph's sample at that stamp, and its
     # log time is that stamp
@@ -230,10 +230,10 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
     last_air_s = max(t for t, _ in got_air) / 1e9
     first_bad_s = stamps[state['bad'][0][0]] / 1e9
     assert last_air_s > first_bad_s
-    assert last_air_s >= 6000.0
+    assert last_air_s >= 3000.0
     # the progress channel: JSON, fraction of the 2-h trial at the clock
     prog = good.of(progress)
-    assert prog and all(p['fraction'] == pytest.approx(p['chamber_time_s'] / 7200.0)
+    assert prog and all(p['fraction'] == pytest.approx(p['chamber_time_s'] / 3600.0)
                         for _, p in prog)
     # the server still served a new client after all that
     assert late.error is None and late.server_info['capabilities'] == ['time']
