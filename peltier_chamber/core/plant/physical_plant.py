@@ -314,6 +314,7 @@ def steady_state(params: PhysicalPlantParams, duty: float, ambient_c: float = 20
     eqs (12)-(13) and of the heatsink balance with every dT/dt = 0. Nested scalar roots
     (``scipy.optimize.brentq``): for a given cell temperature the air and heatsink balances are
     each monotone in their own node, and what is left is monotone in the cell temperature."""
+    from scipy.optimize import brentq     # here: importing scipy.optimize costs ~0.5 s
     plant = PhysicalPlant(replace(params, condensation_m3_per_s=0.0), ambient_c)
     p = params
 
