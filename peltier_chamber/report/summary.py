@@ -222,40 +222,44 @@ def _summarise_job(args):
     return summarise(*args)
 
 
-def stitch(results: list[PartResult], plan: Plan, csv_paths=None):
-    """Join the parts' results in time order: each boundary's rows from the tail of one part and
-    the head of the next, between the two middles. Returns the trial's accumulator, its power
-    sum and count, the flags and the count of incomplete sample times; ``csv_paths`` (one per
-    boundary, ``len(results) + 1``) get the boundary rows."""
+def stitch(results, plan: Plan, csv_paths=None):
+    """Join the parts' results (an iterable, in time order, consumed one at a time) into the
+    trial's: each boundary's rows from the tail of one part and the head of the next, between
+    the two middles. Returns the trial's accumulator, its power sum and count, the flags and
+    the count of incomplete sample times; ``csv_paths`` (one per boundary, parts + 1) get the
+    boundary rows."""
     total = TrialAccumulator(plan)
     power, n_power = _Neumaier(), 0
     flags = dict.fromkeys(FLAGS, False)
     incomplete = 0
     prev_tail, prev_duty = [], math.nan
-    for k in range(len(results) + 1):
-        res = results[k] if k < len(results) else None
-        events = sorted(prev_tail + (res.head if res else []), key=lambda e: e[0])
+
+    def edge(k, events, duty):
         csv = open(csv_paths[k], 'w') if csv_paths else None
         try:
-            edge = TrialAccumulator(plan, csv)
-            al = Aligner(edge.add, duty=prev_duty)
-            for t_ns, name, v in events:
+            acc = TrialAccumulator(plan, csv)
+            al = Aligner(acc.add, duty=duty)
+            for t_ns, name, v in sorted(events, key=lambda e: e[0]):
                 al.event(t_ns, name, v)
             al.flush()
         finally:
             if csv is not None:
                 csv.close()
-        edge.csv = None
-        total.merge(edge)
-        incomplete += al.incomplete
-        if res is None:
-            break
+        acc.csv = None
+        total.merge(acc)
+        return al.incomplete
+
+    k = 0                                     # boundaries done
+    for res in results:
+        incomplete += edge(k, prev_tail + res.head, prev_duty)
         total.merge(res.acc)
         power.merge(res.power)
         n_power += res.power_count
         incomplete += res.incomplete
         flags = {f: flags[f] or res.flags[f] for f in FLAGS}
         prev_tail, prev_duty = res.tail, res.duty_end
+        k += 1
+    incomplete += edge(k, prev_tail, prev_duty)
     return total, power, n_power, flags, incomplete
 
 
@@ -269,13 +273,15 @@ def summarise_bag(scan: BagScan, plan: Plan, *, jobs: int = 1, csv_dir=None):
     if jobs > 1 and n > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
+    edges = None if csv_dir is None else [csv_dir / f'.rows_{k:04d}_a.csv' for k in range(n + 1)]
+    if jobs > 1 and n > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(max_workers=min(jobs, n),
                                  mp_context=multiprocessing.get_context('fork')) as pool:
-            results = list(pool.map(_summarise_job, args))
-    else:
-        results = [summarise(*a) for a in args]
-    edges = None if csv_dir is None else [csv_dir / f'.rows_{k:04d}_a.csv' for k in range(n + 1)]
-    return stitch(results, plan, edges)
+            # in part order, each merged as it comes and dropped
+            return stitch(pool.map(_summarise_job, args), plan, edges)
+    return stitch((summarise(*a) for a in args), plan, edges)
 
 
 def csv_pieces(csv_dir, n_parts: int) -> list:
