@@ -18,7 +18,7 @@ from .control import CascadeController, CascadeParams
 from .metrics import Decimator, StreamingMetrics, trial_metrics
 from .chamber_sim import PLANTS, ChamberSim, make_plant  # noqa: F401  (re-exported)
 from .lockstep import LockstepPlant
-from .playback import Playback, PreconditionParams
+from .playback import PREVIEW_STEP_S, Mode, Playback, PreconditionParams, preview_values, resample
 from .plant.sensors import AIR_SHTC3, FACE_NTC, SensorParams
 from .profiles import Profile
 from .trial_spec import DEFAULT as _D
@@ -44,6 +44,7 @@ class TrialConfig:
     plant_overrides: dict = field(default_factory=dict)    # e.g. {'load_mass_kg': 4.0}
     doors: tuple = ()                                      # ((start_s, duration_s), ...)
     precondition: object = False          # bool, or PreconditionParams (core/playback.py)
+    preview: object = False               # bool, or PreviewParams (core/control/preview.py)
 
 
 @dataclass
@@ -94,13 +95,14 @@ _CHUNK = 65536          # rows of a streamed trial's buffers
 
 def _run(plant: LockstepPlant, ctrl: CascadeController, ambient_c, h: float, n: int, ref, out,
          progress: bool, what: str, playback: Playback | None = None, sink=None,
-         chunk: int | None = None) -> tuple[float, int]:
+         chunk: int | None = None, stop_profile_s: float = math.inf) -> tuple[float, int]:
     """The sample loop of :func:`simulate` and :func:`simulate_batch`: read the sensors, step
     the cascade, record, apply the duty (the lockstep cycle of ``plant_sim``, without its wall
     clock). Sample k is at time k h. The reference of sample k is ``ref[k]`` (a float, or one per
     scenario) or, with ``playback``, what the playback gives for sample k (the player's path:
     pre-conditioning sees the air measured at sample k - 1, as the ``reference_player`` node
-    does); the loop then ends at the sample that completes the profile. ``out`` receives
+    does); the loop then ends at the sample whose profile time reaches ``stop_profile_s`` (the
+    trial's duration counted from the profile's start). ``out`` receives
     (measured air, true air, measured face, face reference, duty, reference) at row k, or at row
     k mod ``chunk`` with ``sink(rows, k0)`` called for every filled chunk. Returns the wall time
     and the number of samples run."""
@@ -113,6 +115,7 @@ def _run(plant: LockstepPlant, ctrl: CascadeController, ambient_c, h: float, n: 
     readings = plant.readings
     apply = plant.apply
     advance = playback.advance if playback is not None else None
+    ahead_of = _preview_reader(ctrl, playback, h)
     prev_air = math.nan
     k0 = 0
     j = 0
@@ -129,7 +132,10 @@ def _run(plant: LockstepPlant, ctrl: CascadeController, ambient_c, h: float, n: 
             rk = advance(t_k, prev_air)
             ref_rec[j] = rk
         air_t[j] = s.air_true_c
-        d = step(t_k, rk, ya, yf)
+        if ahead_of is None:
+            d = step(t_k, rk, ya, yf)
+        else:
+            d = step(t_k, rk, ya, yf, reference_ahead=ahead_of())
         air_m[j] = ya
         face_m[j] = yf
         face_r[j] = ctrl.face_reference_c
@@ -140,7 +146,8 @@ def _run(plant: LockstepPlant, ctrl: CascadeController, ambient_c, h: float, n: 
         j += 1
         if progress and k % report_every == 0:
             sys.stderr.write(f'\rsimulate: {100 * k / n:5.1f} % ({t_k / 3600:.1f} h{what})')
-        if advance is not None and playback.completed_now:
+        if advance is not None and playback.profile_start_s is not None and \
+                playback.mode is not Mode.PRECONDITION and playback.profile_time_s >= stop_profile_s:
             break
         if j == chunk and sink is not None:
             sink(j, k0)
@@ -152,6 +159,22 @@ def _run(plant: LockstepPlant, ctrl: CascadeController, ambient_c, h: float, n: 
     if progress:
         sys.stderr.write('\rsimulate: 100.0 %' + ' ' * 30 + '\n')
     return wall, k
+
+
+def _preview_reader(ctrl: CascadeController, playback: Playback | None, h: float):
+    """With a preview: a function giving this sample's reference ahead, as the air_loop node
+    builds it from the player's reference_preview (PREVIEW_STEP_S spacing, resampled)."""
+    if ctrl.outer is None or ctrl.outer.preview is None:
+        return None
+    if playback is None:
+        raise ValueError('simulate: a preview needs the playback path')
+    n1 = ctrl.outer.preview.params.horizon_samples + 1
+    n10 = preview_values(n1, h)
+    preview = playback.preview
+
+    def ahead():
+        return resample(preview(n10, PREVIEW_STEP_S), PREVIEW_STEP_S, h, n1)
+    return ahead
 
 
 def _precondition_params(cfg: TrialConfig) -> PreconditionParams:
@@ -182,16 +205,14 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     sim = ChamberSim(cfg.plant, dt_s=h, ambient_c=cfg.ambient_c, seed=cfg.seed,
                      initial_air_c=air0, air_sensor=cfg.air_sensor, face_sensor=cfg.face_sensor,
                      doors=cfg.doors, plant_overrides=cfg.plant_overrides)
-    plant, ctrl = LockstepPlant(sim), CascadeController(params)
-    per_sample = pc.enabled or record == 'stream'
-    if duration < cfg.profile.duration_s and per_sample:
-        playback = Playback(_cut(cfg.profile, duration), cfg.interpolation, pc)
+    plant, ctrl = LockstepPlant(sim), CascadeController(params, _preview_params(cfg, params))
+    per_sample = pc.enabled or record == 'stream' or cfg.preview
     if record == 'stream':
-        return _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress)
+        return _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress, (n - 1) * h)
     if per_sample:
         bufs = tuple(np.empty(n_max) for _ in range(6))
         wall, done = _run(plant, ctrl, cfg.ambient_c, h, n_max, None, bufs, progress, '',
-                          playback=playback)
+                          playback=playback, stop_profile_s=(n - 1) * h)
         air_m, air_t, face_m, face_r, duty, ref = (b[:done].copy() for b in bufs)
         t = np.arange(done) * h
     else:
@@ -211,15 +232,19 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     return result
 
 
-def _cut(profile: Profile, duration_s: float) -> Profile:
-    """The profile up to ``duration_s`` (the trial stops there)."""
-    keep = profile.t_s < duration_s
-    t = np.append(profile.t_s[keep], duration_s)
-    v = np.append(profile.temperature_c[keep], float(profile.at(duration_s)))
-    return Profile(t, v, profile.source, profile.comments)
+def _preview_params(cfg: TrialConfig, params: CascadeParams):
+    """The preview of the trial: ``cfg.preview`` True (the cascade's own models and limits), a
+    PreviewParams, or False (the paper's pure cascade)."""
+    if not cfg.preview:
+        return None
+    from .control.preview import PreviewParams
+    if isinstance(cfg.preview, PreviewParams):
+        return cfg.preview
+    return PreviewParams.from_cascade(params)
 
 
-def _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress) -> StreamedTrial:
+def _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress, stop_profile_s
+                       ) -> StreamedTrial:
     ch = min(_CHUNK, n_max)
     bufs = tuple(np.empty(ch) for _ in range(6))
     air_m, air_t, face_m, face_r, duty, ref = bufs
@@ -240,7 +265,7 @@ def _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress) -> Stream
         dec.add(t, {'reference': ref[sl], 'air': air_m[sl], 'air_true': air_t[sl],
                     'face': face_m[sl], 'face_reference': face_r[sl], 'duty': duty[sl]})
     wall, done = _run(plant, ctrl, cfg.ambient_c, h, n_max, None, bufs, progress, '',
-                      playback=playback, sink=sink, chunk=ch)
+                      playback=playback, sink=sink, chunk=ch, stop_profile_s=stop_profile_s)
     metrics = measured.result()
     metrics['true_air'] = true_air.result()
     start = playback.profile_start_s or 0.0
@@ -272,7 +297,7 @@ class BatchResult:
 
 # what the scenarios of one batch must share (one controller, one plant model, one clock)
 _SHARED = ('controller_set', 'plant', 'air_sensor', 'face_sensor', 'overrides',
-           'plant_overrides', 'doors', 'precondition')
+           'plant_overrides', 'doors', 'precondition', 'preview')
 
 
 def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
@@ -294,6 +319,9 @@ def simulate_batch(cfgs: list[TrialConfig], params: CascadeParams | None = None,
                 raise ValueError(f'simulate_batch: scenario {i} differs from scenario 0 in '
                                  f'{name} ({getattr(c, name)!r} vs {getattr(base, name)!r}); a '
                                  f'batch shares {", ".join(_SHARED)}')
+    if base.preview:
+        raise ValueError('simulate_batch: a batch runs the pure cascade (preview=False); the '
+                         'preview follows each scenario\'s playback: use simulate')
     if base.precondition:
         raise ValueError('simulate_batch: a batch runs without pre-conditioning (its scenarios '
                          'would start their profiles at different samples); use simulate')

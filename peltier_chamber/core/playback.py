@@ -37,6 +37,23 @@ from .errors import PeltierChamberError, is_finite_number, require
 from .profiles import INTERPOLATIONS, Profile
 
 
+# The preview the player hands on (topic reference_preview) has this spacing; the air loop
+# resamples it to its sample time (:func:`resample`), in the graph and in the engine alike.
+PREVIEW_STEP_S = 10.0
+
+
+def resample(values, step_s: float, dt_s: float, n: int) -> np.ndarray:
+    """``values`` spaced ``step_s`` (the first at the current sample) linearly interpolated to
+    ``n`` samples spaced ``dt_s``, held after the last value."""
+    v = np.asarray(values, dtype=float)
+    return np.interp(np.arange(n) * dt_s, np.arange(v.size) * step_s, v)
+
+
+def preview_values(samples: int, dt_s: float) -> int:
+    """How many PREVIEW_STEP_S-spaced values cover ``samples`` samples of ``dt_s``."""
+    return int(math.ceil((samples - 1) * dt_s / PREVIEW_STEP_S - 1e-9)) + 1
+
+
 class Mode(Enum):
     PRECONDITION = 'precondition'
     PROFILE = 'profile'
@@ -148,6 +165,17 @@ class Playback:
             self.precondition_timed_out = timed_out and not settled
             self.mode = Mode.PROFILE
             self.profile_time_s = 0.0
+
+    def preview(self, n: int, step_s: float) -> np.ndarray:
+        """The references this playback will give at the current sample's time + i ``step_s``,
+        i = 0 .. n - 1, if no command intervenes (call after :meth:`advance`): the profile ahead
+        (held after its end), or the held value in a manual hold, a pause or pre-conditioning
+        (the profile's start is not known before the air has settled)."""
+        if self.mode is Mode.PROFILE:
+            pt = np.minimum(self.profile_time_s + np.arange(n) * step_s,
+                            self.profile.duration_s)
+            return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
+        return np.full(n, self.value)
 
     def series(self, t_s: np.ndarray) -> np.ndarray:
         """The references of the samples ``t_s`` when nothing intervenes (no command, no

@@ -99,3 +99,18 @@ def test_precondition_judges_the_filtered_air():
 def test_precondition_params_are_validated(field):
     with pytest.raises(PeltierChamberError, match=field):
         PreconditionParams(**{field: -1.0})
+
+
+def test_preview_is_what_the_playback_will_play():
+    pb = Playback(RAMP)
+    pb.advance(0.0)
+    pb.advance(30.0)
+    ahead = pb.preview(5, 20.0)                   # profile times 30, 50, 70, 90, 110 -> held
+    np.testing.assert_allclose(ahead, [3.0, 5.0, 7.0, 9.0, 10.0])
+    later = [pb.advance(t) for t in (50.0, 70.0, 90.0, 110.0)]
+    np.testing.assert_allclose(later, ahead[1:])  # and it did play that
+    pb2 = Playback(RAMP)
+    pb2.advance(0.0)
+    pb2.set_manual(6.5)
+    pb2.advance(1.0)
+    assert pb2.preview(3, 10.0).tolist() == [6.5, 6.5, 6.5]

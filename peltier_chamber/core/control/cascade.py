@@ -515,27 +515,50 @@ class FaceLoop:
 
 
 class CascadeController:
-    """Outer and inner loop composed, one :meth:`step` per sample (the offline engine's view)."""
+    """Outer and inner loop composed, one :meth:`step` per sample (the offline engine's view).
 
-    def __init__(self, params: CascadeParams) -> None:
+    With ``preview`` (:class:`~peltier_chamber.core.control.preview.PreviewParams`) the outer
+    loop is the :class:`~peltier_chamber.core.control.preview.PreviewAirLoop`: the feedforward
+    from the reference ahead (``step(..., reference_ahead=...)``, ``docs/tracking.md``) with
+    the same :class:`AirLoop` around it; without it, the paper's pure cascade."""
+
+    def __init__(self, params: CascadeParams, preview=None) -> None:
         self.params = params
         self.air = AirLoop(params.air)
         self.face = FaceLoop(params.face)
+        self.outer = None
+        if preview is not None:
+            from .preview import PreviewAirLoop, PreviewFeedforward
+            self.outer = PreviewAirLoop(self.air, PreviewFeedforward(
+                preview, params.face.neutral_face_c))
 
     def set_ambient(self, ambient_c: float) -> None:
         self.face.set_neutral(ambient_c)
+        if self.outer is not None:
+            self.outer.set_ambient(ambient_c)
 
     def step(self, t_s: float, reference_c: float, air_c: float, face_c: float, *,
-             air_stamp_s: float | None = None, face_stamp_s: float | None = None) -> float:
-        """Signed duty for this sample; zero when any input is bad (see :attr:`fault`)."""
-        face_ref = self.air.step(t_s, reference_c, air_c, face_c=face_c,
-                                 inner_saturated=self.face.saturated, air_stamp_s=air_stamp_s)
+             air_stamp_s: float | None = None, face_stamp_s: float | None = None,
+             reference_ahead=None) -> float:
+        """Signed duty for this sample; zero when any input is bad (see :attr:`fault`).
+        ``reference_ahead``: the reference from this sample on at the sample time (with a
+        preview; ``reference_c`` is then its first value)."""
+        if self.outer is None:
+            face_ref = self.air.step(t_s, reference_c, air_c, face_c=face_c,
+                                     inner_saturated=self.face.saturated,
+                                     air_stamp_s=air_stamp_s)
+        else:
+            face_ref = self.outer.step(t_s, reference_ahead, air_c, face_c=face_c,
+                                       inner_saturated=self.face.saturated,
+                                       air_stamp_s=air_stamp_s, reference_c=reference_c)
         return self.face.step(t_s, face_ref, face_c, face_stamp_s=face_stamp_s)
 
     @property
     def fault(self) -> str:
+        if self.outer is not None:
+            return self.outer.fault or self.face.fault
         return self.air.fault or self.face.fault
 
     @property
     def face_reference_c(self) -> float:
-        return self.air.output
+        return self.air.output if self.outer is None else self.outer.output
