@@ -149,6 +149,8 @@ class AlarmNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self._cleared: list[AlarmEvent] = []
         self._pending: dict[int, list] = {}   # stamp ns -> [ref, air, air fault, face out, fault]
+        self._evaluated_ns: int | None = None  # stamp of the last sample evaluated
+        self.late_messages = 0
         self._last_sample_wall = None
         self._link_reported = None            # last link state a diagnostics status gave
         self._infeasible = None
@@ -179,26 +181,33 @@ class AlarmNode(Node):
 
     # --- input ------------------------------------------------------------------------------
     def _read(self, batch) -> None:
+        """Sort the batch's samples into ``pending`` by stamp (the first message of a topic for a
+        stamp counts; one for a sample already evaluated is late and dropped, counted in
+        ``late_messages``)."""
         topics = self._topics
         pending = self._pending
+        done_ns = self._evaluated_ns
         for topic, raw, _ in batch:
             slot = topics.get(topic)
             if slot is not None:
                 if slot < 2:
                     t_ns, value = read_temperature(raw)
-                    rec = pending.get(t_ns)
-                    if rec is None:
-                        rec = pending[t_ns] = [None, None, None, None, None]
-                    rec[slot] = value
                 else:
                     t_ns, output, fault = read_loop_state(raw)
-                    rec = pending.get(t_ns)
-                    if rec is None:
-                        rec = pending[t_ns] = [None, None, None, None, None]
-                    if slot == 2:
+                if done_ns is not None and t_ns <= done_ns:
+                    self.late_messages += 1
+                    continue
+                rec = pending.get(t_ns)
+                if rec is None:
+                    rec = pending[t_ns] = [None, None, None, None, None]
+                if slot < 2:
+                    if rec[slot] is None:
+                        rec[slot] = value
+                elif slot == 2:
+                    if rec[2] is None:
                         rec[2] = fault
-                    else:
-                        rec[3], rec[4] = output, fault
+                elif rec[3] is None:
+                    rec[3], rec[4] = output, fault
             elif topic == self._diag_topic:
                 self._read_diagnostics(raw)
             elif topic == self._complete_topic:
@@ -235,14 +244,13 @@ class AlarmNode(Node):
             if k > last:
                 break
             ref, air, air_fault, duty, face_fault = pending.pop(k)
+            self._evaluated_ns = k
             faults = {}
             if air_fault is not None:
                 faults['air_loop'] = air_fault
             if face_fault is not None:
                 faults['face_loop'] = face_fault
             t_s = k / NS_PER_S
-            if self.monitor.t_s is not None and t_s < self.monitor.t_s:
-                continue               # a sample older than one already evaluated
             self._emit(self.monitor.step(t_s, ref, air, duty, faults, self._link_ok(),
                                          self._infeasible))
 
@@ -288,9 +296,10 @@ class AlarmNode(Node):
         self._cleared = []
         active = self.monitor.active_ids()
         if active:
-            self.diag.set('ERROR', f'{len(active)} alarm(s): {", ".join(active)}')
+            self.diag.set('ERROR', f'{len(active)} alarm(s): {", ".join(active)}',
+                          late_messages=self.late_messages)
         else:
-            self.diag.set('OK', 'no alarm')
+            self.diag.set('OK', 'no alarm', late_messages=self.late_messages)
         if statuses:
             arr = DiagnosticArray(status=statuses)
             arr.header.stamp = self.get_clock().now().to_msg()

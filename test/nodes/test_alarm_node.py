@@ -66,16 +66,20 @@ class Collector:
     def _rec(self, stamp):
         return self.samples.setdefault(to_ns(stamp), {})
 
+    # the first message of a topic for a stamp counts (a loop that timed out on a loaded machine
+    # may publish a sample twice), as in the alarm node
     def _temp(self, name):
         def on(m):
             rec = self._rec(m.header.stamp)
-            if name == 'air_temperature' and name not in rec:
-                self.n_air += 1
-            rec[name] = m.temperature
+            if name not in rec:
+                self.n_air += name == 'air_temperature'
+                rec[name] = m.temperature
         return on
 
     def _state(self, name):
-        return lambda m: self._rec(m.header.stamp).__setitem__(name, (m.output, m.fault))
+        def on(m):
+            self._rec(m.header.stamp).setdefault(name, (m.output, m.fault))
+        return on
 
     def _diag(self, m):
         for s in m.status:
@@ -272,4 +276,57 @@ def test_bad_alarm_parameter_is_refused():
         with pytest.raises(ConfigError, match='on_alarm'):
             AlarmNode(context=ctx, parameter_overrides=[Parameter('on_alarm', value='x "y')])
     finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_sample_alignment_of_the_node():
+    """Batches fed straight into the node: a sample is evaluated once all four topics of its
+    stamp are in, in time order; one still incomplete when a later sample is complete is
+    evaluated with what it has; a message for a sample already evaluated is dropped."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = None
+    try:
+        node = AlarmNode(namespace='/chamber', context=ctx, parameter_overrides=[
+            Parameter('deviation_c', value=1.0), Parameter('deviation_hold_s', value=2.0),
+            Parameter('fault_hold_s', value=0.0)])
+        steps = []
+        orig = node.monitor.step
+
+        def spy(t_s, reference_c=None, air_c=None, duty=None, fault_flags=None, *rest, **kw):
+            if reference_c is not None or air_c is not None or fault_flags:
+                steps.append((t_s, reference_c, air_c, duty, dict(fault_flags or {})))
+            return orig(t_s, reference_c, air_c, duty, fault_flags, *rest, **kw)
+        node.monitor.step = spy
+
+        def temp(topic, t, v):
+            m = Temperature(temperature=v)
+            m.header.stamp.sec = t
+            return (f'/chamber/{topic}', serialize_message(m), {})
+
+        def state(topic, t, out, fault=False):
+            m = LoopState(loop='C_T', branch='heating', output=out, fault=fault)
+            m.header.stamp.sec = t
+            return (f'/chamber/{topic}', serialize_message(m), {})
+
+        def sample(t, air, fault=False, skip=()):
+            msgs = [temp('reference', t, 5.0), temp('air_temperature', t, air),
+                    state('air_loop/state', t, 7.0, fault), state('face_loop/state', t, -0.5)]
+            return [m for m in msgs if m[0].split('/chamber/')[1] not in skip]
+        node._read(sample(0, 5.5) + sample(1, 6.5)[:3])          # 1 waits for face_loop/state
+        assert [s[0] for s in steps] == [0.0]
+        node._read(sample(1, 6.5)[3:] + sample(2, 6.6, skip=('face_loop/state',)))
+        assert [s[0] for s in steps] == [0.0, 1.0]               # 2 still waits
+        node._read(sample(3, 6.7, fault=True))                   # 3 complete: 2 goes as it is
+        assert steps[2] == (2.0, 5.0, 6.6, None, {'air_loop': False})
+        assert steps[3] == (3.0, 5.0, 6.7, -0.5, {'air_loop': True, 'face_loop': False})
+        # deviation from t = 1 (1.5 degC), hold 2 s: raised at 3; the fault at once at 3
+        assert [(e.alarm_id, e.t_s) for e in node.events] == [
+            ('sensor_fault/air_loop', 3.0), ('deviation', 3.0)]
+        # a second face_loop/state for t = 2 (a loop that timed out) is late: dropped
+        node._read([state('face_loop/state', 2, -0.9)])
+        assert node.late_messages == 1 and len(steps) == 4
+    finally:
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown(context=ctx)
