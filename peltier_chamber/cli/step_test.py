@@ -47,6 +47,16 @@ def run(args) -> int:
     if args.plant == 'hardware':
         if not args.port:
             raise ConfigError('--plant hardware needs --port DEV (the ESP32\'s serial device)')
+        if not 100 <= args.watchdog_ms <= 2000:
+            raise ConfigError(f'--watchdog-ms {args.watchdog_ms}: the device accepts 100-2000 ms')
+        # the device stops at its 65 °C face limit (what its NTCs can read): a step that the
+        # identified model says would pass it ends in a device fault, not in a step response
+        from ..core.config import load_models
+        face_max_c = args.ambient + load_models()['G_Dh'].gain * max(a, b, 0.0)
+        if face_max_c > 65.0:
+            raise ConfigError(f'--duty-to/--amplitude: heating at duty {max(a, b):.2f} drives '
+                              f'the face to about {face_max_c:.0f} °C (Table 5), past the '
+                              'device\'s 65 °C face limit; use --amplitude 0.3 or less')
         from ..link.device_plant import DevicePlant
         plant = DevicePlant(args.port, watchdog_ms=args.watchdog_ms,
                             heartbeat_s=args.heartbeat_s)

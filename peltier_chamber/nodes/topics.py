@@ -23,11 +23,13 @@ DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPol
 # Announcements a late joiner must still see (end of profile, trial state).
 LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# /clock: reliable keep-last 1 from the plant. rclpy's own time source subscribes best effort,
-# which matches a reliable publisher; the reference player subscribes reliably, because a lost
-# clock message would stall a lockstep sample until its timeout.
+# /clock: reliable from the plant. rclpy's own time source subscribes best effort, which matches
+# a reliable publisher; the reference player subscribes reliably, because a lost clock message
+# would stall a lockstep sample until its timeout. Keep-last 50: on hardware the device's clock
+# does not wait for the graph, and with depth 1 a late player callback lost the clock messages
+# that newer ones overwrote (reference was missing for 3-5 % of the samples at 60x).
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                       depth=1)
+                       depth=50)
 DIAGNOSTICS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST, depth=10)
 
