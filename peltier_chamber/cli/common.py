@@ -45,8 +45,9 @@ def error_line(exc: BaseException) -> str | None:
     from ..core.errors import PeltierChamberError
     if isinstance(exc, PeltierChamberError):
         return str(exc)
-    if isinstance(exc, OSError):
-        return describe_os_error(exc)
+    if isinstance(exc, ConnectionError) or (isinstance(exc, OSError) and (
+            exc.errno is not None or exc.filename is not None)):
+        return describe_os_error(exc)      # not io.UnsupportedOperation & co: bugs
     name = type(exc).__name__
     if name == 'RCLError':          # rcl: a malformed params file, bad --ros-args
         return 'ROS arguments refused by rcl: ' + _first_line(str(exc))

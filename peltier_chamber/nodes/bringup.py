@@ -9,6 +9,17 @@ terminated, then killed, so no process is left behind.
 Several chambers: repeat ``--namespace``; each simulated chamber then gets its own clock topic
 (``<ns>/clock``, remapped for every node of that chamber), so the chambers neither see each
 other's topics nor share simulated time.
+
+Before any node is created the graph is watched for about a second: a chamber whose clock topic
+or ``<ns>/clock`` already has a publisher, or whose namespace already holds one of its nodes, is
+refused naming that publisher (another chamber or simulation on this ROS domain would corrupt
+both). The process ends when every chamber's trial is complete (``--duration-h`` or the
+profile's end; ``--stay`` keeps the nodes up), with a progress line per chamber on stderr.
+
+``--params-file FILE`` (also ``--ros-args --params-file FILE``) applies a ROS 2 params file to
+every node of every chamber: an option given on the command line wins over the file, the file
+wins over the defaults; a key no node declares, or a section that matches no node of the
+chamber, is refused naming the key, the node and the file.
 """
 from __future__ import annotations
 
@@ -26,7 +37,8 @@ from pathlib import Path
 
 from ..core.errors import ConfigError
 from ..core.trial_spec import DEFAULT, SIM_PLANTS, TrialSpec, add_trial_arguments, spec_from_args
-from .common import make_executor  # noqa: F401  (the graph's executor, used by main)
+from .common import (check_declared, load_params_file, make_executor,  # noqa: F401
+                     node_pattern_matches, params_for)
 
 NODE_MODULES = {
     'reference_player': 'reference_player',
@@ -61,6 +73,7 @@ class ChamberSpec(TrialSpec):
     bag: str = ''                      # chamber_bringup --bag: a recorder node in the chamber
     storage: str = 'mcap'
     extra: dict = field(default_factory=dict)   # node -> {param: value} overrides
+    params_files: tuple = ()           # --params-file: where ``extra`` came from (messages)
 
     def resolved(self) -> 'ChamberSpec':
         """Validate the profile (refused before anything starts) and fill the defaults."""
@@ -157,8 +170,10 @@ class InProcessChamber:
             for name, values in spec.parameters().items():
                 overrides = [Parameter(k, value=v) for k, v in values.items()]
                 cli = ['--ros-args', *spec.remaps()]
-                self.nodes.append(classes[name](namespace=spec.namespace, context=context,
-                                                parameter_overrides=overrides, cli_args=cli))
+                node = classes[name](namespace=spec.namespace, context=context,
+                                     parameter_overrides=overrides, cli_args=cli)
+                self.nodes.append(node)
+                check_declared(node, spec.params_files)   # rclpy drops unknown keys silently
         except BaseException:
             self.destroy()
             raise
@@ -193,6 +208,8 @@ class ProcessChamber:
             for name, values in params.items():
                 cmd = [sys.executable, '-m', 'peltier_chamber.nodes', name, '--ros-args',
                        '-r', f'__ns:={spec.namespace}', *spec.remaps()]
+                for f in spec.params_files:     # first: the -p values below win over the file
+                    cmd += ['--params-file', str(f)]
                 for k, v in values.items():
                     cmd += ['-p', f'{k}:={_ros_value(v)}']
                 self.procs.append(subprocess.Popen(cmd, env=env, preexec_fn=_die_with_parent))
@@ -222,12 +239,18 @@ class ProcessChamber:
 
 
 def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=prog, description='start a whole chamber: simulated, or '
-                                 'the real one with --plant hardware')
+    ap = argparse.ArgumentParser(prog=prog, allow_abbrev=False,
+                                 description='start a whole chamber: simulated, or the real one '
+                                 'with --plant hardware; ends when the trial is complete')
     add_chamber_arguments(ap)
     ap.add_argument('--bag', default='', help='record every topic into this bag directory '
                     '(one subdirectory per chamber when there are several), with trial.json')
     ap.add_argument('--storage', default='mcap', choices=['mcap', 'sqlite3'])
+    ap.add_argument('--params-file', action='append', default=[], metavar='FILE',
+                    help='ROS 2 params file applied to every node of every chamber (also '
+                    'accepted as --ros-args --params-file FILE); command-line options win')
+    ap.add_argument('--stay', action='store_true',
+                    help='keep the nodes up after the trial is complete (until Ctrl-C)')
     return ap
 
 
@@ -262,10 +285,127 @@ def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info',
                     help=f'log level of the nodes (default {log_level})')
 
 
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """``(options, params files)``: the ``--ros-args ... [--]`` sections of ``argv`` taken out.
+    chamber_bringup takes ``--params-file FILE`` there; anything else is refused (a remap or a
+    ``-p`` for every node of the chamber has no single meaning: put it in a params file)."""
+    out, files, it, in_ros = [], [], iter(argv), False
+    for a in it:
+        if a == '--ros-args':
+            in_ros = True
+        elif in_ros and a == '--':
+            in_ros = False
+        elif in_ros and a == '--params-file':
+            f = next(it, None)
+            if f is None:
+                raise ConfigError('--ros-args --params-file: needs a file name')
+            files.append(f)
+        elif in_ros:
+            raise ConfigError(f'--ros-args {a}: chamber_bringup takes only --params-file FILE '
+                              'there (set parameters of a node in a params file, e.g. '
+                              '"/**/air_loop: {ros__parameters: {kp: 20.0}}")')
+        else:
+            out.append(a)
+    return out, files
+
+
+def given_options(ap: argparse.ArgumentParser, argv: list[str]) -> set[str]:
+    """The ``dest`` of every option that appears on the command line (allow_abbrev is off, so an
+    option is its exact string or ``--opt=value``)."""
+    given = set()
+    for action in ap._actions:
+        for opt in action.option_strings:
+            if any(a == opt or a.startswith(opt + '=') for a in argv):
+                given.add(action.dest)
+    return given
+
+
+# (node, parameter) of a params file that is a field of the trial: (field, option, dest, to field)
+TRIAL_PARAMS = {
+    ('reference_player', 'profile'): ('profile', '--profile', 'profile', str),
+    ('reference_player', 'interpolation'): ('interpolation', '--interpolation', 'interpolation',
+                                            str),
+    ('plant_sim', 'plant'): ('plant', '--plant', 'plant', str),
+    ('plant_sim', 'ambient_c'): ('ambient_c', '--ambient', 'ambient', float),
+    ('plant_sim', 'seed'): ('seed', '--seed', 'seed', int),
+    ('plant_sim', 'real_time_factor'): ('real_time_factor', '--real-time-factor',
+                                        'real_time_factor', float),
+    ('plant_sim', 'load_mass_kg'): ('load_kg', '--load-kg', 'load_kg', float),
+    ('plant_sim', 'duration_s'): ('duration_s', '--duration-h', 'duration_h', float),
+    ('plant_sim', 'initial_air_c'): ('initial_air_c', None, None, float),
+}
+LOOPS = ('air_loop', 'face_loop')
+
+
+def apply_params_files(spec: ChamberSpec, files: list[str], given: set[str],
+                       notes: list[str]) -> ChamberSpec:
+    """``spec`` with the values the params files give its nodes: trial fields (profile, ambient,
+    seed, ...) into the spec, where no command-line option set them (a note says which value of
+    the file was not used); every other key as a parameter override of its node (unknown keys
+    are refused when the node is created). A section that matches no node of the chamber is
+    refused: it is a typo or a file for another graph."""
+    if not files:
+        return spec
+    nodes = list(spec.parameters())
+    loaded = [(f, load_params_file(f)) for f in files]
+    for f, sections in loaded:       # one file for simulated and hardware chambers alike
+        for pattern in sections:
+            if not any(node_pattern_matches(pattern, f'{spec.namespace}/{n}')
+                       for n in NODE_MODULES):
+                raise ConfigError(f'params file {f}: section {pattern!r} matches no node of '
+                                  f'chamber {spec.namespace} ({", ".join(NODE_MODULES)}): fix '
+                                  'the node name (e.g. "/**/air_loop")')
+    fields_, extra = {}, {n: dict(spec.extra.get(n, {})) for n in nodes}
+    for node in nodes:
+        values = {}
+        for _, sections in loaded:       # later files win, as with rcl
+            values.update(params_for(f'{spec.namespace}/{node}', sections))
+        for key, value in values.items():
+            trial = TRIAL_PARAMS.get((node, key))
+            if trial is None:        # controller_set too: per loop, see below
+                extra[node][key] = value
+                continue
+            name, option, dest, conv = trial
+            if dest in given:
+                notes.append(f'{option} on the command line wins over {node}.{key} = '
+                             f'{value!r} of the params file')
+                continue
+            try:
+                value = conv(value)
+                unset = (name == 'duration_s' and value == 0) or (
+                    name == 'initial_air_c' and math.isnan(value))   # the node's "not set"
+                fields_[name] = None if unset else value
+            except (TypeError, ValueError):
+                raise ConfigError(f'params file: {node}.{key} = {value!r}: must be '
+                                  f'{conv.__name__}') from None
+    sets = {extra[n].get('controller_set') for n in LOOPS if n in extra}
+    if 'controller' not in given and len(sets) == 1 and None not in sets:
+        fields_['controller_set'] = sets.pop()       # both loops: the trial's set
+    elif 'controller' in given:
+        for n in LOOPS:
+            if n in extra and extra[n].pop('controller_set', None) is not None:
+                notes.append(f'--controller on the command line wins over {n}.controller_set '
+                             'of the params file')
+    reset = {}
+    if 'profile' in fields_:         # another profile: its own duration and first reference
+        if 'duration_s' not in fields_ and 'duration_h' not in given:
+            reset['duration_s'] = None
+        if 'initial_air_c' not in fields_:
+            reset['initial_air_c'] = None
+    try:
+        out = replace(spec, **{**reset, **fields_}, extra={n: v for n, v in extra.items() if v},
+                      params_files=tuple(files))
+    except ConfigError as exc:
+        raise ConfigError(f'params file {", ".join(files)}: {exc}') from None
+    return out.resolved()
+
+
 def specs_from_args(args) -> list[ChamberSpec]:
     port = getattr(args, 'port', '')
     if args.plant == 'hardware' and not port:
         raise ConfigError('--plant hardware needs --port DEV (the ESP32\'s serial device)')
+    if args.plant == 'hardware':
+        check_port(port)
     names = args.namespace or [ChamberSpec.namespace]
     trial = spec_from_args(args)
     base = ChamberSpec(**trial.to_json(), log_level=args.log_level, port=port)
@@ -279,68 +419,279 @@ def specs_from_args(args) -> list[ChamberSpec]:
     return with_clock_topics(specs)
 
 
+def check_port(port: str) -> None:
+    """Refuse a serial device that is not there or not ours before any node starts (a
+    pyserial URL such as ``socket://`` or ``loop://`` is left to the link)."""
+    if '://' in port:
+        return
+    if not os.path.exists(port):
+        raise ConfigError(f'--port {port}: no such device (is the ESP32 plugged in? see '
+                          '"ls /dev/ttyACM* /dev/ttyUSB*")')
+    if not os.access(port, os.R_OK | os.W_OK):
+        raise ConfigError(f'--port {port}: permission denied (add yourself to the group that '
+                          f'owns it, e.g. "sudo usermod -aG dialout $USER", then log in again)')
+
+
 _NAMESPACE = re.compile(r'(/[A-Za-z_][A-Za-z0-9_]*)+')
 
 
-def with_recorders(specs: list[ChamberSpec], root, storage: str) -> list[ChamberSpec]:
-    """chamber_bringup --bag: a recorder in each chamber; the directories are checked (refused
-    before anything starts) and get their trial.json."""
+def with_recorders(specs: list[ChamberSpec], root, storage: str, made: list | None = None
+                   ) -> list[ChamberSpec]:
+    """chamber_bringup --bag: a recorder in each chamber; every directory is checked first
+    (refused before anything starts), then each gets its trial.json. Directories this call
+    creates are appended to ``made`` (removed again if the start fails)."""
     from ..recording.bag import check_writable
     dirs = bag_dirs(root, specs)
     specs = [replace(s, bag=str(d), storage=storage) for s, d in zip(specs, dirs)]
-    for s, d in zip(specs, dirs):
-        check_writable(d)
-        write_trial_json(d, s, 'chamber_bringup ' + ' '.join(sys.argv[1:]))
+    for d in [Path(root), *dirs]:
+        first = None                  # the outermost directory that does not exist yet
+        while not d.exists() and d != d.parent:
+            first, d = d, d.parent
+        if made is not None and first is not None and first not in made:
+            made.append(first)
+    try:
+        for d in dirs:
+            check_writable(d)
+        for s, d in zip(specs, dirs):
+            write_trial_json(d, s, 'chamber_bringup ' + ' '.join(sys.argv[1:]))
+    except BaseException:
+        remove_made(made or [])
+        raise
     return specs
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    from ..core.errors import PeltierChamberError
+def remove_made(made: list) -> None:
+    """Remove the bag directories a failed start created (nothing half-made is left)."""
+    import shutil
+    for d in reversed(made):
+        shutil.rmtree(d, ignore_errors=True)
+    made.clear()
+
+
+# --- the graph as it is before this chamber starts ---------------------------------------------
+
+def busy_clocks(node, specs: list[ChamberSpec], wait_s: float = 1.0, spin=None) -> list[str]:
+    """Why each chamber cannot start here: a publisher on its clock topic or ``<ns>/clock``, or
+    one of its nodes already in its namespace. The graph is watched for ``wait_s`` of wall time
+    (discovery of the processes already running), ending early at the first finding."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        found, unnamed = [], False
+        running = {(ns.rstrip('/') or '') + '/' + n
+                   for n, ns in node.get_node_names_and_namespaces()}
+        for s in specs:
+            ns = s.namespace.rstrip('/')
+            for topic in dict.fromkeys([s.clock_topic, ns + '/clock']):
+                pubs = sorted(_endpoint_node(i) for i in node.get_publishers_info_by_topic(topic))
+                unnamed = unnamed or 'a node not yet discovered' in pubs
+                if pubs:
+                    found.append(f'{topic} already has a publisher ({", ".join(pubs)})')
+            mine = sorted(f'{ns}/{n}' for n in s.parameters() if f'{ns}/{n}' in running)
+            if mine:
+                found.append(f'namespace {s.namespace} already has {", ".join(mine)}')
+        if (found and not unnamed) or time.monotonic() >= deadline:
+            return list(dict.fromkeys(found))
+        if spin is not None:
+            spin(0.05)
+        else:
+            time.sleep(0.05)
+
+
+def _endpoint_node(info) -> str:
+    if info.node_name.startswith('_NODE_'):    # the endpoint is known before its node's name
+        return 'a node not yet discovered'
+    return f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+
+
+def refuse_busy(context, specs: list[ChamberSpec], wait_s: float = 1.0) -> None:
+    """Raise :class:`ConfigError` when :func:`busy_clocks` finds anything (before any node of
+    the chambers exists)."""
+    import os
+    from rclpy.node import Node
+    probe = Node('chamber_bringup_probe', context=context, enable_rosout=False,
+                 start_parameter_services=False)
     try:
-        specs = specs_from_args(args)
+        found = busy_clocks(probe, specs, wait_s)
+    finally:
+        probe.destroy_node()
+    if found:
+        dom = os.environ.get('ROS_DOMAIN_ID', '0')
+        raise ConfigError(f'{"; ".join(found)}: another chamber or simulation runs on ROS '
+                          f'domain {dom}, and a second clock would corrupt both: stop it, or '
+                          'start this one with another ROS_DOMAIN_ID')
+
+
+class ChamberWatch:
+    """What the bringup process knows of each chamber while it runs: ``trial_complete``
+    (latched) and the air loop's diagnostics (simulated time = the status's stamp, samples), for
+    the progress lines and the end of the process. A few messages a second, not one a sample."""
+
+    def __init__(self, node, specs: list[ChamberSpec], stream=None, tty: bool | None = None,
+                 clock=time.monotonic) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_msgs.msg import Bool
+        from .topics import DIAGNOSTICS_QOS, LATCHED_QOS, from_stamp
+        self.specs = specs
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.clock = clock
+        self.complete = {s.namespace: False for s in specs}
+        self.t_s = {s.namespace: 0.0 for s in specs}
+        self.samples = {s.namespace: 0 for s in specs}
+        self._first = {}
+        self._decile = {s.namespace: 0 for s in specs}
+        self._last_line = -math.inf if self.tty else clock()
+        self.start = clock()
+        self.lines: list[str] = []
+        real_time = any(s.plant == 'hardware' or s.real_time_factor > 0 for s in specs)
+        # a terminal: one live line per second (10 s on real time); else a line per 10 % (and
+        # every 10 min on real time)
+        self.period_s = (10.0 if real_time else 1.0) if self.tty else (
+            600.0 if real_time else math.inf)
+        names = {f'{s.namespace.rstrip("/")}/air_loop': s.namespace for s in specs}
+
+        def on_diag(msg):
+            for st in msg.status:
+                ns = names.get(st.name)
+                if ns is not None:
+                    self.t_s[ns] = max(self.t_s[ns], from_stamp(msg.header.stamp))
+                    for kv in st.values:
+                        if kv.key == 'samples':
+                            self.samples[ns] = int(kv.value)
+                            self._first.setdefault(ns, (self.samples[ns], clock()))
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, DIAGNOSTICS_QOS)
+        for s in specs:
+            node.create_subscription(Bool, f'{s.namespace.rstrip("/")}/trial_complete',
+                                     lambda m, ns=s.namespace: self._done(ns, m.data),
+                                     LATCHED_QOS)
+
+    def _done(self, ns: str, data: bool) -> None:
+        if data and not self.complete[ns]:
+            self.complete[ns] = True
+            s = next(s for s in self.specs if s.namespace == ns)
+            self.t_s[ns] = max(self.t_s[ns], s.duration_s)
+
+    def finished(self) -> bool:
+        """Every chamber's trial is complete: ``trial_complete`` (simulation) or the chamber's
+        clock at the trial's duration (hardware, which has no end of its own)."""
+        for s in self.specs:
+            if s.plant == 'hardware' and self.t_s[s.namespace] >= s.duration_s:
+                self.complete[s.namespace] = True
+        return all(self.complete.values())
+
+    def line(self, s: ChamberSpec) -> str:
+        from .trial import format_duration
+        ns = s.namespace
+        t, total = self.t_s[ns], max(s.duration_s, 1e-9)
+        k0, w0 = self._first.get(ns, (0, self.start))
+        wall = self.clock() - w0
+        rate = (self.samples[ns] - k0) / wall if wall > 0 else 0.0
+        sim_rate = rate * s.dt_s
+        eta = (total - t) / sim_rate if sim_rate > 0 else math.inf
+        state = 'complete' if self.complete[ns] else f'ETA {format_duration(eta)}'
+        return (f'{ns}: {min(100.0, 100.0 * t / total):5.1f} %  t = {format_duration(t)} of '
+                f'{format_duration(total)}  {rate:,.0f} samples/s  {state}')
+
+    def update(self, final: bool = False) -> None:
+        now = self.clock()
+        due = now - self._last_line >= self.period_s
+        deciles = {s.namespace: int(10 * self.t_s[s.namespace] / max(s.duration_s, 1e-9))
+                   for s in self.specs}
+        new_decile = any(deciles[n] > self._decile[n] for n in deciles)
+        if final and not self.tty and not new_decile and self.lines and all(
+                d >= 10 for d in deciles.values()):
+            return                     # the 100 % line is out already
+        if not (due or final or (not self.tty and new_decile)):
+            return
+        self._last_line = now
+        self._decile.update(deciles)
+        text = 'chamber_bringup: ' + ' | '.join(self.line(s) for s in self.specs)
+        self.lines.append(text)
+        if self.tty:
+            self.stream.write('\r' + text + '\x1b[K' + ('\n' if final else ''))
+        else:
+            self.stream.write(text + '\n')
+        self.stream.flush()
+
+
+def main(argv=None) -> int:
+    """``chamber_bringup``: exit 0 when every trial is complete or on Ctrl-C / SIGTERM, 2 on bad
+    input (one line, nothing started, no bag folder left), 1 when a node process died."""
+    from ..cli.common import error_line
+    argv = list(sys.argv[1:] if argv is None else argv)
+    made: list = []
+    try:
+        argv, ros_files = split_ros_args(argv)
+        ap = build_parser()
+        args = ap.parse_args(argv)
+        files = [*args.params_file, *ros_files]
+        given = given_options(ap, argv)
+        notes: list[str] = []
+        specs = [apply_params_files(s, files, given, notes) for s in specs_from_args(args)]
+        for n in notes:
+            print(f'chamber_bringup: note: {n}', file=sys.stderr)
         if args.bag:
-            specs = with_recorders(specs, args.bag, args.storage)
-    except (PeltierChamberError, ValueError) as exc:
-        print(f'chamber_bringup: error: {exc}', file=sys.stderr)
+            specs = with_recorders(specs, args.bag, args.storage, made)
+        rc = _run(args, specs, made)
+        if rc:
+            remove_made(made)
+        return rc
+    except KeyboardInterrupt:
+        remove_made(made)
+        return 0
+    except Exception as exc:
+        line = error_line(exc) or (str(exc) if isinstance(exc, ValueError) else None)
+        if line is None:
+            raise
+        remove_made(made)
+        print(f'chamber_bringup: error: {line}', file=sys.stderr)
         return 2
+
+
+def _run(args, specs: list[ChamberSpec], made: list) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from .common import spin
-    if args.processes:
-        chambers = []
-        stop = {'now': False}
-        signal.signal(signal.SIGTERM, lambda *a: stop.update(now=True))
-        try:
-            chambers = [ProcessChamber(s) for s in specs]
-            while not stop['now']:
-                bad = [f for c in chambers for f in c.failed()]
-                if bad:
-                    print(f'chamber_bringup: {"; ".join(bad)}', file=sys.stderr)
-                    return 1
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
-        finally:
-            for c in chambers:
-                c.stop()
-        return 0
-    rclpy.init(args=['--ros-args', '--log-level', specs[0].log_level])
-    chambers = []
+    from rclpy.node import Node
+    from .common import spin_once
+    context = rclpy.Context()
+    # no rclpy signal handler: Ctrl-C is noted and raised between callbacks (common.spin_once),
+    # with the context still up, so every node (a recorder too) closes cleanly
+    rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
+    chambers, watcher = [], None
+    stop = {'now': False}
+    signal.signal(signal.SIGTERM, lambda *a: stop.update(now=True))
     try:
-        chambers = [InProcessChamber(s) for s in specs]
-        ex = make_executor()
-        for c in chambers:
-            for n in c.nodes:
-                ex.add_node(n)
-        spin(ex)
+        refuse_busy(context, specs)
+        watcher = Node('chamber_bringup', context=context)
+        ex = make_executor(context)
+        ex.add_node(watcher)
+        watch = ChamberWatch(watcher, specs)
+        if args.processes:
+            chambers = [ProcessChamber(s) for s in specs]
+        else:
+            chambers = [InProcessChamber(s, context) for s in specs]
+            for c in chambers:
+                for n in c.nodes:
+                    ex.add_node(n)
+        while not stop['now'] and context.ok():
+            spin_once(ex, 0.1, context.ok)
+            if made and any(watch.samples.values()):
+                made.clear()          # the trial runs: its bag folders are kept from now on
+            bad = [f for c in chambers for f in getattr(c, 'failed', lambda: [])()]
+            if bad:
+                print(f'chamber_bringup: {"; ".join(bad)}', file=sys.stderr)
+                return 1
+            watch.update()
+            if watch.finished() and not args.stay:
+                watch.update(final=True)
+                print('chamber_bringup: every trial is complete: stopping', file=sys.stderr)
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (PeltierChamberError, ValueError) as exc:
-        print(f'chamber_bringup: error: {exc}', file=sys.stderr)
-        return 2
     finally:
         for c in chambers:
-            c.destroy()
-        rclpy.try_shutdown()
+            c.destroy() if isinstance(c, InProcessChamber) else c.stop()
+        if watcher is not None:
+            watcher.destroy_node()
+        rclpy.try_shutdown(context=context)
     return 0

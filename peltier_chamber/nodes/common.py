@@ -241,12 +241,16 @@ def check_declared(node, files=(), source: str = '') -> None:
 # spin_once raises KeyboardInterrupt after the executor's turn, outside every callback.
 
 _SPINNING = 0
-_SIGINT = {'pending': False}
+_SIGINT = {'pending': False, 'wake': Future(), 'waiting': None}
 
 
 def _on_sigint(signum, frame) -> None:
     if _SPINNING and not _SIGINT['pending']:
         _SIGINT['pending'] = True       # raised by spin_once, between callbacks
+        # ends the executor's turn: a busy EventsExecutor does not return on its timeout
+        fut = _SIGINT['waiting'] or _SIGINT['wake']
+        if not fut.done():
+            fut.set_result(None)
         return
     raise KeyboardInterrupt             # not spinning (or a second Ctrl-C): at once
 
@@ -266,29 +270,34 @@ def spin(executor, context=None) -> None:
         spin_once(executor, 0.1, ok)
 
 
-_NEVER = Future()
-
-
-def spin_once(executor, timeout_s: float, ok) -> None:
-    """One executor turn; a shutdown by signal surfaces as ExternalShutdownException.
+def spin_once(executor, timeout_s: float, ok, future=None) -> None:
+    """One executor turn, until ``future`` completes (if given) or ``timeout_s``; a shutdown by
+    signal surfaces as ExternalShutdownException, Ctrl-C as KeyboardInterrupt raised here,
+    between callbacks (never inside one: see "Ctrl-C" above; Ctrl-C completes ``future``).
 
     (rclpy 7.1's EventsExecutor may raise a pybind11 RuntimeError instead when the context is
     shut down under it by SIGINT; that is the same shutdown.)"""
     global _SPINNING
     install_sigint_handler()
     _SPINNING += 1
+    _SIGINT['waiting'] = future
     try:
-        # a future that never completes: the executor runs callbacks in C++ for up to
-        # timeout_s (EventsExecutor), far fewer Python round trips than one spin_once each
-        executor.spin_until_future_complete(_NEVER, timeout_sec=timeout_s)
+        # without ``future``, one that completes only on Ctrl-C: the executor runs callbacks in
+        # C++ for up to timeout_s (EventsExecutor), far fewer Python round trips than one
+        # spin_once each
+        executor.spin_until_future_complete(future if future is not None else _SIGINT['wake'],
+                                            timeout_sec=timeout_s)
     except RuntimeError:
         if ok():
             raise
         raise ExternalShutdownException() from None
     finally:
         _SPINNING -= 1
+        _SIGINT['waiting'] = None
     if _SIGINT['pending']:
         _SIGINT['pending'] = False
+        if _SIGINT['wake'].done():
+            _SIGINT['wake'] = Future()
         raise KeyboardInterrupt
 
 
