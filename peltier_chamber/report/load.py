@@ -194,12 +194,6 @@ class Aligner:
         self._push()
 
 
-def _value(msg, type_name: str) -> float:
-    if type_name == 'sensor_msgs/msg/Temperature':
-        return msg.temperature
-    return float(msg.data)
-
-
 def read_events(scan: BagScan, part: PartInfo, names=READ, start_ns=None, stop_ns=None):
     """``(t_ns, name, value)`` of one part, in time order (optionally within a time window)."""
     store = make_typestore()
@@ -207,28 +201,30 @@ def read_events(scan: BagScan, part: PartInfo, names=READ, start_ns=None, stop_n
     r = _open_reader(part.path)
     try:
         conns = [c for c in r.connections if c.topic in wanted]
-        kind = {c.id: (wanted[c.topic], c.msgtype, _decoder(store, c.msgtype)) for c in conns}
+        kind = {c.id: (wanted[c.topic], _decoder(store, c.msgtype)) for c in conns}
         kw = {}
         if start_ns is not None:
             kw = {'start': start_ns, 'stop': stop_ns}
         for conn, t_ns, raw in r.messages(connections=conns, **kw):
-            name, msgtype, decode = kind[conn.id]
-            yield t_ns, name, _value(decode(raw), msgtype)
+            name, value = kind[conn.id]
+            yield t_ns, name, value(raw)
     finally:
         r.close()
 
 
 def _decoder(store, msgtype: str):
-    """``store.deserialize_cdr`` for one type with its lookups done once (rosbags' generated
-    little-endian decoder; other encodings go through the general call)."""
+    """The value of a CDR message of ``msgtype``: ``store.deserialize_cdr``
+    with its lookups done once (rosbags' generated little-endian decoder; other encodings go
+    through the general call)."""
     msgdef = store.get_msgdef(msgtype)
     le, cls = msgdef.deserialize_cdr_le, msgdef.cls
+    field = 'temperature' if msgtype == 'sensor_msgs/msg/Temperature' else 'data'
 
-    def decode(raw):
-        if raw[1] == 1:
-            return le(raw[4:], 0, cls, store)[0]
-        return store.deserialize_cdr(raw, msgtype)
-    return decode
+    def value(raw):
+        msg = le(raw[4:], 0, cls, store)[0] if raw[1] == 1 else \
+            store.deserialize_cdr(raw, msgtype)
+        return float(getattr(msg, field))
+    return value
 
 
 def load_series(bag, namespace: str | None = None) -> dict[str, np.ndarray]:
