@@ -243,6 +243,20 @@ def test_bringup_unknown_key_leaves_no_bag_folder(ros_env, tmp_path, capfd):
     assert not (tmp_path / 'bags').exists()
 
 
+def test_bringup_processes_a_node_refusing_its_params_is_exit_2(ros_env, tmp_path):
+    prof = write_profile(tmp_path / 'p.csv', [(0, 10), (600, 11)])
+    f = tmp_path / 'bad.yaml'
+    f.write_text('/**/air_loop:\n  ros__parameters:\n    kpp: 3.0\n')
+    p = subprocess.run([sys.executable, '-m', 'peltier_chamber.nodes.bringup_main', '--profile',
+                        prof, '--processes', '--params-file', str(f)], env=ros_env, cwd=REPO,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr[-2000:]
+    assert (f"air_loop: error: params file {f}: node /chamber/air_loop has no parameter 'kpp' "
+            "(did you mean 'kp'?)") in p.stderr
+    assert p.stderr.rstrip().endswith('chamber_bringup: air_loop exited with 2')
+    assert 'Traceback' not in p.stderr
+
+
 def test_bringup_refuses_a_namespace_whose_clock_has_a_publisher(context, capfd, tmp_path):
     from rosgraph_msgs.msg import Clock as ClockMsg
     from peltier_chamber.nodes.common import CLOCK_QOS

@@ -616,7 +616,8 @@ class ChamberWatch:
 
 def main(argv=None) -> int:
     """``chamber_bringup``: exit 0 when every trial is complete or on Ctrl-C / SIGTERM, 2 on bad
-    input (one line, nothing started, no bag folder left), 1 when a node process died."""
+    input (one line, nothing started, no bag folder left; with ``--processes`` also when a node
+    process refused its input), 1 when a node process died otherwise."""
     from ..cli.common import error_line
     argv = list(sys.argv[1:] if argv is None else argv)
     made: list = []
@@ -680,7 +681,9 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
             bad = [f for c in chambers for f in getattr(c, 'failed', lambda: [])()]
             if bad:
                 print(f'chamber_bringup: {"; ".join(bad)}', file=sys.stderr)
-                return 1
+                codes = {p.returncode for c in chambers for p in getattr(c, 'procs', [])
+                         if p.poll() is not None and p.returncode != 0}
+                return 2 if codes == {2} else 1     # 2: a node refused its input
             watch.update()
             if watch.finished() and not args.stay:
                 watch.update(final=True)

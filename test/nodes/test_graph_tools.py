@@ -120,6 +120,13 @@ def test_setpoint_hold_resume_retune_and_diagnostics_from_another_process(env, t
         assert not ro.results[0].successful and 'read-only' in ro.results[0].reason
         got = call(tool, getp, GetParameters.Request(names=['kp', 'lambda', 'dt_s']))
         assert [v.double_value for v in got.values] == [25.0, 0.38, 1.0]
+        # controller_set on the running loop: every gain of that set, in one change
+        cset = ParameterMsg(name='controller_set', value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value='baseline-simc'))
+        res = call(tool, setp, SetParameters.Request(parameters=[cset]))
+        assert res.results[0].successful, res.results[0].reason
+        got = call(tool, getp, GetParameters.Request(names=['kp', 'lambda', 'ti_s']))
+        assert [v.double_value for v in got.values] == pytest.approx([21.55, 0.70, 9.36 * 60])
 
         # every node reports on /diagnostics
         names = {f'/chamber/{n}' for n in ('reference_player', 'air_loop', 'face_loop',
