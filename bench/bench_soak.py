@@ -132,7 +132,8 @@ def main() -> int:
     nparts, problems, counts = check_parts(bag, spec.samples)
     n = spec.samples
     short = {t: n - c for t, c in counts.items()
-             if not t.endswith(('_complete', 'diagnostics', 'setpoint')) and c != n}
+             if not t.endswith(('_complete', '_start', 'diagnostics', 'setpoint', 'alarms'))
+             and c != n}
     print(f'wall time {format_duration(wall)} ({n / wall:,.0f} samples/s)')
     if tr is not None:
         print(f'samples aligned {tr.samples:,} of {n:,}; MAE {tr.metrics["mae"]:.4f} °C, '

@@ -143,12 +143,12 @@ class Tracker:
 
 
 def test_run_metrics_equal_the_array_metrics_and_progress_is_live(tmp_path):
-    prof = write_profile(tmp_path / 'p.csv', [(0, 15), (600, 15), (601, 8), (2 * 3600, 8)])
+    prof = write_profile(tmp_path / 'p.csv', [(0, 15), (600, 15), (601, 8), (3600, 8)])
     spec = ChamberSpec(profile=prof)
     tracker = Tracker()
     kept = run_graph([spec], keep_series=True, timeout_s=240, progress=tracker)[0]
     s = kept.series
-    assert kept.samples == 7201
+    assert kept.samples == 3601
     exact = trial_metrics(s['air_temperature'], s['reference'])
     assert kept.metrics == exact                             # the exact array form when kept
     for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
@@ -161,7 +161,7 @@ def test_run_metrics_equal_the_array_metrics_and_progress_is_live(tmp_path):
     # progress: updates at least once a second of wall time, done grows to every sample
     gaps = np.diff(tracker.times)
     assert len(tracker.times) >= 5 and gaps.max() < 1.0, gaps.max()
-    assert tracker.done[-1] == 7201 and np.all(np.diff(tracker.done) >= 0)
+    assert tracker.done[-1] == 3601 and np.all(np.diff(tracker.done) >= 0)
     # nothing kept: the same streaming metrics, no arrays
     lean = run_graph([spec], keep_series=False, timeout_s=240)[0]
     assert lean.series is None

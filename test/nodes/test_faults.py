@@ -1,0 +1,569 @@
+"""The fault catalogue (``docs/unattended.md``): faults injected into a running simulated trial
+and the graph's answer to each: zero duty and a fault flag where it applies, ERROR / WARN on
+``/diagnostics``, and what resumes.
+
+One lockstep trial in one process carries the sensor faults, the backward clock jump, the
+out-of-range parameters and the malformed profiles, one phase after the other (module fixture);
+one trial with one process per node carries the node kills. Each test asserts one row of the
+table. Behaviour that is wrong today is an ``xfail(strict=True)`` test stating what is right
+(it fails loudly once fixed, so the table is updated), and the fix is in the table.
+"""
+import math
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Temperature
+from std_msgs.msg import Float64
+
+from peltier_chamber_msgs.msg import LoopState
+from peltier_chamber_msgs.srv import LoadProfile
+
+from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber, ProcessChamber
+from peltier_chamber.nodes.common import CLOCK_QOS, DATA_QOS, make_executor
+from peltier_chamber.nodes.topics import from_stamp
+from test.nodes.graph_helpers import isolated_env, write_profile
+
+LEVEL = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+MAX_AGE_S = 5.0                # the loops' default max_age_s
+PACED = 12.0                   # 20 samples of a fault last 1.7 s: longer than a diagnostics period
+
+
+class Observer(Node):
+    """What an operator's tools see: loop states, sensor samples and duties by sample time,
+    every diagnostic status; a 20-ms steady heartbeat ends each spin turn."""
+
+    def __init__(self, ns: str, context) -> None:
+        super().__init__('fault_observer', namespace=ns, context=context)
+        self.prefix = ns.rstrip('/') + '/'
+        self.clock_topic = self.prefix + 'clock'
+        self.state = {'air_loop': {}, 'face_loop': {}}
+        self.sensor = {'air_temperature': {}, 'cell_temperature': {}, 'reference': {}}
+        self.duties = []              # (wall, value)
+        self.air_seq = []             # air stamps in arrival order
+        self.diags = []               # (wall, node, level, message)
+        for loop in self.state:
+            self.create_subscription(LoopState, f'{loop}/state',
+                                     lambda m, loop=loop: self._on_state(loop, m), DATA_QOS)
+        for name in self.sensor:
+            self.create_subscription(Temperature, name,
+                                     lambda m, name=name: self._on_sensor(name, m), DATA_QOS)
+        self.create_subscription(Float64, 'duty', lambda m: self.duties.append(
+            (time.monotonic(), m.data)), DATA_QOS)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
+        self.loader = self.create_client(LoadProfile, 'reference_player/load_profile')
+        self._wake = []
+        self.create_timer(0.02, self._beat, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _beat(self):
+        wake, self._wake = self._wake, []
+        for f in wake:
+            if not f.done():
+                f.set_result(True)
+
+    def wake(self):
+        f = Future()
+        self._wake.append(f)
+        return f
+
+    def _on_state(self, loop, m):
+        self.state[loop][from_stamp(m.header.stamp)] = (m.fault, m.output, m.fault_reason)
+
+    def _on_sensor(self, name, m):
+        t = from_stamp(m.header.stamp)
+        self.sensor[name][t] = m.temperature
+        if name == 'air_temperature':
+            self.air_seq.append(t)
+
+    def _on_diag(self, m):
+        for st in m.status:
+            if not st.name.startswith(self.prefix):
+                continue                  # another chamber's (a test elsewhere on the domain)
+            self.diags.append((time.monotonic(), st.name[len(self.prefix):],
+                               LEVEL[st.level[0] if isinstance(st.level, bytes) else st.level],
+                               st.message))
+
+    def last_t(self) -> float:
+        """The newest sample either loop computed."""
+        return max([max(s) for s in self.state.values() if s] or [-1.0])
+
+    def diag_since(self, wall, node, level):
+        return [msg for w, n, lv, msg in self.diags if w >= wall and n == node and lv == level]
+
+
+class InProcessGraph:
+    def __init__(self, spec: ChamberSpec) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.ex = make_executor(self.ctx)
+        self.chamber = InProcessChamber(spec.resolved(), self.ctx)
+        self.nodes = {n.get_name(): n for n in self.chamber.nodes}
+        self.obs = Observer(spec.namespace, self.ctx)
+        for n in self.chamber.nodes + [self.obs]:
+            self.ex.add_node(n)
+
+    def spin(self, timeout_s=0.05):
+        self.ex.spin_until_future_complete(self.obs.wake(), timeout_sec=timeout_s)
+
+    def until(self, pred, timeout_s, what):
+        deadline = time.monotonic() + timeout_s
+        while not pred():
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+            self.spin()
+
+    def samples(self, n, timeout_s=60.0):
+        """Spin until the face loop has computed ``n`` more samples; returns their first time."""
+        t0 = self.obs.last_t()
+        self.until(lambda: self.obs.last_t() >= t0 + n, timeout_s, f'{n} samples')
+        return t0
+
+    def set(self, node, **values):
+        return self.nodes[node].set_parameters([Parameter(k, value=v) for k, v in values.items()])
+
+    def close(self):
+        self.chamber.destroy()
+        self.obs.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def spikes(series):
+    """Samples more than 5 degC above both neighbours."""
+    ts = sorted(series)
+    return [b for a, b, c in zip(ts, ts[1:], ts[2:])
+            if series[b] - series[a] > 5.0 and series[b] - series[c] > 5.0]
+
+
+def window(d, t0, t1):
+    return {t: v for t, v in d.items() if t0 <= t < t1}
+
+
+@pytest.fixture(scope='module')
+def graph(tmp_path_factory):
+    env = isolated_env(offset=83)
+    saved = {k: v for k, v in __import__('os').environ.items() if k.startswith('ROS_')}
+    import os
+    os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
+    tmp = tmp_path_factory.mktemp('faults')
+    prof = write_profile(tmp / 'p.csv', [(0, 15), (600, 15), (601, 10)] + [(h * 3600, 10) for h in range(1, 25)])
+    # its own namespace and clock topic: a chamber of another test on the same domain is
+    # neither seen nor disturbed
+    spec = ChamberSpec(profile=prof, namespace='/fault_chamber',
+                       clock_topic='/fault_chamber/clock', extra={
+        'plant_sim': {'duty_timeout_s': 0.3},
+        'air_loop': {'sync_timeout_s': 0.05, 'clock_hold_s': 0.3},
+        'face_loop': {'sync_timeout_s': 0.05, 'clock_hold_s': 0.3}})
+    g = InProcessGraph(spec)
+    g.tmp = tmp
+    try:
+        g.until(lambda: g.obs.last_t() >= 0, 30, 'the trial to start')
+        g.samples(300)                             # settle in the first hold
+        yield g
+    finally:
+        g.close()
+        for k in list(os.environ):
+            if k.startswith('ROS_'):
+                del os.environ[k]
+        os.environ.update(saved)
+
+
+def inject(g, fault, sensor, n=20, after=40, paced=PACED):
+    """fault_<sensor> = fault for about n samples, then none; returns (t_on, t_off, t_end,
+    wall). ``paced``: real-time factor during the fault, so that it lasts longer than the 1-s
+    diagnostics period (0: as fast as the graph goes)."""
+    wall = time.monotonic()
+    key = f'fault_{sensor}'
+    assert g.set('plant_sim', real_time_factor=float(paced))[0].successful
+    assert g.set('plant_sim', **{key: fault})[0].successful
+    t_on = g.obs.last_t()
+    try:
+        g.samples(n)
+        t_off = g.obs.last_t()
+    finally:
+        assert g.set('plant_sim', **{key: 'none'})[0].successful
+        assert g.set('plant_sim', real_time_factor=0.0)[0].successful
+    g.samples(after)
+    return t_on, t_off, g.obs.last_t(), wall
+
+
+@pytest.mark.parametrize('sensor,loop', [('air', 'air_loop'), ('face', 'face_loop')])
+def test_a_nan_sensor_gives_zero_duty_a_fault_flag_and_an_error_then_resumes(graph, sensor,
+                                                                               loop):
+    g = graph
+    t_on, t_off, t_end, wall = inject(g, 'nan', sensor)
+    topic = 'air_temperature' if sensor == 'air' else 'cell_temperature'
+    bad = [t for t, v in window(g.obs.sensor[topic], t_on, t_off + 5).items() if math.isnan(v)]
+    assert len(bad) >= 15
+    states = g.obs.state
+    for t in bad:
+        fault, _, reason = states[loop][t]
+        assert fault and reason, (t, reason)
+        assert states['face_loop'][t][1] == 0.0            # the modules get zero
+    assert g.obs.diag_since(wall, loop, 'ERROR')
+    # resumes: the last 20 samples without a fault, the duty moving again, |duty| <= 1
+    tail = sorted(window(states['face_loop'], t_end - 20, t_end + 1).items())
+    assert tail and not any(v[0] for _, v in tail)
+    assert all(abs(v[1]) <= 1.0 for _, v in tail) and any(v[1] != 0.0 for _, v in tail)
+    # bumpless: the first duty after the fault starts from zero, no jump to a limit
+    first = [states['face_loop'][t][1] for t in sorted(states['face_loop'])
+             if t > max(bad)][:3]
+    assert all(abs(d) < 0.5 for d in first), first
+
+
+@pytest.mark.xfail(strict=True, reason='a fault shorter than the 1-s diagnostics period is '
+                   'never published: Diagnostics keeps only the latest status (fix in '
+                   'docs/unattended.md)')
+def test_a_fault_shorter_than_a_diagnostics_period_is_still_reported(graph):
+    g = graph
+    t_on, t_off, t_end, wall = inject(g, 'nan', 'air', n=20, after=20, paced=0.0)
+    g.until(lambda: time.monotonic() > wall + 2.5, 5, 'two diagnostics periods')
+    assert g.obs.diag_since(wall, 'air_loop', 'ERROR')
+
+
+@pytest.mark.parametrize('sensor', ['air', 'face'])
+def test_a_dropped_out_sensor_gives_zero_duty_and_a_fault_then_resumes(graph, sensor):
+    g = graph
+    topic = 'air_temperature' if sensor == 'air' else 'cell_temperature'
+    t_on, t_off, t_end, wall = inject(g, 'dropout', sensor, n=30 if sensor == 'air' else 12,
+                                      after=40)
+    got = window(g.obs.sensor[topic], t_on, t_end)
+    missing = [t for t in np.arange(t_on + 1, t_end) if t not in got]
+    assert len(missing) >= 5                                   # nothing was published
+    face = g.obs.state['face_loop']
+    if sensor == 'face':
+        # the face loop's trigger is the face sample: no computation, no duty; plant_sim
+        # applies 0 after duty_timeout_s and warns
+        assert not [t for t in missing if t in face]
+        assert g.obs.diag_since(wall, 'plant_sim', 'WARN')
+    else:
+        # the outer loop has no trigger: the face loop holds the last face reference until it
+        # is older than max_age_s (5 s), then faults with zero duty
+        stale = [t for t in missing if t in face and t > missing[0] + MAX_AGE_S]
+        assert stale and all(face[t][0] and face[t][1] == 0.0 for t in stale)
+        assert g.obs.diag_since(wall, 'face_loop', 'ERROR')
+    tail = sorted(window(face, t_end - 20, t_end + 1).items())
+    assert tail and not any(v[0] for _, v in tail)
+
+
+@pytest.mark.parametrize('sensor', ['air', 'face'])
+def test_a_stuck_sensor_repeats_its_value_and_the_duty_stays_bounded(graph, sensor):
+    g = graph
+    topic = 'air_temperature' if sensor == 'air' else 'cell_temperature'
+    t_on, t_off, t_end, wall = inject(g, 'stuck', sensor, n=30)
+    vals = [v for _, v in sorted(window(g.obs.sensor[topic], t_on + 2, t_off - 2).items())]
+    assert len(vals) >= 20 and len(set(vals)) == 1              # the same reading each sample
+    face = g.obs.state['face_loop']
+    assert all(abs(v[1]) <= 1.0 and math.isfinite(v[1]) for v in face.values())
+    g.stuck = (sensor, t_on, t_off, wall)
+
+
+@pytest.mark.xfail(strict=True, reason='no stuck-sensor detector: an exactly repeated reading '
+                   'is taken as valid (fix in docs/unattended.md)')
+def test_a_stuck_sensor_is_flagged(graph):
+    g = graph
+    t_on, t_off, t_end, wall = inject(g, 'stuck', 'air', n=60)
+    face = g.obs.state['air_loop']
+    assert any(v[0] for v in window(face, t_on + 30, t_off).values())
+
+
+def test_an_air_spike_is_one_sample_and_the_loop_recovers(graph):
+    g = graph
+    t_on, t_off, t_end, wall = inject(g, 'spike', 'air', n=5, after=120)
+    air = window(g.obs.sensor['air_temperature'], t_on - 1, t_end)
+    high = spikes(air)
+    assert len(high) == 1                                       # one reading, 10 degC high
+    face = g.obs.state['face_loop']
+    assert all(abs(v[1]) <= 1.0 for v in window(face, t_on, t_end).values())
+    late = [air[t] for t in air if t > high[0] + 60]
+    assert late and not spikes(window(air, high[0] + 1, t_end))   # no second spike
+    assert all(v[0] is False for v in window(face, high[0] + 5, t_end).values())
+
+
+@pytest.mark.xfail(strict=True, reason='a spike reaches the control law: no plausibility '
+                   '(rate) check on the measurement (fix in docs/unattended.md)')
+def test_an_air_spike_is_rejected_as_a_fault_sample(graph):
+    g = graph
+    t_on, t_off, t_end, wall = inject(g, 'spike', 'air', n=5, after=20)
+    air = window(g.obs.sensor['air_temperature'], t_on - 1, t_end)
+    t = spikes(air)[0]
+    assert g.obs.state['air_loop'][t][0]                        # flagged, not acted on
+
+
+def test_a_clock_jump_backwards_zeroes_the_output_with_an_error_then_resumes(graph):
+    g = graph
+    wall = time.monotonic()
+    assert g.set('plant_sim', real_time_factor=PACED)[0].successful
+    t0 = g.obs.last_t()
+    pub = g.obs.create_publisher(ClockMsg, g.obs.clock_topic, CLOCK_QOS)
+    msg = ClockMsg()
+    msg.clock.sec = int(max(t0 - 300, 1))
+    g.until(lambda: pub.get_subscription_count() >= 2, 10, 'clock subscribers')
+    pub.publish(msg)
+    g.samples(25)                    # the second publisher stays about 2 s
+    g.obs.destroy_publisher(pub)
+    g.samples(30)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and g.nodes['air_loop'].clock_fault:
+        g.spin()
+    g.samples(30)
+    assert g.set('plant_sim', real_time_factor=0.0)[0].successful
+    t_end = g.obs.last_t()
+    face = g.obs.state['face_loop']
+    hit = {t: v for t, v in window(face, t0, t_end).items() if v[0]}
+    assert hit and all(v[1] == 0.0 for v in hit.values())
+    assert any('backwards' in v[2] or 'publishers' in v[2] for v in hit.values())
+    errors = g.obs.diag_since(wall, 'air_loop', 'ERROR') + g.obs.diag_since(wall, 'face_loop', 'ERROR')
+    assert any('backwards' in m or 'publishers' in m for m in errors), errors
+    tail = sorted(window(face, t_end - 20, t_end + 1).items())
+    assert tail and not any(v[0] for _, v in tail)              # resumed
+    # the reference player publishes each sample once: nothing for the jump
+    ref = g.obs.sensor['reference']
+    assert all(t > t0 - 300 + 1 or t < t0 - 300 - 1 for t in window(ref, t0, t_end))
+
+
+def out_of_range_values(desc):
+    """Values outside a parameter's descriptor range, and NaN."""
+    out = [math.nan, math.inf]
+    for r in list(desc.floating_point_range) + list(desc.integer_range):
+        span = max(abs(r.to_value - r.from_value), 1.0)
+        out += [r.from_value - 0.5 * span - 1.0, r.to_value + 0.5 * span + 1.0]
+    return out
+
+
+@pytest.mark.parametrize('loop', ['air_loop', 'face_loop'])
+def test_every_loop_parameter_out_of_range_is_refused_with_a_reason(graph, loop):
+    g = graph
+    node = g.nodes[loop]
+    names = sorted(n for n in node._parameters if n not in ('use_sim_time', 'controller_set'))
+    checked = 0
+    for name in names:
+        desc = node.describe_parameter(name)
+        before = node.get_parameter(name).value
+        if not isinstance(before, float):
+            continue
+        values = out_of_range_values(desc) if not desc.read_only else [before * 1.5 + 1.0]
+        for v in values:
+            res = node.set_parameters([Parameter(name, value=float(v))])[0]
+            assert not res.successful and res.reason, (name, v)
+            after = node.get_parameter(name).value
+            assert after == before or (math.isnan(after) and math.isnan(before)), (name, v)
+            checked += 1
+    assert checked >= (40 if loop == 'face_loop' else 20)
+    # an unknown controller set is refused too
+    res = node.set_parameters([Parameter('controller_set', value='no-such-set')])[0]
+    assert not res.successful and 'no-such-set' in res.reason
+    # and the loop still runs, unfaulted
+    g.samples(20)
+    t_end = g.obs.last_t()
+    tail = sorted(window(g.obs.state[loop], t_end - 20, t_end + 1).items())
+    assert tail and not any(v[0] for _, v in tail)
+
+
+def call(g, req, timeout_s=10.0):
+    fut = g.obs.loader.call_async(req)
+    g.until(fut.done, timeout_s, 'load_profile response')
+    return fut.result()
+
+
+def test_a_malformed_profile_is_refused_and_the_trial_plays_on(graph):
+    g = graph
+    tmp = g.tmp
+    cases = {}
+    (tmp / 'text.csv').write_text('time_s,temperature_c\n0,5\n60,abc\n')
+    cases['text.csv:3'] = str(tmp / 'text.csv')
+    (tmp / 'hot.csv').write_text('time_s,temperature_c\n0,5\n60,250\n')
+    cases['hot.csv:3'] = str(tmp / 'hot.csv')
+    (tmp / 'back.csv').write_text('time_s,temperature_c\n0,5\n60,6\n30,7\n')
+    cases['back.csv'] = str(tmp / 'back.csv')
+    cases['missing.csv'] = str(tmp / 'missing.csv')
+    (tmp / 'empty.csv').write_text('')
+    cases['empty.csv'] = str(tmp / 'empty.csv')
+    player = g.nodes['reference_player']
+    source = player.playback.profile.source
+    t0 = g.obs.last_t()
+    for needle, path in cases.items():
+        res = call(g, LoadProfile.Request(path=path, interpolation='', start_now=True))
+        assert not res.success and needle in res.message, (needle, res.message)
+        assert player.playback.profile.source == source
+    res = call(g, LoadProfile.Request(path=cases['hot.csv:3'], interpolation='cubic',
+                                      start_now=True))
+    assert not res.success
+    g.samples(20)
+    ref = window(g.obs.sensor['reference'], t0, g.obs.last_t())
+    assert len(ref) >= 20 and set(ref.values()) == {10.0}         # the trace plays on
+
+
+@pytest.mark.xfail(strict=True, reason='reference_player answers a refused load_profile but '
+                   'puts nothing on /diagnostics (fix in docs/unattended.md)')
+def test_a_refused_profile_is_a_warning_on_diagnostics(graph):
+    g = graph
+    wall = time.monotonic()
+    call(g, LoadProfile.Request(path=str(g.tmp / 'nothing.csv'), interpolation='',
+                                start_now=True))
+    g.until(lambda: time.monotonic() > wall + 1.5, 5, 'a diagnostics period')
+    assert g.obs.diag_since(wall, 'reference_player', 'WARN')
+
+
+# --- node kills, one process per node ------------------------------------------------------------
+class ProcessGraph:
+    """A chamber with one process per node (recorder included) and an observer here."""
+
+    def __init__(self, spec):
+        self.chamber = ProcessChamber(spec.resolved())
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.ex = make_executor(self.ctx)
+        self.obs = Observer(spec.namespace, self.ctx)
+        self.ex.add_node(self.obs)
+
+    spin = InProcessGraph.spin
+    until = InProcessGraph.until
+    samples = InProcessGraph.samples
+
+    def proc(self, name):
+        return next(p for p in self.chamber.procs if p.args[3] == name)
+
+    def kill(self, name):
+        p = self.proc(name)
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+
+    def restart(self, name):
+        i = next(i for i, p in enumerate(self.chamber.procs) if p.args[3] == name)
+        old = self.chamber.procs[i]
+        self.chamber.procs[i] = subprocess.Popen(old.args, env=old_env(old))
+
+    def close(self):
+        self.chamber.stop()
+        self.obs.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def old_env(p):
+    import os
+    return dict(os.environ)
+
+
+@pytest.fixture(scope='module')
+def procs(tmp_path_factory):
+    import os
+    env = isolated_env(offset=84)
+    saved = {k: v for k, v in os.environ.items() if k.startswith('ROS_')}
+    os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
+    tmp = tmp_path_factory.mktemp('kills')
+    prof = write_profile(tmp / 'p.csv', [(h * 3600, 12) for h in range(25)])
+    spec = ChamberSpec(profile=prof, bag=str(tmp / 'bag'), log_level='warn',
+                       namespace='/kill_chamber', clock_topic='/kill_chamber/clock', extra={
+        'plant_sim': {'duty_timeout_s': 0.5, 'real_time_factor': 100.0},
+        'air_loop': {'sync_timeout_s': 0.1}, 'face_loop': {'sync_timeout_s': 0.1}})
+    g = ProcessGraph(spec)
+    g.tmp = tmp
+    try:
+        g.until(lambda: g.obs.last_t() >= 60, 60, 'the trial to run')
+        yield g
+    finally:
+        g.close()
+        for k in list(os.environ):
+            if k.startswith('ROS_'):
+                del os.environ[k]
+        os.environ.update(saved)
+
+
+def catch_up(g, s=0.5):
+    """The graph runs on between tests: take what is queued so last_t() is current."""
+    end = time.monotonic() + s
+    g.until(lambda: time.monotonic() > end, s + 5, 'the observer to catch up')
+
+
+def kill_and_restart(g, name, gone_s=2.0):
+    catch_up(g)
+    wall = time.monotonic()
+    t_kill = g.obs.last_t()
+    g.kill(name)
+    g.until(lambda: time.monotonic() > wall + gone_s, gone_s + 5, f'{name} gone')
+    t_back = g.obs.last_t()
+    g.restart(name)
+    return wall, t_kill, t_back
+
+
+@pytest.mark.parametrize('name,loop', [('air_loop', 'face_loop'), ('reference_player',
+                                                                    'air_loop')])
+def test_a_killed_outer_node_zeroes_the_duty_and_the_graph_resumes_on_restart(procs, name,
+                                                                                loop):
+    g = procs
+    wall, t_kill, t_back = kill_and_restart(g, name)
+    face = g.obs.state['face_loop']
+    flagged = g.obs.state[loop]            # the loop that lost its input flags the fault
+    first = min((t for t, v in flagged.items() if t > t_kill and v[0]), default=math.inf)
+    assert first <= t_kill + MAX_AGE_S + 15          # once its input is stale (+ observer lag)
+    gone = window(face, first + 1, t_back)
+    assert len(gone) >= 5                            # the face loop kept computing
+    assert all(v[1] == 0.0 for v in gone.values()), sorted(gone.items())[:3]    # zero duty
+    assert all(flagged[t][0] for t in gone if t in flagged)
+    assert g.obs.diag_since(wall, loop, 'ERROR')
+    g.until(lambda: any(not v[0] for t, v in face.items() if t > t_back + 5), 60,
+            f'control to resume after {name} restarted')
+    t_ok = min(t for t, v in face.items() if t > t_back and not v[0])
+    g.samples(20)
+    tail = window(face, t_ok, g.obs.last_t())
+    assert not any(v[0] for v in tail.values())
+    first = [face[t][1] for t in sorted(tail)][:3]
+    assert all(abs(d) < 0.5 for d in first), first              # from zero, no bump
+
+
+def test_a_killed_face_loop_gives_zero_duty_by_the_plant_timeout_then_resumes(procs):
+    g = procs
+    wall, t_kill, t_back = kill_and_restart(g, 'face_loop')
+    assert g.obs.diag_since(wall, 'plant_sim', 'WARN')               # duty timeout: 0 applied
+    face = g.obs.state['face_loop']
+    g.until(lambda: any(t > t_back + 5 for t in face), 60, 'face_loop back')
+    g.samples(20)
+    tail = window(face, g.obs.last_t() - 15, g.obs.last_t() + 1)
+    assert tail and not any(v[0] for v in tail.values())
+
+
+def test_a_killed_recorder_does_not_disturb_control(procs):
+    g = procs
+    catch_up(g)
+    wall = time.monotonic()
+    t0 = g.obs.last_t()
+    g.kill('recorder')
+    g.samples(60)
+    face = window(g.obs.state['face_loop'], t0, g.obs.last_t())
+    assert len(face) >= 55 and not any(v[0] for v in face.values())
+    parts = sorted((g.tmp / 'bag').glob('part_*'))
+    assert parts                                                # what was closed stays
+
+
+@pytest.mark.xfail(strict=True, reason='a restarted recorder refuses its non-empty bag folder '
+                   'instead of appending parts (fix in docs/unattended.md)')
+def test_a_restarted_recorder_appends_parts(procs):
+    g = procs
+    before = {p.name for p in (g.tmp / 'bag').glob('part_*')}
+    if g.proc('recorder').poll() is None:
+        g.kill('recorder')
+    g.restart('recorder')
+    g.samples(200)
+    time.sleep(0)       # no physics waited on: the samples above are the wait
+    assert g.proc('recorder').poll() is None
+    assert {p.name for p in (g.tmp / 'bag').glob('part_*')} - before
+
+
+@pytest.mark.xfail(strict=True, reason='a restarted plant_sim starts again at sample 0 from '
+                   'the initial state (a backward clock jump) instead of continuing '
+                   '(fix in docs/unattended.md)')
+def test_a_restarted_plant_continues_its_clock(procs):
+    g = procs
+    wall, t_kill, t_back = kill_and_restart(g, 'plant_sim')
+    n = len(g.obs.air_seq)
+    g.until(lambda: len(g.obs.air_seq) > n + 20, 60, 'plant_sim back')
+    assert min(g.obs.air_seq[n:]) >= t_kill                     # no step back in time
