@@ -1,6 +1,10 @@
-# Node parameters of one chamber (ROS 2 params file): `--ros-args --params-file config/chamber.yaml`.
-# Gains default to the set named by controller_set in controllers.yaml (Table 8: optimized); any
-# parameter listed here overrides it. Units are in the names (SI: seconds, degC).
+# Node parameters of one chamber (ROS 2 params file), for a single node
+# (`air_loop --ros-args --params-file config/chamber.yaml`) or the whole chamber
+# (`chamber_bringup --params-file config/chamber.yaml`: every node; options given on the command
+# line win over this file). A key that no node declares is refused at start with the key, the node
+# and the file. Gains default to the set named by controller_set in controllers.yaml (Table 8:
+# optimized); any parameter listed here overrides it. Units are in the names (SI: seconds, degC).
+# The parameter tables are in docs/operating.md.
 /**/air_loop:
   ros__parameters:
     controller_set: optimized

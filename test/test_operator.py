@@ -324,6 +324,21 @@ def test_params_file_applies_to_every_node_and_options_win(context, tmp_path):
         chamber.destroy()
 
 
+def test_the_bundled_chamber_params_file_is_accepted_by_every_node(context):
+    from peltier_chamber.core.config import config_dir
+    f = str(config_dir() / 'chamber.yaml')
+    ap = bringup.build_parser()
+    spec = bringup.apply_params_files(bringup.specs_from_args(ap.parse_args([]))[0], [f],
+                                      set(), [])
+    assert spec.extra['air_loop']['measurement_filter_s'] == 20.0
+    chamber = bringup.InProcessChamber(spec, context)      # refuses an undeclared key
+    try:
+        assert sorted(n.get_name() for n in chamber.nodes) == [
+            'air_loop', 'face_loop', 'plant_sim', 'reference_player']
+    finally:
+        chamber.destroy()
+
+
 def test_bringup_ends_when_the_trial_is_complete_with_progress(ros_env, tmp_path):
     prof = write_profile(tmp_path / 'p.csv', [(0, 10), (7200, 12)])
     f = tmp_path / 'c.yaml'
