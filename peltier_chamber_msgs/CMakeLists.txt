@@ -8,6 +8,7 @@ find_package(builtin_interfaces REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LoopState.msg"
+  "msg/ReferencePreview.msg"
   "srv/LoadProfile.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )

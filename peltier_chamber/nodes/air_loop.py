@@ -5,16 +5,26 @@ Subscribes ``reference``, ``air_temperature`` (the trigger: one computation per 
 previous sample, for the back-calculation from the face temperature actually reached);
 publishes ``cell_reference`` stamped with the air sample's time and ``~/state``
 (peltier_chamber_msgs/LoopState).
+
+With ``preview`` (``docs/tracking.md``) it also awaits the player's ``reference_preview`` of
+each sample and runs the :class:`~peltier_chamber.core.control.preview.PreviewAirLoop`: the same
+AirLoop around the model-inverse feedforward, as the offline engine does.
 """
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 from sensor_msgs.msg import Temperature
 
-from peltier_chamber_msgs.msg import LoopState
+from peltier_chamber_msgs.msg import LoopState, ReferencePreview
 
 from ..core.config import cascade_params
 from ..core.control import AirLoop, AirLoopParams
-from .common import DATA_QOS, Param, declare, spin_node, to_stamp
+from ..core.control.preview import PreviewAirLoop, PreviewFeedforward, PreviewParams
+from ..core.playback import resample
+from .common import DATA_QOS, Param, declare, spin_node
+from .topics import temperature_msg
 from .loop_node import GATE_PARAMS, LoopNode
 from .loop_params import Retuner, model_from, model_params, tuning_from, tuning_params
 
@@ -23,15 +33,19 @@ def air_params(controller_set: str) -> list[Param]:
     a = cascade_params(controller_set).air
     return (tuning_params('', a.tuning, 'C_T') + model_params('model.', a.model, 'G_T face -> air')
             + [Param('dt_s', a.dt_s, 'sample time, s', 1e-3, 3600.0, read_only=True),
-               Param('face_min_c', a.face_min_c, 'lowest face reference, degC', -100.0, 300.0,
+               Param('face_min_c', a.face_min_c, 'lowest face reference, °C', -100.0, 300.0,
                      read_only=True),
-               Param('face_max_c', a.face_max_c, 'highest face reference, degC', -100.0, 300.0,
+               Param('face_max_c', a.face_max_c, 'highest face reference, °C', -100.0, 300.0,
                      read_only=True),
                Param('max_age_s', a.max_age_s, 'older inputs are stale: fault, zero duty',
                      1e-3, 3600.0, read_only=True),
                Param('measurement_filter_s', a.measurement_filter_s,
                      'first-order filter on the air measurement before C_T, s (0: none)',
-                     0.0, 3600.0, read_only=True)]
+                     0.0, 3600.0, read_only=True),
+               Param('preview', False, 'feedforward from the reference ahead (the player\'s '
+                     'reference_preview); false: the paper\'s pure cascade', read_only=True),
+               Param('neutral_face_c', 20.0, 'face temperature at zero duty (the ambient), °C: '
+                     'the preview\'s model inverse is referred to it', -50.0, 100.0)]
             + GATE_PARAMS)
 
 
@@ -45,6 +59,14 @@ class AirLoopNode(LoopNode):
                                      v['face_min_c'], v['face_max_c'], v['max_age_s'],
                                      v['measurement_filter_s'])
         self.loop = AirLoop(self._params)
+        self.outer = None
+        if v['preview']:
+            cascade = cascade_params(cset)
+            self._preview = PreviewParams.from_cascade(
+                replace(cascade, air=self._params))
+            self.outer = PreviewAirLoop(self.loop, PreviewFeedforward(self._preview,
+                                                                      v['neutral_face_c']))
+            self._n_ahead = self._preview.horizon_samples + 1
         self.setup_gate(v)
         self.add_input(Temperature, 'air_temperature', 'air', trigger=True,
                        value=lambda m: m.temperature)
@@ -52,23 +74,45 @@ class AirLoopNode(LoopNode):
         self.add_input(Temperature, 'cell_temperature', 'cell', value=lambda m: m.temperature)
         self.add_input(LoopState, 'face_loop/state', 'inner', lag_s=self._params.dt_s,
                        required=False, value=lambda m: m.saturated and not m.fault)
+        if self.outer is not None:
+            self.add_input(ReferencePreview, 'reference_preview', 'preview',
+                           value=lambda m: (m.step_s, m.temperature_c))
         self._pub = self.create_publisher(Temperature, 'cell_reference', DATA_QOS)
         self._inner_seen = False
         names = [p.name for p in specs if not p.read_only]
-        Retuner(self, names, lambda values, _: self.loop.retune(tuning_from(values, '')))
+        Retuner(self, names, self._retune)
         self.diag.set('OK', 'waiting for the first air sample', controller_set=cset)
+
+    def _retune(self, values: dict, _changes: dict) -> None:
+        nf = values['neutral_face_c']
+        if not math.isfinite(nf):
+            raise ValueError(f'neutral_face_c = {nf!r}: must be finite')
+        self.loop.retune(tuning_from(values, ''))
+        if self.outer is not None:
+            self.outer.set_ambient(nf)
+
+    def _ahead(self, t_s: float, age_s: float):
+        """This sample's reference ahead at the sample time (NaN: a missing or stale preview,
+        which the preview loop treats as a bad reference)."""
+        got = self.gate.value('preview')
+        if got is None or t_s - self.gate.stamp('preview') > age_s or self.clock_fault:
+            return [math.nan]
+        step_s, values = got
+        return resample(values, step_s, self._params.dt_s, self._n_ahead)
 
     def compute(self, t_s: float) -> None:
         age = self._params.max_age_s
         ref = self.fresh('reference', t_s, age)
         face = self.fresh('cell', t_s, age)
         inner = self.gate.value('inner')
-        out = self.loop.step(t_s, ref, self.gate.value('air'), face_c=face,
-                             inner_saturated=bool(inner) if inner is not None else False)
-        msg = Temperature(temperature=out, variance=0.0)
-        msg.header.stamp = to_stamp(t_s)
-        msg.header.frame_id = 'module_face'
-        self._pub.publish(msg)
+        saturated = bool(inner) if inner is not None else False
+        if self.outer is None:
+            out = self.loop.step(t_s, ref, self.gate.value('air'), face_c=face,
+                                 inner_saturated=saturated)
+        else:
+            out = self.outer.step(t_s, self._ahead(t_s, age), self.gate.value('air'),
+                                  face_c=face, inner_saturated=saturated, reference_c=ref)
+        self._pub.publish(temperature_msg('cell_reference', out, t_s))
         snap = self.loop.state
         self.publish_state(t_s, snap)
         self.report(t_s, snap, face_reference_c=out)

@@ -22,13 +22,14 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
+from peltier_chamber_msgs.msg import ReferencePreview
 from peltier_chamber_msgs.srv import LoadProfile
 
 from ..core.errors import PeltierChamberError
-from ..core.playback import Mode, Playback, PreconditionParams
+from ..core.playback import PREVIEW_STEP_S, Mode, Playback, PreconditionParams
 from ..core.profiles import ProfileLimits, load_profile
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node
-from .topics import TOPICS, from_stamp, temperature_msg, to_ns
+from .topics import TOPICS, from_stamp, temperature_msg, to_ns, to_stamp
 
 
 def default_profile_path() -> str:
@@ -47,6 +48,10 @@ PARAMS = [
           read_only=True),
     Param('max_gap_s', 6 * 3600.0, 'longest gap between profile samples, s', 1.0, 1e7,
           read_only=True),
+    Param('publish_preview', True, 'publish reference_preview: the reference ahead at '
+          'PREVIEW_STEP_S spacing, for the air loop\'s feedforward', read_only=True),
+    Param('preview_horizon_s', 1200.0, 'how far ahead reference_preview reaches, s', 10.0,
+          86400.0, read_only=True),
     Param('precondition', False, 'hold the first reference until the air has settled, then '
           'start the profile clock (docs/node_graph.md, "Pre-conditioning")', read_only=True),
     Param('precondition_tolerance_c', 0.2, 'settled: |air - first reference| within this, °C',
@@ -79,6 +84,11 @@ class ReferencePlayer(Node):
         self._prev_ns: int | None = None
         self._pending: float | None = None
         self._start_pub = self.create_publisher(Float64, 'profile_start', LATCHED_QOS)
+        self._preview_pub = None
+        if p['publish_preview']:
+            self._preview_pub = self.create_publisher(ReferencePreview, 'reference_preview',
+                                                      DATA_QOS)
+            self._preview_n = int(math.ceil(p['preview_horizon_s'] / PREVIEW_STEP_S)) + 1
         self._pub = self.create_publisher(TOPICS['reference'].msg_class, 'reference', DATA_QOS)
         self._done_pub = self.create_publisher(Bool, 'profile_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
@@ -147,6 +157,12 @@ class ReferencePlayer(Node):
         if pb.completed_now:
             self._done_pub.publish(Bool(data=True))
             self.get_logger().info(f'profile complete at t = {t_s:.0f} s')
+        if self._preview_pub is not None:       # before the reference: the air loop's trigger
+            m = ReferencePreview(step_s=PREVIEW_STEP_S, temperature_c=pb.preview(
+                self._preview_n, PREVIEW_STEP_S).tolist())
+            m.header.stamp = to_stamp(t_s)
+            m.header.frame_id = 'reference'
+            self._preview_pub.publish(m)
         self._pub.publish(temperature_msg('reference', value, t_s))
         self._published += 1
         if self._published % 64 == 1:

@@ -1,4 +1,4 @@
-# State of one loop of the cascade at one control sample (SPEC.md section 4).
+# State of one loop of the cascade at one control sample (docs/controller.md).
 # Published by air_loop (loop "C_T") and face_loop (loop "C_Dh" or "C_Dc", the active branch).
 # Temperatures in degrees Celsius; the outer loop's output is a face reference in degrees Celsius,
 # the inner loops' output is a signed duty fraction in [-1, 1] (+ heats).

@@ -109,3 +109,23 @@ def test_preconditioning_over_the_graph_equals_the_offline_engine(tmp_path):
         got, want = trial.series[topic], getattr(eng, field)
         assert got.shape == want.shape, topic
         assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
+
+
+def test_preview_over_the_graph_equals_the_offline_engine(tmp_path):
+    """The player's reference_preview (10-s spacing) resampled by the air loop gives the
+    engine's preview trial sample for sample; the preview leads a ramp that the pure cascade
+    follows late."""
+    prof = write_profile(tmp_path / 'p.csv', [(0, 10), (3000, 10), (4200, 16), (4800, 16)])
+    spec = ChamberSpec(profile=prof, plant='fopdt', extra={
+        'air_loop': {'preview': True, 'neutral_face_c': 20.0}})
+    trial = run_graph([spec], timeout_s=240)[0]
+    eng = simulate(TrialConfig(load_profile(prof), plant='fopdt', preview=True))
+    assert trial.samples == eng.t_s.size
+    for topic, field in SERIES.items():
+        got, want = trial.series[topic], getattr(eng, field)
+        assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
+    plain = simulate(TrialConfig(load_profile(prof), plant='fopdt'))
+    ramp = (eng.t_s >= 3300) & (eng.t_s <= 4200)     # settled by then: the ramp alone
+    lag_preview = np.mean(np.abs(eng.air_true_c - eng.reference_c)[ramp])
+    lag_plain = np.mean(np.abs(plain.air_true_c - plain.reference_c)[ramp])
+    assert lag_preview < 0.5 * lag_plain
