@@ -27,6 +27,7 @@ sample's reference. Its modes:
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from enum import Enum
@@ -42,11 +43,19 @@ from .profiles import INTERPOLATIONS, Profile
 PREVIEW_STEP_S = 10.0
 
 
+@functools.lru_cache(maxsize=16)
+def _grid(n: int, step_s: float) -> np.ndarray:
+    """0, step_s, ..., (n - 1) step_s (cached: the preview asks for the same grids each sample)."""
+    g = np.arange(n) * step_s
+    g.flags.writeable = False
+    return g
+
+
 def resample(values, step_s: float, dt_s: float, n: int) -> np.ndarray:
     """``values`` spaced ``step_s`` (the first at the current sample) linearly interpolated to
     ``n`` samples spaced ``dt_s``, held after the last value."""
     v = np.asarray(values, dtype=float)
-    return np.interp(np.arange(n) * dt_s, np.arange(v.size) * step_s, v)
+    return np.interp(_grid(n, dt_s), _grid(v.size, step_s), v)
 
 
 def preview_values(samples: int, dt_s: float) -> int:
@@ -172,8 +181,7 @@ class Playback:
         (held after its end), or the held value in a manual hold, a pause or pre-conditioning
         (the profile's start is not known before the air has settled)."""
         if self.mode is Mode.PROFILE:
-            pt = np.minimum(self.profile_time_s + np.arange(n) * step_s,
-                            self.profile.duration_s)
+            pt = np.minimum(self.profile_time_s + _grid(n, step_s), self.profile.duration_s)
             return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
         return np.full(n, self.value)
 
