@@ -482,9 +482,11 @@ def test_controller_set_switches_the_gains_bumplessly_or_refuses(context):
 
 # --- Ctrl-C ----------------------------------------------------------------------------------
 
-def test_ctrl_c_mid_run_prints_no_stack_trace(ros_env, tmp_path):
-    """SIGINT while the graph spins: no '[FATAL] Exception in ... callback' with a partial
-    traceback (a KeyboardInterrupt raised inside a callback), exit 130 with one line."""
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_mid_trial_prints_no_stack_trace(ros_env, tmp_path, sig):
+    """SIGINT (or SIGTERM) while a busy lockstep graph spins in one process: it stops at once,
+    exit 0, without '[FATAL] Exception in ... callback' and its partial traceback (what a
+    KeyboardInterrupt raised inside a callback gave)."""
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Temperature
     from peltier_chamber.nodes.common import DATA_QOS
@@ -505,7 +507,7 @@ def test_ctrl_c_mid_run_prints_no_stack_trace(ros_env, tmp_path):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        p.send_signal(signal.SIGINT)
+        p.send_signal(sig)
         _, err = p.communicate(timeout=30)
     assert p.returncode == 0, err[-2000:]
     for bad in ('Traceback', 'FATAL', 'Error occurred at', 'KeyboardInterrupt'):

@@ -658,9 +658,10 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
     # no rclpy signal handler: Ctrl-C is noted and raised between callbacks (common.spin_once),
     # with the context still up, so every node (a recorder too) closes cleanly
     rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
+    from .common import _on_sigint
     chambers, watcher = [], None
-    stop = {'now': False}
-    signal.signal(signal.SIGTERM, lambda *a: stop.update(now=True))
+    # SIGTERM as Ctrl-C: raised between callbacks, ending even a busy executor's turn
+    signal.signal(signal.SIGTERM, _on_sigint)
     try:
         refuse_busy(context, specs)
         watcher = Node('chamber_bringup', context=context)
@@ -674,7 +675,7 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
             for c in chambers:
                 for n in c.nodes:
                     ex.add_node(n)
-        while not stop['now'] and context.ok():
+        while context.ok():
             spin_once(ex, 0.1, context.ok)
             if made and any(watch.samples.values()):
                 made.clear()          # the trial runs: its bag folders are kept from now on

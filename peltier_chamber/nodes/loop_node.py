@@ -64,16 +64,17 @@ class LoopNode(Node):
         self._lockstep = bool(values['lockstep'])
         self._timeout_s = float(values['sync_timeout_s'])
         self._clock_hold_s = float(values.get('clock_hold_s', self._clock_hold_s))
-        self.add_on_set_parameters_callback(self._on_gate_params)
+        self.add_post_set_parameters_callback(self._on_gate_params)
         self.create_timer(min(self._timeout_s / 4, 0.25), self._on_watch,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def _on_gate_params(self, params):
-        from rcl_interfaces.msg import SetParametersResult
+    def _on_gate_params(self, params) -> None:
+        """After a successful change: the gate's settable values take effect."""
         for p in params:
             if p.name == 'clock_hold_s':
                 self._clock_hold_s = float(p.value)
-        return SetParametersResult(successful=True)
+            elif p.name == 'sync_timeout_s':
+                self._timeout_s = float(p.value)
 
     # --- isolation ------------------------------------------------------------------------------
     def _on_clock_jump(self, jump) -> None:
