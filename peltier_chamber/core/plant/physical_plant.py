@@ -25,8 +25,8 @@ What the controllers see (``face_c``, ``air_c``) is each node temperature at its
 transport delay then a first-order lag (the NTC bead on the face, the SHTC3 in its housing); the
 electrical sensor models (noise, resolution, ADC) are applied on top by
 :mod:`~peltier_chamber.core.plant.sensors`. Integration: explicit Euler at the sample time (the
-fastest thermal node has tau ~ 6 min, so the error per 1 s step is < 0.3 % of the change); sensor
-lags are exact.
+fastest thermal node, the heatsink, has tau = C_s / (1/R_s + the modules' conductance) ~ 3.5 min,
+so the error per 1 s step is < 0.5 % of the change); sensor lags are exact.
 """
 from __future__ import annotations
 
