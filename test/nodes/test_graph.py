@@ -1,7 +1,6 @@
 """The node graph with real rclpy in isolated domains: determinism against the offline engine,
 closed-loop behaviour, namespaces, faults. Every test ends every node it started."""
 import math
-import os
 
 import numpy as np
 import pytest
@@ -10,18 +9,14 @@ from peltier_chamber.core.engine import TrialConfig, simulate
 from peltier_chamber.core.profiles import load_profile
 from peltier_chamber.nodes.bringup import ChamberSpec
 from peltier_chamber.nodes.trial import run_graph
-from test.nodes.graph_helpers import isolated_env, write_profile
+from test.nodes.graph_helpers import write_profile
 
 SERIES = {'air_temperature': 'air_measured_c', 'reference': 'reference_c',
           'cell_temperature': 'face_measured_c', 'cell_reference': 'face_reference_c',
           'duty': 'duty'}
 
 
-@pytest.fixture(autouse=True)
-def domain(monkeypatch):
-    for k, v in isolated_env(offset=17).items():
-        if k.startswith('ROS_'):
-            monkeypatch.setenv(k, v)
+pytestmark = pytest.mark.usefixtures('ros_env')       # each test in its own ROS domain
 
 
 def assert_equal_to_engine(trial, profile_path, **cfg):

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from test.link.virtual_device import VirtualDevice
-from test.nodes.graph_helpers import isolated_env
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -42,10 +41,7 @@ def lockstep_device():
 
 
 @pytest.fixture
-def graph(monkeypatch):
-    for k, v in isolated_env(offset=83).items():
-        if k.startswith('ROS_'):
-            monkeypatch.setenv(k, v)
+def graph(ros_env):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
@@ -192,7 +188,7 @@ def test_telemetry_duty_faults_freshness_and_cleanup_in_lockstep(lockstep_device
         hot.destroy_node()
 
 
-def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkeypatch):
+def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, ros_env):
     """chamber_bringup --plant hardware --bag: the loops close over the serial link on the
     device's clock, and the trial is recorded with its trial.json."""
     import json
@@ -200,14 +196,11 @@ def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkey
     from peltier_chamber.recording.bag import read_messages
     from test.nodes.graph_helpers import start, write_profile
     proc, pty = device
-    env = isolated_env(offset=84)
+    env = ros_env
     prof = write_profile(tmp_path / 'p.csv', [(0, 30.0), (3600, 30.0)])
     bag = tmp_path / 'bag'
     bringup = start(['-m', 'peltier_chamber.nodes.bringup_main', '--plant', 'hardware',
                      '--port', pty, '--profile', prof, '--bag', str(bag)], env)
-    for k, v in env.items():
-        if k.startswith('ROS_'):
-            monkeypatch.setenv(k, v)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
@@ -242,7 +235,7 @@ def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, monkey
 HOLD_C = 14.0       # ambient 20 degC: cooling, steady duty -0.32
 
 
-def test_end_to_end_hold_lose_the_link_and_resume_without_a_duty_step(tmp_path, monkeypatch):
+def test_end_to_end_hold_lose_the_link_and_resume_without_a_duty_step(tmp_path, ros_env):
     """hardware_interface + reference player + both loops against the virtual ESP32 in
     lockstep (Table 5 plant, starting at its steady state for HOLD_C; device time advances one
     sample once the duty of the last sample has reached the device): hold it for 11
@@ -253,9 +246,6 @@ def test_end_to_end_hold_lose_the_link_and_resume_without_a_duty_step(tmp_path, 
     from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber
     from peltier_chamber.nodes.common import make_executor
     from test.nodes.graph_helpers import write_profile
-    for k, v in isolated_env(offset=85).items():
-        if k.startswith('ROS_'):
-            monkeypatch.setenv(k, v)
     link = tmp_path / 'ttyESP32'
     dev = VirtualDevice('--period-ms', '100', '--link', str(link), '--air0', str(HOLD_C),
                         lockstep=True)
