@@ -223,6 +223,10 @@ class AlarmNode(Node):
             for kv in st.values:
                 if kv.key == 'link' and kv.value in ('lost', 'up'):
                     self._link_reported = kv.value == 'up'
+                    if kv.value == 'lost':
+                        # at once, at the last chamber time: a loss and its recovery may come
+                        # in the same batch, and the clock stands still while the link is down
+                        self._step_link()
 
     def _evaluate(self) -> None:
         """Step the monitor on every complete sample, in time order; a sample still missing a

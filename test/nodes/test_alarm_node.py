@@ -201,7 +201,8 @@ def test_alarms_on_a_running_chamber(tmp_path):
             plant.set_parameters([Parameter('fault_air', value='none')])
             state['fault_done'] = True
         # a hardware-style link report in the fault-free part
-        if state['lost_at'] is None and n >= 300:
+        # (once the alarm node's /diagnostics reader has matched the report's publisher)
+        if state['lost_at'] is None and n >= 300 and col.diag_pub.get_subscription_count() >= 2:
             link_report(col, 'lost')
             state['lost_at'] = n
         elif state['lost_at'] is not None and not state['up'] and n >= state['lost_at'] + 50:
@@ -326,6 +327,13 @@ def test_sample_alignment_of_the_node():
         # a second face_loop/state for t = 2 (a loop that timed out) is late: dropped
         node._read([state('face_loop/state', 2, -0.9)])
         assert node.late_messages == 1 and len(steps) == 4
+        # a link lost and restored within one batch still raises, at the last chamber time
+        def link(value):
+            st = DiagnosticStatus(name='/chamber/hw', values=[KeyValue(key='link', value=value)])
+            return ('/diagnostics', serialize_message(DiagnosticArray(status=[st])), {})
+        node._read([link('lost'), link('up')])
+        assert [(e.alarm_id, e.action, e.t_s) for e in node.events][-1] == (
+            'link_loss', 'raise', 3.0)
     finally:
         if node is not None:
             node.destroy_node()
