@@ -42,6 +42,8 @@ HOLD_MAX = 10000
 PARAMS = [
     Param('bag', '', 'bag directory to create (must not exist or be empty)', read_only=True),
     Param('storage', 'mcap', 'mcap or sqlite3', read_only=True),
+    Param('append', False, 'continue the trial folder named by bag (a resumed trial): new '
+          'parts after its highest one, none overwritten', read_only=True),
     Param('flush_interval_s', 60.0, 'wall time after which the open part is closed (complete '
           'on disk) and the next begins: the most a hard kill can lose', 1.0, 3600.0,
           read_only=True),
@@ -76,7 +78,8 @@ class Recorder(Node):
         self.writer = RotatingBagWriter(v['bag'], storage=v['storage'],
                                         split_duration_s=v['split_duration_s'],
                                         split_size_mb=v['split_size_mb'],
-                                        flush_interval_s=v['flush_interval_s'])
+                                        flush_interval_s=v['flush_interval_s'],
+                                        append=v['append'])
         self.diag = Diagnostics(self)
         self.failed = ''
         self._clock_ns = None
