@@ -106,7 +106,7 @@ def test_simulate_batch_gives_each_scenarios_own_metrics(capsys):
     assert [(r['ambient_c'], r['seed']) for r in rows] == [(18.0, 4), (18.0, 5), (22.0, 4),
                                                             (22.0, 5)]
     assert main(['simulate', '--plant', 'fopdt', '--duration-h', '0.5', '--seed', '5',
-                 '--ambient', '22', '--json']) == 0
+                 '--ambient', '22', '--json', '--no-preview']) == 0
     single = json.loads(capsys.readouterr().out)
     del single['true_air']                     # a batch records the measured air only
     assert rows[3]['metrics'] == pytest.approx(single, abs=1e-12)

@@ -108,7 +108,7 @@ class TrialSpec:
                            interpolation=self.interpolation, duration_s=self.duration_s,
                            initial_air_c=self.initial_air_c,
                            plant_overrides={'load_mass_kg': self.load_kg} if self.load_kg else {},
-                           **extra)
+                           preview=self.preview, precondition=self.precondition, **extra)
 
 
 DEFAULT = TrialSpec()
