@@ -12,13 +12,16 @@ set or plant differ from the original. Otherwise it returns a :class:`ResumePlan
 * **Where**: the resume sample k_r = 1 + the last sample whose air, face, reference, face
   reference and duty are all in the complete parts. Samples before k_r come from the bag;
   k_r onward are simulated again (what the unclosed part held is not read, and not deleted).
-* **Plant state**: ``plant_sim`` reports the true air and face (``air_true_c``,
-  ``face_true_c``, at sample ``sample``) on ``/diagnostics`` every 256 samples; the plan takes the
-  last such report k_d <= k_r - 1 from the last complete part(s), resets a plant to it and
-  replays the recorded duties of samples k_d .. k_r - 1 on it, so the resumed plant starts at
-  sample k_r with the air and face the original trial had there, up to the states the bag does
-  not hold (``docs/unattended.md``: the physical plant's heatsink and product load restart at the
-  values ``reset`` gives them at k_d; the sensors' noise sequence restarts from the seed).
+* **Plant state**: the plant is rebuilt from its initial state (``trial.json``) by replaying
+  every recorded duty (the ``output`` of ``face_loop/state``, stamped with its sample) of samples
+  0 .. k_r - 1: the plant is deterministic in its duties (the sensor noise does not feed back
+  into it), so this is the original trial's state at k_r, hidden states (heatsink, product load,
+  humidity, dead-time lines) included. It is checked against ``plant_sim``'s own true-state
+  reports (``air_true_c``, ``face_true_c`` at ``sample``, every 256 samples on
+  ``/diagnostics``); when they disagree (a run-time change the bag does not hold: ``ambient_c``,
+  ``door_open``), the plant is reset to the last report k_d and the duties of k_d .. k_r - 1
+  are replayed instead, and the hidden states restart at the values ``reset`` gives them
+  (``docs/unattended.md``). The sensors' noise sequence restarts from the seed.
 * **Profile clock**: profile time at k_r = k_r dt - the offset of the original trial's profile
   clock (0 for a trial without holds; the reference player's last diagnostics must agree).
 * **Loops**: new loop nodes, from rest (zero integrators, zero duty): the same start as a
@@ -95,10 +98,12 @@ class ResumePlan:
     folder: Path
     spec: ChamberSpec
     first_sample: int                  # k_r
-    state_sample: int                  # k_d: the plant_sim report the state comes from
-    air_c: float                       # true air and face at k_d
+    state_sample: int                  # k_d: plant_sim's last true-state report
+    air_c: float                       # true air and face of the rebuilt plant at k_r
     face_c: float
-    duties: list[float]                # recorded duties of k_d .. k_r - 1
+    plant: object = field(repr=False)  # the plant at k_r (hidden states included)
+    state_source: str                  # 'replay' (from sample 0) or 'report' (from k_d)
+    state_deviation_c: float           # replay against the reports (max |diff|), degC
     profile_time_s: float              # profile clock at k_r
     next_part: int                     # index of the first new part
     complete_parts: list[str]
@@ -129,13 +134,13 @@ class ResumePlan:
     def apply_to_nodes(self, nodes) -> None:
         """Put the plant at sample k_r with the replayed state and the profile clock at its
         recorded position (the loops start from rest)."""
-        from ..core.control.duty import safe_duty
         by_name = {n.get_name(): n for n in nodes}
         sim = by_name['plant_sim'].sim
-        plant = sim.plant
-        plant.reset(float(plant.ambient_c), face_c=self.face_c, air_c=self.air_c)
-        for d in self.duties:
-            plant.step(safe_duty(d))
+        if type(sim.plant) is not type(self.plant):
+            raise ResumeError(f'{self.folder}: the plant_sim node runs a '
+                              f'{type(sim.plant).__name__}, the trial a '
+                              f'{type(self.plant).__name__}')
+        sim.plant = self.plant
         sim.k = self.first_sample
         by_name['reference_player'].playback.profile_time_s = self.profile_time_s
 
@@ -159,9 +164,10 @@ class ResumePlan:
             'first_sample': self.first_sample, 't_s': self.t_s,
             'profile_time_s': self.profile_time_s, 'first_part': f'part_{self.next_part:04d}',
             'complete_parts': self.complete_parts, 'unclosed_parts': self.unclosed_parts,
-            'plant_state': {'sample': self.state_sample, 'air_true_c': self.air_c,
-                            'face_true_c': self.face_c, 'replayed_duties': len(self.duties),
-                            'missing_duties': self.missing_duties}})
+            'plant_state': {'source': self.state_source, 'air_true_c': self.air_c,
+                            'face_true_c': self.face_c, 'last_report_sample': self.state_sample,
+                            'deviation_from_reports_c': self.state_deviation_c,
+                            'samples_without_duty': self.missing_duties}})
         info['starts'] = starts
         _write_json_atomic(path, info)
 
@@ -220,26 +226,102 @@ def _values(status) -> dict:
     return {kv.key: kv.value for kv in status.values}
 
 
+class _Replay:
+    """The plant of the trial, from its initial state, driven by the recorded duties (the
+    ``output`` of each ``face_loop/state``, stamped with its sample) in sample order: the true
+    state at any sample, hidden states included. The newest ``HOLD`` duties are held back (the
+    resume sample is known only at the end of the scan)."""
+
+    HOLD = 64
+
+    def __init__(self, spec: ChamberSpec) -> None:
+        from ..core.chamber_sim import ChamberSim
+        self.sim = ChamberSim(spec.plant, dt_s=spec.dt_s, ambient_c=spec.ambient_c,
+                              seed=spec.seed, initial_air_c=spec.initial_air_c,
+                              plant_overrides={'load_mass_kg': spec.load_kg}
+                              if spec.load_kg else None)
+        self.next_k = 0                 # the plant is at this sample
+        self.missing = 0                # samples without a recorded duty: 0 applied
+        self.held: deque = deque()
+        self.marks: dict[int, tuple] = {}   # k -> (air, face) at every 256th sample, bounded
+        self.recent: deque = deque(maxlen=8192)   # (k, duty) for the fallback replay
+
+    def add(self, k: int, duty: float) -> None:
+        if k < self.next_k:
+            return                      # already applied (a sample recorded twice)
+        if self.held and k <= self.held[-1][0]:
+            if all(h[0] != k for h in self.held):       # late, out of order: in its place
+                items = sorted(list(self.held) + [(k, duty)])
+                self.held = deque(items)
+            return
+        self.held.append((k, duty))
+        self.recent.append((k, duty))
+        while len(self.held) > self.HOLD:
+            self._step(*self.held.popleft())
+
+    def _step(self, k: int, duty: float) -> None:
+        from ..core.control.duty import safe_duty
+        if k < self.next_k:
+            return
+        plant = self.sim.plant
+        while self.next_k < k:          # a gap: plant_sim applied 0 (duty timeout)
+            self._mark()
+            plant.step(0.0)
+            self.next_k += 1
+            self.missing += 1
+        self._mark()
+        plant.step(safe_duty(duty))
+        self.next_k += 1
+
+    def _mark(self) -> None:
+        if self.next_k % PLANT_DIAG_EVERY == 0:
+            p = self.sim.plant
+            self.marks[self.next_k] = (float(p.air_c), float(p.face_c))
+            if len(self.marks) > 256:
+                del self.marks[min(self.marks)]
+
+    def advance_to(self, k_r: int) -> None:
+        """Apply every held duty of the samples before ``k_r`` (then the plant is at k_r)."""
+        for k, d in self.held:
+            if k < k_r:
+                self._step(k, d)
+        self.held.clear()
+        while self.next_k < k_r:            # trailing samples without a duty
+            self._mark()
+            self.sim.plant.step(0.0)
+            self.next_k += 1
+            self.missing += 1
+
+
 def _scan(parts: list[Path], spec: ChamberSpec):
     """One pass over the complete parts, in time order: the metrics of the aligned samples
-    (each part checked to read to its end), the last aligned sample, duties by sample, and the
-    nodes' last diagnostics."""
+    (each part checked to read to its end), the last aligned sample, the plant replayed on the
+    recorded duties, and the nodes' last diagnostics."""
     from rosbags.highlevel import AnyReader
     from ..recording.bag import make_typestore
     ns = spec.namespace.rstrip('/')
-    topics = {f'{ns}/{n}' for n in STAMPED} | {f'{ns}/duty', '/diagnostics'}
+    state_topic = f'{ns}/face_loop/state'
+    topics = {f'{ns}/{n}' for n in STAMPED} | {state_topic, '/diagnostics'}
     dt = spec.dt_s
     store = make_typestore()
     pending: dict[int, list] = {}
     metrics = StreamingMetrics()
     tail = deque()
     last_aligned = -1
-    duties: dict[int, float] = {}
+    last_duty = -1
+    replay = _Replay(spec)
     plant_diags, player_diags = [], []
     index = {f'{ns}/{n}': i for i, n in enumerate(STAMPED)}
-    for part in parts:
+    for part in parts:                       # each part opens on its own
         try:
-            with AnyReader([part], default_typestore=store) as reader:
+            with AnyReader([part], default_typestore=store):
+                pass
+        except Exception as exc:  # noqa: BLE001 - any reader failure is a damaged part
+            _refuse(part, f'damaged part (it does not open: {type(exc).__name__}: {exc})')
+    # one pass in time order over every part (a sample's messages can straddle two parts)
+    for part in [parts]:
+        try:
+            with AnyReader(part, default_typestore=store) as reader:
                 conns = [c for c in reader.connections if c.topic in topics]
                 for conn, t_ns, raw in reader.messages(connections=conns):
                     msg = reader.deserialize(raw, conn.msgtype)
@@ -253,10 +335,11 @@ def _scan(parts: list[Path], spec: ChamberSpec):
                                 v['_t_s'] = msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9
                                 player_diags.append(v)
                         continue
-                    if topic.endswith('/duty'):
-                        duties[int(round(t_ns / 1e9 / dt))] = float(msg.data)
-                        continue
                     k = int(round((msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9) / dt))
+                    if topic == state_topic:
+                        replay.add(k, float(msg.output))
+                        last_duty = max(last_duty, k)
+                        continue
                     row = pending.setdefault(k, [None] * 4)
                     row[index[topic]] = float(msg.temperature)
                     if None not in row:
@@ -271,9 +354,9 @@ def _scan(parts: list[Path], spec: ChamberSpec):
         except PeltierChamberError:
             raise
         except Exception as exc:  # noqa: BLE001 - any reader failure is a damaged part
-            _refuse(part, f'damaged part (it does not read to its end: '
+            _refuse(parts[0].parent, f'damaged part (the parts do not read to their end: '
                     f'{type(exc).__name__}: {exc})')
-    return metrics, tail, last_aligned, duties, plant_diags, player_diags
+    return metrics, tail, min(last_aligned, last_duty), replay, plant_diags, player_diags
 
 
 def plan_resume(folder, *, profile: str | None = None, controller_set: str | None = None,
@@ -310,34 +393,50 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
     except PeltierChamberError as exc:
         _refuse(prof, str(exc))
     complete, unclosed, next_part = _parts(folder)
-    metrics, tail, last, duties, plant_diags, player_diags = _scan(complete, spec)
+    metrics, tail, last, replay, plant_diags, player_diags = _scan(complete, spec)
     if last < 0:
         _refuse(folder, 'the complete parts hold no whole sample (air, face, reference, face '
-                'reference) to resume from')
-    # the last sample with its duty too
+                'reference, duty) to resume from')
     k_r = last + 1
-    while k_r > 0 and (k_r - 1) not in duties:
-        k_r -= 1
     if k_r >= spec.samples:
         _refuse(folder, f'nothing to resume: the trial is complete ({spec.samples} samples)')
-    # the plant state: the last plant_sim report at or before k_r - 1 with its duties recorded
-    first_duty = min(duties) if duties else k_r
-    state = None
-    for v in reversed(plant_diags):
+    # the plant at k_r: replayed from its initial state on every recorded duty; checked against
+    # plant_sim's last true-state report (every 256 samples on /diagnostics)
+    reports = []
+    for v in plant_diags:
         try:
-            k_d = int(v['sample'])
-            air, face = float(v['air_true_c']), float(v['face_true_c'])
+            reports.append((int(v['sample']), float(v['air_true_c']), float(v['face_true_c'])))
         except (KeyError, ValueError):
             continue
-        if first_duty <= k_d <= k_r - 1 and math.isfinite(air) and math.isfinite(face):
-            state = (k_d, air, face)
-            break
-    if state is None:
-        _refuse(folder, f'no plant_sim state report (/diagnostics air_true_c, face_true_c) in '
-                f'the complete parts between sample {first_duty} and {k_r - 1}')
-    k_d, air, face = state
-    replay = [duties.get(k, 0.0) for k in range(k_d, k_r)]
-    missing = sum(1 for k in range(k_d, k_r) if k not in duties)
+    reports = [r for r in reports if r[0] <= k_r - 1 and math.isfinite(r[1])
+               and math.isfinite(r[2])]
+    if not reports:
+        _refuse(folder, 'no plant_sim state report (/diagnostics air_true_c, face_true_c) in '
+                f'the complete parts before sample {k_r}')
+    recent = list(replay.recent)
+    replay.advance_to(k_r)
+    checked = [(k, abs(replay.marks[k][0] - a), abs(replay.marks[k][1] - f))
+               for k, a, f in reports if k in replay.marks]
+    k_d, air_d, face_d = max(reports)
+    # the reports print 6 significant digits
+    if checked and max(max(c[1], c[2]) for c in checked) <= 0.002:
+        source = 'replay'
+        plant = replay.sim.plant
+        deviation = max(max(c[1], c[2]) for c in checked)
+    else:
+        # the replay disagrees with the plant's own reports (a run-time change the bag does not
+        # hold: ambient_c, door_open, a fault): reset to the last report, replay from there
+        source = 'report'
+        deviation = max((max(c[1], c[2]) for c in checked), default=math.nan)
+        from ..core.control.duty import safe_duty
+        plant = _Replay(spec).sim.plant
+        plant.reset(float(spec.ambient_c), face_c=face_d, air_c=air_d)
+        duties = {k: d for k, d in recent}
+        if not all(k in duties for k in range(k_d, k_r)) and k_r - k_d > 0:
+            _refuse(folder, f'the recorded duties of samples {k_d} to {k_r - 1} are incomplete: '
+                    'cannot rebuild the plant state')
+        for k in range(k_d, k_r):
+            plant.step(safe_duty(duties[k]))
     # the profile clock: offset 0 unless the player says otherwise
     dt = spec.dt_s
     offset = 0.0
@@ -362,6 +461,7 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
     for k, ref, air_c in tail:               # the last aligned samples, before k_r only
         if k < k_r:
             metrics.add(ref, air_c)
-    return ResumePlan(folder, replace(spec, bag=''), k_r, k_d, air, face, replay,
-                      profile_time, next_part, [p.name for p in complete],
-                      [p.name for p in unclosed], metrics, missing, info)
+    return ResumePlan(folder, replace(spec, bag=''), k_r, k_d, float(plant.air_c),
+                      float(plant.face_c), plant, source, deviation, profile_time, next_part,
+                      [p.name for p in complete], [p.name for p in unclosed], metrics,
+                      replay.missing, info)

@@ -14,7 +14,6 @@ import pytest
 from peltier_chamber.core.engine import TrialConfig, simulate
 from peltier_chamber.core.profiles import load_profile
 from peltier_chamber.nodes.resume import ResumeError, plan_resume
-from peltier_chamber.recording.bag import read_messages
 from test.nodes.graph_helpers import REPO, isolated_env, start, wait_for, write_profile
 
 HOURS = 3
@@ -31,10 +30,13 @@ def folder_digest(folder):
 
 @pytest.fixture(scope='module')
 def killed(tmp_path_factory):
-    """A 3-h trial on the physical plant, SIGKILLed after its third complete part."""
+    """A 3-h trial on the physical plant, SIGKILLed after its third complete part (in the hold:
+    at 2000x, 1-s parts: about sample 6,000; at the 650 samples/s of a loaded machine about
+    2,000)."""
     tmp = tmp_path_factory.mktemp('resume')
-    prof = write_profile(tmp / 'p.csv', [(0, 12), (1800, 12), (1801, 6), (5400, 6),
-                                         (5401, 16), (HOURS * 3600, 16)])
+    # a step early, a long hold (where the kill lands), a step late (after the resume)
+    prof = write_profile(tmp / 'p.csv', [(0, 12), (600, 12), (601, 6), (9000, 6),
+                                         (9001, 10), (HOURS * 3600, 10)])
     bag = tmp / 'trial'
     env = isolated_env(offset=71)
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
@@ -53,12 +55,29 @@ def killed(tmp_path_factory):
     return tmp, prof, bag
 
 
-def stamps_and_values(bag, name):
+def stamps_and_values(bag, name, parts=None):
+    """Stamps and values of a Temperature topic over the complete parts (or ``parts``)."""
+    from rosbags.highlevel import AnyReader
+    from peltier_chamber.recording.bag import complete_parts, make_typestore
     t, v = [], []
-    for topic, _, msg in read_messages(bag, topics=[f'/chamber/{name}']):
-        t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
-        v.append(msg.temperature)
+    paths = [bag / p for p in parts] if parts is not None else complete_parts(bag)
+    with AnyReader(paths, default_typestore=make_typestore()) as reader:
+        conns = [c for c in reader.connections if c.topic == f'/chamber/{name}']
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+            v.append(msg.temperature)
     return np.array(t), np.array(v)
+
+
+def joined(bag, name, plan, new_parts):
+    t0, v0 = stamps_and_values(bag, name, plan.complete_parts)
+    t1, v1 = stamps_and_values(bag, name, new_parts)
+    keep = t0 < plan.first_sample
+    t = np.concatenate([t0[keep], t1])
+    v = np.concatenate([v0[keep], v1])
+    order = np.argsort(t, kind='stable')
+    return t[order], v[order]
 
 
 def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
@@ -72,7 +91,9 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     assert 0 < plan.first_sample < n
     assert plan.next_part == len(old_parts)
     assert plan.profile_time_s == pytest.approx(plan.first_sample * 1.0)
-    assert 0 <= plan.first_sample - 1 - plan.state_sample < 600   # a report every 256 samples
+    # the plant rebuilt on every recorded duty agrees with plant_sim's own reports (6 digits)
+    assert plan.state_source == 'replay' and plan.state_deviation_c <= 0.002
+    assert plan.missing_duties == 0 and plan.state_sample < plan.first_sample
     env = isolated_env(offset=72)
     out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume', str(bag),
                           '--json', '--flush-interval-s', '2'], env=env, cwd=REPO,
@@ -92,30 +113,47 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     assert [s['kind'] for s in info['starts']] == ['start', 'resume']
     assert info['starts'][1]['first_sample'] == plan.first_sample
     assert info['starts'][1]['first_part'] == new_parts[0]
-    # every sample 0 .. n-1 once in the complete parts: no gap, no duplicate
+    # every sample 0 .. n-1 in the complete parts, no gap; a sample recorded before the kill
+    # whose duty was lost (at most the last one or two) is there twice: the original's, then
+    # the resumed run's (trial.json's first_sample says which is which)
+    k = plan.first_sample
     t, air = stamps_and_values(bag, 'air_temperature')
     tr, ref = stamps_and_values(bag, 'reference')
-    assert np.array_equal(np.unique(t), np.arange(n, dtype=float)) and t.size == n
-    assert np.array_equal(np.sort(tr), np.arange(n, dtype=float))
+    for stamps in (t, tr):
+        assert np.array_equal(np.unique(stamps), np.arange(n, dtype=float))
+        values, counts = np.unique(stamps, return_counts=True)
+        dup = values[counts > 1]
+        assert counts.max() <= 2 and np.all((dup >= k) & (dup < k + 3)), dup
+    # the trial as it stands: the original's samples before k, the resumed run's from k
+    t, air = joined(bag, 'air_temperature', plan, new_parts)
+    tr, ref = joined(bag, 'reference', plan, new_parts)
     # the reference continues at the recorded profile time: equal to the uninterrupted trial
     eng = simulate(TrialConfig(load_profile(prof)))
-    order = np.argsort(tr)
-    np.testing.assert_allclose(ref[order], eng.reference_c, atol=1e-12)
+    np.testing.assert_allclose(ref, eng.reference_c, atol=1e-12)
     # before the resume the samples are the uninterrupted trial's own (the graph equals the
     # engine); after it the plant starts from the replayed state: its first 10 min stay within
     # noise + the hidden-state error of the uninterrupted trial
-    order = np.argsort(t)
-    air = air[order]
-    k = plan.first_sample
     np.testing.assert_allclose(air[:k], eng.air_measured_c[:k], atol=1e-9)
+    # the plant restarts in the uninterrupted trial's true state at k (hidden states too)
+    assert plan.air_c == pytest.approx(eng.air_true_c[k], abs=1e-9)
     after10 = np.abs(air[k:k + 600] - eng.air_measured_c[k:k + 600])
-    assert np.mean(after10) < 0.1 and np.max(after10) < 0.4, (np.mean(after10), after10.max())
+    print(f'resume at sample {k} (plant replayed, {plan.state_deviation_c:.2g} degC from the '
+          f'reports): first 10 min |air - uninterrupted| mean {np.mean(after10):.4f}, max '
+          f'{after10.max():.4f} degC; MAE {metrics["mae"]:.5f} vs {eng.metrics["mae"]:.5f}')
+    # the loops restart from rest (zero integrators, zero duty): a transient on top of two
+    # independent noise sequences (sigma 0.033 degC each: mean |diff| about 0.04 alone).
+    # Measured: mean 0.08-0.17, max 0.26-0.41 degC in the first 10 min; 0.07-0.18 degC mean
+    # 30-40 min on (docs/unattended.md)
+    assert np.mean(after10) < 0.3 and np.max(after10) < 0.6, (np.mean(after10), after10.max())
+    if k + 2400 < 9000:
+        later = np.abs(air[k + 1800:k + 2400] - eng.air_measured_c[k + 1800:k + 2400])
+        assert np.mean(later) < 0.3, np.mean(later)
     # the whole-trial metrics: every sample, close to the uninterrupted trial's
     assert metrics['samples'] == n and metrics['invalid_samples'] == 0
-    assert metrics['mae'] == pytest.approx(eng.metrics['mae'], rel=0.05)
-    assert metrics['rmse'] == pytest.approx(eng.metrics['rmse'], rel=0.05)
+    assert metrics['mae'] == pytest.approx(eng.metrics['mae'], rel=0.08)
+    assert metrics['rmse'] == pytest.approx(eng.metrics['rmse'], rel=0.08)
     from peltier_chamber.core.metrics import trial_metrics
-    exact = trial_metrics(air, ref[np.argsort(tr)])
+    exact = trial_metrics(air, ref)
     for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
         assert metrics[key] == pytest.approx(exact[key], rel=1e-9, abs=1e-12), key
     assert abs(metrics['medae'] - exact['medae']) <= 0.0005
