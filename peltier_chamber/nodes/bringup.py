@@ -508,7 +508,7 @@ def refuse_busy(context, specs: list[ChamberSpec], wait_s: float = 1.0) -> None:
     the chambers exists)."""
     import os
     from rclpy.node import Node
-    probe = Node('chamber_bringup_probe', context=context, enable_rosout=False,
+    probe = Node(f'chamber_bringup_probe_{os.getpid()}', context=context, enable_rosout=False,
                  start_parameter_services=False)
     try:
         found = busy_clocks(probe, specs, wait_s)
@@ -664,7 +664,7 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
     signal.signal(signal.SIGTERM, _on_sigint)
     try:
         refuse_busy(context, specs)
-        watcher = Node('chamber_bringup', context=context)
+        watcher = Node(f'chamber_bringup_{os.getpid()}', context=context)  # unique on the domain
         ex = make_executor(context)
         ex.add_node(watcher)
         watch = ChamberWatch(watcher, specs)
