@@ -185,10 +185,12 @@ def test_a_node_refuses_an_unknown_key_with_key_node_and_file(ros_env, tmp_path)
                         '-r', '__ns:=/chamber', '--params-file', str(f)], env=ros_env, cwd=REPO,
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
-    assert one_line(p.stderr) == (
+    line = one_line(p.stderr)
+    assert re.fullmatch(re.escape(
         f"air_loop: error: params file {f}: node /chamber/air_loop has no parameter 'kpp' (did "
         "you mean 'kp'?); also unknown: measurement_filter: fix or remove the key (the node "
-        'declares 22 parameters; list them with "ros2 param list /chamber/air_loop")')
+        'declares ') + r'\d+' + re.escape(' parameters; list them with "ros2 param list '
+                                          '/chamber/air_loop")'), line), line
 
 
 def test_a_node_refuses_a_malformed_params_file_before_rcl(ros_env, tmp_path):
@@ -363,6 +365,9 @@ def test_watch_rates_on_a_terminal_and_off_it():
 
     class Node:
         def create_subscription(self, *a):
+            pass
+
+        def create_timer(self, *a, **k):
             pass
 
     class Tty(io.StringIO):

@@ -560,10 +560,27 @@ class ChamberWatch:
                             self.samples[ns] = int(kv.value)
                             self._first.setdefault(ns, (self.samples[ns], clock()))
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, DIAGNOSTICS_QOS)
+        # a busy EventsExecutor does not return on its timeout: a steady 10 Hz wake-up ends the
+        # supervisor's turn, so progress and the end of the trial are seen while samples flow
+        from rclpy.clock import Clock, ClockType
+        from rclpy.task import Future
+        self._future = Future
+        self._wake = Future()
+        node.create_timer(0.1, self._on_wake, clock=Clock(clock_type=ClockType.STEADY_TIME))
         for s in specs:
             node.create_subscription(Bool, f'{s.namespace.rstrip("/")}/trial_complete',
                                      lambda m, ns=s.namespace: self._done(ns, m.data),
                                      LATCHED_QOS)
+
+    def _on_wake(self) -> None:
+        if not self._wake.done():
+            self._wake.set_result(None)
+
+    def wake_future(self):
+        """The future the supervisor spins on (completed at 10 Hz of steady time)."""
+        if self._wake.done():
+            self._wake = self._future()
+        return self._wake
 
     def _done(self, ns: str, data: bool) -> None:
         if data and not self.complete[ns]:
@@ -658,10 +675,10 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
     # no rclpy signal handler: Ctrl-C is noted and raised between callbacks (common.spin_once),
     # with the context still up, so every node (a recorder too) closes cleanly
     rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
-    from .common import _on_sigint
+    from .common import on_stop_signal
     chambers, watcher = [], None
     # SIGTERM as Ctrl-C: raised between callbacks, ending even a busy executor's turn
-    signal.signal(signal.SIGTERM, _on_sigint)
+    old_term = signal.signal(signal.SIGTERM, on_stop_signal)
     try:
         refuse_busy(context, specs)
         watcher = Node(f'chamber_bringup_{os.getpid()}', context=context)  # unique on the domain
@@ -676,7 +693,7 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
                 for n in c.nodes:
                     ex.add_node(n)
         while context.ok():
-            spin_once(ex, 0.1, context.ok)
+            spin_once(ex, 0.1, context.ok, future=watch.wake_future())
             if made and any(watch.samples.values()):
                 made.clear()          # the trial runs: its bag folders are kept from now on
             bad = [f for c in chambers for f in getattr(c, 'failed', lambda: [])()]
@@ -698,4 +715,5 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
         if watcher is not None:
             watcher.destroy_node()
         rclpy.try_shutdown(context=context)
+        signal.signal(signal.SIGTERM, old_term)
     return 0

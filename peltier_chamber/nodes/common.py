@@ -244,7 +244,8 @@ _SPINNING = 0
 _SIGINT = {'pending': False, 'wake': Future(), 'waiting': None}
 
 
-def _on_sigint(signum, frame) -> None:
+def on_stop_signal(signum, frame) -> None:
+    """The handler of SIGINT (and of SIGTERM where a process wants it so): see above."""
     if _SPINNING and not _SIGINT['pending']:
         _SIGINT['pending'] = True       # raised by spin_once, between callbacks
         # ends the executor's turn: a busy EventsExecutor does not return on its timeout
@@ -260,7 +261,7 @@ def install_sigint_handler() -> None:
     an ignored SIGINT is left alone)."""
     if threading.current_thread() is threading.main_thread() and \
             signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        signal.signal(signal.SIGINT, _on_sigint)
+        signal.signal(signal.SIGINT, on_stop_signal)
 
 
 def spin(executor, context=None) -> None:
