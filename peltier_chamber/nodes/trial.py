@@ -251,11 +251,12 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 raise RuntimeError(f'recorder {r.get_namespace()}: {r.failed}')
         for m in monitors:
             m.finish()
+        if prog is not None:
+            prog.close(sum(firsts) + sum(m.count() for m in monitors), monitors[0].aligner.mae_c)
+        for m in monitors:
             if m.tap.lost:
                 raise RuntimeError(f'{m.get_namespace()}: messages lost on the graph: '
                                    f'{m.tap.lost}')
-        if prog is not None:
-            prog.close(sum(firsts) + sum(m.count() for m in monitors), monitors[0].aligner.mae_c)
         out = []
         for s, m, k0, plan in zip(specs, monitors, firsts, plans):
             al = m.aligner

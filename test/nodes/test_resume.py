@@ -99,7 +99,10 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
                           '--json', '--flush-interval-s', '2'], env=env, cwd=REPO,
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert f'resuming at sample {plan.first_sample}' in out.stderr
+    assert f'resuming at sample {plan.first_sample}' in out.stderr       # the header, first
+    progress = [ln for ln in out.stderr.splitlines() if ln.startswith('run: ') and '%' in ln]
+    assert progress and progress[-1].startswith('run: 100.0 %')  # a line per 10 % off a tty
+    assert out.stderr.index('resuming at') < out.stderr.index(progress[0])
     metrics = json.loads(out.stdout)
     # the old parts are untouched, the new ones come after them
     after = folder_digest(bag)
