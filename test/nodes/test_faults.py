@@ -9,6 +9,7 @@ table. Behaviour that is wrong today is an ``xfail(strict=True)`` test stating w
 (it fails loudly once fixed, so the table is updated), and the fix is in the table.
 """
 import math
+import os
 import signal
 import subprocess
 import time
@@ -23,7 +24,6 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Temperature
-from std_msgs.msg import Float64
 
 from peltier_chamber_msgs.msg import LoopState
 from peltier_chamber_msgs.srv import LoadProfile
@@ -48,7 +48,6 @@ class Observer(Node):
         self.clock_topic = self.prefix + 'clock'
         self.state = {'air_loop': {}, 'face_loop': {}}
         self.sensor = {'air_temperature': {}, 'cell_temperature': {}, 'reference': {}}
-        self.duties = []              # (wall, value)
         self.air_seq = []             # air stamps in arrival order
         self.diags = []               # (wall, node, level, message)
         for loop in self.state:
@@ -57,8 +56,6 @@ class Observer(Node):
         for name in self.sensor:
             self.create_subscription(Temperature, name,
                                      lambda m, name=name: self._on_sensor(name, m), DATA_QOS)
-        self.create_subscription(Float64, 'duty', lambda m: self.duties.append(
-            (time.monotonic(), m.data)), DATA_QOS)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         self.loader = self.create_client(LoadProfile, 'reference_player/load_profile')
         self._wake = []
@@ -150,11 +147,11 @@ def window(d, t0, t1):
 @pytest.fixture(scope='module')
 def graph(tmp_path_factory):
     env = isolated_env(offset=83)
-    saved = {k: v for k, v in __import__('os').environ.items() if k.startswith('ROS_')}
-    import os
+    saved = {k: v for k, v in os.environ.items() if k.startswith('ROS_')}
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
     tmp = tmp_path_factory.mktemp('faults')
-    prof = write_profile(tmp / 'p.csv', [(0, 15), (600, 15), (601, 10)] + [(h * 3600, 10) for h in range(1, 25)])
+    prof = write_profile(tmp / 'p.csv', [(0, 15), (600, 15), (601, 10)]
+                         + [(h * 3600, 10) for h in range(1, 25)])
     # its own namespace and clock topic: a chamber of another test on the same domain is
     # neither seen nor disturbed
     spec = ChamberSpec(profile=prof, namespace='/fault_chamber',
@@ -321,7 +318,8 @@ def test_a_clock_jump_backwards_zeroes_the_output_with_an_error_then_resumes(gra
     hit = {t: v for t, v in window(face, t0, t_end).items() if v[0]}
     assert hit and all(v[1] == 0.0 for v in hit.values())
     assert any('backwards' in v[2] or 'publishers' in v[2] for v in hit.values())
-    errors = g.obs.diag_since(wall, 'air_loop', 'ERROR') + g.obs.diag_since(wall, 'face_loop', 'ERROR')
+    errors = (g.obs.diag_since(wall, 'air_loop', 'ERROR')
+              + g.obs.diag_since(wall, 'face_loop', 'ERROR'))
     assert any('backwards' in m or 'publishers' in m for m in errors), errors
     tail = sorted(window(face, t_end - 20, t_end + 1).items())
     assert tail and not any(v[0] for _, v in tail)              # resumed
@@ -440,7 +438,7 @@ class ProcessGraph:
     def restart(self, name):
         i = next(i for i, p in enumerate(self.chamber.procs) if p.args[3] == name)
         old = self.chamber.procs[i]
-        self.chamber.procs[i] = subprocess.Popen(old.args, env=old_env(old))
+        self.chamber.procs[i] = subprocess.Popen(old.args)    # same command, same env
 
     def close(self):
         self.chamber.stop()
@@ -448,14 +446,8 @@ class ProcessGraph:
         rclpy.try_shutdown(context=self.ctx)
 
 
-def old_env(p):
-    import os
-    return dict(os.environ)
-
-
 @pytest.fixture(scope='module')
 def procs(tmp_path_factory):
-    import os
     env = isolated_env(offset=84)
     saved = {k: v for k, v in os.environ.items() if k.startswith('ROS_')}
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
@@ -534,7 +526,6 @@ def test_a_killed_face_loop_gives_zero_duty_by_the_plant_timeout_then_resumes(pr
 def test_a_killed_recorder_does_not_disturb_control(procs):
     g = procs
     catch_up(g)
-    wall = time.monotonic()
     t0 = g.obs.last_t()
     g.kill('recorder')
     g.samples(60)
@@ -553,7 +544,6 @@ def test_a_restarted_recorder_appends_parts(procs):
         g.kill('recorder')
     g.restart('recorder')
     g.samples(200)
-    time.sleep(0)       # no physics waited on: the samples above are the wait
     assert g.proc('recorder').poll() is None
     assert {p.name for p in (g.tmp / 'bag').glob('part_*')} - before
 
