@@ -13,8 +13,8 @@ detectors' verdicts.
 Limit-cycle detector (on the holds, where a sustained oscillation can only come from the loop):
 after 2 h of settling, the measured air's tracking error is smoothed by a 5-min moving average
 (removes the sensor noise) and detrended; the hold has a limit cycle when its RMS exceeds
-0.05 degC AND its normalised autocorrelation has a peak above 0.5 at a lag between 10 and
-120 min (a periodic component; noise and a slow drift give neither). Printed: holds with a limit
+0.05 degC AND its normalised autocorrelation, after first falling below 0, comes back above 0.5
+at a lag between 10 and 120 min (a periodic component; noise and a slow settling give neither). Printed: holds with a limit
 cycle / holds run, and the largest peak-to-peak of the smoothed air over all holds. Holds below
 the cooling floor + 0.5 degC (``core/plant/authority.py``) are not run: that is an authority
 limit, not an instability.
@@ -22,7 +22,8 @@ limit, not an instability.
 Oscillation detector on the traces: the same test on 4-h half-overlapping windows of the error,
 counted only in windows where the reference is nearly flat (its 5-min average moves less than
 0.5 degC: a chamber lagging a rippling reference gives a periodic error that is no limit cycle)
-and stays at least 1 degC above the floor (a chamber pinned at its floor follows none of it).
+and stays at least 1 degC above the floor (a chamber pinned at its floor follows none of it);
+the bundled traces ripple by more than that in every 4-h window, so there the holds decide.
 A scenario diverges when the error of its last 4 h exceeds 3 degC RMS while its reference there is
 holdable.
 
@@ -60,8 +61,16 @@ def periodic(seg, h=H, min_lag_s=600, max_lag_s=7200, rms_c=0.15) -> bool:
         return False
     f = np.fft.rfft(seg, 2 * seg.size)
     ac = np.fft.irfft(f * np.conj(f))[:seg.size]
-    lags = np.arange(int(min_lag_s / h), min(int(max_lag_s / h), seg.size - 1), 30)
-    return bool(np.max(ac[lags] / ac[0]) > 0.5)
+    ac = ac / ac[0]
+    # a periodic component: the autocorrelation first falls below 0 (half a period), then has
+    # a peak above 0.5 inside the lag range; a smooth non-periodic residue (a slow settling
+    # left after the detrend) stays high at short lags but never comes back after a trough
+    neg = np.flatnonzero(ac < 0)
+    if not neg.size:
+        return False
+    lo = max(int(min_lag_s / h), int(neg[0]))
+    hi = min(int(max_lag_s / h), seg.size - 1)
+    return bool(hi > lo and np.max(ac[lo:hi]) > 0.5)
 
 
 def oscillating_windows(err, ref, floor_c, h=H, window_s=4 * 3600):
@@ -83,6 +92,7 @@ def main():
     ap.add_argument('--hours', type=float, default=24.0, help='hours of the 36-day trace')
     ap.add_argument('--ambients', default='5,15,20,25')
     ap.add_argument('--delta', type=float, default=0.2)
+    ap.add_argument('--only', default='', help='run only the variants whose label contains this')
     args = ap.parse_args()
     ambients = [float(a) for a in args.ambients.split(',')]
     p24 = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
@@ -117,12 +127,15 @@ def main():
     worst_overall = (0.0, '')
     settle = int(2 * 3600 / H)
     for label, over in variants:
+        if args.only not in label:
+            continue
         cfgs = [TrialConfig(p, plant='physical', ambient_c=amb, seed=0, plant_overrides=over,
                             duration_s=duration) for _, _, amb, p in scenarios]
         b = simulate_batch(cfgs)
         err = b.air_measured_c - b.reference_c
         maes, names, sat = [], [], []
         cycles = holds = osc_w = osc_b = 0
+        cycling = []
         pp = 0.0
         diverged = []
         for j, (kind, name, amb, p) in enumerate(scenarios):
@@ -131,7 +144,11 @@ def main():
             if kind == 'hold':
                 holds += 1
                 sm = moving_average(e[settle:], int(300 / H))
-                cycles += periodic(sm, rms_c=0.05)
+                if periodic(sm, rms_c=0.05):
+                    cycles += 1
+                    cycling.append(f'{name} @ {amb:g} °C (p-p {np.ptp(sm):.2f}, duty '
+                                   f'{b.duty[settle:n_end, j].min():+.2f}..'
+                                   f'{b.duty[settle:n_end, j].max():+.2f})')
                 pp = max(pp, float(np.ptp(sm)))
                 continue
             maes.append(float(np.mean(np.abs(e))))
@@ -150,7 +167,10 @@ def main():
             worst_overall = (float(maes[k]), f'{label}: {names[k]}')
         print(f'{label:24s} {maes.mean():8.3f} {maes.min():6.3f} {maes.max():6.3f}  '
               f'{names[k]:18s} {100 * np.mean(sat):8.1f} %  {cycles:5d} / {holds:<4d} '
-              f'{pp:8.3f}  {osc_b:5d} / {osc_w:<5d}  {", ".join(diverged) or "none"}', flush=True)
+              f'{pp:8.3f}  {f"{osc_b:5d} / {osc_w:<5d}" if osc_w else "  no window "}  '
+              f'{", ".join(diverged) or "none"}', flush=True)
+        for c in cycling:
+            print(f'    limit cycle: {c}', flush=True)
     print(f'worst case: MAE {worst_overall[0]:.3f} °C ({worst_overall[1]}); '
           f'{time.perf_counter() - t_all:.0f} s wall')
 
