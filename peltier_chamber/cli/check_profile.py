@@ -69,8 +69,9 @@ def run(args) -> int:
         print(f'  holdable air {a.lowest_c:.2f} .. {a.highest_c:.2f} °C (the floor at duty '
               f'{a.floor_duty:+.2f}; full cooling holds {full_cool:.2f} °C)')
         for t in near:
-            print(f'  from a hold at {t:6.1f} °C: fastest warming {a.rate_at(t, True):+6.1f} °C/h, '
-                  f'cooling {a.rate_at(t, False):+6.1f} °C/h (mean over {args.window_min:g} min)')
+            print(f'  from a hold at {t:6.1f} °C: fastest warming '
+                  f'{a.rate_at(t, True):+6.1f} °C/h, cooling {a.rate_at(t, False):+6.1f} °C/h '
+                  f'(mean over {args.window_min:g} min)')
         if not beyond:
             print('  the whole profile is within the authority')
         else:

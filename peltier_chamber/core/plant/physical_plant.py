@@ -321,7 +321,8 @@ def steady_state(params: PhysicalPlantParams, duty: float, ambient_c: float = 20
     def air_for(tc):   # air balance: (tc - ta)/R(tc, ta) = AU(ta) (ta - amb), monotone in ta
         if tc == ambient_c:
             return tc
-        f = lambda ta: (tc - ta) / p.r_theta(tc, ta) - p.au(ta, ambient_c) * (ta - ambient_c)  # noqa: E731
+        def f(ta):
+            return (tc - ta) / p.r_theta(tc, ta) - p.au(ta, ambient_c) * (ta - ambient_c)
         return brentq(f, min(tc, ambient_c), max(tc, ambient_c), xtol=1e-12)
 
     def sink_for(tc):  # heatsink balance: P_e - q_in = (ts - amb)/R_sink, decreasing in ts

@@ -201,8 +201,8 @@ def test_heatsink_node_conserves_energy_every_step():
     ss = steady_state(p, -1.0)
     assert plant.sink_c == pytest.approx(ss.sink_c, abs=0.05)
     assert plant.cell_c == pytest.approx(ss.cell_c, abs=0.05)
-    assert ss.sink_c - 20.0 == pytest.approx(p.r_sink_k_per_w * (ss.power_w - ss.heat_into_chamber_w),
-                                             rel=1e-9)
+    rejected = ss.power_w - ss.heat_into_chamber_w
+    assert ss.sink_c - 20.0 == pytest.approx(p.r_sink_k_per_w * rejected, rel=1e-9)
 
 
 def test_zero_heatsink_resistance_is_the_outer_face_at_ambient():
