@@ -16,8 +16,8 @@ after 2 h of settling, the measured air's tracking error is smoothed by a 5-min 
 0.05 degC AND its normalised autocorrelation, after first falling below 0, comes back above 0.5
 at a lag between 10 and 120 min (a periodic component; noise and a slow settling give neither).
 Printed: holds with a limit cycle / holds run, and the largest peak-to-peak of the smoothed
-air over all holds. Holds below the cooling floor + 0.5 degC (``core/plant/authority.py``) are not run: that is an authority
-limit, not an instability.
+air over all holds. Holds below the cooling floor + 0.5 degC (``core/plant/authority.py``) are
+not run: that is an authority limit, not an instability.
 
 Oscillation detector on the traces: the same test on 4-h half-overlapping windows of the error,
 counted only in windows where the reference is nearly flat (its 5-min average moves less than
