@@ -26,7 +26,8 @@ set or plant differ from the original. Otherwise it returns a :class:`ResumePlan
   clock (0 for a trial without holds; the reference player's last diagnostics must agree).
 * **Loops**: new loop nodes, from rest (zero integrators, zero duty): the same start as a
   fresh trial, the bumpless start of ``docs/unattended.md``.
-* **Bag**: new parts are appended after the highest part index present; nothing is overwritten
+* **Bag**: the recorder (parameter ``append``) writes new parts after the highest part index
+  present; nothing is overwritten
   (rosbags refuses an existing part path).
 * **Metrics**: the samples of the complete parts are read once into a
   :class:`~peltier_chamber.core.metrics.StreamingMetrics` and merged with the resumed run's, so
@@ -42,8 +43,6 @@ from collections import deque
 import json
 import math
 import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -117,19 +116,12 @@ class ResumePlan:
         return self.first_sample * self.spec.dt_s
 
     # --- hooks of run_graph (in-process chambers) ----------------------------------------------
-    def recorder_staging(self) -> Path:
-        """An empty directory to construct the recorder in (it refuses a non-empty folder); its
-        writer is then pointed at the trial folder (:meth:`prepare_recorder`)."""
-        return Path(tempfile.mkdtemp(prefix='resume-staging-'))
-
-    def prepare_recorder(self, recorder, staging: Path) -> None:
-        w = recorder.writer
-        if w.parts:
-            raise ResumeError(f'{self.folder}: the recorder opened a part before the resume '
-                              'could point it at the trial folder')
-        w.root = self.folder
-        w._part = self.next_part - 1          # the next _open() writes part_<next_part>
-        shutil.rmtree(staging, ignore_errors=True)
+    def check_recorder(self, recorder) -> None:
+        """The recorder (parameter ``append``) writes its first part where the plan says."""
+        nxt = recorder.writer._part + 1
+        if nxt != self.next_part or recorder.writer.parts:
+            raise ResumeError(f'{self.folder}: the recorder would write part_{nxt:04d}, the '
+                              f'resume expects part_{self.next_part:04d}')
 
     def apply_to_nodes(self, nodes) -> None:
         """Put the plant at sample k_r with the replayed state and the profile clock at its

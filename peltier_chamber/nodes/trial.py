@@ -177,14 +177,15 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
             tap = None
             if bags:
                 from .recorder import Recorder
-                staging = plans[i].recorder_staging() if plans[i] else None
+                overrides = [Parameter('bag', value=str(bags[i])),
+                             Parameter('storage', value=storage),
+                             Parameter('flush_interval_s', value=float(flush_interval_s))]
+                if plans[i]:           # a resume: new parts after the folder's last one
+                    overrides.append(Parameter('append', value=True))
                 rec = Recorder(namespace=s.namespace, context=context, cli_args=cli,
-                               parameter_overrides=[
-                                   Parameter('bag', value=str(staging or bags[i])),
-                                   Parameter('storage', value=storage),
-                                   Parameter('flush_interval_s', value=float(flush_interval_s))])
+                               parameter_overrides=overrides)
                 if plans[i]:
-                    plans[i].prepare_recorder(rec, staging)
+                    plans[i].check_recorder(rec)
                 recorders.append(rec)
                 ex.add_node(rec)
                 tap = rec.tap          # the monitor reads the recorder's batches
