@@ -1,4 +1,4 @@
-"""ament_python package ``peltier_chamber`` (see DESIGN.md, "Repository layout")."""
+"""ament_python package ``peltier_chamber`` (the layout is in the README)."""
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -15,6 +15,8 @@ CONSOLE_SCRIPTS = [
     'chamber_bringup = peltier_chamber.nodes.bringup:main',
     'recorder = peltier_chamber.nodes.recorder:main',
     'hardware_interface = peltier_chamber.nodes.hardware_interface:main',
+    'alarm_node = peltier_chamber.nodes.alarm_node:main',
+    'live_view = peltier_chamber.nodes.live_view:main',
 ]
 
 setup(
@@ -26,6 +28,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/config/profiles', glob('config/profiles/*.csv')),
+        ('share/' + PACKAGE + '/config/foxglove', glob('config/foxglove/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

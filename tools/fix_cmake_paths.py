@@ -1,8 +1,8 @@
 """Rewrite the ROS 2 wheels' hard-coded CMake paths to this interpreter's (idempotent).
 
 The exported CMake targets of the PyPI Jazzy wheels (``share/*/cmake/*Export.cmake``) name the
-wheel builder's Python include dir and numpy include dir (ROS_NOTES.md, "Building the interface
-package"). CMake refuses to generate while those paths do not exist, so they are replaced by the
+wheel builder's Python include dir and numpy include dir (``/opt/python/cp311-cp311/...``).
+CMake refuses to generate while those paths do not exist, so they are replaced by the
 running interpreter's. Running it twice changes nothing the second time.
 """
 import pathlib
