@@ -435,10 +435,10 @@ class ProcessGraph:
         p.send_signal(signal.SIGKILL)
         p.wait(10)
 
-    def restart(self, name):
+    def restart(self, name, *extra):
         i = next(i for i, p in enumerate(self.chamber.procs) if p.args[3] == name)
         old = self.chamber.procs[i]
-        self.chamber.procs[i] = subprocess.Popen(old.args)    # same command, same env
+        self.chamber.procs[i] = subprocess.Popen(list(old.args) + list(extra))   # same env
 
     def close(self):
         self.chamber.stop()
@@ -518,7 +518,7 @@ def test_a_killed_face_loop_gives_zero_duty_by_the_plant_timeout_then_resumes(pr
     assert g.obs.diag_since(wall, 'plant_sim', 'WARN')               # duty timeout: 0 applied
     face = g.obs.state['face_loop']
     g.until(lambda: any(t > t_back + 5 for t in face), 60, 'face_loop back')
-    g.samples(20)
+    g.samples(60)              # its first samples can still see the outer loop's fault
     tail = window(face, g.obs.last_t() - 15, g.obs.last_t() + 1)
     assert tail and not any(v[0] for v in tail.values())
 
@@ -535,17 +535,25 @@ def test_a_killed_recorder_does_not_disturb_control(procs):
     assert parts                                                # what was closed stays
 
 
-@pytest.mark.xfail(strict=True, reason='a restarted recorder refuses its non-empty bag folder '
-                   'instead of appending parts (fix in docs/unattended.md)')
-def test_a_restarted_recorder_appends_parts(procs):
+def test_a_recorder_restarted_with_append_adds_parts_to_the_folder(procs):
     g = procs
-    before = {p.name for p in (g.tmp / 'bag').glob('part_*')}
+    bag = g.tmp / 'bag'
+    before = {p.name for p in bag.glob('part_*')}
     if g.proc('recorder').poll() is None:
         g.kill('recorder')
+    # the same command again refuses the non-empty folder (and changes nothing) ...
     g.restart('recorder')
-    g.samples(200)
+    g.until(lambda: g.proc('recorder').poll() is not None, 60, 'the refusal')
+    assert g.proc('recorder').returncode != 0
+    assert {p.name for p in bag.glob('part_*')} == before
+    # ... with append:=true it continues the folder after its last part
+    g.restart('recorder', '-p', 'append:=true')
+
+    def new_parts():
+        return sorted({p.name for p in bag.glob('part_*')} - before)
+    g.until(lambda: new_parts() or g.proc('recorder').poll() is not None, 60, 'a new part')
     assert g.proc('recorder').poll() is None
-    assert {p.name for p in (g.tmp / 'bag').glob('part_*')} - before
+    assert new_parts()[0] > max(before)
 
 
 @pytest.mark.xfail(strict=True, reason='a restarted plant_sim starts again at sample 0 from '
