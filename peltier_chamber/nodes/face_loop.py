@@ -3,16 +3,28 @@
 
 Subscribes ``cell_temperature`` (the trigger) and ``cell_reference``; publishes ``~/state`` and
 then ``duty`` (std_msgs/Float64 in [-duty_max, duty_max], + heats; never NaN: a fault gives 0).
+
+With ``preview`` (``docs/tracking.md``) it also awaits the player's ``reference_preview`` of
+each sample, resamples it as the air_loop node does and runs the
+:class:`~peltier_chamber.core.control.preview.PreviewFaceLoop`: the same FaceLoop around the
+inverse of the face model along the feedforward face trajectory (the duty feedforward), as the
+offline engine does with ``PreviewParams(duty_feedforward=True)``. A missing, stale or
+non-finite preview gives zero duty and a fault flag.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from sensor_msgs.msg import Temperature
 from std_msgs.msg import Float64
 
+from peltier_chamber_msgs.msg import ReferencePreview
+
 from ..core.config import cascade_params
 from ..core.control import FaceLoop, FaceLoopParams
+from ..core.control.preview import PreviewFaceLoop, PreviewFeedforward, PreviewParams
+from ..core.playback import resample
 from .common import DATA_QOS, Param, declare, spin_node
 from .loop_node import GATE_PARAMS, LoopNode
 from .loop_params import Retuner, model_from, model_params, tuning_from, tuning_params
@@ -36,7 +48,9 @@ def face_params(controller_set: str) -> list[Param]:
                Param('neutral_face_c', f.neutral_face_c,
                      'face temperature at zero duty (the ambient), degC', -50.0, 100.0),
                Param('max_age_s', f.max_age_s, 'older inputs are stale: fault, zero duty',
-                     1e-3, 3600.0, **ro)]
+                     1e-3, 3600.0, **ro),
+               Param('preview', False, 'duty feedforward from the reference ahead (the '
+                     'player\'s reference_preview); false: the paper\'s face loop', **ro)]
             + GATE_PARAMS)
 
 
@@ -52,10 +66,20 @@ class FaceLoopNode(LoopNode):
             v['duty_max'], v['hysteresis_c'], v['min_dwell_s'], v['switch_filter_s'],
             v['neutral_face_c'], v['max_age_s'])
         self.loop = FaceLoop(self._params)
+        self.inner = None
+        if v['preview']:
+            cascade = cascade_params(cset)
+            pp = PreviewParams.from_cascade(replace(cascade, face=self._params),
+                                            duty_feedforward=True)
+            self.inner = PreviewFaceLoop(self.loop, PreviewFeedforward(pp, v['neutral_face_c']))
+            self._n_ahead = pp.horizon_samples + 1
         self.setup_gate(v)
         self.add_input(Temperature, 'cell_temperature', 'cell', trigger=True,
                        value=lambda m: m.temperature)
         self.add_input(Temperature, 'cell_reference', 'reference', value=lambda m: m.temperature)
+        if self.inner is not None:
+            self.add_input(ReferencePreview, 'reference_preview', 'preview',
+                           value=lambda m: (m.step_s, m.temperature_c))
         self._pub = self.create_publisher(Float64, 'duty', DATA_QOS)
         names = [p.name for p in specs if not p.read_only]
         Retuner(self, names, self._retune)
@@ -68,11 +92,27 @@ class FaceLoopNode(LoopNode):
         if not math.isfinite(nf):
             raise ValueError(f'neutral_face_c = {nf!r}: must be finite')
         self.loop.retune(heating, cooling)
-        self.loop.set_neutral(nf)
+        if self.inner is not None:
+            self.inner.set_ambient(nf)
+        else:
+            self.loop.set_neutral(nf)
+
+    def _ahead(self, t_s: float, age_s: float):
+        """This sample's reference ahead at the sample time, as ``air_loop`` builds it (NaN: a
+        missing or stale preview, which the preview face loop treats as a bad reference)."""
+        got = self.gate.value('preview')
+        if got is None or t_s - self.gate.stamp('preview') > age_s or self.clock_fault:
+            return [math.nan]
+        step_s, values = got
+        return resample(values, step_s, self._params.dt_s, self._n_ahead)
 
     def compute(self, t_s: float) -> None:
-        ref = self.fresh('reference', t_s, self._params.max_age_s)
-        duty = self.loop.step(t_s, ref, self.gate.value('cell'))
+        age = self._params.max_age_s
+        ref = self.fresh('reference', t_s, age)
+        if self.inner is None:
+            duty = self.loop.step(t_s, ref, self.gate.value('cell'))
+        else:
+            duty = self.inner.step(t_s, self._ahead(t_s, age), ref, self.gate.value('cell'))
         if not math.isfinite(duty):   # cannot happen by construction; an actuator never gets NaN
             duty = 0.0
         snap = self.loop.state

@@ -350,6 +350,9 @@ class FaceLoop:
         self._duty = 0.0
         self._fault = ''
         self._switches = 0
+        self._ff_total = 0.0         # with a duty feedforward: last feedforward + feedback, unclipped
+        self._ff_mode = False        # the last sample ran with a duty feedforward
+        self._ff_saturated = False
 
     @property
     def params(self) -> FaceLoopParams:
@@ -383,6 +386,8 @@ class FaceLoop:
         """True when the active controller's output is clipped (face cannot follow its ref)."""
         if self._fault:
             return False
+        if self._ff_mode:            # the clip of feedforward + law (exact, not applied - ff)
+            return self._ff_saturated
         h, c = self._pids[Branch.HEATING], self._pids[Branch.COOLING]
         return where(self._heating, h.applied != h.unclipped, c.applied != c.unclipped)
 
@@ -445,24 +450,39 @@ class FaceLoop:
             pid.reset(0.0, face_ref_c, face_c)
         self._need_init = False
 
-    def _update_branch(self, t_s: float, target) -> None:
+    def _update_branch(self, t_s: float, target, active_unclipped=None) -> None:
         """Filter the switching signal and change branch where conditions 1-3 hold."""
         p = self._params
         h = p.dt_s
         alpha = h / (p.switch_filter_s + h)  # backward Euler low-pass of the switch signal
         self._signal = self._signal + alpha * (target - self._signal)
         pid_h, pid_c = self._pids[Branch.HEATING], self._pids[Branch.COOLING]
-        changed = self._switching(t_s, where(self._heating, pid_h.unclipped, pid_c.unclipped))
+        if active_unclipped is None:
+            active_unclipped = where(self._heating, pid_h.unclipped, pid_c.unclipped)
+        changed = self._switching(t_s, active_unclipped)
         if any_true(changed):
             self._t_switch = where(changed, t_s, self._t_switch)
             self._switches = self._switches + changed
             self._switch(self._heating ^ changed, changed)
 
     def step(self, t_s: float, face_ref_c: float, face_c: float, *,
-             face_stamp_s: float | None = None, ref_stamp_s: float | None = None) -> float:
+             face_stamp_s: float | None = None, ref_stamp_s: float | None = None,
+             feedforward: tuple[float, float, float] | None = None) -> float:
         """Signed duty in [-duty_max, duty_max] for this sample (0 on a fault): the input
         check, the branch (initialise or switch), then the active law through the Smith
-        predictor; the same code for one scenario and for a batch (arrays)."""
+        predictor; the same code for one scenario and for a batch (arrays).
+
+        ``feedforward = (face_nominal_c, duty_heating, duty_cooling)`` (one scenario only; see
+        :class:`~peltier_chamber.core.control.preview.PreviewFaceLoop`): the duty of each
+        branch's feedforward (within that branch's duty range) and the delay-free face the
+        model gives for it now. The active law then runs around that nominal trajectory (its
+        reference and Smith prediction relative to ``face_nominal_c``) and its output is
+        added to the branch's feedforward duty; the clip and the back-calculation act on the
+        sum. ``None``: the paper's face loop, bit for bit."""
+        if feedforward is not None:
+            return self._step_ff(t_s, face_ref_c, face_c, face_stamp_s, ref_stamp_s,
+                                 feedforward)
+        self._ff_mode = False
         _check_time('FaceLoop', self._t, t_s)
         p = self._params
         if _gap(self._t, t_s, p.dt_s):
@@ -500,6 +520,58 @@ class FaceLoop:
         self._duty = duty
         return duty
 
+    def _step_ff(self, t_s, face_ref_c, face_c, face_stamp_s, ref_stamp_s, feedforward):
+        """:meth:`step` with a duty feedforward (one scenario)."""
+        _check_time('FaceLoop', self._t, t_s)
+        p = self._params
+        if _gap(self._t, t_s, p.dt_s):
+            self._need_init = True
+            self.resumes += 1
+        self._t = t_s
+        self._ff_mode = True
+        self._ff_saturated = False
+        f_nom, d_heat, d_cool = feedforward
+        reason = (_bad_input('face reference', face_ref_c, t_s, ref_stamp_s, p.max_age_s)
+                  or _bad_input('face temperature', face_c, t_s, face_stamp_s, p.max_age_s)
+                  or _bad_input('face feedforward', f_nom + d_heat + d_cool, t_s, None,
+                                p.max_age_s))
+        if reason:
+            self._fault = reason
+            self._need_init = True
+            self._duty = 0.0
+            self._ff_total = 0.0
+            self._smith.advance(0.0)
+            return 0.0
+        self._fault = ''
+        target = face_ref_c - self._neutral_c
+        started = self._need_init
+        if started:
+            self._initialise(target, face_ref_c, face_c)
+        else:
+            self._update_branch(t_s, target, self._ff_total)
+        heating = self._heating
+        y_hat = self._smith.predict(face_c)
+        if not p.smith_predictor:
+            y_hat = face_c
+        r_dev, y_dev = face_ref_c - f_nom, y_hat - f_nom
+        active = self._pids[Branch.HEATING if heating else Branch.COOLING]
+        inactive = self._pids[Branch.COOLING if heating else Branch.HEATING]
+        d_ff, d_other = (d_heat, d_cool) if heating else (d_cool, d_heat)
+        if started:
+            # restart on the nominal trajectory: no feedback correction pending
+            active.reset(0.0, r_dev, y_dev)
+        active.update(r_dev, y_dev, p.dt_s)
+        total = d_ff + active.unclipped
+        lo, hi = (0.0, p.duty_max) if heating else (-p.duty_max, 0.0)
+        duty = min(max(total, lo), hi)
+        active.set_applied(duty - d_ff)      # back-calculation on the sum
+        self._ff_saturated = duty != total
+        inactive.reset(duty - d_other, r_dev, y_dev)
+        self._ff_total = total
+        self._smith.advance(duty)
+        self._duty = duty
+        return duty
+
     def pid(self, branch: Branch) -> TwoDofPid:
         """The controller of one branch (read-only use: introspection and tests)."""
         return self._pids[branch]
@@ -520,22 +592,31 @@ class CascadeController:
     With ``preview`` (:class:`~peltier_chamber.core.control.preview.PreviewParams`) the outer
     loop is the :class:`~peltier_chamber.core.control.preview.PreviewAirLoop`: the feedforward
     from the reference ahead (``step(..., reference_ahead=...)``, ``docs/tracking.md``) with
-    the same :class:`AirLoop` around it; without it, the paper's pure cascade."""
+    the same :class:`AirLoop` around it, and, with ``preview.duty_feedforward``, the
+    :class:`~peltier_chamber.core.control.preview.PreviewFaceLoop` (the inverse of the face
+    model along the same trajectory, the same :class:`FaceLoop` around it); without it, the
+    paper's pure cascade."""
 
     def __init__(self, params: CascadeParams, preview=None) -> None:
         self.params = params
         self.air = AirLoop(params.air)
         self.face = FaceLoop(params.face)
         self.outer = None
+        self.inner = None
         if preview is not None:
-            from .preview import PreviewAirLoop, PreviewFeedforward
+            from .preview import PreviewAirLoop, PreviewFaceLoop, PreviewFeedforward
             self.outer = PreviewAirLoop(self.air, PreviewFeedforward(
                 preview, params.face.neutral_face_c))
+            if preview.duty_feedforward:
+                self.inner = PreviewFaceLoop(self.face, PreviewFeedforward(
+                    preview, params.face.neutral_face_c))
 
     def set_ambient(self, ambient_c: float) -> None:
         self.face.set_neutral(ambient_c)
         if self.outer is not None:
             self.outer.set_ambient(ambient_c)
+        if self.inner is not None:
+            self.inner.set_ambient(ambient_c)
 
     def step(self, t_s: float, reference_c: float, air_c: float, face_c: float, *,
              air_stamp_s: float | None = None, face_stamp_s: float | None = None,
@@ -551,10 +632,15 @@ class CascadeController:
             face_ref = self.outer.step(t_s, reference_ahead, air_c, face_c=face_c,
                                        inner_saturated=self.face.saturated,
                                        air_stamp_s=air_stamp_s, reference_c=reference_c)
+        if self.inner is not None:
+            return self.inner.step(t_s, reference_ahead, face_ref, face_c,
+                                   face_stamp_s=face_stamp_s)
         return self.face.step(t_s, face_ref, face_c, face_stamp_s=face_stamp_s)
 
     @property
     def fault(self) -> str:
+        if self.inner is not None:
+            return self.outer.fault or self.inner.fault
         if self.outer is not None:
             return self.outer.fault or self.face.fault
         return self.air.fault or self.face.fault

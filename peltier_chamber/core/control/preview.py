@@ -41,13 +41,13 @@ K. J. Astrom, T. Hagglund, Advanced PID Control, ISA 2006, sec. 5.4 (feedforward
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import require
 from ..fopdt import FopdtModel
-from .cascade import AirLoop, CascadeParams, LoopTuning
+from .cascade import AirLoop, CascadeParams, FaceLoop, LoopTuning
 
 
 def face_loop_lag_s(tuning: LoopTuning, model: FopdtModel) -> float:
@@ -81,19 +81,26 @@ class PreviewParams:
     duty_max: float = 1.0
     smoothing_s: float = 120.0      # window of the reference slope (rdot)
     anticipation: float = 1.0       # scale of the dynamic part (f* - static inverse of r now)
+    duty_feedforward: bool = False  # the face loop adds the inverse of G_D (PreviewFaceLoop)
+    duty_smoothing_s: float = 300.0  # window of the face trajectory's slope in that inverse
+    duty_reference_smoothing_s: float = 120.0  # window of the reference slope in that f*
 
     def __post_init__(self) -> None:
         o = 'PreviewParams'
         require(isinstance(self.anticipation, (int, float)) and 0 <= self.anticipation <= 1,
                 o, 'anticipation', self.anticipation, 'in [0, 1]')
-        for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s'):
+        require(isinstance(self.duty_feedforward, bool), o, 'duty_feedforward',
+                self.duty_feedforward, 'true or false')
+        for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s', 'duty_smoothing_s',
+                     'duty_reference_smoothing_s'):
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, o, name, v,
                     'a finite number >= 0 s')
         require(math.isfinite(self.dt_s) and self.dt_s > 0, o, 'dt_s', self.dt_s,
                 'a finite number > 0 s')
-        require(self.smoothing_s >= self.dt_s, o, 'smoothing_s', self.smoothing_s,
-                f'at least one sample ({self.dt_s} s)')
+        for name in ('smoothing_s', 'duty_smoothing_s', 'duty_reference_smoothing_s'):
+            require(getattr(self, name) >= self.dt_s, o, name, getattr(self, name),
+                    f'at least one sample ({self.dt_s} s)')
         require(math.isfinite(self.face_min_c) and math.isfinite(self.face_max_c)
                 and self.face_min_c < self.face_max_c, o, 'face_min_c',
                 (self.face_min_c, self.face_max_c), 'finite and below face_max_c')
@@ -103,7 +110,11 @@ class PreviewParams:
 
     @classmethod
     def from_cascade(cls, cascade: CascadeParams, **overrides) -> 'PreviewParams':
-        """From the cascade's own models, limits and inner tunings (the lags by formula)."""
+        """From the cascade's own models, limits and inner tunings; the look-ahead of the face
+        reference is the face loop's mean delay (:func:`face_loop_lag_s`), with or without the
+        duty feedforward (with it, the face would follow one dead time L_D late on the model;
+        the longer look-ahead anticipates the transients the chamber cannot follow, measured
+        in ``docs/tracking.md``)."""
         a, f = cascade.air, cascade.face
         kw = dict(air_model=a.model, heating_model=f.heating_model,
                   cooling_model=f.cooling_model,
@@ -116,8 +127,12 @@ class PreviewParams:
     @property
     def horizon_s(self) -> float:
         """How far ahead the reference is read."""
+        smoothing, extra = self.smoothing_s, 0.0
+        if self.duty_feedforward:
+            smoothing = max(smoothing, self.duty_reference_smoothing_s)
+            extra = 0.5 * self.duty_smoothing_s
         return (max(self.heating_lag_s, self.cooling_lag_s) + self.air_model.dead_time_s
-                + 0.5 * self.smoothing_s)
+                + 0.5 * smoothing + extra)
 
     @property
     def horizon_samples(self) -> int:
@@ -286,3 +301,127 @@ class PreviewAirLoop:
         out = min(max(u + pv.face_ff_c, p.face_min_c), p.face_max_c)
         self._output = out
         return out
+
+
+def _padded(reference_ahead, need: int) -> np.ndarray | None:
+    """The reference ahead as a float array of at least ``need`` samples (held at its last
+    value), or None when it is empty or holds a non-finite value."""
+    ahead = np.asarray(reference_ahead, dtype=float).ravel()
+    if ahead.size == 0 or not np.all(np.isfinite(ahead)):
+        return None
+    if ahead.size < need:
+        ahead = np.concatenate((ahead, np.full(need - ahead.size, ahead[-1])))
+    return ahead
+
+
+class PreviewFaceLoop:
+    """The inner loop with a duty feedforward: a :class:`FaceLoop` run around the nominal face.
+
+    The air loop's feedforward asks for the face f*(t + L_b) (:class:`PreviewFeedforward`, the
+    look-ahead ``heating_lag_s`` / ``cooling_lag_s`` = the face dead times L_Dh, L_Dc). This
+    class inverts the face model of each branch b along the same trajectory (Table 5, G_Db =
+    Omega_b e^(-L_b s)/(tau_b s + 1))::
+
+        d_b = clip( (f*(t + L_b) - T_amb + tau_b * fdot_b) / Omega_b,  branch's duty range )
+
+    ``fdot_b`` the mean slope of f* over a centred window of ``duty_smoothing_s`` around
+    t + L_b (f* already carries the reference's slope; its own slope carries the curvature, so
+    it needs the longer window). The nominal face is the delay-free switched model driven by
+    the active branch's d_b (exact ZOH, x[k+1] = a_b x[k] + (1 - a_b) Omega_b d_b[k]), which
+    is what the face loop's Smith predictor predicts when the chamber equals the model; the
+    face PIDs run relative to it (:meth:`FaceLoop.step` with ``feedforward``), so with an exact
+    model their error is the air loop's correction alone, and with model error they correct
+    as before. ``preview=None``: the bare face loop, bit for bit.
+
+    A non-finite value in the reference ahead faults the sample (zero duty) and the nominal
+    restarts from the measured face; so do a face-loop fault and a gap of more than 2 samples.
+    """
+
+    def __init__(self, face_loop: FaceLoop, preview: PreviewFeedforward | None) -> None:
+        self.face = face_loop
+        if preview is not None and (preview.params.duty_reference_smoothing_s
+                                    != preview.params.smoothing_s):
+            # f* of the duty inverse: the reference slope over its own window
+            p = preview.params
+            own = PreviewFeedforward(replace(p, smoothing_s=p.duty_reference_smoothing_s))
+            own.set_ambient(preview._amb)
+            preview = own
+        self.preview = preview
+        self._x = None                  # nominal delay-free face - ambient
+        self._t = None
+        self._fault = ''
+        self.last: tuple[float, float, float] | None = None
+        if preview is not None:
+            p = preview.params
+            h = p.dt_s
+            self._keep = {True: math.exp(-h / p.heating_model.tau_s),
+                          False: math.exp(-h / p.cooling_model.tau_s)}
+
+    @property
+    def fault(self) -> str:
+        return self._fault or self.face.fault
+
+    @property
+    def saturated(self):
+        return self.face.saturated
+
+    @property
+    def duty(self) -> float:
+        return self.face.duty
+
+    def set_ambient(self, ambient_c: float) -> None:
+        self.face.set_neutral(ambient_c)
+        if self.preview is not None:
+            self.preview.set_ambient(ambient_c)
+
+    def feedforward(self, ahead: np.ndarray) -> tuple[float, float]:
+        """(d_heating, d_cooling) for a padded reference ahead (see the class docstring)."""
+        pv = self.preview
+        p = pv.params
+        amb = pv._amb
+        w = p.duty_smoothing_s
+        out = []
+        for model, lag, lo, hi in ((p.heating_model, p.heating_lag_s, 0.0, p.duty_max),
+                                   (p.cooling_model, p.cooling_lag_s, -p.duty_max, 0.0)):
+            a = max(lag - 0.5 * w, 0.0)       # the past is not in the reference ahead
+            b = lag + 0.5 * w
+            f0 = pv._face(ahead, lag)
+            slope = (pv._face(ahead, b) - pv._face(ahead, a)) / (b - a)
+            d = (f0 - amb + model.tau_s * slope) / model.gain
+            out.append(min(max(d, lo), hi))
+        return out[0], out[1]
+
+    def step(self, t_s: float, reference_ahead, face_ref_c: float, face_c: float, *,
+             face_stamp_s: float | None = None, ref_stamp_s: float | None = None) -> float:
+        """Signed duty for this sample (zero with :attr:`fault` on a bad sample)."""
+        face = self.face
+        if self.preview is None:
+            return face.step(t_s, face_ref_c, face_c, face_stamp_s=face_stamp_s,
+                             ref_stamp_s=ref_stamp_s)
+        p = self.preview.params
+        gap = self._t is not None and t_s - self._t > 2.0 * p.dt_s
+        self._t = t_s
+        ahead = _padded(reference_ahead, p.horizon_samples + 1)
+        if ahead is None:
+            self._fault = 'reference preview is not finite'
+            self._x = None
+            self.last = None
+            return face.step(t_s, math.nan, face_c, face_stamp_s=face_stamp_s,
+                             ref_stamp_s=ref_stamp_s)
+        self._fault = ''
+        amb = self.preview._amb
+        if self._x is None or gap or face.fault:
+            self._x = face_c - amb if math.isfinite(face_c) else 0.0
+        d_heat, d_cool = self.feedforward(ahead)
+        f_nom = amb + self._x
+        self.last = (f_nom, d_heat, d_cool)
+        duty = face.step(t_s, face_ref_c, face_c, face_stamp_s=face_stamp_s,
+                         ref_stamp_s=ref_stamp_s, feedforward=(f_nom, d_heat, d_cool))
+        if face.fault:
+            self._x = None
+            return duty
+        heating = bool(face.heating)
+        model = p.heating_model if heating else p.cooling_model
+        keep = self._keep[heating]
+        self._x = keep * self._x + (1.0 - keep) * model.gain * (d_heat if heating else d_cool)
+        return duty

@@ -183,3 +183,66 @@ def test_duty_is_never_nan_and_state_is_inspectable():
     assert s.loop in ('C_Dh', 'C_Dc') and s.branch in ('heating', 'cooling')
     assert ctrl.air.state.loop == 'C_T'
     assert s.output == duty[-1]
+
+
+# --- the face loop with a duty feedforward (FaceLoop.step(feedforward=...)) -----------------
+
+def test_face_loop_feedforward_adds_to_the_law_and_clips_the_sum():
+    from peltier_chamber.core.control import FaceLoop
+    p = cascade_params().face
+    loop = FaceLoop(p)
+    loop.set_neutral(20.0)
+    # cooling start (reference below neutral) on the nominal: reference = face = nominal, so
+    # the law's correction starts at 0 and the duty is the cooling feedforward alone
+    assert loop.step(0.0, 5.0, 5.0, feedforward=(5.0, 0.0, -0.4)) == -0.4
+    assert loop.branch is Branch.COOLING and not loop.saturated
+    # 1 degC above the nominal face: P = Kp (lam * 0 - 1) on top of the feedforward; the
+    # Smith prediction equals the measurement at rest plus the model's response to the duty
+    # applied so far, so compare with the law's own terms
+    d = loop.step(1.0, 5.0, 6.0, feedforward=(5.0, 0.0, -0.4))
+    t = loop.pid(Branch.COOLING).terms
+    assert d == pytest.approx(-0.4 + t.unclipped, abs=1e-12)
+    assert t.p == pytest.approx(p.cooling.kp * (t.reference * p.cooling.lam - t.measurement))
+    # a feedforward at the limit: the sum is clipped to [-1, 0] and the face loop saturates;
+    # the back-calculation sees the clipped sum (applied - feedforward)
+    d = loop.step(2.0, 5.0, 9.0, feedforward=(5.0, 0.0, -0.99))
+    assert d == -1.0 and loop.saturated
+    assert loop.pid(Branch.COOLING).applied == pytest.approx(-1.0 + 0.99, abs=1e-12)
+    # a bad feedforward is a fault: zero duty
+    assert loop.step(3.0, 5.0, 5.0, feedforward=(math.nan, 0.0, -0.4)) == 0.0
+    assert 'face feedforward is not finite' in loop.fault
+
+
+def test_cascade_without_preview_is_the_pure_cascade_bit_for_bit():
+    # CascadeController(params) and CascadeController(params, None) run the paper's loops;
+    # reference_ahead is ignored without a preview
+    from peltier_chamber.core.control import AirLoop, FaceLoop
+    params = cascade_params()
+    ctrl = CascadeController(params, None)
+    assert ctrl.outer is None and ctrl.inner is None
+    air, face = AirLoop(params.air), FaceLoop(params.face)
+    plant = FopdtPlant(FopdtPlantParams.from_models(load_models()), 20.0)
+    for k in range(1200):
+        r = 8.0 if k > 30 else 20.0
+        d = ctrl.step(float(k), r, plant.air_c, plant.face_c, reference_ahead=[r] * 5)
+        f = air.step(float(k), r, plant.air_c, face_c=plant.face_c,
+                     inner_saturated=face.saturated)
+        assert face.step(float(k), f, plant.face_c) == d
+        plant.step(d)
+
+
+def test_cascade_with_the_duty_feedforward_runs_the_preview_face_loop():
+    from peltier_chamber.core.control.preview import PreviewParams
+    params = cascade_params()
+    ctrl = CascadeController(params, PreviewParams.from_cascade(params, duty_feedforward=True))
+    assert ctrl.inner is not None and ctrl.inner.face is ctrl.face
+    plant = FopdtPlant(FopdtPlantParams.from_models(load_models()), 20.0)
+    ahead = np.full(400, 10.0)
+    for k in range(5):
+        d = ctrl.step(float(k), 10.0, plant.air_c, plant.face_c, reference_ahead=ahead)
+        plant.step(d)
+    assert ctrl.fault == '' and -1.0 <= d <= 1.0
+    bad = ahead.copy()
+    bad[7] = math.nan
+    assert ctrl.step(5.0, 10.0, plant.air_c, plant.face_c, reference_ahead=bad) == 0.0
+    assert ctrl.fault == 'reference preview is not finite'

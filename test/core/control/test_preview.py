@@ -13,8 +13,9 @@ import pytest
 from peltier_chamber.core.chamber_sim import ChamberSim
 from peltier_chamber.core.config import cascade_params, config_dir, load_models
 from peltier_chamber.core.control import AirLoop, FaceLoop
-from peltier_chamber.core.control.preview import (PreviewAirLoop, PreviewFeedforward,
-                                                  PreviewParams, face_loop_lag_s)
+from peltier_chamber.core.control.preview import (PreviewAirLoop, PreviewFaceLoop,
+                                                  PreviewFeedforward, PreviewParams,
+                                                  face_loop_lag_s)
 from peltier_chamber.core.errors import ConfigError
 from peltier_chamber.core.fopdt import FopdtModel
 from peltier_chamber.core.planning import PlanParams, plan_reference
@@ -24,11 +25,13 @@ from peltier_chamber.core.profiles import load_profile
 
 PARAMS = cascade_params()                 # Table 8 gains, Table 5 models, 1-s sample
 PREVIEW = PreviewParams.from_cascade(PARAMS)
+DUTY_FF = PreviewParams.from_cascade(PARAMS, duty_feedforward=True)
 GAMMA, TAU_T, L_T = 0.5441, 26.85 * 60, 1.17 * 60
 IDEAL = dict(air_sensor=SensorParams(), face_sensor=SensorParams())
 
 
-def run(ref, *, preview, plant='fopdt', plant_models=None, ideal=True, seed=0, target=None):
+def run(ref, *, preview, plant='fopdt', plant_models=None, ideal=True, seed=0, target=None,
+        duty_ff=False):
     """One trial of the cascade on ``ref`` (1-s samples); returns (true air, duty).
     ``target``: what the preview inverts and the feedback tracks (default ``ref``; the plan's
     air for the recommended wiring)."""
@@ -39,8 +42,10 @@ def run(ref, *, preview, plant='fopdt', plant_models=None, ideal=True, seed=0, t
         sim.plant.reset(20.0, face_c=20.0, air_c=float(ref[0]))
     face = FaceLoop(PARAMS.face)
     face.set_neutral(20.0)
-    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(PREVIEW) if preview else None)
-    h = PREVIEW.horizon_samples + 1
+    pp = DUTY_FF if duty_ff else PREVIEW
+    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(pp) if preview else None)
+    inner = PreviewFaceLoop(face, PreviewFeedforward(pp) if duty_ff else None)
+    h = pp.horizon_samples + 1
     target = ref if target is None else target
     pad = np.concatenate((target, np.full(h, target[-1])))
     air = np.empty(ref.size)
@@ -49,7 +54,7 @@ def run(ref, *, preview, plant='fopdt', plant_models=None, ideal=True, seed=0, t
         s = sim.sample()
         f = outer.step(float(k), pad[k:k + h], s.air_c, face_c=s.face_c,
                        inner_saturated=face.saturated)
-        d = face.step(float(k), f, s.face_c)
+        d = inner.step(float(k), pad[k:k + h], f, s.face_c)
         air[k], duty[k] = s.air_true_c, d
         sim.apply(d)
     return air, duty
@@ -227,3 +232,103 @@ def test_model_error_of_20_percent_is_never_worse_and_does_not_oscillate(what, f
     # sit on it; gains x1.2: 0.14 degC 1 h into the hold, the pure cascade 0.11)
     if what != 'gain' or factor > 1:
         assert tail.max() < 0.2
+
+
+# --- the duty feedforward of the face loop (PreviewFaceLoop) --------------------------------
+
+OMEGA_H, TAU_H = 144.93, 8.84 * 60
+OMEGA_C, TAU_C = 34.67, 18.17 * 60
+
+
+def test_duty_feedforward_lags_and_horizon():
+    # the same look-ahead as without it (the face loop's mean delay); the horizon adds half
+    # the window of the face trajectory's slope (300 s)
+    assert DUTY_FF.heating_lag_s == PREVIEW.heating_lag_s
+    assert DUTY_FF.cooling_lag_s == PREVIEW.cooling_lag_s
+    assert DUTY_FF.horizon_samples == math.ceil(242.35 + 70.2 + 60.0 + 150.0)
+
+
+def test_duty_feedforward_by_hand():
+    inner = PreviewFaceLoop(FaceLoop(PARAMS.face), PreviewFeedforward(DUTY_FF, 20.0))
+    # a hold at 10 degC: face f* = 20 + (10 - 20)/Gamma = 1.6210, no slope:
+    # d_c = (1.6210 - 20)/Omega_c = -0.53011; the heating inverse is negative, clipped to 0
+    n = DUTY_FF.horizon_samples + 1
+    lag_h, lag_c = DUTY_FF.heating_lag_s, DUTY_FF.cooling_lag_s
+    d_h, d_c = inner.feedforward(np.full(n, 10.0))
+    assert d_h == 0.0
+    assert d_c == pytest.approx((20 - 10 / GAMMA - 20) / OMEGA_C, abs=1e-9)
+    assert d_c == pytest.approx(-0.53011, abs=1e-5)
+    # a ramp of -0.1 degC/min: f* is a ramp of slope s/Gamma, read at t + L_c:
+    # d_c = (f*(t + lag_c) - 20 + tau_c s/Gamma)/Omega_c
+    s = -0.1 / 60
+    ahead = 10.0 + s * np.arange(n)
+    f0 = 20 + (10 + s * (lag_c + L_T) + TAU_T * s - 20) / GAMMA
+    d_h, d_c = inner.feedforward(ahead)
+    assert d_c == pytest.approx((f0 - 20 + TAU_C * s / GAMMA) / OMEGA_C, abs=1e-6)
+    assert d_h == 0.0
+    # above ambient (a hold at 25 degC): the heating branch's inverse, 4.0 % of full heat
+    d_h, d_c = inner.feedforward(np.full(n, 25.0))
+    assert d_h == pytest.approx((5 / GAMMA) / OMEGA_H, abs=1e-9)
+    assert d_c == 0.0
+    # a ramp up of +0.1 degC/min at 25 degC
+    ahead = 25.0 - s * np.arange(n)
+    f0 = 20 + (25 - s * (lag_h + L_T) - TAU_T * s - 20) / GAMMA
+    d_h, _ = inner.feedforward(ahead)
+    assert d_h == pytest.approx((f0 - 20 - TAU_H * s / GAMMA) / OMEGA_H, abs=1e-6)
+
+
+def test_ramp_lag_is_within_one_sample_with_the_duty_feedforward():
+    # the same ramp as above: with the inverse of the face model too, the model (exact here)
+    # predicts zero lag; measured 3-5 h into the ramp, every half hour
+    hold, ramp = 5 * 3600, 6 * 3600
+    t = np.arange(hold + ramp + 1.0)
+    ref = np.interp(t, [0, hold, hold + ramp], [10.0, 10.0, 4.0])
+    slope = -6.0 / ramp
+    a, b = hold + 3 * 3600, hold + 5 * 3600
+    air_on, _ = run(ref, preview=True, duty_ff=True)
+    for w in range(a, b, 1800):
+        assert abs(ramp_lag_s(air_on, ref, w, w + 1800, slope)) <= 1.0
+    # the corner: the face reference looks ahead by the face loop's mean delay, more than the
+    # L_D the duty feedforward needs, so the air leads the corner by up to (lag - L_D) *
+    # slope (182 s * 1 degC/h = 0.05 degC) until the air loop's integral removes it
+    # (measured 0.046 degC; 0.016 without the duty feedforward)
+    corner = slice(hold, hold + 3600)
+    assert np.abs(air_on - ref)[corner].max() < (PREVIEW.cooling_lag_s - 60.0) / 3600 * 1.0
+
+
+def test_duty_feedforward_bad_preview_gives_zero_duty_and_recovers():
+    face = FaceLoop(PARAMS.face)
+    face.set_neutral(20.0)
+    inner = PreviewFaceLoop(face, PreviewFeedforward(DUTY_FF, 20.0))
+    ahead = np.full(DUTY_FF.horizon_samples + 1, 10.0)
+    f_star = 20 - 10 / GAMMA
+    d0 = inner.step(0.0, ahead, f_star, f_star)
+    assert d0 == pytest.approx((f_star - 20) / OMEGA_C, abs=1e-9)   # the feedforward alone
+    bad = ahead.copy()
+    bad[100] = math.nan
+    assert inner.step(1.0, bad, f_star, f_star) == 0.0
+    assert inner.fault == 'reference preview is not finite'
+    assert face.fault != ''
+    d2 = inner.step(2.0, ahead, f_star, f_star)
+    assert inner.fault == '' and d2 == pytest.approx(d0, abs=1e-9)  # restarts on the nominal
+    assert inner.step(3.0, ahead, f_star, math.nan) == 0.0          # bad face: its own policy
+    assert 'face temperature is not finite' in inner.fault
+
+
+def test_face_preview_off_is_the_bare_face_loop_bit_for_bit():
+    ref = trace(3.0, 0.5)
+    sim_a = ChamberSim('physical', dt_s=1.0, ambient_c=20.0, seed=5, initial_air_c=ref[0])
+    sim_b = ChamberSim('physical', dt_s=1.0, ambient_c=20.0, seed=5, initial_air_c=ref[0])
+    air_a, face_a = AirLoop(PARAMS.air), FaceLoop(PARAMS.face)
+    air_b, face_b = AirLoop(PARAMS.air), PreviewFaceLoop(FaceLoop(PARAMS.face), None)
+    for k in range(ref.size):
+        sa, sb = sim_a.sample(), sim_b.sample()
+        fa = air_a.step(float(k), ref[k], sa.air_c, face_c=sa.face_c,
+                        inner_saturated=face_a.saturated)
+        fb = air_b.step(float(k), ref[k], sb.air_c, face_c=sb.face_c,
+                        inner_saturated=face_b.saturated)
+        da = face_a.step(float(k), fa, sa.face_c)
+        db = face_b.step(float(k), ref[k:k + 400], fb, sb.face_c)
+        assert da == db
+        sim_a.apply(da)
+        sim_b.apply(db)
