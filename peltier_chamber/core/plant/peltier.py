@@ -1,4 +1,4 @@
-"""Peltier (TEC) module physics, SPEC.md section 2 (eqs 1-11), temperatures in kelvin.
+"""Peltier (TEC) module physics, section 2.1 of the paper (eqs 1-11), temperatures in kelvin.
 
 The module is described by its electrical resistance R, thermal conductance K and Seebeck
 coefficient S, derived from four datasheet figures (eqs 9-11; Table 1 for the TEC1-12708). With

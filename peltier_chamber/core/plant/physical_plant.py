@@ -194,7 +194,7 @@ class PhysicalPlant:
         self._a_face = 1.0 - math.exp(-h / p.face_lag_s) if p.face_lag_s > 0 else 1.0
         self._a_air = 1.0 - math.exp(-h / p.air_lag_s) if p.air_lag_s > 0 else 1.0
         self._c_load = p.load_mass_kg * p.load_c_j_per_kg_k
-        self._sink = p.r_sink_k_per_w > 0     # else the outer face is at ambient (SPEC 3)
+        self._sink = p.r_sink_k_per_w > 0     # else the outer face is at ambient (eq. 14)
         self.door_open = False
         self.reset(ambient_c)
 

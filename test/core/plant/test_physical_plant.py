@@ -70,7 +70,7 @@ def test_identification_experiment_gives_table5():
     gdh, gdc = heat['G_D']['paper'].model, cool['G_D']['paper'].model
     gt = heat['G_T']['least-squares'].model
     assert abs(gt.gain - 0.5441) <= 0.10 * 0.5441
-    omega_h, omega_c = face_h - 20.0, 20.0 - face_c          # from the D = 0 state (SPEC 3)
+    omega_h, omega_c = face_h - 20.0, 20.0 - face_c          # from the D = 0 state (Table 5)
     assert abs(omega_h - 144.93) <= 0.10 * 144.93
     assert abs(omega_c - 34.67) <= 0.10 * 34.67
     assert abs(gt.tau_s / 60 - 26.85) <= 0.15 * 26.85
