@@ -5,14 +5,12 @@
     face:  tau_D(d) dTf/dt = T_amb + Omega_h max(D(t - L_h), 0) + Omega_c min(D(t - L_c), 0) - Tf
     air:   tau_T   dTa/dt = T_amb + Gamma (Tf(t - L_T) - T_amb) - Ta
 
-Omega is degC of face per unit duty from the D = 0 (ambient) steady state (the reading of
-Table 5 in docs/models.md), so the steady face spans T_amb - 34.67 ... T_amb + 144.93 degC. The
-face time constant is the heating one while the delayed duty heats (or, at zero duty, while the face is above ambient) and
-the cooling one otherwise. Each state is advanced by its exact zero-order-hold solution over the
-sample, and the delays are integer numbers of samples (rounded), so the model is exact for a
-piecewise-constant duty on the sample grid.
-"""
-from __future__ import annotations
+Omega is degC of face per unit duty from the D = 0 (ambient) steady state (the reading of Table 5
+in docs/models.md), so the steady face spans T_amb - 34.67 ... T_amb + 144.93 degC. The face time
+constant is the heating one while the delayed duty heats (or, at zero duty, while the face is above
+ambient) and the cooling one otherwise. Each state is advanced by its exact zero-order-hold
+solution over the sample, and the delays are integer numbers of samples (rounded), so the model is
+exact for a piecewise-constant duty on the sample grid. """ from __future__ import annotations
 
 import math
 from collections import deque
