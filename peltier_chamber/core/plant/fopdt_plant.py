@@ -10,7 +10,9 @@ in docs/models.md), so the steady face spans T_amb - 34.67 ... T_amb + 144.93 de
 constant is the heating one while the delayed duty heats (or, at zero duty, while the face is above
 ambient) and the cooling one otherwise. Each state is advanced by its exact zero-order-hold
 solution over the sample, and the delays are integer numbers of samples (rounded), so the model is
-exact for a piecewise-constant duty on the sample grid. """ from __future__ import annotations
+exact for a piecewise-constant duty on the sample grid.
+"""
+from __future__ import annotations
 
 import math
 from collections import deque
