@@ -25,7 +25,6 @@ from struct import unpack_from
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Bool, String
 
@@ -34,12 +33,10 @@ from ..core.alarms import (AlarmEvent, AlarmMonitor, AlarmParams, AlarmSink, OnA
 from ..core.errors import ConfigError
 from .common import Diagnostics, Param, declare, spin_node
 from .tap import Tap, tap_qos
-from .topics import DIAGNOSTICS_QOS, LATCHED_QOS, NS_PER_S, TOPICS
+from .topics import ALARMS_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, NS_PER_S, TOPICS
 
-# the event topic (to go into topics.TOPICS as Topic('alarms', 'std_msgs/msg/String', ...))
+# the event topic: topics.TOPICS['alarms']
 ALARMS_TOPIC = 'alarms'
-ALARMS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                        depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 INFEASIBLE_TOPIC = 'infeasible_ahead'
 _D = AlarmParams()
 

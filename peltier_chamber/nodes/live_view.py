@@ -36,7 +36,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.errors import ConfigError
-from .alarm_node import ALARMS_QOS, ALARMS_TOPIC
+from .alarm_node import ALARMS_TOPIC
 from .common import Diagnostics, Param, declare, spin_node
 from .topics import NS_PER_S, TOPICS
 
@@ -184,9 +184,6 @@ class LiveView(Node):
                 every = rel == '/diagnostics' or latched
                 qos = t.qos if latched else _EVERY_QOS if every else _SAMPLE_QOS
                 self._add(full, t.type_name, t.msg_class, qos, t.stamped, every, state)
-            from std_msgs.msg import String
-            self._add(f'{ns}/{ALARMS_TOPIC}', 'std_msgs/msg/String', String, ALARMS_QOS, False,
-                      True, state)
             self._complete[ns] = {'profile_complete': False, 'trial_complete': False,
                                   'alarms': set()}
         import json

@@ -33,6 +33,10 @@ CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPo
 DIAGNOSTICS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST, depth=10)
 
+# Alarm events: every raise and clear, kept for late joiners (a live view opened later).
+ALARMS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                        depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 NS_PER_S = 1_000_000_000
 
 
@@ -75,6 +79,7 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic('profile_complete', _B, LATCHED_QOS, False, 'reference_player'),
     Topic('profile_start', _F, LATCHED_QOS, False, 'reference_player'),
     Topic('trial_complete', _B, LATCHED_QOS, False, 'plant_sim'),
+    Topic('alarms', 'std_msgs/msg/String', ALARMS_QOS, False, 'alarm_node (JSON events)'),
     Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS, True,
           'every node'),
     Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK_QOS, False, 'plant_sim / hardware_interface'),

@@ -334,7 +334,7 @@ def test_several_chambers_on_one_server():
                 assert f'{ns}/{rel}' in topics
         assert topics.count('/diagnostics') == 1 and '/clock' not in topics
         from peltier_chamber.nodes.topics import TOPICS
-        per_chamber = sum(not n.startswith('/') for n in TOPICS) + 3   # + clock, alarms, progress
+        per_chamber = sum(not n.startswith('/') for n in TOPICS) + 2   # + clock, progress
         assert len(topics) == 2 * per_chamber + 1                       # + /diagnostics
     finally:
         if lv is not None:
