@@ -581,6 +581,11 @@ class FaceLoop:
         branch = self.branch
         t = self._pids[branch].terms
         name = 'C_Dh' if branch is Branch.HEATING else 'C_Dc'
+        if self._ff_mode:            # the law runs around the feedforward: report the sum
+            return LoopSnapshot(name, branch.value, t.reference, self._smith.measurement,
+                                self._smith.prediction, t.p, t.i, t.d, self._ff_total,
+                                self._duty, self._ff_saturated and not self._fault,
+                                bool(self._fault), self._fault)
         return LoopSnapshot(name, branch.value, t.reference, self._smith.measurement,
                             self._smith.prediction, t.p, t.i, t.d, t.unclipped, self._duty,
                             t.output != t.unclipped, bool(self._fault), self._fault)

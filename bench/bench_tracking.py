@@ -1,0 +1,172 @@
+"""Tracking a known trace against the plan's bound (issue 14's targets): figures, not a test.
+
+For each trace (the bundled 24-h trace, the first ``--hours-36d`` hours of the bundled 36-day
+trace, and seeded traces of ``generate_cold_chain``: compressor cycling, defrosts, door
+openings, a loading excursion), on the fopdt and the physical plant at 20 degC ambient, Table 8
+gains, sensors with noise (seed 0), through the offline engine (``simulate``, the same samples
+as the graph):
+
+* the plan's bound (``plan_profile``: LP on the Table 5 model, 6-h windows, shared bridge);
+* MAE of the true and of the measured air without preview (the paper's cascade), with the
+  face-reference feedforward (``preview``) and with the duty feedforward of the face loop too
+  (``preview+duty``, ``PreviewParams(duty_feedforward=True)``);
+* the ratio of the true-air MAE to the bound and the issue's target 1.5 x bound + 0.02;
+* sigma(delta duty) on holds: the samples whose reference stays within +-0.3 degC over the
+  30 min either side (the issue's duty chatter);
+* on the 24-h trace, the ZN baseline of Table 6 (``controller_set='baseline-zn'``, no
+  preview) against ours: the ratio of the measured-air MAE.
+
+``--sweep``: the physical plant with each main constant at -20 % and +20 % (as
+``bench_robustness.py``, 4 kg load not added: the default plant), the 24-h trace, the three
+controllers: preview must not be worse than the pure cascade by more than a small margin, and
+must not oscillate (bench_robustness's detector on the flat windows).
+
+Usage: python bench/bench_tracking.py [--seeds 4:24,7:24,11:48,13:72] [--hours-36d 72]
+                                      [--plants fopdt,physical] [--sweep] [--no-traces]
+                                      [--sweep-modes off,preview,preview+duty]
+About 20 s of CPU per simulated day and controller on an idle core.
+"""
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+from peltier_chamber.core.config import cascade_params, config_dir, load_models
+from peltier_chamber.core.control.preview import PreviewParams
+from peltier_chamber.core.engine import TrialConfig, simulate
+from peltier_chamber.core.planning import PlanParams, plan_profile
+from peltier_chamber.core.profiles import Profile, generate_cold_chain, load_profile
+
+sys.path.insert(0, str(__import__('pathlib').Path(__file__).resolve().parent))
+from bench_robustness import CONSTANTS, oscillating_windows  # noqa: E402
+
+PARAMS = cascade_params()
+MODES = {'off': False,
+         'preview': PreviewParams.from_cascade(PARAMS),
+         'preview+duty': PreviewParams.from_cascade(PARAMS, duty_feedforward=True)}
+
+
+@dataclass
+class Row:
+    mae_true: float
+    mae_meas: float
+    chatter: float
+    osc: str
+
+
+def traces(seeds, hours_36d):
+    base = config_dir() / 'profiles'
+    out = [('cold_chain_24h', load_profile(base / 'cold_chain_24h.csv'))]
+    if hours_36d > 0:
+        full = load_profile(base / 'cold_chain_36d.csv')
+        keep = full.t_s <= hours_36d * 3600
+        out.append((f'cold_chain_36d[:{hours_36d:g}h]',
+                    Profile(full.t_s[keep], full.temperature_c[keep], 'cold_chain_36d')))
+    for seed, hours in seeds:
+        t, v, _ = generate_cold_chain(hours, seed=seed)
+        out.append((f'seed {seed}, {hours:g} h', Profile(np.asarray(t, float),
+                                                          np.round(np.asarray(v, float), 1),
+                                                          f'seed {seed}')))
+    return out
+
+
+def hold_chatter(ref, duty, half_window_s=1800, band_c=0.3):
+    """sigma(delta duty) over the samples whose reference stays within +-band over +-window."""
+    w = 2 * half_window_s + 1
+    flat = (maximum_filter1d(ref, w) - minimum_filter1d(ref, w)) <= 2 * band_c
+    dd = np.diff(duty)
+    sel = flat[1:]
+    return float(dd[sel].std()) if sel.sum() > 10 else float('nan')
+
+
+def run(profile, plant, mode, *, controller_set='optimized', overrides=None):
+    cfg = TrialConfig(profile, controller_set=controller_set, plant=plant, ambient_c=20.0,
+                      seed=0, preview=MODES[mode], plant_overrides=overrides or {})
+    r = simulate(cfg)
+    ref = r.reference_c
+    e_true = r.air_true_c - ref
+    e_meas = r.air_measured_c - ref
+    total, bad = oscillating_windows(e_true, ref, floor_c=-100.0)
+    return Row(float(np.abs(e_true).mean()), float(np.abs(e_meas).mean()),
+               hold_chatter(ref, r.duty), f'{bad}/{total}')
+
+
+def trace_table(seeds, hours_36d, plants):
+    models = load_models()
+    print('Tracking on traces (20 degC ambient, Table 8, sensors with noise, seed 0). MAE true '
+          '/ measured air (degC), ratio true MAE / bound, target 1.5 x bound + 0.02, '
+          'sigma(d duty) on holds, oscillating flat windows', flush=True)
+    print(f'{"trace":24s} {"bound":>6s} {"target":>6s}  {"plant":8s} {"mode":12s} '
+          f'{"true":>6s} {"meas":>6s} {"ratio":>6s} {"ok":>3s} {"chatter":>7s} {"osc":>5s} '
+          f'{"s/run":>6s}')
+    for name, prof in traces(seeds, hours_36d):
+        t0 = time.process_time()
+        plan = plan_profile(prof, models, PlanParams())
+        bound = plan.bound_mae_c
+        target = 1.5 * bound + 0.02
+        rows = {}
+        for plant in plants:
+            for mode in MODES:
+                c0 = time.process_time()
+                row = rows[plant, mode] = run(prof, plant, mode)
+                print(f'{name:24s} {bound:6.3f} {target:6.3f}  {plant:8s} {mode:12s} '
+                      f'{row.mae_true:6.3f} {row.mae_meas:6.3f} {row.mae_true / bound:6.2f} '
+                      f'{"yes" if row.mae_true <= target else "no":>3s} {row.chatter:7.4f} '
+                      f'{row.osc:>5s} {time.process_time() - c0:6.1f}', flush=True)
+        if name == 'cold_chain_24h':
+            for plant in plants:
+                zn = run(prof, plant, 'off', controller_set='baseline-zn')
+                ours = {m: rows[plant, m].mae_meas for m in ('off', 'preview+duty')}
+                print(f'{"":24s} ZN baseline {plant:8s} measured MAE {zn.mae_meas:.3f}: '
+                      f'ZN / ours {zn.mae_meas / ours["off"]:.1f}x without preview, '
+                      f'{zn.mae_meas / ours["preview+duty"]:.1f}x with preview+duty',
+                      flush=True)
+        print(f'{"":24s} ({time.process_time() - t0:.0f} s CPU for this trace)', flush=True)
+
+
+def sweep(delta, modes):
+    from peltier_chamber.core.plant.physical_plant import load_plant_params
+    prof = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+    nominal = load_plant_params()
+    print(f'\nSweep: physical plant, each main constant at -+{delta:.0%}, cold_chain_24h; MAE '
+          'of the true air (degC) and sigma(d duty) on holds; oscillating flat windows',
+          flush=True)
+    print(f'{"variant":26s} ' + '  '.join(f'{m:>22s}' for m in modes)
+          + '   worse than off by')
+    variants = [('nominal', {})]
+    for c in CONSTANTS:
+        for sign in (-1, 1):
+            variants.append((f'{c} {sign * delta:+.0%}',
+                             {c: getattr(nominal, c) * (1 + sign * delta)}))
+    for label, over in variants:
+        rows = {m: run(prof, 'physical', m, overrides=over) for m in modes}
+        worst = max(rows[m].mae_true - rows['off'].mae_true for m in modes if m != 'off')
+        print(f'{label:26s} ' + '  '.join(
+            f'{rows[m].mae_true:6.3f} s{rows[m].chatter:6.4f} {rows[m].osc:>5s}' for m in modes)
+            + f'   {worst:+.3f}', flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--seeds', default='4:24,7:24,11:48,13:72',
+                    help='seed:hours of the seeded traces, comma-separated')
+    ap.add_argument('--hours-36d', type=float, default=72.0)
+    ap.add_argument('--plants', default='fopdt,physical')
+    ap.add_argument('--sweep', action='store_true')
+    ap.add_argument('--no-traces', action='store_true')
+    ap.add_argument('--delta', type=float, default=0.2)
+    ap.add_argument('--sweep-modes', default='off,preview,preview+duty')
+    args = ap.parse_args(argv)
+    seeds = [(int(a), float(b)) for a, b in (s.split(':') for s in args.seeds.split(',') if s)]
+    if not args.no_traces:
+        trace_table(seeds, args.hours_36d, args.plants.split(','))
+    if args.sweep:
+        sweep(args.delta, ['off'] + [m for m in args.sweep_modes.split(',') if m != 'off'])
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
