@@ -91,7 +91,8 @@ def write_day(root: Path, day: int, n: int, storage: str = 'mcap', period: int =
     store = make_typestore()
     tpl = _templates(store, period)
     w = Writer(root / f'part_{day:04d}', version=9,
-               storage_plugin={'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage])
+               storage_plugin={'mcap': StoragePlugin.MCAP,
+                               'sqlite3': StoragePlugin.SQLITE3}[storage])
     w.open()
     full = {name: (name if name.startswith('/') else f'{NS}/{name}') for name in TOPICS}
     conns = {name: w.add_connection(full[name], t.type_name, typestore=store)
@@ -184,7 +185,8 @@ def main() -> None:
         print(f'  peak RSS: report process {me} MiB, largest worker {ch} MiB; at most '
               f'{float(me) + a.jobs * float(ch):.0f} MiB together (target <= 500 MB)')
         size = sum(f.stat().st_size for f in out.iterdir())
-        print(f'  output {size / 2**20:.0f} MiB ({", ".join(sorted(p.name for p in out.iterdir()))})')
+        names = ', '.join(sorted(p.name for p in out.iterdir()))
+        print(f'  output {size / 2**20:.0f} MiB ({names})')
     finally:
         if not a.keep:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -1,4 +1,5 @@
-"""``peltier-chamber report``: metrics and figures of a trial bag (:mod:`peltier_chamber.report`)."""
+"""``peltier-chamber report``: metrics and figures of a trial bag
+(:mod:`peltier_chamber.report`, ``docs/recording.md``)."""
 from __future__ import annotations
 
 import os

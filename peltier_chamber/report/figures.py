@@ -89,7 +89,8 @@ def draw_all(out, rec: dict, zooms: list, transients: list, m: dict, title: str,
     fig, ax = plt.subplots(figsize=(11, 4))
     _band(ax, t_h, rec, 'reference', 'k', 'reference', 1.0)
     _band(ax, t_h, rec, 'air', 'tab:blue', 'chamber air (measured)')
-    ax.set(xlabel='time (h)', ylabel='temperature (°C)', title=f'Reference and chamber air: {title}')
+    ax.set(xlabel='time (h)', ylabel='temperature (°C)',
+           title=f'Reference and chamber air: {title}')
     ax.legend(loc='best')
     ax.grid(alpha=0.3)
     save(fig, 'tracking.png', f'Reference and chamber air over the whole trial ({per_bin})')

@@ -1,4 +1,5 @@
-"""The rotating bag writer: splits never lose or duplicate, parts are complete, bad paths refused."""
+"""The rotating bag writer: splits never lose or duplicate, parts are complete, bad paths
+refused, a trial folder continued."""
 import numpy as np
 import pytest
 
