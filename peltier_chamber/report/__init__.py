@@ -142,7 +142,6 @@ def write_report(bag: str | os.PathLike, out: str | os.PathLike, title: str = ''
     finally:
         if csv_dir is not None:
             shutil.rmtree(csv_dir, ignore_errors=True)
-    (out / 'metrics.json').write_text(json.dumps(_jsonable(m), indent=2) + '\n')
     info = scan.info
     title = title or (f'{Path(info.get("profile", str(bag))).name}: controller '
                       f'{info.get("controller_set", "?")}, plant {info.get("plant", "?")}, '
@@ -152,8 +151,37 @@ def write_report(bag: str | os.PathLike, out: str | os.PathLike, title: str = ''
     zooms = zoom_windows(scan, [c[1] for c in transients], plan.zoom_half_s)
     figs, notes = draw_all(out, rec, zooms, transients, m, title, acc.record.bin_s,
                            acc.track.hist.counts, acc.track.hist.bin_c)
+    _alarms(out, scan, m, rec, figs, notes)
+    (out / 'metrics.json').write_text(json.dumps(_jsonable(m), indent=2) + '\n')
     write_page(out, bag, scan, m, title, figs, notes, csv=csv)
     return m
+
+
+def _alarms(out: Path, scan: BagScan, m: dict, rec: dict, figs: list, notes: list) -> None:
+    """The trial's alarms (``alarms.jsonl`` in the trial folder) on a timeline figure, and
+    their count in the metrics; a sentence when the trial raised none or kept no file."""
+    from ..core.alarms import alarm_intervals, plot_alarm_timeline, read_alarms
+    path = Path(scan.root) / 'alarms.jsonl'
+    events = read_alarms(path)
+    end_s = float(rec['t_s'][-1]) if len(rec['t_s']) else None
+    intervals = alarm_intervals(events, end_s)
+    m['alarms'] = {'raised': sum(1 for e in events if e.action == 'raise'),
+                   'open_at_end': sum(1 for iv in intervals if not iv.cleared)}
+    if not events:
+        notes.append('No alarm was raised during the trial.' if path.exists() else
+                     'No alarms.jsonl in the trial folder: the trial ran without the alarm node.')
+        return
+    from .figures import _plt
+    plt = _plt()
+    rows = max(len({iv.alarm_id for iv in intervals}), 1)
+    fig, ax = plt.subplots(figsize=(11, 0.6 + 0.45 * rows))
+    plot_alarm_timeline(ax, events, end_s=end_s)
+    ax.set(title='Alarms of the trial (raise to clear; hatched: still active at the end)')
+    fig.tight_layout()
+    fig.savefig(out / 'alarms.png', dpi=110)
+    plt.close(fig)
+    figs.append(('alarms.png', f'{m["alarms"]["raised"]} alarm(s) raised, on the chamber\'s '
+                 'clock'))
 
 
 def _jsonable(v):

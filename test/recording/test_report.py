@@ -202,3 +202,25 @@ def test_bad_paths_are_refused_in_one_line(tmp_path, capsys):
     assert err.count('\n') == 1 and 'no such directory' in err and 'Traceback' not in err
     assert main(['report', str(tmp_path / 'bag'), '--out', '/proc/report']) == 2
     assert '--out /proc/report' in capsys.readouterr().err
+
+
+def test_the_alarms_of_the_trial_on_a_timeline(tmp_path):
+    from peltier_chamber.core.alarms import AlarmMonitor, AlarmParams, AlarmSink
+    Trial(n=3000).write(tmp_path / 'bag')
+    m = write_report(tmp_path / 'bag', tmp_path / 'r0')
+    assert m['alarms'] == {'raised': 0, 'open_at_end': 0}
+    assert 'without the alarm node' in (tmp_path / 'r0' / 'index.html').read_text()
+    # a 2 degC excursion from 600 to 1800 s: raised after the 10-min hold, cleared after it
+    mon = AlarmMonitor(AlarmParams())
+    sink = AlarmSink(tmp_path / 'bag' / 'alarms.jsonl')
+    for t in range(0, 3000):
+        air = 6.0 if 600 <= t < 1800 else 4.0
+        for e in mon.step(float(t), 4.0, air, 0.1):
+            sink.emit(e)
+    sink.close()
+    m = write_report(tmp_path / 'bag', tmp_path / 'r1')
+    assert m['alarms'] == {'raised': 1, 'open_at_end': 0}
+    png = (tmp_path / 'r1' / 'alarms.png').read_bytes()
+    assert png[:8] == b'\x89PNG\r\n\x1a\n' and 'alarms.png' in (
+        tmp_path / 'r1' / 'index.html').read_text()
+    assert json.loads((tmp_path / 'r1' / 'metrics.json').read_text())['alarms']['raised'] == 1
