@@ -259,7 +259,11 @@ def test_bringup_processes_a_node_refusing_its_params_is_exit_2(ros_env, tmp_pat
     assert 'Traceback' not in p.stderr
 
 
-def test_bringup_refuses_a_namespace_whose_clock_has_a_publisher(context, capfd, tmp_path):
+def test_bringup_refuses_a_namespace_whose_clock_has_a_publisher(context, capfd, tmp_path,
+                                                                 monkeypatch):
+    # the watch ends at the first finding: a long window costs nothing here and keeps a slow
+    # discovery on a loaded machine from starting the chamber
+    monkeypatch.setattr(bringup, 'GRAPH_WATCH_S', 30.0)
     from rosgraph_msgs.msg import Clock as ClockMsg
     from peltier_chamber.nodes.common import CLOCK_QOS
     prof = write_profile(tmp_path / 'p.csv', [(0, 10), (600, 11)])

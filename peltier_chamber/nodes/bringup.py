@@ -10,7 +10,7 @@ Several chambers: repeat ``--namespace``; each simulated chamber then gets its o
 (``<ns>/clock``, remapped for every node of that chamber), so the chambers neither see each
 other's topics nor share simulated time.
 
-Before any node is created the graph is watched for about a second: a chamber whose clock topic
+Before any node is created the graph is watched for up to 2 s: a chamber whose clock topic
 or ``<ns>/clock`` already has a publisher, or whose namespace already holds one of its nodes, is
 refused naming that publisher (another chamber or simulation on this ROS domain would corrupt
 both). The process ends when every chamber's trial is complete (``--duration-h`` or the
@@ -503,7 +503,12 @@ def _endpoint_node(info) -> str:
     return f'{info.node_namespace.rstrip("/")}/{info.node_name}'
 
 
-def refuse_busy(context, specs: list[ChamberSpec], wait_s: float = 1.0) -> None:
+# how long chamber_bringup watches the graph before it starts (ends early at a finding): the
+# discovery of the processes already on the domain, a few hundred ms on an idle machine
+GRAPH_WATCH_S = 2.0
+
+
+def refuse_busy(context, specs: list[ChamberSpec], wait_s: float | None = None) -> None:
     """Raise :class:`ConfigError` when :func:`busy_clocks` finds anything (before any node of
     the chambers exists)."""
     import os
@@ -511,7 +516,7 @@ def refuse_busy(context, specs: list[ChamberSpec], wait_s: float = 1.0) -> None:
     probe = Node(f'chamber_bringup_probe_{os.getpid()}', context=context, enable_rosout=False,
                  start_parameter_services=False)
     try:
-        found = busy_clocks(probe, specs, wait_s)
+        found = busy_clocks(probe, specs, GRAPH_WATCH_S if wait_s is None else wait_s)
     finally:
         probe.destroy_node()
     if found:
