@@ -58,6 +58,10 @@ class SampleAligner:
         self._duties: deque = deque()
         self.counts = dict.fromkeys(CHANNELS, 0)       # messages received per channel
         self.metrics = StreamingMetrics()
+        self._waiting = False          # pre-conditioning: metrics wait for the profile start
+        self.profile_start_ns: int | None = None
+        self.precondition_samples = 0
+        self._held = deque()
         self.record = Decimator(CHANNELS, max_bins=max_bins, bin_s=bin_s)
         self.aligned = 0           # samples present on every stamped topic
         self.incomplete = 0        # closed samples missing a stamped topic (dropout)
@@ -140,11 +144,37 @@ class SampleAligner:
         if self.first_ns is None:
             self.first_ns = k
         self.last_ns = k
-        self.metrics.add(float(ref), float(air))
+        self._metric(k, float(ref), float(air))
         item = (k, ref, air, face, face_ref, d)
         self._chunk.append(item)
         if self.keep_series:
             self._kept.append(item)
+
+    def wait_for_profile_start(self) -> None:
+        """Pre-conditioning: the metrics cover the profile part only; samples are held until
+        the player's ``profile_start`` says where it begins (:meth:`set_profile_start`)."""
+        self._waiting = True
+
+    def set_profile_start(self, t_ns: int) -> None:
+        if self.profile_start_ns is not None:
+            return
+        self.profile_start_ns = int(t_ns)
+        held, self._held = self._held, deque()
+        for k, ref, air in held:
+            self._metric(k, ref, air)
+
+    def _metric(self, k: int, ref: float, air: float) -> None:
+        if self._waiting:
+            if self.profile_start_ns is None:
+                self._held.append((k, ref, air))
+                if len(self._held) > self.window:    # long before the start: pre-conditioning
+                    self._held.popleft()
+                    self.precondition_samples += 1
+                return
+            if k < self.profile_start_ns:
+                self.precondition_samples += 1
+                return
+        self.metrics.add(ref, air)
 
     def _flush_chunk(self, force: bool) -> None:
         if not self._chunk or (len(self._chunk) < 512 and not force):
@@ -175,7 +205,7 @@ class TrialMonitor(Node):
     samples go through a :class:`SampleAligner`."""
 
     def __init__(self, *, tap: Tap | None = None, keep_series: bool = False,
-                 **kwargs) -> None:
+                 precondition: bool = False, **kwargs) -> None:
         super().__init__('trial_monitor', **kwargs)
         self.aligner = SampleAligner(keep_series=keep_series)
         self.complete = False
@@ -190,6 +220,11 @@ class TrialMonitor(Node):
         self._subscribe(f'{ns}/duty', Float64, tap_qos(),
                         lambda raw: duty(deserialize_message(raw, Float64).data))
         self._subscribe(f'{ns}/trial_complete', Bool, LATCHED_QOS, self._on_complete)
+        if precondition:
+            self.aligner.wait_for_profile_start()
+            self._subscribe(f'{ns}/profile_start', Float64, LATCHED_QOS, lambda raw: (
+                self.aligner.set_profile_start(round(
+                    deserialize_message(raw, Float64).data * 1e9))))
         self.tap.consume(self._read)
         self._start = self.create_client(Trigger, 'plant_sim/start')
         # a steady heartbeat: rclpy's EventsExecutor.spin_once(timeout) does not return on its

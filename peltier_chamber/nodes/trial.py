@@ -127,6 +127,15 @@ def _spin(ex, context, timeout_s: float = 0.05, monitor=None) -> None:
         raise KeyboardInterrupt from None
 
 
+def _samples(monitor, spec, n: int) -> int:
+    """Samples the chamber runs: ``n``, plus the pre-conditioning once the player has said
+    where the profile starts."""
+    start = monitor.aligner.profile_start_ns
+    if not spec.precondition or start is None:
+        return n
+    return n + int(round(start / 1e9 / spec.dt_s))
+
+
 def _check(chambers) -> None:
     bad = [f for c in chambers for f in c.failed()]
     if bad:
@@ -191,7 +200,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 tap = rec.tap          # the monitor reads the recorder's batches
             # stamps carry the sample time: no /clock subscription (one callback less a sample)
             mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli, tap=tap,
-                               keep_series=keep_series)
+                               keep_series=keep_series, precondition=s.precondition)
             monitors.append(mon)
             ex.add_node(mon)
         specs = [replace(s, extra={**s.extra, 'plant_sim': {
@@ -225,12 +234,15 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         while True:
             _spin(ex, context, monitor=monitors[0])
             now = time.perf_counter()
-            if all(m.complete and m.count() >= n for m, n in zip(monitors, expected)):
-                # the last sample's face reference / duty may still be in flight
-                settle = now + 0.5
+            if all(m.complete and m.count() >= _samples(m, s, n)
+                   for m, s, n in zip(monitors, specs, expected)):
+                # the last sample's face reference and duty may still be in flight: wait for
+                # them by count (the 30 s bound only guards against a peer that died)
+                settle = now + 30.0
                 while (now < settle and not all(
-                        m.count('duty') >= n and m.count('cell_reference') >= n
-                        for m, n in zip(monitors, expected))):
+                        m.count('duty') >= _samples(m, s, n)
+                        and m.count('cell_reference') >= _samples(m, s, n)
+                        for m, s, n in zip(monitors, specs, expected))):
                     _spin(ex, context, 0.01)
                     now = time.perf_counter()
                 break
@@ -266,16 +278,30 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 acc = plan.whole_trial_metrics(acc)
             streamed = acc.result()
             series = al.arrays() if keep_series else None
-            metrics = streamed if series is None or plan is not None else trial_metrics(
-                series['air_temperature'], series['reference'])
+            if series is None or plan is not None:
+                metrics = streamed
+            else:                   # exactly the array form, over the profile part
+                part = (series['t_s'] >= al.profile_start_ns / 1e9 if al.profile_start_ns
+                        is not None else slice(None))
+                metrics = trial_metrics(series['air_temperature'][part],
+                                        series['reference'][part])
+            if al.profile_start_ns is not None and s.precondition:
+                metrics['precondition'] = {'duration_s': al.profile_start_ns / 1e9,
+                                           'samples': al.precondition_samples}
             out.append(GraphTrial(s, series, metrics, wall, al.aligned, streamed,
                                   al.decimated(), k0, al.incomplete, al.late, acc))
         return out
     finally:
-        for c in chambers:
-            (c.stop if processes else c.destroy)()
-        for m in monitors:
-            m.destroy_node()
-        for r in recorders:
-            r.destroy_node()        # closes the bag: complete on disk
+        # every node is released even when Ctrl-C lands in one of the destroys (a recorder
+        # closing its bag re-raises a KeyboardInterrupt that waited for its writer)
+        interrupted = None
+        for release in ([(c.stop if processes else c.destroy) for c in chambers]
+                        + [m.destroy_node for m in monitors]
+                        + [r.destroy_node for r in recorders]):  # closes the bag: complete
+            try:
+                release()
+            except KeyboardInterrupt as exc:
+                interrupted = exc
         rclpy.try_shutdown(context=context)
+        if interrupted is not None:
+            raise interrupted

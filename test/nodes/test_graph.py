@@ -92,8 +92,9 @@ def test_preconditioning_over_the_graph_equals_the_offline_engine(tmp_path):
     the profile's duration later: the same samples as the engine's pre-conditioned trial."""
     prof = write_profile(tmp_path / 'p.csv', [(0, 8), (600, 8), (601, 12), (1200, 12)])
     pc = {'precondition': True, 'precondition_hold_s': 300.0}
-    spec = ChamberSpec(profile=prof, plant='fopdt', initial_air_c=11.0, extra={
-        'reference_player': pc, 'plant_sim': {'duration_from_profile_start': True}})
+    spec = ChamberSpec(profile=prof, plant='fopdt', initial_air_c=11.0, precondition=True,
+                       extra={'reference_player': pc,
+                              'plant_sim': {'duration_from_profile_start': True}})
     trial = run_graph([spec], timeout_s=240)[0]
     from peltier_chamber.core.playback import PreconditionParams
     eng = simulate(TrialConfig(load_profile(prof), plant='fopdt', initial_air_c=11.0,
@@ -104,6 +105,10 @@ def test_preconditioning_over_the_graph_equals_the_offline_engine(tmp_path):
         got, want = trial.series[topic], getattr(eng, field)
         assert got.shape == want.shape, topic
         assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
+    # the metrics cover the profile part, the pre-conditioning reported apart
+    assert trial.metrics['samples'] == eng.metrics['samples'] == 1201
+    assert trial.metrics['mae'] == pytest.approx(eng.metrics['mae'], abs=1e-12)
+    assert trial.metrics['precondition']['duration_s'] == eng.profile_start_s
 
 
 def test_preview_over_the_graph_equals_the_offline_engine(tmp_path):
