@@ -83,7 +83,7 @@ class PreviewParams:
     anticipation: float = 1.0       # scale of the dynamic part (f* - static inverse of r now)
     duty_feedforward: bool = False  # the face loop adds the inverse of G_D (PreviewFaceLoop)
     duty_smoothing_s: float = 300.0  # window of the face trajectory's slope in that inverse
-    duty_reference_smoothing_s: float = 120.0  # window of the reference slope in that f*
+    duty_reference_smoothing_s: float = 600.0  # window of the reference slope in that f*
 
     def __post_init__(self) -> None:
         o = 'PreviewParams'

@@ -232,6 +232,19 @@ def test_model_error_of_20_percent_is_never_worse_and_does_not_oscillate(what, f
     # sit on it; gains x1.2: 0.14 degC 1 h into the hold, the pure cascade 0.11)
     if what != 'gain' or factor > 1:
         assert tail.max() < 0.2
+    # the duty feedforward of the face loop (from the raw reference, its measured best wiring):
+    # not worse than the pure cascade, and no oscillation. The exception is again gains x0.8
+    # (measured 4.30 vs 3.57 degC, +20 %): that chamber sits on its cooling floor, the face
+    # law's integral is back-calculated to (-1 - d_ff), and when a warm event takes the
+    # cooling feedforward to 0 the cooling drops until the integral winds back
+    # (docs/tracking.md); the reason the duty feedforward is off by default
+    air_d, duty_d = run(ref, preview=True, plant_models=models, duty_ff=True)
+    mae_d = np.abs(air_d - ref).mean()
+    print(f'{what} x{factor}: duty feedforward {mae_d:.4f}')
+    assert mae_d <= (1.25 if what == 'gain' and factor < 1 else 1.0) * mae_off
+    tail = np.abs(air_d - ref)[-1800:]
+    assert tail.max() <= np.abs(air_d - ref)[-3600:-1800].max() + 1e-9
+    assert np.all(duty_d[-1800:] <= 0) or np.all(duty_d[-1800:] >= 0)
 
 
 # --- the duty feedforward of the face loop (PreviewFaceLoop) --------------------------------
@@ -241,11 +254,12 @@ OMEGA_C, TAU_C = 34.67, 18.17 * 60
 
 
 def test_duty_feedforward_lags_and_horizon():
-    # the same look-ahead as without it (the face loop's mean delay); the horizon adds half
-    # the window of the face trajectory's slope (300 s)
+    # the same look-ahead as without it (the face loop's mean delay); the horizon: half the
+    # window of the reference slope inside the duty inverse (600 s) and half the window of
+    # the face trajectory's slope (300 s)
     assert DUTY_FF.heating_lag_s == PREVIEW.heating_lag_s
     assert DUTY_FF.cooling_lag_s == PREVIEW.cooling_lag_s
-    assert DUTY_FF.horizon_samples == math.ceil(242.35 + 70.2 + 60.0 + 150.0)
+    assert DUTY_FF.horizon_samples == math.ceil(242.35 + 70.2 + 300.0 + 150.0)
 
 
 def test_duty_feedforward_by_hand():
