@@ -234,7 +234,7 @@ def test_model_error_of_20_percent_is_never_worse_and_does_not_oscillate(what, f
         assert tail.max() < 0.2
     # the duty feedforward of the face loop (from the raw reference, its measured best wiring):
     # not worse than the pure cascade, and no oscillation. The exception is again gains x0.8
-    # (measured 4.30 vs 3.57 degC, +20 %): that chamber sits on its cooling floor and the
+    # (measured 4.34 vs 3.57 degC, +22 %): that chamber sits on its cooling floor and the
     # model inverse of the raw reference stops cooling ahead of each warm event the chamber
     # does not need to anticipate (the face-reference feedforward from the raw reference alone
     # gives 4.31; from the plan's air, above, 3.61); docs/tracking.md
