@@ -24,6 +24,9 @@ def add_arguments(p) -> None:
                    help='window of the rate check, minutes (default 30)')
     p.add_argument('--interpolation', choices=('linear', 'hold'), default='linear')
     p.add_argument('--strict', action='store_true', help='exit 1 when beyond the authority')
+    p.add_argument('--no-bound', action='store_true',
+                   help='skip the tracking bound (the plan on the identified model: about 1 s '
+                   'per simulated day here)')
     p.add_argument('--json', action='store_true')
 
 
@@ -46,6 +49,13 @@ def run(args) -> int:
     full_cool = steady_state(params, -1.0, args.ambient).air_c
     lo_t, hi_t = float(p.temperature_c.min()), float(p.temperature_c.max())
     near = sorted({round(v, 1) for v in (lo_t, float(p.temperature_c.mean()), hi_t)})
+    bound = None
+    if not args.no_bound:        # the best tracking the identified chamber can do (the plan)
+        from ..core.planning.planner import PlanParams, plan_profile
+        plan = plan_profile(p, params=PlanParams(ambient_c=args.ambient),
+                            interpolation=args.interpolation)
+        bound = {'bound_mae': plan.bound_mae_c, 'bound_max': plan.bound_max_c,
+                 'infeasible_segments': len(plan.infeasible)}
     if args.json:
         from .common import write_json
         write_json({
@@ -59,7 +69,8 @@ def run(args) -> int:
                                      'cooling_c_per_h': float(a.rate_at(t, False))}
                                     for t in near]},
             'beyond': [{'kind': e.kind, 'start_h': e.start_s / 3600, 'end_h': e.end_s / 3600,
-                        'worst_h': e.worst_s / 3600, 'worst_c': e.worst_c} for e in beyond]},
+                        'worst_h': e.worst_s / 3600, 'worst_c': e.worst_c} for e in beyond],
+            'bound': bound},
             '-')
     else:
         print(f'{args.csv}: OK, {p.t_s.size} samples over {p.duration_s / 3600:.2f} h, '
@@ -72,6 +83,11 @@ def run(args) -> int:
             print(f'  from a hold at {t:6.1f} °C: fastest warming '
                   f'{a.rate_at(t, True):+6.1f} °C/h, cooling {a.rate_at(t, False):+6.1f} °C/h '
                   f'(mean over {args.window_min:g} min)')
+        if bound is not None:
+            print(f'  tracking bound on the identified model (Table 5, the plan): MAE '
+                  f'{bound["bound_mae"]:.3f} °C, max {bound["bound_max"]:.2f} °C, '
+                  f'{bound["infeasible_segments"]} segment(s) no controller can follow '
+                  '(peltier-chamber plan for the trajectories)')
         if not beyond:
             print('  the whole profile is within the authority')
         else:

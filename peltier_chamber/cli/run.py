@@ -27,6 +27,9 @@ def add_arguments(p) -> None:
                    help='wall time between bag parts: the most a hard kill can lose')
     p.add_argument('--json', action='store_true', help='print the metrics as JSON')
     p.add_argument('--metrics-json', help='also write the metrics JSON to this file')
+    p.add_argument('--domain-id', type=int, metavar='N',
+                   help='run on ROS domain N (default: a free domain of its own, so a '
+                   'rehearsal never disturbs a chamber on the lab\'s domain)')
     p.add_argument('--resume', metavar='TRIAL_DIR',
                    help='continue an interrupted simulated trial from its trial.json and its '
                    'last complete bag part (new parts appended in the same folder)')
@@ -87,11 +90,61 @@ def _resume_plan(args):
         plant=args.plant if args.plant != DEFAULT.plant else None)
 
 
+def _domain_in_use(domain: int, wait_s: float = 0.5) -> bool:
+    """Whether another ROS node is on ``domain`` (localhost discovery), watched for ``wait_s``."""
+    import os
+    import time
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = rclpy.create_node(f'run_probe_{os.getpid()}', context=ctx,
+                                 start_parameter_services=False, enable_rosout=False)
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            if len(node.get_node_names()) > 1:
+                return True
+            time.sleep(0.05)
+        return False
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def isolate(domain_id: int | None) -> int:
+    """The ROS domain of this run, set in the environment before any rclpy context exists (the
+    nodes of --processes inherit it): ``domain_id`` if given (refused while another chamber is
+    there), else the first free domain of 150-232 counted from this process's id."""
+    import os
+    from ..core.errors import ConfigError
+    if domain_id is not None:
+        if not 0 <= domain_id <= 232:
+            raise ConfigError(f'--domain-id {domain_id}: a ROS domain is 0-232')
+        if _domain_in_use(domain_id):
+            raise ConfigError(f'--domain-id {domain_id}: other ROS nodes run on that domain; a '
+                              'rehearsal there could disturb them: leave --domain-id out')
+        chosen = domain_id
+    else:
+        start = os.getpid() % 83
+        for i in range(83):
+            chosen = 150 + (start + i) % 83
+            if not _domain_in_use(chosen, 0.2):
+                break
+        else:
+            raise ConfigError('run: no free ROS domain in 150-232 for an isolated run')
+    os.environ['ROS_DOMAIN_ID'] = str(chosen)
+    return chosen
+
+
 def run(args) -> int:
     from dataclasses import replace
     from ..nodes.bringup import specs_from_args
     from ..nodes.trial import run_graph
     from ..recording.bag import check_writable
+    from ..core.errors import ConfigError
+    if not 1.0 <= args.flush_interval_s <= 3600.0:
+        raise ConfigError(f'--flush-interval-s {args.flush_interval_s:g}: the wall time between '
+                          'bag parts must be 1-3600 s')
+    domain = isolate(args.domain_id)
     plan = None
     if args.resume:
         plan = _resume_plan(args)
@@ -109,6 +162,9 @@ def run(args) -> int:
     out = sys.stderr if args.json else sys.stdout
     for s in specs:
         print(header(s, args.processes, plan), file=out, flush=True)
+    print(f'  on ROS domain {domain}' + ('' if args.domain_id is not None else
+          ' (a free domain of its own: --domain-id N to run where other tools can watch)'),
+          file=out, flush=True)
     if plan is not None:
         plan.record(_command())
     try:

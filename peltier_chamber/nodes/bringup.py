@@ -99,13 +99,15 @@ class ChamberSpec(TrialSpec):
         sim = {'use_sim_time': True}
         loops = dict(sim, controller_set=s.controller_set)
         out = {
-            'reference_player': dict(sim, profile=s.profile, interpolation=s.interpolation),
-            'air_loop': dict(loops),
+            'reference_player': dict(sim, profile=s.profile, interpolation=s.interpolation,
+                                     precondition=bool(s.precondition)),
+            'air_loop': dict(loops, preview=bool(s.preview), neutral_face_c=float(s.ambient_c)),
             'face_loop': dict(loops, neutral_face_c=float(s.ambient_c)),
             'plant_sim': {'plant': s.plant, 'dt_s': s.dt_s, 'ambient_c': float(s.ambient_c), 'seed': int(s.seed),
                           'initial_air_c': float(s.initial_air_c),
                           'real_time_factor': float(s.real_time_factor),
-                          'duration_s': float(s.duration_s)},
+                          'duration_s': float(s.duration_s),
+                          'duration_from_profile_start': bool(s.precondition)},
         }
         if s.load_kg:
             out['plant_sim']['load_mass_kg'] = float(s.load_kg)
@@ -115,6 +117,8 @@ class ChamberSpec(TrialSpec):
             # so the loops compute on each sample with the latest inputs (no lockstep)
             out['air_loop']['lockstep'] = False
             out['face_loop']['lockstep'] = False
+            # the device stops at its 65 °C face limit (what its NTCs read): ask for less
+            out['air_loop']['face_max_c'] = 60.0
             del out['plant_sim']
             out['hardware_interface'] = {'port': s.port, 'autostart': True,
                                          'sample_period_s': s.dt_s}

@@ -114,15 +114,9 @@ def _spin(ex, context, timeout_s: float = 0.05, monitor=None) -> None:
     from rclpy.executors import ExternalShutdownException
     from .common import spin_once
     try:
-        if monitor is None:
-            spin_once(ex, timeout_s, context.ok)
-        else:
-            try:
-                ex.spin_until_future_complete(monitor.wake_future(), timeout_sec=timeout_s)
-            except RuntimeError:
-                if context.ok():
-                    raise
-                raise ExternalShutdownException() from None
+        # Ctrl-C is taken between callbacks by spin_once (never raised inside one)
+        spin_once(ex, timeout_s, context.ok,
+                  future=monitor.wake_future() if monitor is not None else None)
     except ExternalShutdownException:  # SIGINT / SIGTERM: rclpy shut the context down
         raise KeyboardInterrupt from None
 

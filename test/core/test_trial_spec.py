@@ -31,8 +31,9 @@ def test_parsed_defaults_are_the_specs_and_round_trip_through_json():
     add_trial_arguments(ap)
     spec = spec_from_args(ap.parse_args([]))
     assert spec == DEFAULT
-    s2 = spec_from_args(ap.parse_args(['--ambient', '15', '--no-preview', '--duration-h', '2']))
-    assert (s2.ambient_c, s2.preview, s2.duration_s) == (15.0, False, 7200.0)
+    s2 = spec_from_args(ap.parse_args(['--ambient', '15', '--preview', '--duration-h', '2']))
+    assert (s2.ambient_c, s2.preview, s2.duration_s) == (15.0, True, 7200.0)
+    assert not spec_from_args(ap.parse_args(['--preview', '--no-preview'])).preview
     assert TrialSpec.from_json(s2.to_json()) == s2
     with pytest.raises(ConfigError, match=r"unknown trial field\(s\) \['kpp'\]"):
         TrialSpec.from_json({**s2.to_json(), 'kpp': 1})

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from peltier_chamber.core.trial_spec import TrialSpec
 from peltier_chamber.core.engine import TrialConfig, simulate
 from peltier_chamber.core.profiles import load_profile
 from peltier_chamber.nodes.bringup import ChamberSpec
@@ -20,6 +21,7 @@ pytestmark = pytest.mark.usefixtures('ros_env')       # each test in its own ROS
 
 
 def assert_equal_to_engine(trial, profile_path, **cfg):
+    cfg.setdefault('preview', TrialSpec().preview)      # the trial's default, as ChamberSpec's
     eng = simulate(TrialConfig(load_profile(profile_path), **cfg))
     assert trial.samples == eng.t_s.size
     np.testing.assert_array_equal(trial.series['t_s'], eng.t_s)
@@ -93,12 +95,14 @@ def test_preconditioning_over_the_graph_equals_the_offline_engine(tmp_path):
     prof = write_profile(tmp_path / 'p.csv', [(0, 8), (600, 8), (601, 12), (1200, 12)])
     pc = {'precondition': True, 'precondition_hold_s': 300.0}
     spec = ChamberSpec(profile=prof, plant='fopdt', initial_air_c=11.0, precondition=True,
+                       preview=True,
                        extra={'reference_player': pc,
                               'plant_sim': {'duration_from_profile_start': True}})
     trial = run_graph([spec], timeout_s=240)[0]
     from peltier_chamber.core.playback import PreconditionParams
     eng = simulate(TrialConfig(load_profile(prof), plant='fopdt', initial_air_c=11.0,
-                               precondition=PreconditionParams(True, hold_s=300.0)))
+                               precondition=PreconditionParams(True, hold_s=300.0),
+                               preview=True))         # both on, as the trial's defaults
     assert 300.0 < eng.profile_start_s < 3600.0
     assert trial.samples == eng.t_s.size
     for topic, field in SERIES.items():
@@ -116,8 +120,7 @@ def test_preview_over_the_graph_equals_the_offline_engine(tmp_path):
     engine's preview trial sample for sample; the preview leads a ramp that the pure cascade
     follows late."""
     prof = write_profile(tmp_path / 'p.csv', [(0, 10), (3000, 10), (4200, 16), (4800, 16)])
-    spec = ChamberSpec(profile=prof, plant='fopdt', extra={
-        'air_loop': {'preview': True, 'neutral_face_c': 20.0}})
+    spec = ChamberSpec(profile=prof, plant='fopdt', preview=True)
     trial = run_graph([spec], timeout_s=240)[0]
     eng = simulate(TrialConfig(load_profile(prof), plant='fopdt', preview=True))
     assert trial.samples == eng.t_s.size
@@ -129,3 +132,20 @@ def test_preview_over_the_graph_equals_the_offline_engine(tmp_path):
     lag_preview = np.mean(np.abs(eng.air_true_c - eng.reference_c)[ramp])
     lag_plain = np.mean(np.abs(plain.air_true_c - plain.reference_c)[ramp])
     assert lag_preview < 0.5 * lag_plain
+
+
+def test_duty_feedforward_over_the_graph_equals_the_offline_engine(tmp_path):
+    """Both loops with the preview (the face loop's duty feedforward from the same
+    reference_preview) give the engine's samples."""
+    from peltier_chamber.core.config import cascade_params
+    from peltier_chamber.core.control.preview import PreviewParams
+    prof = write_profile(tmp_path / 'p.csv', [(0, 10), (3000, 10), (4200, 16), (4800, 16)])
+    spec = ChamberSpec(profile=prof, plant='fopdt', preview=True, extra={
+        'face_loop': {'preview': True}})
+    trial = run_graph([spec], timeout_s=240)[0]
+    pp = PreviewParams.from_cascade(cascade_params(), duty_feedforward=True)
+    eng = simulate(TrialConfig(load_profile(prof), plant='fopdt', preview=pp))
+    assert trial.samples == eng.t_s.size
+    for topic, field in SERIES.items():
+        got, want = trial.series[topic], getattr(eng, field)
+        assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
