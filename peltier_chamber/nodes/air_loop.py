@@ -17,12 +17,11 @@ from dataclasses import replace
 
 from sensor_msgs.msg import Temperature
 
-from peltier_chamber_msgs.msg import LoopState, ReferencePreview
+from peltier_chamber_msgs.msg import LoopState
 
 from ..core.config import cascade_params
 from ..core.control import AirLoop, AirLoopParams
 from ..core.control.preview import PreviewAirLoop, PreviewFeedforward, PreviewParams
-from ..core.playback import resample
 from .common import DATA_QOS, Param, declare, spin_node
 from .topics import temperature_msg
 from .loop_node import GATE_PARAMS, LoopNode
@@ -75,8 +74,7 @@ class AirLoopNode(LoopNode):
         self.add_input(LoopState, 'face_loop/state', 'inner', lag_s=self._params.dt_s,
                        required=False, value=lambda m: m.saturated and not m.fault)
         if self.outer is not None:
-            self.add_input(ReferencePreview, 'reference_preview', 'preview',
-                           value=lambda m: (m.step_s, m.temperature_c))
+            self.add_preview_input(self._n_ahead, self._params.dt_s)
         self._pub = self.create_publisher(Temperature, 'cell_reference', DATA_QOS)
         self._inner_seen = False
         names = [p.name for p in specs if not p.read_only]
@@ -91,15 +89,6 @@ class AirLoopNode(LoopNode):
         if self.outer is not None:
             self.outer.set_ambient(nf)
 
-    def _ahead(self, t_s: float, age_s: float):
-        """This sample's reference ahead at the sample time (NaN: a missing or stale preview,
-        which the preview loop treats as a bad reference)."""
-        got = self.gate.value('preview')
-        if got is None or t_s - self.gate.stamp('preview') > age_s or self.clock_fault:
-            return [math.nan]
-        step_s, values = got
-        return resample(values, step_s, self._params.dt_s, self._n_ahead)
-
     def compute(self, t_s: float) -> None:
         age = self._params.max_age_s
         ref = self.fresh('reference', t_s, age)
@@ -110,7 +99,7 @@ class AirLoopNode(LoopNode):
             out = self.loop.step(t_s, ref, self.gate.value('air'), face_c=face,
                                  inner_saturated=saturated)
         else:
-            out = self.outer.step(t_s, self._ahead(t_s, age), self.gate.value('air'),
+            out = self.outer.step(t_s, self.ahead(t_s, age), self.gate.value('air'),
                                   face_c=face, inner_saturated=saturated, reference_c=ref)
         self._pub.publish(temperature_msg('cell_reference', out, t_s))
         snap = self.loop.state

@@ -19,12 +19,9 @@ from dataclasses import replace
 from sensor_msgs.msg import Temperature
 from std_msgs.msg import Float64
 
-from peltier_chamber_msgs.msg import ReferencePreview
-
 from ..core.config import cascade_params
 from ..core.control import FaceLoop, FaceLoopParams
 from ..core.control.preview import PreviewFaceLoop, PreviewFeedforward, PreviewParams
-from ..core.playback import resample
 from .common import DATA_QOS, Param, declare, spin_node
 from .loop_node import GATE_PARAMS, LoopNode
 from .loop_params import Retuner, model_from, model_params, tuning_from, tuning_params
@@ -78,8 +75,7 @@ class FaceLoopNode(LoopNode):
                        value=lambda m: m.temperature)
         self.add_input(Temperature, 'cell_reference', 'reference', value=lambda m: m.temperature)
         if self.inner is not None:
-            self.add_input(ReferencePreview, 'reference_preview', 'preview',
-                           value=lambda m: (m.step_s, m.temperature_c))
+            self.add_preview_input(self._n_ahead, self._params.dt_s)
         self._pub = self.create_publisher(Float64, 'duty', DATA_QOS)
         names = [p.name for p in specs if not p.read_only]
         Retuner(self, names, self._retune)
@@ -97,22 +93,13 @@ class FaceLoopNode(LoopNode):
         else:
             self.loop.set_neutral(nf)
 
-    def _ahead(self, t_s: float, age_s: float):
-        """This sample's reference ahead at the sample time, as ``air_loop`` builds it (NaN: a
-        missing or stale preview, which the preview face loop treats as a bad reference)."""
-        got = self.gate.value('preview')
-        if got is None or t_s - self.gate.stamp('preview') > age_s or self.clock_fault:
-            return [math.nan]
-        step_s, values = got
-        return resample(values, step_s, self._params.dt_s, self._n_ahead)
-
     def compute(self, t_s: float) -> None:
         age = self._params.max_age_s
         ref = self.fresh('reference', t_s, age)
         if self.inner is None:
             duty = self.loop.step(t_s, ref, self.gate.value('cell'))
         else:
-            duty = self.inner.step(t_s, self._ahead(t_s, age), ref, self.gate.value('cell'))
+            duty = self.inner.step(t_s, self.ahead(t_s, age), ref, self.gate.value('cell'))
         if not math.isfinite(duty):   # cannot happen by construction; an actuator never gets NaN
             duty = 0.0
         snap = self.loop.state

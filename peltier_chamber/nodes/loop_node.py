@@ -155,6 +155,25 @@ class LoopNode(Node):
         if self.samples and wall_s() - self._last_input_wall > 5.0 and not self.clock_fault:
             self.diag.set('STALE', 'no input for more than 5 s of wall time')
 
+    def add_preview_input(self, samples: int, dt_s: float) -> None:
+        """Await the player's ``reference_preview`` of each sample (the loops' feedforward):
+        :meth:`ahead` then gives it at the sample time, ``samples`` values."""
+        from peltier_chamber_msgs.msg import ReferencePreview
+        self._ahead_n, self._ahead_dt = samples, dt_s
+        self.add_input(ReferencePreview, 'reference_preview', 'preview',
+                       value=lambda m: (m.step_s, m.temperature_c))
+
+    def ahead(self, t_s: float, max_age_s: float):
+        """This sample's reference ahead, resampled as the offline engine does; ``[nan]`` for
+        a missing or stale preview, which the preview loops treat as a bad reference (fault,
+        zero output)."""
+        from ..core.playback import resample
+        got = self.gate.value('preview')
+        if got is None or t_s - self.gate.stamp('preview') > max_age_s or self.clock_fault:
+            return [math.nan]
+        step_s, values = got
+        return resample(values, step_s, self._ahead_dt, self._ahead_n)
+
     def fresh(self, name: str, t_s: float, max_age_s: float) -> float:
         """The input's value at sample ``t_s``, NaN when missing or older than ``max_age_s``."""
         v = self.gate.value(name)
