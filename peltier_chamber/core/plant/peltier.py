@@ -56,17 +56,28 @@ class TecModule:
 
     def heat_flows(self, i: float, t_hot_k: float, t_cold_k: float) -> tuple[float, float, float]:
         """(Q_c, Q_h, P_e) in W for current ``i`` (eqs 2-4)."""
-        r, k, s = self.r_ohm, self.k_w_per_k, self.s_v_per_k
-        dt = t_hot_k - t_cold_k
-        joule = 0.5 * i * i * r
-        q_c = s * i * t_cold_k - joule - k * dt                                    # eq. (3)
-        q_h = s * i * t_hot_k + joule - k * dt                                     # eq. (4)
-        p_e = s * dt * i + r * i * i                                               # eq. (2)
-        return q_c, q_h, p_e
+        return heat_flows(i, t_hot_k, t_cold_k, self.r_ohm, self.k_w_per_k, self.s_v_per_k)
 
     def cop_cooling(self, i: float, t_hot_k: float, t_cold_k: float) -> float:
         q_c, _, p = self.heat_flows(i, t_hot_k, t_cold_k)
         return q_c / p if p > 0 else math.nan                                      # eq. (5)
+
+
+def heat_flows(i, t_hot_k, t_cold_k, r_ohm: float, k_w_per_k: float, s_v_per_k: float):
+    """(Q_c, Q_h, P_e) in W of one module for current ``i`` (A) between its hot and cold sides
+    (K): eqs (2)-(4), written once (scalars or numpy arrays, e.g. Figure 2's grid and a batch
+    of plants).
+
+    >>> q_c, q_h, p_e = heat_flows(2.0, 300.0, 280.0, 1.41, 0.772, 0.0517)  # 28.952 - 2.82 - 15.44
+    >>> round(q_c, 3), round(q_h - q_c - p_e, 12)
+    (10.692, 0.0)
+    """
+    dt = t_hot_k - t_cold_k
+    joule = 0.5 * i * i * r_ohm
+    q_c = s_v_per_k * i * t_cold_k - joule - k_w_per_k * dt                        # eq. (3)
+    q_h = s_v_per_k * i * t_hot_k + joule - k_w_per_k * dt                         # eq. (4)
+    p_e = s_v_per_k * dt * i + r_ohm * i * i                                       # eq. (2)
+    return q_c, q_h, p_e
 
 
 # Table 1: TEC1-12708 datasheet figures.
@@ -79,9 +90,7 @@ def figure2_curves(module: TecModule, t_hot_k: float = 298.0, *, currents_a=None
     dT = T_h - T_c at a fixed hot side, as arrays of shape (len(delta_ts), len(currents))."""
     i = np.linspace(0.05, 8.5, 170) if currents_a is None else np.asarray(currents_a, float)
     d = np.asarray(delta_ts_k, float)[:, None]
-    r, k, s = module.r_ohm, module.k_w_per_k, module.s_v_per_k
-    t_c = t_hot_k - d
-    q_c = s * i * t_c - 0.5 * i * i * r - k * d
-    p_e = s * d * i + r * i * i
-    return {'current_a': i, 'delta_t_k': d[:, 0], 'q_c_w': q_c, 'q_h_w': q_c + p_e,
+    q_c, q_h, p_e = heat_flows(i, t_hot_k, t_hot_k - d, module.r_ohm, module.k_w_per_k,
+                               module.s_v_per_k)
+    return {'current_a': i, 'delta_t_k': d[:, 0], 'q_c_w': q_c, 'q_h_w': q_h,
             'p_e_w': p_e, 'cop_c': q_c / p_e}

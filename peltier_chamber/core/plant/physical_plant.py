@@ -40,7 +40,7 @@ from typing import NamedTuple
 from ..arrays import clip, exp, positive_part, where
 from ..errors import ConfigError, require
 from . import clamp_duty
-from .peltier import TecModule
+from .peltier import TecModule, heat_flows
 
 KELVIN = 273.15
 RHO_CP_AIR = 1.2 * 1005.0          # J/(m3 K), room air
@@ -241,12 +241,8 @@ class PhysicalPlant:
         heating = duty >= 0      # heating: inner face = hot side; cooling: the cold side
         t_h, t_c = where(heating, t_in, t_out), where(heating, t_out, t_in)
         r, k, s = self._r, self._k, self._s
-        dt = t_h - t_c
-        i = positive_part(v - s * dt) / r                                # eq. (15)
-        joule = 0.5 * i * i * r
-        q_c = s * i * t_c - joule - k * dt                               # eq. (3)
-        q_h = s * i * t_h + joule - k * dt                               # eq. (4)
-        p_e = s * dt * i + r * i * i                                     # eq. (2)
+        i = positive_part(v - s * (t_h - t_c)) / r                       # eq. (15)
+        q_c, q_h, p_e = heat_flows(i, t_h, t_c, r, k, s)                 # eqs (2)-(4)
         q_in = where(heating, q_h, -q_c)                                 # eq. (14)
         return i, n * p_e, n * q_in, n * q_c, n * q_h
 

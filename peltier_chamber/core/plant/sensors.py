@@ -71,7 +71,7 @@ class NtcAdcParams:
         _check('NtcAdcParams', self, ('r25_ohm', 'beta_k', 'r_fixed_ohm', 'v_ref_v'), strict=True)
         _check('NtcAdcParams', self, ('noise_lsb', 'r25_tolerance'))
         require(0 < self.v_min_v < self.v_max_v < self.v_ref_v, 'NtcAdcParams', 'v_min_v',
-                (self.v_min_v, self.v_max_v), f'0 < v_min_v < v_max_v < v_ref_v')
+                (self.v_min_v, self.v_max_v), '0 < v_min_v < v_max_v < v_ref_v')
         require(isinstance(self.adc_bits, int) and 8 <= self.adc_bits <= 16, 'NtcAdcParams',
                 'adc_bits', self.adc_bits, 'an integer in [8, 16]')
         require(isinstance(self.multisample, int) and self.multisample >= 1, 'NtcAdcParams',
@@ -110,7 +110,6 @@ SHTC3_REPEATABILITY_C = 0.1     # data sheet, 3 sigma of consecutive readings
 AIR_SHTC3 = SensorParams(noise_sd_c=SHTC3_REPEATABILITY_C / 3.0, resolution_c=0.01, accuracy_c=0.2)
 FACE_NTC = NtcAdcParams()
 AIR_DS18B20 = Ds18b20Params()
-EXACT = SensorParams()
 
 
 class _Streams:
