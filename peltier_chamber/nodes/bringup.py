@@ -47,6 +47,8 @@ NODE_MODULES = {
     'plant_sim': 'plant_sim',
     'recorder': 'recorder',
     'hardware_interface': 'hardware_interface',
+    'alarm_node': 'alarm_node',
+    'live_view': 'live_view',
 }
 
 
@@ -73,6 +75,8 @@ class ChamberSpec(TrialSpec):
     bag: str = ''                      # chamber_bringup --bag: a recorder node in the chamber
     storage: str = 'mcap'
     extra: dict = field(default_factory=dict)   # node -> {param: value} overrides
+    alarms: bool = False               # an alarm_node in the chamber (alarms.jsonl in the bag)
+    on_alarm: str = ''                 # the user's command per alarm event (no shell)
     params_files: tuple = ()           # --params-file: where ``extra`` came from (messages)
 
     def resolved(self) -> 'ChamberSpec':
@@ -124,6 +128,10 @@ class ChamberSpec(TrialSpec):
                                          'sample_period_s': s.dt_s}
         if s.bag:
             out['recorder'] = {'bag': s.bag, 'storage': s.storage}
+        if s.alarms or s.on_alarm:
+            out['alarm_node'] = {'use_sim_time': True, 'on_alarm': s.on_alarm,
+                                 'alarms_file': str(Path(s.bag) / 'alarms.jsonl') if s.bag
+                                 else ''}
         for node, values in s.extra.items():
             out[node].update(values)
         return out
@@ -165,9 +173,11 @@ class InProcessChamber:
         from .hardware_interface import HardwareInterface
         from .recorder import Recorder
         from .reference_player import ReferencePlayer
+        from .alarm_node import AlarmNode
         classes = {'reference_player': ReferencePlayer, 'air_loop': AirLoopNode,
                    'face_loop': FaceLoopNode, 'plant_sim': PlantSim,
-                   'hardware_interface': HardwareInterface, 'recorder': Recorder}
+                   'hardware_interface': HardwareInterface, 'recorder': Recorder,
+                   'alarm_node': AlarmNode}
         self.spec = spec
         self.nodes = []
         try:
@@ -255,6 +265,18 @@ def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:
                     'accepted as --ros-args --params-file FILE); command-line options win')
     ap.add_argument('--stay', action='store_true',
                     help='keep the nodes up after the trial is complete (until Ctrl-C)')
+    ap.add_argument('--foxglove', nargs='?', const='127.0.0.1:8765', default=None,
+                    metavar='HOST:PORT', help='serve every chamber topic live to the Foxglove '
+                    'app (default 127.0.0.1:8765; no authentication: keep it on localhost '
+                    'and tunnel beyond, docs/live_view.md)')
+    ap.add_argument('--foxglove-rate', type=float, default=10.0, metavar='HZ',
+                    help='newest sample of each data topic sent this often (default 10 Hz)')
+    ap.add_argument('--alarms', action='store_true', help='an alarm node in each chamber '
+                    '(on by default with --bag or --on-alarm): deviation, saturation, sensor '
+                    'fault, link loss, on the chamber\'s clock')
+    ap.add_argument('--on-alarm', default='', metavar='CMD',
+                    help='run CMD (no shell) for each alarm event, the event as JSON on stdin '
+                    'and in ALARM_* variables, with a time limit and a rate limit')
     return ap
 
 
@@ -657,6 +679,20 @@ def main(argv=None) -> int:
         specs = [apply_params_files(s, files, given, notes) for s in specs_from_args(args)]
         for n in notes:
             print(f'chamber_bringup: note: {n}', file=sys.stderr)
+        if args.on_alarm:
+            import shlex
+            import shutil
+            argv0 = shlex.split(args.on_alarm)[:1]
+            if not argv0 or shutil.which(argv0[0]) is None:
+                raise ConfigError(f'--on-alarm {args.on_alarm!r}: {argv0[0] if argv0 else ""!r} '
+                                  'is not an executable on PATH')
+        specs = [replace(s, alarms=bool(args.alarms or args.bag or args.on_alarm),
+                         on_alarm=args.on_alarm) for s in specs]
+        if args.foxglove is not None:
+            from .live_view import parse_host_port
+            args.foxglove_at = parse_host_port(args.foxglove)
+            if not (0.1 <= args.foxglove_rate <= 1000.0):
+                raise ConfigError(f'--foxglove-rate {args.foxglove_rate:g}: 0.1-1000 Hz')
         if args.bag:
             specs = with_recorders(specs, args.bag, args.storage, made)
         rc = _run(args, specs, made)
@@ -685,7 +721,7 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
     # with the context still up, so every node (a recorder too) closes cleanly
     rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
     from .common import on_stop_signal
-    chambers, watcher = [], None
+    chambers, watcher, view = [], None, None
     # SIGTERM as Ctrl-C: raised between callbacks, ending even a busy executor's turn
     old_term = signal.signal(signal.SIGTERM, on_stop_signal)
     try:
@@ -701,6 +737,18 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
             for c in chambers:
                 for n in c.nodes:
                     ex.add_node(n)
+        if args.foxglove is not None:       # in this process in both modes (docs/live_view.md)
+            from rclpy.parameter import Parameter
+            from .live_view import LiveView
+            host, port = args.foxglove_at
+            view = LiveView(context=context, parameter_overrides=[
+                Parameter('host', value=host), Parameter('port', value=port),
+                Parameter('max_rate_hz', value=float(args.foxglove_rate)),
+                Parameter('namespaces', value=[s.namespace for s in specs]),
+                Parameter('duration_s', value=float(specs[0].duration_s))])
+            ex.add_node(view)
+            print(f'chamber_bringup: live view on ws://{host}:{view.port} (Foxglove: Open '
+                  'connection -> Foxglove WebSocket)', file=sys.stderr)
         while context.ok():
             spin_once(ex, 0.1, context.ok, future=watch.wake_future())
             if made and any(watch.samples.values()):
@@ -721,6 +769,8 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
     finally:
         for c in chambers:
             c.destroy() if isinstance(c, InProcessChamber) else c.stop()
+        if view is not None:
+            view.destroy_node()
         if watcher is not None:
             watcher.destroy_node()
         rclpy.try_shutdown(context=context)

@@ -12,6 +12,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -172,7 +173,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
     expected = [n - k0 for n, k0 in zip(totals, firsts)]
     context = rclpy.Context()
     rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
-    chambers, monitors, recorders = [], [], []
+    chambers, monitors, recorders, alarms = [], [], [], []
     try:
         ex = make_executor(context)
         for i, s in enumerate(specs):
@@ -192,6 +193,14 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 recorders.append(rec)
                 ex.add_node(rec)
                 tap = rec.tap          # the monitor reads the recorder's batches
+                from .alarm_node import AlarmNode       # alarms.jsonl next to the parts
+                alarm = AlarmNode(namespace=s.namespace, context=context, cli_args=cli, tap=tap,
+                                  parameter_overrides=[
+                                      Parameter('use_sim_time', value=True),
+                                      Parameter('alarms_file',
+                                                value=str(Path(bags[i]) / 'alarms.jsonl'))])
+                alarms.append(alarm)
+                ex.add_node(alarm)
             # stamps carry the sample time: no /clock subscription (one callback less a sample)
             mon = TrialMonitor(namespace=s.namespace, context=context, cli_args=cli, tap=tap,
                                keep_series=keep_series, precondition=s.precondition)
@@ -290,6 +299,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         # closing its bag re-raises a KeyboardInterrupt that waited for its writer)
         interrupted = None
         for release in ([(c.stop if processes else c.destroy) for c in chambers]
+                        + [a.destroy_node for a in alarms]
                         + [m.destroy_node for m in monitors]
                         + [r.destroy_node for r in recorders]):  # closes the bag: complete
             try:

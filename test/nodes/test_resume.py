@@ -107,7 +107,7 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     # the old parts are untouched, the new ones come after them
     after = folder_digest(bag)
     for name, digest in before.items():
-        if name != 'trial.json':
+        if name not in ('trial.json', 'alarms.jsonl'):   # both carry on: every start, every alarm
             assert after[name] == digest, name
     new_parts = sorted(p.name for p in bag.glob('part_*') if p.name not in old_parts)
     assert new_parts and new_parts[0] == f'part_{len(old_parts):04d}'
