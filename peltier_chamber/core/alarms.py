@@ -459,19 +459,21 @@ class AlarmSink:
             except queue.Empty:
                 continue
             try:
-                wait = last_start + cmd.min_interval_s - time.monotonic()
-                if wait > 0 and self._stop.wait(wait):
-                    return
+                # an Event.wait may return a little early: wait until the interval has passed
+                while (wait := last_start + cmd.min_interval_s - time.monotonic()) > 0:
+                    if self._stop.wait(wait):
+                        return
                 last_start = time.monotonic()
-                self._run_one(event)
+                self._run_one(event, last_start)
             finally:
                 self._queue.task_done()
 
-    def _run_one(self, event: AlarmEvent) -> None:
+    def _run_one(self, event: AlarmEvent, start_s: float | None = None) -> None:
         cmd = self.command
         env = dict(os.environ, **event.env())
         what = f'{event.alarm_id} {event.action} at t = {event.t_s:.0f} s'
-        rec = {'event': event.to_dict(), 'start_monotonic': time.monotonic()}
+        rec = {'event': event.to_dict(),
+               'start_monotonic': time.monotonic() if start_s is None else start_s}
         try:
             proc = subprocess.run(list(cmd.argv), input=event.to_json() + '\n', env=env,
                                   capture_output=True, text=True, timeout=cmd.timeout_s,
