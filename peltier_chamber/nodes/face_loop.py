@@ -21,6 +21,7 @@ from std_msgs.msg import Float64
 
 from ..core.config import cascade_params
 from ..core.control import FaceLoop, FaceLoopParams
+from ..core.control.duty import safe_duty
 from ..core.control.preview import PreviewFaceLoop, PreviewFeedforward, PreviewParams
 from .common import DATA_QOS, Param, declare, spin_node
 from .loop_node import GATE_PARAMS, LoopNode
@@ -100,8 +101,7 @@ class FaceLoopNode(LoopNode):
             duty = self.loop.step(t_s, ref, self.gate.value('cell'))
         else:
             duty = self.inner.step(t_s, self.ahead(t_s, age), ref, self.gate.value('cell'))
-        if not math.isfinite(duty):   # cannot happen by construction; an actuator never gets NaN
-            duty = 0.0
+        duty = safe_duty(duty)        # the one duty policy: an actuator never gets NaN
         snap = self.loop.state
         self.publish_state(t_s, snap)
         self._pub.publish(Float64(data=duty))
