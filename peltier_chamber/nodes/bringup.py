@@ -274,6 +274,9 @@ def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:
     ap.add_argument('--alarms', action='store_true', help='an alarm node in each chamber '
                     '(on by default with --bag or --on-alarm): deviation, saturation, sensor '
                     'fault, link loss, on the chamber\'s clock')
+    ap.add_argument('--resume', metavar='TRIAL_DIR',
+                    help='continue an interrupted simulated trial in its folder (one chamber, '
+                    'in one process; docs/unattended.md)')
     ap.add_argument('--on-alarm', default='', metavar='CMD',
                     help='run CMD (no shell) for each alarm event, the event as JSON on stdin '
                     'and in ALARM_* variables, with a time limit and a rate limit')
@@ -693,7 +696,10 @@ def main(argv=None) -> int:
             args.foxglove_at = parse_host_port(args.foxglove)
             if not (0.1 <= args.foxglove_rate <= 1000.0):
                 raise ConfigError(f'--foxglove-rate {args.foxglove_rate:g}: 0.1-1000 Hz')
-        if args.bag:
+        args.resume_plan = None
+        if args.resume:
+            specs = _resume_specs(args, ap, argv, specs)
+        elif args.bag:
             specs = with_recorders(specs, args.bag, args.storage, made)
         rc = _run(args, specs, made)
         if rc:
@@ -709,6 +715,28 @@ def main(argv=None) -> int:
         remove_made(made)
         print(f'chamber_bringup: error: {line}', file=sys.stderr)
         return 2
+
+
+def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]:
+    """``--resume DIR``: the interrupted trial's chamber, recording into its own folder (new
+    parts appended), refused in one line with nothing changed when it cannot be resumed."""
+    from .resume import plan_resume
+    given = given_options(ap, argv)
+    for flag, bad in (('--bag', args.bag), ('--processes', args.processes),
+                      ('--namespace', len(specs) > 1)):
+        if bad:
+            raise ConfigError(f'--resume {args.resume}: {flag} cannot be used with a resume '
+                              '(the trial folder is the bag; one chamber, in one process)')
+    s = specs[0]
+    plan = plan_resume(args.resume, profile=args.profile or None,
+                       controller_set=s.controller_set if 'controller' in given else None,
+                       plant=s.plant if 'plant' in given else None)
+    plan.record('chamber_bringup ' + ' '.join(argv))
+    args.resume_plan = plan
+    extra = {**plan.spec.extra, 'recorder': {'append': True}}
+    return [replace(plan.spec, bag=str(args.resume), log_level=s.log_level,
+                    real_time_factor=s.real_time_factor, alarms=True, on_alarm=s.on_alarm,
+                    extra=extra)]
 
 
 def _run(args, specs: list[ChamberSpec], made: list) -> int:
@@ -734,6 +762,11 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
             chambers = [ProcessChamber(s) for s in specs]
         else:
             chambers = [InProcessChamber(s, context) for s in specs]
+            plan = getattr(args, 'resume_plan', None)
+            if plan is not None:      # plant state and profile clock where the trial stopped
+                plan.apply_to_nodes(chambers[0].nodes)
+                plan.check_recorder(next(n for n in chambers[0].nodes
+                                         if n.get_name() == 'recorder'))
             for c in chambers:
                 for n in c.nodes:
                     ex.add_node(n)

@@ -228,3 +228,26 @@ def test_run_resume_refusal_is_one_line_with_status_2(killed, tmp_path):
     assert out.returncode == 2
     assert 'Traceback' not in out.stderr
     assert '--controller \'baseline-zn\' differs' in out.stderr.strip().splitlines()[-1]
+
+
+def test_chamber_bringup_resumes_the_same_folder(killed, tmp_path):
+    """``chamber_bringup --resume``: the same plan as ``run --resume`` (plant state, profile
+    clock, parts appended), the trial played to its end, every sample present once."""
+    _, prof, original = killed
+    bag = tmp_path / 'trial'
+    shutil.copytree(original, bag)
+    from peltier_chamber.nodes.resume import plan_resume
+    plan = plan_resume(bag)
+    old_parts = {p.name for p in bag.glob('part_*')}
+    p = start(['-m', 'peltier_chamber.nodes.bringup_main', '--resume', str(bag),
+               '--log-level', 'warn', '--real-time-factor', '2000'], isolated_env(offset=73))
+    _, err = p.communicate(timeout=240)
+    assert p.returncode == 0, err[-3000:]
+    assert 'every trial is complete' in err and 'Traceback' not in err
+    new_parts = sorted(q.name for q in bag.glob('part_*') if q.name not in old_parts)
+    assert new_parts and new_parts[0] == f'part_{plan.next_part:04d}'
+    t, _ = joined(bag, 'air_temperature', plan, new_parts)
+    assert np.array_equal(t, np.arange(HOURS * 3600 + 1.0))     # every sample, once
+    info = json.loads((bag / 'trial.json').read_text())
+    assert [s['kind'] for s in info['starts']] == ['start', 'resume']
+    assert info['starts'][1]['first_sample'] == plan.first_sample
