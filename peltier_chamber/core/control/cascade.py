@@ -213,6 +213,16 @@ class LoopSnapshot:
     fault_reason: str
 
 
+def _begin_sample(loop, owner: str, t_s: float, dt_s: float) -> None:
+    """The start of every loop's sample: time must increase, and a sample more than two sample
+    times after the previous one (a gap: the link was lost) re-initialises the loop ("Gaps")."""
+    _check_time(owner, loop._t, t_s)
+    if _gap(loop._t, t_s, dt_s):
+        loop._need_init = True
+        loop.resumes += 1
+    loop._t = t_s
+
+
 def _check_time(owner: str, t_prev: float | None, t_s: float) -> None:
     if not math.isfinite(t_s):
         raise ValueError(f'{owner}.step: t_s = {t_s!r} is not finite')
@@ -284,12 +294,8 @@ class AirLoop:
     def step(self, t_s: float, reference_c: float, air_c: float, *, face_c: float = math.nan,
              inner_saturated: bool = False, air_stamp_s: float | None = None) -> float:
         """Face reference for this sample; NaN with :attr:`fault` set when the sample is bad."""
-        _check_time('AirLoop', self._t, t_s)
         p = self._params
-        if _gap(self._t, t_s, p.dt_s):
-            self._need_init = True
-            self.resumes += 1
-        self._t = t_s
+        _begin_sample(self, 'AirLoop', t_s, p.dt_s)
         reason = (_bad_input('reference', reference_c, t_s, None, p.max_age_s)
                   or _bad_input('air temperature', air_c, t_s, air_stamp_s, p.max_age_s))
         face_ok = all_finite(face_c)
@@ -483,20 +489,12 @@ class FaceLoop:
             return self._step_ff(t_s, face_ref_c, face_c, face_stamp_s, ref_stamp_s,
                                  feedforward)
         self._ff_mode = False
-        _check_time('FaceLoop', self._t, t_s)
         p = self._params
-        if _gap(self._t, t_s, p.dt_s):
-            self._need_init = True
-            self.resumes += 1
-        self._t = t_s
+        _begin_sample(self, 'FaceLoop', t_s, p.dt_s)
         reason = (_bad_input('face reference', face_ref_c, t_s, ref_stamp_s, p.max_age_s)
                   or _bad_input('face temperature', face_c, t_s, face_stamp_s, p.max_age_s))
         if reason:
-            self._fault = reason
-            self._need_init = True
-            self._duty = 0.0
-            self._smith.advance(0.0)
-            return 0.0
+            return self._zero_on_fault(reason)
         self._fault = ''
         h = p.dt_s
         target = face_ref_c - self._neutral_c
@@ -520,14 +518,19 @@ class FaceLoop:
         self._duty = duty
         return duty
 
+    def _zero_on_fault(self, reason: str) -> float:
+        """A bad sample: zero duty and the fault flag; the Smith model records the zero that
+        was applied and the loop re-initialises bumplessly when valid data returns."""
+        self._fault = reason
+        self._need_init = True
+        self._duty = 0.0
+        self._smith.advance(0.0)
+        return 0.0
+
     def _step_ff(self, t_s, face_ref_c, face_c, face_stamp_s, ref_stamp_s, feedforward):
         """:meth:`step` with a duty feedforward (one scenario)."""
-        _check_time('FaceLoop', self._t, t_s)
         p = self._params
-        if _gap(self._t, t_s, p.dt_s):
-            self._need_init = True
-            self.resumes += 1
-        self._t = t_s
+        _begin_sample(self, 'FaceLoop', t_s, p.dt_s)
         self._ff_mode = True
         self._ff_saturated = False
         f_nom, d_heat, d_cool = feedforward
@@ -536,12 +539,8 @@ class FaceLoop:
                   or _bad_input('face feedforward', f_nom + d_heat + d_cool, t_s, None,
                                 p.max_age_s))
         if reason:
-            self._fault = reason
-            self._need_init = True
-            self._duty = 0.0
             self._ff_total = 0.0
-            self._smith.advance(0.0)
-            return 0.0
+            return self._zero_on_fault(reason)
         self._fault = ''
         target = face_ref_c - self._neutral_c
         started = self._need_init
