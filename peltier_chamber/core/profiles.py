@@ -1,4 +1,4 @@
-"""Temperature profiles: the fixed CSV format of DESIGN.md ("Profiles"), validation, playback.
+"""Temperature profiles: the CSV format of docs/profiles.md, validation, playback.
 
 A file has optional ``#`` comment lines (provenance), then a header ``time_s,temperature_c``
 (seconds from start) or ``timestamp,temperature_c`` (ISO 8601), then one sample per line. Bad
@@ -150,7 +150,7 @@ def load_profile(path: str | Path, limits: ProfileLimits = ProfileLimits()) -> P
 
 def generate_cold_chain(duration_h: float = 24.0, *, seed: int = 0, interval_min: float = 5.0,
                         hold_c: float = 4.0, ambient_c: float = 20.0) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """A refrigerated-truck trace as a logger would store it (PROFILES.md figures).
+    """A refrigerated-truck trace as a logger would store it (the figures of docs/profiles.md, "Synthetic traces").
 
     Chilled hold at ``hold_c`` with unit cycling (+-0.3 degC, ~1.2 h), time-controlled defrost
     every 6 h (30-45 min, +3-6 K), multi-drop door openings (toward 8-14 degC, 5-15 min,
@@ -198,7 +198,7 @@ def generate_cold_chain(duration_h: float = 24.0, *, seed: int = 0, interval_min
               f'{duration_h}, seed={seed}, interval_min={interval_min}, hold_c={hold_c}, '
               f'ambient_c={ambient_c})',
               'chilled hold with unit cycling, defrost every 6 h (30-45 min), multi-drop door '
-              'openings (8-14 degC peaks), loading excursion from near ambient (PROFILES.md)',
+              'openings (8-14 degC peaks), loading excursion from near ambient (docs/profiles.md)',
               f'logger: {interval_min:g}-min interval, 0.1 degC resolution; interpolate linearly']
     return t_log, temp_log, header
 

@@ -1,4 +1,4 @@
-"""Profile format (DESIGN.md "Profiles"): parsing, refusal with line and reason, playback."""
+"""Profile format (docs/profiles.md): parsing, refusal with line and reason, playback."""
 import re
 
 import numpy as np
