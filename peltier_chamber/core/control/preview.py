@@ -46,7 +46,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import require
-from ..fopdt import FopdtModel
+from ..fopdt import FopdtModel, zoh_coefficients
 from .cascade import AirLoop, CascadeParams, FaceLoop, LoopTuning
 
 
@@ -154,15 +154,10 @@ class PreviewFeedforward:
         self.params = params
         p = params
         g = p.air_model
-        # G_T with its dead time L_T = (n + f) h, exact ZOH (modified z-transform, as the
-        # Smith predictor): x[k+1] = a x[k] + g0 u[k-n] + g1 u[k-n-1]
-        h = p.dt_s
-        n = int(math.floor(g.dead_time_s / h + 1e-12))
-        f = g.dead_time_s - n * h
-        self._a = math.exp(-h / g.tau_s)
-        a1 = math.exp(-(h - f) / g.tau_s)
-        self._g0 = g.gain * (1.0 - a1)
-        self._g1 = g.gain * (a1 - self._a)
+        # G_T with its dead time L_T = (n + f) h, exact ZOH (modified z-transform, the Smith
+        # predictor's): x[k+1] = a x[k] + g0 u[k-n] + g1 u[k-n-1]
+        self._a, n, self._g0, self._g1 = zoh_coefficients(g.gain, g.tau_s, g.dead_time_s,
+                                                          p.dt_s)
         self._n = n
         self._line = [0.0] * (n + 2)    # nominal face - ambient, newest last
         self._x = 0.0                               # nominal air - ambient
