@@ -1,8 +1,6 @@
 """Operator-proofing (issue 18): every bad input ends in one line naming the option, file or
 value, exit status 2, no traceback and nothing half-made; chambers cannot disturb each other;
 nothing is accepted silently; chamber_bringup ends when the trial is complete."""
-import math
-import os
 import re
 import signal
 import subprocess
@@ -13,7 +11,7 @@ import pytest
 
 from peltier_chamber.cli import main as cli_main
 from peltier_chamber.cli.common import describe_os_error, one_line_errors
-from test.nodes.graph_helpers import REPO, isolated_env, wait_for, write_profile
+from test.nodes.graph_helpers import REPO, wait_for, write_profile
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.parameter import Parameter  # noqa: E402
@@ -29,15 +27,6 @@ def one_line(err: str) -> str:
     assert 'Traceback' not in err and 'FATAL' not in err, err
     assert len(lines) == 1, err
     return lines[0]
-
-
-@pytest.fixture
-def ros_env(monkeypatch):
-    e = isolated_env(offset=57)
-    for k, v in e.items():
-        if k.startswith('ROS_'):
-            monkeypatch.setenv(k, v)
-    return e
 
 
 @pytest.fixture

@@ -1,13 +1,12 @@
 """The graph steered and stopped from other OS processes, as `ros2 topic pub`, `ros2 param set`
 and Ctrl-C would: this pytest process is the "other tool", the chamber runs in a subprocess."""
-import os
 import signal
 import subprocess
 import time
 
 import pytest
 
-from test.nodes.graph_helpers import alive, children_of, isolated_env, start, wait_for, \
+from test.nodes.graph_helpers import alive, children_of, start, wait_for, \
     write_profile
 
 rclpy = pytest.importorskip('rclpy')
@@ -23,12 +22,9 @@ from peltier_chamber.nodes.common import DATA_QOS  # noqa: E402
 
 
 @pytest.fixture
-def env(monkeypatch):
-    e = isolated_env(offset=41)
-    for k, v in e.items():
-        if k.startswith('ROS_'):
-            monkeypatch.setenv(k, v)
-    return e
+def env(ros_env):
+    """This test's ROS domain (test/conftest.py), as an environment for the processes."""
+    return ros_env
 
 
 @pytest.fixture
