@@ -476,15 +476,28 @@ def catch_up(g, s=0.5):
     g.until(lambda: time.monotonic() > end, s + 5, 'the observer to catch up')
 
 
-def kill_and_restart(g, name, gone_s=2.0):
+def kill_and_restart(g, name, gone, what, timeout_s=120.0):
+    """Kill ``name``, spin until ``gone(t_kill, wall)`` holds (a condition on what the observer
+    has seen, so the wait is counted in samples, not in wall time: a slow machine only waits
+    longer), restart it. Returns (wall, t_kill, t_back): the observer's newest sample at the kill and
+    at the restart."""
     catch_up(g)
     wall = time.monotonic()
     t_kill = g.obs.last_t()
     g.kill(name)
-    g.until(lambda: time.monotonic() > wall + gone_s, gone_s + 5, f'{name} gone')
+    g.until(lambda: gone(t_kill, wall), timeout_s, what)
     t_back = g.obs.last_t()
     g.restart(name)
     return wall, t_kill, t_back
+
+
+def faulted_after(series, t0):
+    return [t for t, v in series.items() if t > t0 and v[0]]
+
+
+# the topic each outer node publishes every sample: its last stamp is when it died
+LAST_OUTPUT = {'reference_player': lambda obs: obs.sensor['reference'],
+               'air_loop': lambda obs: obs.state['air_loop']}
 
 
 @pytest.mark.parametrize('name,loop', [('air_loop', 'face_loop'), ('reference_player',
@@ -492,11 +505,19 @@ def kill_and_restart(g, name, gone_s=2.0):
 def test_a_killed_outer_node_zeroes_the_duty_and_the_graph_resumes_on_restart(procs, name,
                                                                                 loop):
     g = procs
-    wall, t_kill, t_back = kill_and_restart(g, name)
     face = g.obs.state['face_loop']
     flagged = g.obs.state[loop]            # the loop that lost its input flags the fault
-    first = min((t for t, v in flagged.items() if t > t_kill and v[0]), default=math.inf)
-    assert first <= t_kill + MAX_AGE_S + 15          # once its input is stale (+ observer lag)
+    wall, t_kill, t_back = kill_and_restart(
+        g, name, lambda t0, w: (len(faulted_after(face, t0)) >= 15
+                                and g.obs.diag_since(w, loop, 'ERROR')),
+        f'15 faulted face-loop samples and an ERROR after killing {name}')
+    t_dead = max(t for t in LAST_OUTPUT[name](g.obs) if t <= t_back)
+    first = min(faulted_after(flagged, t_kill), default=math.inf)
+    # held while younger than max_age_s, then flagged; the observer may have lost the last few
+    # samples the killed process published (a reliable writer that dies cannot resend to a
+    # reader that lags), so its t_dead is a lower bound of the true one
+    assert t_dead + MAX_AGE_S <= first <= t_dead + MAX_AGE_S + 20, (t_dead, first)
+    assert 'not finite' in flagged[first][2] or 'stale' in flagged[first][2], flagged[first]
     gone = window(face, first + 1, t_back)
     assert len(gone) >= 5                            # the face loop kept computing
     assert all(v[1] == 0.0 for v in gone.values()), sorted(gone.items())[:3]    # zero duty
@@ -514,8 +535,9 @@ def test_a_killed_outer_node_zeroes_the_duty_and_the_graph_resumes_on_restart(pr
 
 def test_a_killed_face_loop_gives_zero_duty_by_the_plant_timeout_then_resumes(procs):
     g = procs
-    wall, t_kill, t_back = kill_and_restart(g, 'face_loop')
-    assert g.obs.diag_since(wall, 'plant_sim', 'WARN')               # duty timeout: 0 applied
+    wall, t_kill, t_back = kill_and_restart(
+        g, 'face_loop', lambda t0, w: g.obs.diag_since(w, 'plant_sim', 'WARN'),
+        'the duty-timeout warning of plant_sim')          # duty timeout: 0 applied
     face = g.obs.state['face_loop']
     g.until(lambda: any(t > t_back + 5 for t in face), 60, 'face_loop back')
     g.samples(60)              # its first samples can still see the outer loop's fault
@@ -561,7 +583,8 @@ def test_a_recorder_restarted_with_append_adds_parts_to_the_folder(procs):
                    '(fix in docs/unattended.md)')
 def test_a_restarted_plant_continues_its_clock(procs):
     g = procs
-    wall, t_kill, t_back = kill_and_restart(g, 'plant_sim')
+    wall, t_kill, t_back = kill_and_restart(
+        g, 'plant_sim', lambda t0, w: g.proc('plant_sim').poll() is not None, 'plant_sim gone')
     n = len(g.obs.air_seq)
     g.until(lambda: len(g.obs.air_seq) > n + 20, 60, 'plant_sim back')
     assert min(g.obs.air_seq[n:]) >= t_kill                     # no step back in time
