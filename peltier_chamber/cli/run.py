@@ -77,17 +77,21 @@ def _resume_plan(args):
     from ..core.trial_spec import DEFAULT
     from ..nodes.resume import plan_resume
     for flag, bad in (('--bag', args.bag), ('--no-bag', args.no_bag),
-                      ('--processes', args.processes),
                       ('--namespace', args.namespace and len(args.namespace) > 1)):
         if bad:
             raise ConfigError(f'--resume {args.resume}: {flag} cannot be used with a resume '
-                              '(the trial folder is the bag; one chamber, in one process)')
+                              '(the trial folder is the bag; one chamber)')
     # options given on the command line (not their defaults) must match the trial
-    return plan_resume(
+    plan = plan_resume(
         args.resume,
         profile=args.profile or None,
         controller_set=args.controller if args.controller != DEFAULT.controller_set else None,
         plant=args.plant if args.plant != DEFAULT.plant else None)
+    if plan.hardware:
+        raise ConfigError(f'--resume {args.resume}: a hardware trial: resume it with '
+                          f'chamber_bringup --resume {args.resume} (run drives a simulated '
+                          'chamber; docs/resume.md)')
+    return plan
 
 
 def _domain_in_use(domain: int, wait_s: float = 0.5) -> bool:

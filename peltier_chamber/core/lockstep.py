@@ -28,8 +28,12 @@ sample cycle needs beyond the physics (``docs/node_graph.md``, "Simulated time")
 from __future__ import annotations
 
 import math
+import struct
+from collections import deque
 from dataclasses import dataclass
 from enum import Enum
+
+import numpy as np
 
 from .chamber_sim import ChamberSim, Sample
 from .control.duty import check_duty, safe_duty
@@ -203,3 +207,187 @@ class LockstepPlant:
         self.awaiting = True
         self._sent_s = now_s
         return r
+
+
+# --- the plant's state: start state of a resume, running state of a restartable plant_sim ------
+# (docs/resume.md). A plant's state is every number, flag and delay line of the plant object
+# (its parameters are not: the receiving plant is built from the same trial parameters), so a
+# plant restored from it steps exactly as the original would (bit for bit).
+
+STATE_VERSION = 1
+_RECORD = struct.Struct('<qdd')          # the duty journal: sample, applied duty, UTC time
+
+
+def plant_state(plant) -> dict:
+    """The JSON-able state of ``plant`` (:func:`restore_plant_state` puts it back)."""
+    values = {}
+    for name, v in vars(plant).items():
+        if name == 'params':
+            continue
+        if isinstance(v, deque):
+            values[name] = {'deque': [float(x) for x in v], 'maxlen': v.maxlen}
+        elif isinstance(v, (bool, np.bool_)):
+            values[name] = bool(v)
+        elif isinstance(v, (int, np.integer)):
+            values[name] = int(v)
+        elif isinstance(v, (float, np.floating)):
+            values[name] = float(v)
+        else:
+            raise ConfigError(f'plant_state: {type(plant).__name__}.{name} is a '
+                              f'{type(v).__name__}: not a state this file format holds')
+    return {'class': type(plant).__name__, 'values': values}
+
+
+def restore_plant_state(plant, state: dict) -> None:
+    """Put ``state`` (:func:`plant_state`) into ``plant``, a plant of the same class and
+    parameters; refused (:class:`ConfigError`) for another class or a missing value."""
+    if state.get('class') != type(plant).__name__:
+        raise ConfigError(f'plant state of a {state.get("class")!r}: this plant is a '
+                          f'{type(plant).__name__!r} (another --plant than the trial\'s?)')
+    mine = {k for k in vars(plant) if k != 'params'}
+    values = state.get('values', {})
+    if set(values) != mine:
+        raise ConfigError(f'plant state: {sorted(mine ^ set(values))} differ from the '
+                          f'{type(plant).__name__} of this software')
+    for name, v in values.items():
+        if isinstance(v, dict):
+            v = deque((float(x) for x in v['deque']), maxlen=v['maxlen'])
+        setattr(plant, name, v)
+
+
+def restart_gap_samples(dt_s: float, real_time_factor: float, down_s: float) -> int:
+    """Samples a restarted ``plant_sim`` skips (at zero duty) after the last sample it
+    published: the chamber time that passed while it was down at the trial's pace (``down_s``
+    of wall time x ``real_time_factor`` F; F = 0, as fast as possible, has no pace), and at
+    least 3: more than the loops' two-sample gap rule, so every loop re-initialises bumplessly.
+
+    >>> restart_gap_samples(1.0, 0.0, 12.0), restart_gap_samples(1.0, 100.0, 12.0)
+    (3, 1200)
+    """
+    paced = math.ceil(max(down_s, 0.0) * real_time_factor / dt_s) if real_time_factor > 0 \
+        else 0
+    return max(3, int(paced))
+
+
+@dataclass
+class StartState:
+    """What a plant state file says (:func:`read_state_file`): the plant's state at sample
+    ``sample``; ``kind`` 'start' (a resume's: continue exactly there) or 'running' (written by
+    a running ``plant_sim``, whose journal ``duties`` of the samples ``sample``, ``sample`` + 1,
+    ... follow; ``wall_time_s``: UTC time of the newest entry)."""
+
+    kind: str
+    sample: int
+    plant: dict
+    duties: list
+    wall_time_s: float
+    path: str = ''
+
+
+def _write_json_atomic(path, data: dict) -> None:
+    import json
+    import os
+    tmp = f'{path}.tmp'
+    with open(tmp, 'w') as f:
+        f.write(json.dumps(data) + '\n')
+    os.replace(tmp, path)
+
+
+def write_start_state(path, sample: int, plant, wall_time_s: float, **extra) -> None:
+    """A resume's start state: ``plant_sim`` (parameter ``state_file``) continues at ``sample``
+    with this plant's state, no gap."""
+    import os
+    _write_json_atomic(path, {'state_version': STATE_VERSION, 'kind': 'start',
+                              'sample': int(sample), 'wall_time_s': float(wall_time_s),
+                              'plant': plant_state(plant), **extra})
+    try:
+        os.unlink(f'{path}.duties')
+    except FileNotFoundError:
+        pass
+
+
+def read_state_file(path) -> StartState:
+    """The state file at ``path`` and its duty journal (a record cut by a kill is ignored);
+    :class:`ConfigError` naming the file when it is not one."""
+    import json
+    try:
+        data = json.loads(open(path).read())
+        version = data['state_version']
+        kind, sample, plant = data['kind'], int(data['sample']), data['plant']
+        wall = float(data.get('wall_time_s', math.nan))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f'state_file {path}: not a plant state file ({exc})') from None
+    if version != STATE_VERSION or kind not in ('start', 'running'):
+        raise ConfigError(f'state_file {path}: state_version {version!r}, kind {kind!r}: '
+                          f'this software reads version {STATE_VERSION}, start or running')
+    duties = []
+    if kind == 'running':
+        try:
+            raw = open(f'{path}.duties', 'rb').read()
+        except FileNotFoundError:
+            raw = b''
+        n = len(raw) // _RECORD.size
+        for k, duty, w in _RECORD.iter_unpack(raw[:n * _RECORD.size]):
+            if k == sample + len(duties):        # consecutive from the snapshot on
+                duties.append(duty)
+                wall = w
+            elif k >= sample:
+                break
+    return StartState(kind, sample, plant, duties, wall, str(path))
+
+
+class StateJournal:
+    """The running state of a ``plant_sim`` in its state file: a snapshot of the plant (JSON,
+    replaced atomically) every ``every`` samples and, between snapshots, each applied duty
+    appended to ``<file>.duties`` (24 bytes, unbuffered: a killed process loses nothing the
+    kernel has). :func:`read_state_file` + :func:`resume_sim` rebuild the plant exactly at the
+    sample after the last duty applied."""
+
+    def __init__(self, path, every: int = 256) -> None:
+        import os
+        self.path = str(path)
+        self.every = every
+        self._fd = os.open(f'{self.path}.duties', os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+
+    def snapshot(self, sim: ChamberSim, wall_time_s: float) -> None:
+        import os
+        _write_json_atomic(self.path, {'state_version': STATE_VERSION, 'kind': 'running',
+                                       'sample': int(sim.k), 'wall_time_s': float(wall_time_s),
+                                       'plant': plant_state(sim.plant)})
+        os.ftruncate(self._fd, 0)       # a kill in between: the reader skips older records
+
+    def applied(self, sim: ChamberSim, duty: float, wall_time_s: float) -> None:
+        """Duty ``duty`` was applied for sample ``sim.k - 1`` (the sim is at ``sim.k``)."""
+        import os
+        if sim.k % self.every == 0:
+            self.snapshot(sim, wall_time_s)
+        else:
+            os.write(self._fd, _RECORD.pack(sim.k - 1, float(duty), wall_time_s))
+
+    def close(self) -> None:
+        import os
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def resume_sim(sim: ChamberSim, state: StartState, *, real_time_factor: float = 0.0,
+               now_wall_s: float = math.nan) -> tuple[int, int]:
+    """Put ``sim`` where ``state`` says the trial continues; returns (the sample it continues
+    at, the gap: samples skipped at zero duty). A 'start' state (a resume): at its sample, no
+    gap. A 'running' state (a restarted ``plant_sim``): the journal's duties replayed from the
+    snapshot (the plant exactly as it was after the last duty applied, at sample k_j), then
+    :func:`restart_gap_samples` samples at zero duty: the sensors' noise restarts from the
+    seed in both cases."""
+    restore_plant_state(sim.plant, state.plant)
+    sim.k = state.sample
+    gap = 0
+    if state.kind == 'running':
+        for duty in state.duties:
+            sim.apply(duty)
+        down = now_wall_s - state.wall_time_s if math.isfinite(now_wall_s) and \
+            math.isfinite(state.wall_time_s) else 0.0
+        gap = restart_gap_samples(sim.dt_s, real_time_factor, down)
+        for _ in range(gap):
+            sim.apply(0.0)
+    return sim.k, gap

@@ -196,6 +196,31 @@ class Playback:
         pt = np.minimum(t - t[0], self.profile.duration_s)
         return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
 
+    # --- resume ------------------------------------------------------------------------------
+    def continue_at(self, profile_time_s: float, chamber_time_s: float) -> None:
+        """A resumed trial (``docs/resume.md``): the profile clock reads ``profile_time_s`` at
+        chamber time ``chamber_time_s`` and runs with the chamber clock from there (call before
+        the first :meth:`advance`). No pre-conditioning: the profile had started; a sample at
+        ``chamber_time_s + g`` plays profile time ``profile_time_s + g`` (the trace does not
+        pause for a gap).
+
+        >>> import numpy as np
+        >>> from peltier_chamber.core.profiles import Profile
+        >>> pb = Playback(Profile(np.array([0.0, 100.0]), np.array([0.0, 10.0]), 'example'))
+        >>> pb.continue_at(40.0, 1000.0); pb.advance(1060.0), pb.profile_time_s
+        (10.0, 100.0)
+        """
+        require(is_finite_number(profile_time_s) and profile_time_s >= 0,
+                'Playback.continue_at', 'profile_time_s', profile_time_s, 'a finite number >= 0')
+        require(is_finite_number(chamber_time_s), 'Playback.continue_at', 'chamber_time_s',
+                chamber_time_s, 'a finite number')
+        if self.last_t_s is not None:
+            raise PeltierChamberError('Playback.continue_at: only before the first sample')
+        self.mode = Mode.PROFILE
+        self.profile_time_s = float(profile_time_s)
+        self._offset_s = float(chamber_time_s) - float(profile_time_s)
+        self.profile_start_s = self._offset_s
+
     # --- commands ----------------------------------------------------------------------------
     def set_manual(self, value_c: float) -> None:
         """Hold ``value_c`` from the next sample (the caller validates the range)."""

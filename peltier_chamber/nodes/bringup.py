@@ -162,10 +162,39 @@ def _ros_value(v) -> str:
     return str(v)
 
 
-class InProcessChamber:
-    """Every node of one chamber, created in this process (add them to one executor)."""
+def _state_dir() -> Path:
+    """A private directory for plant_sim's state file (removed when the chamber stops)."""
+    import tempfile
+    return Path(tempfile.mkdtemp(prefix='peltier_chamber-'))
 
-    def __init__(self, spec: ChamberSpec, context=None) -> None:
+
+def chamber_parameters(spec: ChamberSpec, resume=None, state_dir: Path | None = None
+                       ) -> dict[str, dict]:
+    """Every node's parameters: ``spec.parameters()``, plus, with ``state_dir``, plant_sim's
+    ``state_file`` there (a killed plant_sim restarted with the same command continues its
+    clock, ``docs/resume.md``), plus, for a resume (a
+    :class:`~peltier_chamber.nodes.resume.ResumePlan`), the start state of the resumed trial
+    (:meth:`~peltier_chamber.nodes.resume.ResumePlan.node_parameters`, its plant state
+    written into the state file): one path for a chamber in one process and one process per
+    node."""
+    params = spec.parameters()
+    state_file = None
+    if state_dir is not None and 'plant_sim' in params:
+        state_file = str(state_dir / 'plant_sim.state.json')
+        params['plant_sim']['state_file'] = state_file
+    if resume is not None:
+        if state_file is not None:
+            resume.write_start_state(state_file)
+        for node, values in resume.node_parameters(state_file).items():
+            params[node].update(values)
+    return params
+
+
+class InProcessChamber:
+    """Every node of one chamber, created in this process (add them to one executor);
+    ``resume``: a :class:`~peltier_chamber.nodes.resume.ResumePlan` to continue."""
+
+    def __init__(self, spec: ChamberSpec, context=None, resume=None) -> None:
         from rclpy.parameter import Parameter
         from .air_loop import AirLoopNode
         from .face_loop import FaceLoopNode
@@ -180,8 +209,9 @@ class InProcessChamber:
                    'alarm_node': AlarmNode}
         self.spec = spec
         self.nodes = []
+        self.state_dir = _state_dir() if resume is not None and not resume.hardware else None
         try:
-            for name, values in spec.parameters().items():
+            for name, values in chamber_parameters(spec, resume, self.state_dir).items():
                 overrides = [Parameter(k, value=v) for k, v in values.items()]
                 cli = ['--ros-args', *spec.remaps()]
                 node = classes[name](namespace=spec.namespace, context=context,
@@ -196,6 +226,14 @@ class InProcessChamber:
         for n in self.nodes:
             n.destroy_node()
         self.nodes = []
+        _remove_state_dir(self)
+
+
+def _remove_state_dir(chamber) -> None:
+    import shutil
+    if getattr(chamber, 'state_dir', None) is not None:
+        shutil.rmtree(chamber.state_dir, ignore_errors=True)
+        chamber.state_dir = None
 
 
 def _die_with_parent() -> None:
@@ -209,12 +247,19 @@ def _die_with_parent() -> None:
 
 
 class ProcessChamber:
-    """One OS process per node of one chamber."""
+    """One OS process per node of one chamber; plant_sim keeps its state file in a private
+    directory (a killed plant_sim restarted with the same command line continues its clock);
+    ``resume``: a :class:`~peltier_chamber.nodes.resume.ResumePlan` to continue."""
 
-    def __init__(self, spec: ChamberSpec) -> None:
+    def __init__(self, spec: ChamberSpec, resume=None) -> None:
         self.spec = spec
         self.procs: list[subprocess.Popen] = []
-        params = spec.parameters()
+        self.state_dir = _state_dir() if spec.plant != 'hardware' else None
+        try:
+            params = chamber_parameters(spec, resume, self.state_dir)
+        except BaseException:
+            _remove_state_dir(self)
+            raise
         if 'plant_sim' in params:
             params['plant_sim'].setdefault('start_delay_s', 1.0)
         env = dict(os.environ)
@@ -250,6 +295,7 @@ class ProcessChamber:
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait()
+        _remove_state_dir(self)
 
 
 def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:
@@ -275,8 +321,9 @@ def build_parser(prog: str = 'chamber_bringup') -> argparse.ArgumentParser:
                     '(on by default with --bag or --on-alarm): deviation, saturation, sensor '
                     'fault, link loss, on the chamber\'s clock')
     ap.add_argument('--resume', metavar='TRIAL_DIR',
-                    help='continue an interrupted simulated trial in its folder (one chamber, '
-                    'in one process; docs/unattended.md)')
+                    help='continue an interrupted trial in its folder (one chamber; with '
+                    '--processes one process per node; a hardware trial continues its profile '
+                    'at the wall-clock position; docs/resume.md)')
     ap.add_argument('--on-alarm', default='', metavar='CMD',
                     help='run CMD (no shell) for each alarm event, the event as JSON on stdin '
                     'and in ALARM_* variables, with a time limit and a rate limit')
@@ -583,12 +630,21 @@ class ChamberWatch:
         self.period_s = (10.0 if real_time else 1.0) if self.tty else (
             600.0 if real_time else math.inf)
         names = {f'{s.namespace.rstrip("/")}/air_loop': s.namespace for s in specs}
+        players = {f'{s.namespace.rstrip("/")}/reference_player': s for s in specs}
+        hw = {s.namespace: s.plant == 'hardware' for s in specs}
+        self.profile_time_s = {s.namespace: -math.inf for s in specs}
+        self._plan = None
+        self.gap: dict | None = None
 
         def on_diag(msg):
             for st in msg.status:
+                sp = players.get(st.name)
+                if sp is not None:
+                    self._on_player(sp, {kv.key: kv.value for kv in st.values})
                 ns = names.get(st.name)
                 if ns is not None:
-                    self.t_s[ns] = max(self.t_s[ns], from_stamp(msg.header.stamp))
+                    if not hw[ns]:
+                        self.t_s[ns] = max(self.t_s[ns], from_stamp(msg.header.stamp))
                     for kv in st.values:
                         if kv.key == 'samples':
                             self.samples[ns] = int(kv.value)
@@ -605,6 +661,38 @@ class ChamberWatch:
             node.create_subscription(Bool, f'{s.namespace.rstrip("/")}/trial_complete',
                                      lambda m, ns=s.namespace: self._done(ns, m.data),
                                      LATCHED_QOS)
+
+    def watch_gap(self, plan) -> None:
+        """A resume: record the gap the reference player reports (hardware) in trial.json."""
+        self._plan = plan
+
+    def _on_player(self, spec: ChamberSpec, values: dict) -> None:
+        try:
+            pt = float(values.get('profile_time_s', 'nan'))
+        except ValueError:
+            pt = math.nan
+        if math.isfinite(pt) and values.get('mode') in ('profile', 'complete'):
+            ns = spec.namespace
+            self.profile_time_s[ns] = max(self.profile_time_s[ns], pt)
+            if spec.plant == 'hardware':     # the chamber's clock is the device's uptime
+                self.t_s[ns] = max(self.t_s[ns], min(pt, spec.duration_s))
+        if self._plan is not None and self.gap is None:
+            from .resume import gap_from_values
+            self.gap = gap_from_values(values)
+            if self.gap is not None:
+                self.save_gap()
+                g = self.gap
+                self.stream.write(f'chamber_bringup: resumed after a gap of '
+                                  f'{g["length_s"]:.1f} s (chamber time {g["start_s"]:.1f} to '
+                                  f'{g["end_s"]:.1f} s, {g["missing_samples"]} samples '
+                                  'missing)\n')
+
+    def save_gap(self) -> None:
+        if self._plan is not None and self.gap is not None:
+            try:
+                self._plan.record_gap(self.gap)
+            except (OSError, ValueError):
+                pass
 
     def _on_wake(self) -> None:
         if not self._wake.done():
@@ -625,8 +713,8 @@ class ChamberWatch:
     def finished(self) -> bool:
         """Every chamber's trial is complete: ``trial_complete`` (simulation) or the chamber's
         clock at the trial's duration (hardware, which has no end of its own)."""
-        for s in self.specs:
-            if s.plant == 'hardware' and self.t_s[s.namespace] >= s.duration_s:
+        for s in self.specs:     # hardware: the profile clock (the device's runs from boot)
+            if s.plant == 'hardware' and self.profile_time_s[s.namespace] >= s.duration_s:
                 self.complete[s.namespace] = True
         return all(self.complete.values())
 
@@ -722,21 +810,29 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
     parts appended), refused in one line with nothing changed when it cannot be resumed."""
     from .resume import plan_resume
     given = given_options(ap, argv)
-    for flag, bad in (('--bag', args.bag), ('--processes', args.processes),
-                      ('--namespace', len(specs) > 1)):
+    for flag, bad in (('--bag', args.bag), ('--namespace', len(specs) > 1)):
         if bad:
             raise ConfigError(f'--resume {args.resume}: {flag} cannot be used with a resume '
-                              '(the trial folder is the bag; one chamber, in one process)')
+                              '(the trial folder is the bag; one chamber)')
     s = specs[0]
     plan = plan_resume(args.resume, profile=args.profile or None,
                        controller_set=s.controller_set if 'controller' in given else None,
                        plant=s.plant if 'plant' in given else None)
+    port = plan.spec.port
+    if plan.hardware:
+        port = s.port if 'port' in given else plan.spec.port    # the device may have moved
+        if not port:
+            raise ConfigError(f'--resume {args.resume}: a hardware trial: --port DEV (the '
+                              'ESP32\'s serial device)')
+        check_port(port)
     plan.record('chamber_bringup ' + ' '.join(argv))
     args.resume_plan = plan
     extra = {**plan.spec.extra, 'recorder': {'append': True}}
+    if plan.hardware:
+        extra['hardware_interface'] = {**extra.get('hardware_interface', {}), 'port': port}
     return [replace(plan.spec, bag=str(args.resume), log_level=s.log_level,
                     real_time_factor=s.real_time_factor, alarms=True, on_alarm=s.on_alarm,
-                    extra=extra)]
+                    port=port, extra=extra)]
 
 
 def _run(args, specs: list[ChamberSpec], made: list) -> int:
@@ -749,7 +845,7 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
     # with the context still up, so every node (a recorder too) closes cleanly
     rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
     from .common import on_stop_signal
-    chambers, watcher, view = [], None, None
+    chambers, watcher, view, watch = [], None, None, None
     # SIGTERM as Ctrl-C: raised between callbacks, ending even a busy executor's turn
     old_term = signal.signal(signal.SIGTERM, on_stop_signal)
     try:
@@ -758,13 +854,15 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
         ex = make_executor(context)
         ex.add_node(watcher)
         watch = ChamberWatch(watcher, specs)
+        plan = getattr(args, 'resume_plan', None)
+        if plan is not None:            # plant state and profile clock where the trial stopped
+            watch.watch_gap(plan)
         if args.processes:
-            chambers = [ProcessChamber(s) for s in specs]
+            chambers = [ProcessChamber(s, resume=plan) for s in specs]
         else:
-            chambers = [InProcessChamber(s, context) for s in specs]
-            plan = getattr(args, 'resume_plan', None)
-            if plan is not None:      # plant state and profile clock where the trial stopped
-                plan.apply_to_nodes(chambers[0].nodes)
+            chambers = [InProcessChamber(s, context, resume=plan) for s in specs]
+            if plan is not None:
+                plan.check_nodes(chambers[0].nodes)
                 plan.check_recorder(next(n for n in chambers[0].nodes
                                          if n.get_name() == 'recorder'))
             for c in chambers:
@@ -804,6 +902,8 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
             c.destroy() if isinstance(c, InProcessChamber) else c.stop()
         if view is not None:
             view.destroy_node()
+        if watch is not None:
+            watch.save_gap()         # again, after the recorder's last trial.json update
         if watcher is not None:
             watcher.destroy_node()
         rclpy.try_shutdown(context=context)

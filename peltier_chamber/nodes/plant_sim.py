@@ -12,6 +12,16 @@ The trial starts once the controllers are matched (``wait_cell_subscribers`` sub
 ``cell_temperature``, one on ``air_temperature``, a ``duty`` publisher) and ends after
 ``duration_s`` (0: never): ``trial_complete`` (std_msgs/Bool, latched) turns true.
 
+Start state and restart (``docs/resume.md``): with ``state_file`` set, the node keeps its
+running state there (a JSON snapshot of the plant every ``state_every`` samples and each applied
+duty appended to ``<state_file>.duties``). When that file exists at start, the node continues
+from it instead of sample 0: a file written by a resume (``kind: start``) at its sample with its
+plant state, no gap; one written by a ``plant_sim`` that was killed (``kind: running``) at the
+plant exactly as it was after its last applied duty, then a few samples later at zero duty
+(:func:`~peltier_chamber.core.lockstep.restart_gap_samples`), so the clock of the whole graph
+goes on forward and the loops, seeing the gap, re-initialise bumplessly (WARN on
+``/diagnostics`` with ``restarted_at_sample``, ``restart_gap_samples``).
+
 Injected faults (parameters, settable at run time): ``fault_air`` / ``fault_face`` = ``none``,
 ``nan`` (the sensor reads NaN), ``stuck`` (repeats its last reading), ``dropout`` (publishes
 nothing), ``spike`` (one reading 10 °C high); ``ambient_c`` changes the ambient temperature of the plant from the next sample.
@@ -19,6 +29,8 @@ nothing), ``spike`` (one reading 10 °C high); ``ambient_c`` changes the ambient
 from __future__ import annotations
 
 import math
+import os
+import time
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -29,7 +41,8 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 
 from ..core.chamber_sim import PLANTS, ChamberSim
-from ..core.lockstep import FAULTS, LockstepPlant, Outcome, Phase, Readings
+from ..core.lockstep import (FAULTS, LockstepPlant, Outcome, Phase, Readings, StateJournal,
+                             read_state_file, resume_sim)
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node, wall_s
 from .topics import humidity_msg, temperature_msg, to_stamp
 
@@ -63,6 +76,11 @@ PARAMS = [
           'room, a sensible and latent load)'),
     Param('fault_air', 'none', f'injected air sensor fault: one of {FAULTS}'),
     Param('fault_face', 'none', f'injected face sensor fault: one of {FAULTS}'),
+    Param('state_file', '', 'keep the running state here and, when it exists at start, '
+          'continue from it (a resume\'s start state or a restart; docs/resume.md); empty: '
+          'start at sample 0, keep nothing', read_only=True),
+    Param('state_every', 256, 'samples between snapshots of the state file (the duties in '
+          'between are journaled)', 1, 1_000_000, read_only=True),
 ]
 
 
@@ -87,6 +105,23 @@ class PlantSim(Node):
         for key in ('fault_air', 'fault_face'):
             self.stepper.set_fault(key[6:], v[key])
         self.sim = sim
+        self.start_sample, self.restart_gap, self._journal = 0, 0, None
+        restart_note = ''
+        path = v['state_file']
+        if path:
+            if os.path.exists(path):
+                state = read_state_file(path)
+                self.start_sample, self.restart_gap = resume_sim(
+                    sim, state, real_time_factor=v['real_time_factor'], now_wall_s=time.time())
+                if state.kind == 'running':
+                    restart_note = (f'restarted from {path}: the plant as after sample '
+                                    f'{state.sample + len(state.duties) - 1}, continuing at '
+                                    f'sample {self.start_sample} after {self.restart_gap} '
+                                    'samples at zero duty')
+                    self.get_logger().warning(restart_note)
+                else:
+                    self.get_logger().info(f'resumed from {path} at sample {self.start_sample}')
+            self._journal = StateJournal(path, v['state_every'])
         # simulation only: the modules' electrical power over the sample just held (W)
         self._power_pub = (self.create_publisher(Float64, 'electrical_power', DATA_QOS)
                            if hasattr(sim.plant, 'power_w') else None)
@@ -110,6 +145,9 @@ class PlantSim(Node):
         self.add_on_set_parameters_callback(self._on_params)
         self.diag = Diagnostics(self)
         self.diag.set('OK', 'waiting for the controllers', plant=v['plant'])
+        if restart_note:
+            self.diag.set('WARN', restart_note, restarted_at_sample=self.start_sample,
+                          restart_gap_samples=self.restart_gap)
         self._timer = self.create_timer(0.005, self._on_tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -178,7 +216,10 @@ class PlantSim(Node):
         st = self.stepper
         if st.phase is Phase.WAITING:
             if self._start_requested and self._ready():
-                self.get_logger().info('controllers matched: trial starts')
+                self.get_logger().info('controllers matched: trial starts'
+                                       + (f' at sample {self.sim.k}' if self.sim.k else ''))
+                if self._journal is not None:
+                    self._journal.snapshot(self.sim, time.time())
                 self._publish(st.begin(wall_s()))
             return
         self._handle(st.tick(wall_s()))
@@ -193,8 +234,11 @@ class PlantSim(Node):
                           f'{st.duty_timeout_s} s: applied 0', duty_timeouts=st.duty_timeouts)
         if out.duty_note:
             self.diag.set('WARN', out.duty_note, bad_duties=st.bad_duties)
-        if out.applied_duty is not None and self._power_pub is not None:
-            self._power_pub.publish(Float64(data=float(self.sim.plant.power_w)))
+        if out.applied_duty is not None:
+            if self._journal is not None:
+                self._journal.applied(self.sim, out.applied_duty, time.time())
+            if self._power_pub is not None:
+                self._power_pub.publish(Float64(data=float(self.sim.plant.power_w)))
         if out.completed:
             self._done_pub.publish(Bool(data=True))
             self.diag.set('OK', f'trial complete: {self.sim.k} samples', samples=self.sim.k)
@@ -218,6 +262,12 @@ class PlantSim(Node):
                           f'sample {s.k}, t = {s.t_s / 3600:.2f} h', sample=s.k,
                           air_true_c=s.air_true_c, face_true_c=s.face_true_c,
                           duty_timeouts=timeouts)
+
+
+    def destroy_node(self) -> None:
+        if self._journal is not None:
+            self._journal.close()
+        super().destroy_node()
 
 
 def main(args=None) -> int:

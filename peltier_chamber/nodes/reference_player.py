@@ -12,10 +12,23 @@
   ``~/load_profile`` validates and loads another file.
 * ``profile_complete`` (std_msgs/Bool, latched) turns true when the profile's end is reached; the
   last value is then held.
+* A refused ``load_profile`` (a malformed or missing file) is a WARN on ``/diagnostics`` with the
+  reason (file, line), held for ``notice_hold_s`` of wall time; the running trace plays on.
+* Resume (``docs/resume.md``): ``start_profile_time_s`` (with ``start_chamber_time_s``) puts
+  the profile clock where a resumed trial continues: profile time ``start_profile_time_s`` at
+  chamber time ``start_chamber_time_s`` (default: the first sample's), running with the chamber
+  clock from there (:meth:`~peltier_chamber.core.playback.Playback.continue_at`). A first sample
+  more than two ``dt_s`` after ``start_chamber_time_s`` is a gap (hardware: the host was down,
+  the device's clock kept counting): WARN on ``/diagnostics`` naming its start, end and length,
+  whose values (``gap_start_s``, ``gap_end_s``, ``gap_s``, ``gap_missing_samples``) every later
+  status carries. A first sample *before* ``start_chamber_time_s`` (the device rebooted and its
+  clock restarted) places the profile by the host's UTC clock instead:
+  ``start_profile_time_s`` + the wall time since ``start_wall_time_s``.
 """
 from __future__ import annotations
 
 import math
+import time
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -62,6 +75,15 @@ PARAMS = [
           1.0, 1e6, read_only=True),
     Param('precondition_filter_s', 60.0, 'first-order filter of the air judged, s', 0.001,
           3600.0, read_only=True),
+    Param('start_profile_time_s', math.nan, 'resume: the profile time at start_chamber_time_s '
+          '(NaN: a fresh start at the profile\'s beginning; docs/resume.md)', read_only=True),
+    Param('start_chamber_time_s', math.nan, 'resume: the chamber time at which the profile '
+          'clock reads start_profile_time_s (NaN: the first sample\'s)', read_only=True),
+    Param('start_wall_time_s', math.nan, 'resume: UTC time (s since the epoch) of '
+          'start_chamber_time_s, for a chamber clock that restarted (device reboot)',
+          read_only=True),
+    Param('notice_hold_s', 10.0, 'wall time a WARN (refused profile, resume gap) stays the '
+          'diagnostics level', 0.0, 3600.0, read_only=True),
 ]
 
 
@@ -77,6 +99,16 @@ class ReferencePlayer(Node):
                                 p['precondition_hold_s'], p['precondition_timeout_s'],
                                 p['precondition_filter_s'])
         self.playback = Playback(profile, p['interpolation'], pc)
+        self._dt_s = p['dt_s']
+        self._start = (p['start_profile_time_s'], p['start_chamber_time_s'],
+                       p['start_wall_time_s'])
+        if not math.isnan(self._start[0]) and not (math.isfinite(self._start[0])
+                                                    and self._start[0] >= 0):
+            raise PeltierChamberError(f'start_profile_time_s = {self._start[0]!r}: a profile '
+                                      'time >= 0 s (or NaN: a fresh start)')
+        self.gap: dict | None = None          # the resume's gap, once the first sample came
+        self._notice_hold_s = p['notice_hold_s']
+        self._notice: tuple[str, float] | None = None     # (WARN text, until steady time)
         self._published = 0
         # pre-conditioning judges the air of the previous sample (as the offline engine does):
         # a clock that comes before that sample's air waits for it (at most one newer clock)
@@ -139,8 +171,49 @@ class ReferencePlayer(Node):
                     return
         self._advance(t_s, air)
 
+    def _continue(self, t_s: float) -> None:
+        """The first sample of a resumed trial: the profile clock where the trial continues
+        (module docstring), and the gap, if any, on /diagnostics."""
+        pt, t_ref, wall = self._start
+        self._start = None
+        if math.isnan(pt):
+            return
+        t_ref = t_s if math.isnan(t_ref) else t_ref
+        restarted = t_s < t_ref - 1e-6
+        if restarted:                  # the chamber clock restarted: place it by UTC time
+            elapsed = max(time.time() - wall, 0.0) if math.isfinite(wall) else 0.0
+            self.playback.continue_at(pt + elapsed, t_s)
+            gap_s = elapsed
+        else:
+            self.playback.continue_at(pt, t_ref)
+            gap_s = t_s - t_ref
+        self._start_pub.publish(Float64(data=self.playback.profile_start_s))
+        self.get_logger().info(f'resumed: profile time {pt + gap_s:.1f} s at t = {t_s:.1f} s')
+        if restarted or gap_s > 2.0 * self._dt_s:
+            self.gap = {'gap_start_s': t_ref, 'gap_end_s': t_s, 'gap_s': gap_s,
+                        'gap_missing_samples': max(int(round(gap_s / self._dt_s)) - 1, 0),
+                        'gap_profile_start_s': pt, 'gap_profile_end_s': pt + gap_s,
+                        'gap_clock_restarted': restarted}
+            text = (f'resumed after a gap: chamber time {t_ref:.3f} s to {t_s:.3f} s '
+                    f'({gap_s:.3f} s, {self.gap["gap_missing_samples"]} samples missing); '
+                    f'profile time {pt:.3f} s to {pt + gap_s:.3f} s'
+                    + (' (the chamber clock restarted: placed by UTC time)' if restarted
+                       else ''))
+            self.get_logger().warning(text)
+            self._diag.values.update({k: f'{v:.17g}' if isinstance(v, float) else v
+                                      for k, v in self.gap.items()})
+            self._warn(text)
+
+    def _warn(self, text: str) -> None:
+        """A WARN on /diagnostics at once, held for notice_hold_s of wall time."""
+        self._notice = (text, time.monotonic() + self._notice_hold_s)
+        self._update_diag()
+        self._diag.publish()
+
     def _advance(self, t_s: float, air_c: float) -> None:
         pb = self.playback
+        if self._start is not None:
+            self._continue(t_s)
         was_started = pb.profile_start_s is not None
         value = pb.advance(t_s, air_c)
         if value is None:
@@ -204,6 +277,7 @@ class ReferencePlayer(Node):
             response.success = False
             response.message = str(exc)
             self.get_logger().warning(f'load_profile refused: {exc}')
+            self._warn(f'load_profile refused: {exc}')
             return response
         self._done_pub.publish(Bool(data=False))
         response.success = True
@@ -217,11 +291,17 @@ class ReferencePlayer(Node):
         pb = self.playback
         text, mode = pb.status()
         level = 'WARN' if pb.precondition_timed_out else 'OK'
+        if self._notice is not None:
+            if time.monotonic() < self._notice[1]:
+                level, text = 'WARN', f'{self._notice[0]} ({text})'
+            else:
+                self._notice = None
+        # the clock values in full (17 digits): a resume places the profile clock from them
+        start = pb.profile_start_s if pb.profile_start_s is not None else math.nan
         self._diag.set(level, text, mode=mode, profile=pb.profile.source,
-                       profile_start_s=pb.profile_start_s if pb.profile_start_s is not None
-                       else math.nan,
-                       profile_time_s=pb.profile_time_s, profile_duration_s=pb.profile.duration_s,
-                       reference_c=pb.value)
+                       profile_start_s=f'{start:.17g}', profile_time_s=f'{pb.profile_time_s:.17g}',
+                       profile_duration_s=pb.profile.duration_s, reference_c=pb.value,
+                       sample_t_s=f'{pb.last_t_s:.17g}' if pb.last_t_s is not None else 'nan')
 
 
 def main(args=None) -> int:

@@ -110,10 +110,38 @@ class ResumePlan:
     previous: StreamingMetrics = field(repr=False, default_factory=StreamingMetrics)
     missing_duties: int = 0
     info: dict = field(default_factory=dict, repr=False)
+    chamber_time_s: float = math.nan   # the profile clock reads profile_time_s at this time
+    wall_time_s: float = math.nan      # hardware: UTC time of chamber_time_s (reboot fallback)
+    hardware: bool = False
 
     @property
     def t_s(self) -> float:
         return self.first_sample * self.spec.dt_s
+
+    # --- the start state of the resumed chamber: one path for every kind of chamber ----------
+    def node_parameters(self, state_file: str | None = None) -> dict[str, dict]:
+        """The resumed chamber's start as node parameters (in one process and one process
+        per node alike): ``reference_player``'s profile clock (profile time
+        ``profile_time_s`` at ``chamber_time_s``, running on from there) and, simulated,
+        ``plant_sim``'s ``state_file`` (written by :meth:`write_start_state`: sample k_r and
+        the replayed plant). The loops get nothing: they start from rest."""
+        out = {'reference_player': {
+            'start_profile_time_s': float(self.profile_time_s),
+            'start_chamber_time_s': float(self.chamber_time_s),
+            'start_wall_time_s': float(self.wall_time_s), 'dt_s': float(self.spec.dt_s)}}
+        if not self.hardware:
+            if not state_file:
+                raise ResumeError(f'{self.folder}: a simulated resume needs plant_sim\'s '
+                                  'state_file')
+            out['plant_sim'] = {'state_file': str(state_file)}
+        return out
+
+    def write_start_state(self, path) -> None:
+        """plant_sim's start state (``core/lockstep.py`` format, ``kind: start``): sample k_r
+        and the replayed plant, hidden states included."""
+        from ..core.lockstep import write_start_state
+        write_start_state(path, self.first_sample, self.plant, time.time(),
+                          trial=str(self.folder))
 
     # --- hooks of run_graph (in-process chambers) ----------------------------------------------
     def check_recorder(self, recorder) -> None:
@@ -123,18 +151,17 @@ class ResumePlan:
             raise ResumeError(f'{self.folder}: the recorder would write part_{nxt:04d}, the '
                               f'resume expects part_{self.next_part:04d}')
 
-    def apply_to_nodes(self, nodes) -> None:
-        """Put the plant at sample k_r with the replayed state and the profile clock at its
-        recorded position (the loops start from rest)."""
+    def check_nodes(self, nodes) -> None:
+        """In one process: the nodes made from :meth:`node_parameters` start where the plan
+        says (plant_sim at sample k_r with the replayed plant)."""
         by_name = {n.get_name(): n for n in nodes}
+        if self.hardware:
+            return
         sim = by_name['plant_sim'].sim
-        if type(sim.plant) is not type(self.plant):
-            raise ResumeError(f'{self.folder}: the plant_sim node runs a '
-                              f'{type(sim.plant).__name__}, the trial a '
-                              f'{type(self.plant).__name__}')
-        sim.plant = self.plant
-        sim.k = self.first_sample
-        by_name['reference_player'].playback.profile_time_s = self.profile_time_s
+        from ..core.lockstep import plant_state
+        if sim.k != self.first_sample or plant_state(sim.plant) != plant_state(self.plant):
+            raise ResumeError(f'{self.folder}: plant_sim starts at sample {sim.k}, the resume '
+                              f'at {self.first_sample}')
 
     def whole_trial_metrics(self, run: StreamingMetrics) -> StreamingMetrics:
         """The metrics of the samples before k_r (from the bag) merged with the resumed run's."""
@@ -151,17 +178,71 @@ class ResumePlan:
         info.setdefault('trial_json_version', TRIAL_JSON_VERSION)
         starts = info.get('starts') or [{'kind': 'start', 'first_sample': 0,
                                          'command': info.get('command', '')}]
-        starts.append({
+        entry = {
             'kind': 'resume', 'wall_time_utc': utc_now(), 'command': command,
             'first_sample': self.first_sample, 't_s': self.t_s,
             'profile_time_s': self.profile_time_s, 'first_part': f'part_{self.next_part:04d}',
-            'complete_parts': self.complete_parts, 'unclosed_parts': self.unclosed_parts,
-            'plant_state': {'source': self.state_source, 'air_true_c': self.air_c,
-                            'face_true_c': self.face_c, 'last_report_sample': self.state_sample,
-                            'deviation_from_reports_c': self.state_deviation_c,
-                            'samples_without_duty': self.missing_duties}})
+            'complete_parts': self.complete_parts, 'unclosed_parts': self.unclosed_parts}
+        if self.hardware:
+            # the device was the plant: the profile clock continues from the last whole
+            # sample at the chamber's clock (the gap is recorded when the first sample comes)
+            entry.update(t_s=self.chamber_time_s, last_sample_t_s=self.chamber_time_s,
+                         last_sample_utc_s=_json_number(self.wall_time_s),
+                         plant_state={'source': 'device'})
+        else:
+            entry['plant_state'] = {
+                'source': self.state_source, 'air_true_c': self.air_c,
+                'face_true_c': self.face_c, 'last_report_sample': self.state_sample,
+                'deviation_from_reports_c': self.state_deviation_c,
+                'samples_without_duty': self.missing_duties}
+        starts.append(entry)
         info['starts'] = starts
         _write_json_atomic(path, info)
+
+    def record_gap(self, gap: dict) -> None:
+        """The gap of a hardware resume (the reference player's ``gap_*`` diagnostics of the
+        first new sample) into this resume's entry of ``trial.json``."""
+        record_gap(self.folder, f'part_{self.next_part:04d}', gap)
+
+
+def _json_number(v: float):
+    return v if isinstance(v, (int, float)) and math.isfinite(v) else None
+
+
+GAP_KEYS = ('gap_start_s', 'gap_end_s', 'gap_s', 'gap_missing_samples', 'gap_profile_start_s',
+            'gap_profile_end_s', 'gap_clock_restarted')
+
+
+def gap_from_values(values: dict) -> dict | None:
+    """The resume gap in a reference player's diagnostics values (``gap_*`` keys, strings),
+    as ``{'start_s', 'end_s', 'length_s', 'missing_samples', 'profile_start_s',
+    'profile_end_s', 'clock_restarted'}``; None when the values hold none."""
+    if 'gap_start_s' not in values:
+        return None
+    try:
+        return {'start_s': float(values['gap_start_s']), 'end_s': float(values['gap_end_s']),
+                'length_s': float(values['gap_s']),
+                'missing_samples': int(float(values['gap_missing_samples'])),
+                'profile_start_s': float(values['gap_profile_start_s']),
+                'profile_end_s': float(values['gap_profile_end_s']),
+                'clock_restarted': str(values.get('gap_clock_restarted')) == 'True'}
+    except (KeyError, ValueError):
+        return None
+
+
+def record_gap(folder, first_part: str, gap: dict) -> None:
+    """``gap`` into the resume entry of ``trial.json`` whose first part is ``first_part``
+    (idempotent; the recorder rewrites trial.json too, so a caller writes it again once the
+    recorder has closed)."""
+    path = Path(folder) / TRIAL_JSON
+    info = json.loads(path.read_text())
+    for entry in reversed(info.get('starts', [])):
+        if entry.get('kind') == 'resume' and entry.get('first_part') == first_part:
+            if entry.get('gap') == gap:
+                return
+            entry['gap'] = gap
+            _write_json_atomic(path, info)
+            return
 
 
 def _refuse(where, what: str):
@@ -336,9 +417,10 @@ def _scan(parts: list[Path], spec: ChamberSpec):
                     row[index[topic]] = float(msg.temperature)
                     if None not in row:
                         del pending[k]
-                        tail.append((k, row[0], row[1]))
+                        t_k = msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9
+                        tail.append((k, row[0], row[1], t_k))
                         if len(tail) > 64:            # held back: k_r may fall among them
-                            metrics.add(*tail.popleft()[1:])
+                            metrics.add(*tail.popleft()[1:3])
                         last_aligned = max(last_aligned, k)
                     if len(pending) > 8192:          # a topic that dropped out: bounded
                         for old in sorted(pending)[:4096]:
@@ -351,19 +433,68 @@ def _scan(parts: list[Path], spec: ChamberSpec):
     return metrics, tail, min(last_aligned, last_duty), replay, plant_diags, player_diags
 
 
+def _profile_offset(player_diags, folder: Path, dt: float) -> float:
+    """Chamber time of profile time 0 of the original trial's profile clock (holds included),
+    from the reference player's last diagnostics (``sample_t_s`` - ``profile_time_s``: the
+    clock at its last update); refused when the player was paused or in a manual hold."""
+    for v in reversed(player_diags):
+        try:
+            pt, t_d, mode = float(v['profile_time_s']), v['_t_s'], v.get('mode', 'profile')
+        except (KeyError, ValueError):
+            continue
+        if mode not in ('profile', 'complete'):
+            _refuse(folder, f'the reference player was in mode {mode!r} (a pause or a manual '
+                    'hold): a resume continues the profile clock of an uninterrupted '
+                    'playback only')
+        # the values are at most 64 published samples older than the report's stamp
+        if 'sample_t_s' in v and math.isfinite(float(v['sample_t_s'])):
+            return float(v['sample_t_s']) - pt
+        if mode == 'profile' and not (-1.0 <= t_d - pt <= 64 * dt + 600.0):
+            _refuse(folder, f'the profile clock ({pt:.0f} s at t = {t_d:.0f} s) does not run '
+                    'with the chamber clock: the trial had holds, which a resume cannot '
+                    'place')
+        return 0.0
+    return 0.0
+
+
+def _utc_s(text: str) -> float:
+    import calendar
+    return float(calendar.timegm(time.strptime(text, '%Y-%m-%dT%H:%M:%SZ')))
+
+
+def _wall_time_of(info: dict, t_s: float) -> float:
+    """UTC time (s) at chamber time ``t_s``: the closing time of the part that holds it
+    (trial.json's ``recording``) less the chamber time from ``t_s`` to the part's last message
+    (a hardware chamber's clock runs with the wall clock); NaN when trial.json does not say."""
+    best = None
+    for r in info.get('recording', {}).get('parts', []):
+        try:
+            start, end = r['graph_start_ns'] / 1e9, r['graph_end_ns'] / 1e9
+            closed = _utc_s(r['closed_utc'])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if start - 1e-6 <= t_s <= end + 1e-6:
+            return closed - (end - t_s)
+        if end < t_s and (best is None or end > best[0]):
+            best = (end, closed)
+    return best[1] + (t_s - best[0]) if best else math.nan
+
+
 def plan_resume(folder, *, profile: str | None = None, controller_set: str | None = None,
-                plant: str | None = None) -> ResumePlan:
+                plant: str | None = None, now_utc_s: float | None = None) -> ResumePlan:
     """Check a trial folder and plan its resume (see the module docstring); ``profile``,
     ``controller_set``, ``plant``: what the resuming command asked for (None: not given),
-    refused when it differs from the original. Nothing in the folder is changed."""
+    refused when it differs from the original. ``now_utc_s``: the wall time of the resume
+    (hardware: where the profile clock is now; default: now). Nothing in the folder is
+    changed."""
     folder = Path(folder)
     info = read_trial_json(folder)
     path = folder / TRIAL_JSON
     spec = spec_of(info, path)
-    if spec.plant not in ('physical', 'fopdt'):
-        _refuse(path, f'plant {spec.plant!r}: only a simulated trial can be resumed here (on '
-                'hardware the profile clock would continue at the planned wall-clock position: '
-                'not implemented, docs/unattended.md)')
+    if spec.plant not in ('physical', 'fopdt', 'hardware'):
+        _refuse(path, f'plant {spec.plant!r}: not a plant this software resumes (physical, '
+                'fopdt, hardware)')
+    hardware = spec.plant == 'hardware'
     for option, given, original in (('--profile', profile, spec.profile),
                                     ('--controller', controller_set, spec.controller_set),
                                     ('--plant', plant, spec.plant)):
@@ -390,10 +521,30 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
         _refuse(folder, 'the complete parts hold no whole sample (air, face, reference, face '
                 'reference, duty) to resume from')
     k_r = last + 1
-    if k_r >= spec.samples:
-        _refuse(folder, f'nothing to resume: the trial is complete ({spec.samples} samples)')
-    # the plant at k_r: replayed from its initial state on every recorded duty; checked against
-    # plant_sim's last true-state report (every 256 samples on /diagnostics)
+    dt = spec.dt_s
+    offset = _profile_offset(player_diags, folder, dt)
+    if hardware:
+        plan = _plan_hardware(folder, spec, info, complete, tail, last, offset, now_utc_s)
+    else:
+        if k_r >= spec.samples:
+            _refuse(folder, f'nothing to resume: the trial is complete ({spec.samples} '
+                    'samples)')
+        plan = _plan_simulated(folder, spec, k_r, replay, plant_diags, offset)
+    for k, ref, air_c, _ in tail:            # the last aligned samples, before k_r only
+        if k < k_r:
+            metrics.add(ref, air_c)
+    plan.next_part = next_part
+    plan.complete_parts = [p.name for p in complete]
+    plan.unclosed_parts = [p.name for p in unclosed]
+    plan.previous = metrics
+    plan.info = info
+    return plan
+
+
+def _plan_simulated(folder: Path, spec: ChamberSpec, k_r: int, replay: '_Replay',
+                    plant_diags: list, offset: float) -> ResumePlan:
+    """The plant at k_r: replayed from its initial state on every recorded duty, checked
+    against plant_sim's true-state reports (every 256 samples on /diagnostics)."""
     reports = []
     for v in plant_diags:
         try:
@@ -429,31 +580,31 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
                     'cannot rebuild the plant state')
         for k in range(k_d, k_r):
             plant.step(safe_duty(duties[k]))
-    # the profile clock: offset 0 unless the player says otherwise
-    dt = spec.dt_s
-    offset = 0.0
-    for v in reversed(player_diags):
-        try:
-            pt, t_d, mode = float(v['profile_time_s']), v['_t_s'], v.get('mode', 'profile')
-        except (KeyError, ValueError):
-            continue
-        if mode not in ('profile', 'complete'):
-            _refuse(folder, f'the reference player was in mode {mode!r} (a pause or a manual '
-                    'hold): a resume continues the profile clock of an uninterrupted '
-                    'playback only')
-        # the values are at most 64 published samples older than the report's stamp
-        if 'sample_t_s' in v:
-            offset = float(v['sample_t_s']) - pt
-        elif mode == 'profile' and not (-1.0 <= t_d - pt <= 64 * dt + 600.0):
-            _refuse(folder, f'the profile clock ({pt:.0f} s at t = {t_d:.0f} s) does not run '
-                    'with the chamber clock: the trial had holds, which a resume cannot '
-                    'place')
-        break
-    profile_time = max(k_r * dt - offset, 0.0)
-    for k, ref, air_c in tail:               # the last aligned samples, before k_r only
-        if k < k_r:
-            metrics.add(ref, air_c)
+    t_r = k_r * spec.dt_s
     return ResumePlan(folder, replace(spec, bag=''), k_r, k_d, float(plant.air_c),
-                      float(plant.face_c), plant, source, deviation, profile_time, next_part,
-                      [p.name for p in complete], [p.name for p in unclosed], metrics,
-                      replay.missing, info)
+                      float(plant.face_c), plant, source, deviation, max(t_r - offset, 0.0),
+                      0, [], [], missing_duties=replay.missing, chamber_time_s=t_r)
+
+
+def _plan_hardware(folder: Path, spec: ChamberSpec, info: dict, complete: list, tail,
+                   last: int, offset: float, now_utc_s: float | None) -> ResumePlan:
+    """Hardware: the device is the plant (it restarts from the zero duty its watchdog applied
+    while the host was down); the profile clock continues at the planned wall-clock position,
+    from the last whole sample in the complete parts: profile time there + the time since."""
+    t_last = next((t for k, _, _, t in reversed(tail) if k == last), None)
+    if t_last is None:
+        _refuse(folder, 'the last whole sample of the complete parts has no stamp')
+    pt_last = t_last - offset
+    duration = float(spec.duration_s)
+    if pt_last >= duration:
+        _refuse(folder, f'nothing to resume: the trial is complete (profile time '
+                f'{pt_last / 3600:.2f} h of {duration / 3600:.2f} h)')
+    wall = _wall_time_of(info, t_last)
+    now = time.time() if now_utc_s is None else now_utc_s
+    if math.isfinite(wall) and pt_last + (now - wall) >= duration:
+        _refuse(folder, f'nothing to resume: the trace ended while the host was down (profile '
+                f'time {pt_last / 3600:.2f} h at the last sample, {(now - wall) / 3600:.2f} h '
+                f'ago, of {duration / 3600:.2f} h)')
+    return ResumePlan(folder, replace(spec, bag=''), last + 1, last, math.nan, math.nan, None,
+                      'device', math.nan, pt_last, 0, [], [], chamber_time_s=t_last,
+                      wall_time_s=wall, hardware=True)

@@ -156,18 +156,14 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
     object with ``update(done_samples, mae_c)`` and ``close(done_samples, mae_c)``.
     ``keep_series``: also return every aligned sample (memory grows with the trial; False for
     long trials). ``resume``: per chamber None or a
-    :class:`~peltier_chamber.nodes.resume.ResumePlan` (in-process chambers only): the plant,
-    profile clock and bag continue where the interrupted trial left off. ``on_started(chambers)``
+    :class:`~peltier_chamber.nodes.resume.ResumePlan` (one process or one process per node):
+    the plant, profile clock and bag continue where the interrupted trial left off. ``on_started(chambers)``
     is called once the trial has started (tests inject faults from there)."""
     import rclpy
     from rclpy.parameter import Parameter
     from .monitor import TrialMonitor
     specs = [s.resolved() for s in specs]
     plans = list(resume) if resume else [None] * len(specs)
-    if any(plans) and processes:
-        raise ValueError('resume: one process per node is not supported yet (plant_sim and '
-                         'reference_player take no start state as parameters); resume in one '
-                         'process')
     firsts = [p.first_sample if p else 0 for p in plans]
     totals = [s.samples for s in specs]
     expected = [n - k0 for n, k0 in zip(totals, firsts)]
@@ -209,10 +205,12 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         specs = [replace(s, extra={**s.extra, 'plant_sim': {
             **s.extra.get('plant_sim', {}), 'autostart': False}}) for s in specs]
         for s, plan in zip(specs, plans):
-            c = ProcessChamber(s) if processes else InProcessChamber(s, context)
+            # a resume: the same start state (node parameters) in both modes
+            c = ProcessChamber(s, resume=plan) if processes else InProcessChamber(
+                s, context, resume=plan)
             chambers.append(c)
-            if plan:
-                plan.apply_to_nodes(c.nodes)
+            if plan and not processes:
+                plan.check_nodes(c.nodes)
             for n in getattr(c, 'nodes', []):
                 ex.add_node(n)
         # discovery: every node of every chamber is matched with this supervisor's monitor
