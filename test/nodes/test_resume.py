@@ -251,3 +251,48 @@ def test_chamber_bringup_resumes_the_same_folder(killed, tmp_path):
     info = json.loads((bag / 'trial.json').read_text())
     assert [s['kind'] for s in info['starts']] == ['start', 'resume']
     assert info['starts'][1]['first_sample'] == plan.first_sample
+
+
+TOPICS_COMPARED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
+
+
+def test_a_resume_with_one_process_per_node_continues_exactly_as_in_one_process(killed,
+                                                                                  tmp_path):
+    """``run --resume DIR --processes``: plant_sim (state_file: sample k_r and the replayed
+    plant) and reference_player (start_profile_time_s at k_r dt) get the start state as
+    parameters, the same path as in one process, so the resumed samples are the in-process
+    resume's own."""
+    _, prof, src = killed
+    got = {}
+    for i, (mode, extra) in enumerate((('one', []), ('procs', ['--processes']))):
+        bag = tmp_path / mode
+        shutil.copytree(src, bag)
+        plan = plan_resume(bag)
+        old = {p.name for p in bag.glob('part_*')}
+        out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
+                              str(bag), '--json', '--flush-interval-s', '2', *extra],
+                             env=isolated_env(offset=74 + i), cwd=REPO, capture_output=True,
+                             text=True, timeout=600)
+        assert out.returncode == 0, out.stderr[-3000:]
+        new = sorted(p.name for p in bag.glob('part_*') if p.name not in old)
+        assert new and new[0] == f'part_{plan.next_part:04d}'
+        got[mode] = ({n: stamps_and_values(bag, n, new) for n in TOPICS_COMPARED},
+                     json.loads(out.stdout), plan)
+        info = json.loads((bag / 'trial.json').read_text())
+        assert [s['kind'] for s in info['starts']] == ['start', 'resume']
+    (one, m_one, plan), (procs, m_procs, _) = got['one'], got['procs']
+    k, n = plan.first_sample, HOURS * 3600 + 1
+    for name in TOPICS_COMPARED:
+        t1, v1 = one[name]
+        t2, v2 = procs[name]
+        assert np.array_equal(t1, np.arange(k, n, dtype=float)), name   # from k_r, each once
+        assert np.array_equal(t1, t2), name
+        np.testing.assert_allclose(v2, v1, rtol=0, atol=1e-9, err_msg=name)
+    # the profile clock: the reference of the resumed samples is the uninterrupted trial's
+    eng = simulate(TrialConfig(load_profile(prof)))
+    np.testing.assert_allclose(procs['reference'][1], eng.reference_c[k:], atol=1e-12)
+    for key in ('mae', 'rmse', 'bias', 'samples'):
+        assert m_procs[key] == pytest.approx(m_one[key], rel=1e-9, abs=1e-12), key
+    print(f'resume at sample {k}: {n - k} samples resumed, one process per node = one '
+          f'process to {max(np.max(np.abs(procs[x][1] - one[x][1])) for x in TOPICS_COMPARED):.1e}'
+          f' degC; MAE {m_procs["mae"]:.6f} / {m_one["mae"]:.6f}')
