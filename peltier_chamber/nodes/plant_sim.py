@@ -131,6 +131,7 @@ class PlantSim(Node):
         self._wait_ref = v['wait_reference']
         self._start_delay = v['start_delay_s']
         self._ready_since = None
+        self._clock_note = False
         self._start_requested = v['autostart']
         self.create_service(Trigger, '~/start', self._on_start)
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
@@ -205,6 +206,14 @@ class PlantSim(Node):
               and self._duty_sub.get_publisher_count() >= 1)
         if ok and self._wait_ref:
             ok = self.count_publishers('reference') >= 1 and self.count_subscribers('reference') >= 1
+        if ok and self.count_publishers(self._clock_pub.topic_name) > 1:
+            # another publisher on this clock: a second chamber, or (after a restart) the
+            # killed plant_sim, until discovery drops it; the loops would fault on two clocks
+            ok = False
+            if not self._clock_note:
+                self._clock_note = True
+                self.get_logger().warning(f'{self._clock_pub.topic_name} has another publisher:'
+                                          ' waiting until it is gone before the first sample')
         if not ok:
             self._ready_since = None
             return False
