@@ -528,8 +528,11 @@ def with_recorders(specs: list[ChamberSpec], root, storage: str, made: list | No
     try:
         for d in dirs:
             check_writable(d)
+        from .resume import record_start
         for s, d in zip(specs, dirs):
-            write_trial_json(d, s, 'chamber_bringup ' + ' '.join(sys.argv[1:]))
+            command = 'chamber_bringup ' + ' '.join(sys.argv[1:])
+            write_trial_json(d, s, command)
+            record_start(d, command)          # trial.json's starts: this one, then each resume
     except BaseException:
         remove_made(made or [])
         raise

@@ -382,7 +382,7 @@ def _scan(parts: list[Path], spec: ChamberSpec):
     tail = deque()
     last_aligned = -1
     last_duty = -1
-    replay = _Replay(spec)
+    replay = _Replay(spec) if spec.plant != 'hardware' else None   # the device was the plant
     plant_diags, player_diags = [], []
     index = {f'{ns}/{n}': i for i, n in enumerate(STAMPED)}
     for part in parts:                       # each part opens on its own
@@ -410,7 +410,8 @@ def _scan(parts: list[Path], spec: ChamberSpec):
                         continue
                     k = int(round((msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9) / dt))
                     if topic == state_topic:
-                        replay.add(k, float(msg.output))
+                        if replay is not None:
+                            replay.add(k, float(msg.output))
                         last_duty = max(last_duty, k)
                         continue
                     row = pending.setdefault(k, [None] * 4)

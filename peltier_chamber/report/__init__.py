@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import ConfigError, DataError
+from .gaps import cut_times, gap_line, trial_gaps
 from .load import COLUMNS, NEEDED, OPTIONAL, BagScan, load_series, read_events, scan_bag
 from .summary import Plan, csv_pieces, summarise_bag, zoom_windows
 
@@ -48,11 +49,13 @@ def prepare_out(out) -> Path:
 
 
 def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
-                       sample_time_s: float) -> dict:
+                       sample_time_s: float, gaps=()) -> dict:
     """Whether the recorded trial is whole, and if not why: the parts that were never closed,
-    a trial that did not reach its end, a recorder that stopped on an error; and the samples
-    each topic is missing against the sample grid from the first to the last sample."""
-    reasons = []
+    a trial that did not reach its end, a recorder that stopped on an error, a gap of a resume
+    (:mod:`.gaps`: one line each, start, end, length); and the samples each topic is missing
+    against the sample grid from the first to the last sample, the gaps' samples counted
+    apart (``gap_missing_samples``)."""
+    reasons = [gap_line(g) for g in gaps]
     if scan.unclosed:
         names = ', '.join(p.name for p in scan.unclosed)
         reasons.append(f'killed: {len(scan.unclosed)} part(s) never closed ({names}: no '
@@ -71,11 +74,14 @@ def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
         else:
             reasons.append('interrupted: the trial never reported its end '
                            '(trial_complete / profile_complete)')
+    in_gaps = sum(int(g['missing_samples']) for g in gaps)
     expected = int(round(span_s / sample_time_s)) + 1 if rows and sample_time_s > 0 else rows
+    expected = max(expected - in_gaps, 0)
     missing = {name: max(0, expected - scan.count(name)) for name in COLUMNS + ('duty',)
                if scan.count(name) or name in NEEDED}
     return {'partial': bool(reasons), 'partial_reasons': reasons,
             'expected_samples': expected, 'missing_samples': missing,
+            'gaps': [dict(g) for g in gaps], 'gap_missing_samples': in_gaps,
             'parts': len(scan.parts), 'unclosed_parts': [p.name for p in scan.unclosed]}
 
 
@@ -87,7 +93,8 @@ def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     events = read_events(scan, scan.parts[0], names=('air_temperature',))
     first = next(events, None)
     events.close()
-    plan = Plan(first[0] / 1e9 if first else scan.start_ns / 1e9, 1.0)
+    gaps = trial_gaps(scan)
+    plan = Plan(first[0] / 1e9 if first else scan.start_ns / 1e9, 1.0, cuts=cut_times(gaps))
     acc, power, n_power, flags, incomplete = summarise_bag(scan, plan, jobs=jobs,
                                                            csv_dir=csv_dir)
     if acc.rows < 2:
@@ -104,7 +111,7 @@ def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     m['regression_air_on_reference'] = acc.track.regression()
     m['regression_face_on_air'] = acc.face_fit.result()
     m['medae_resolution_c'] = acc.track.hist.bin_c / 2
-    m.update(trial_completeness(scan, flags, acc.rows, acc.first_ns, acc.last_ns, h))
+    m.update(trial_completeness(scan, flags, acc.rows, acc.first_ns, acc.last_ns, h, gaps))
     m['incomplete_sample_times'] = incomplete
     return acc, plan, m
 

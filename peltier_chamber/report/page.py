@@ -18,7 +18,8 @@ ROWS = {
     'duration_h': ('duration', 'h'), 'sample_time_s': ('sample time', 's'),
     'samples': ('samples with reference and air', ''),
     'invalid_samples': ('of which non-finite (left out)', ''),
-    'expected_samples': ('samples on the grid, first to last', ''),
+    'expected_samples': ('samples on the grid, first to last, outside gaps', ''),
+    'gap_missing_samples': ('samples in the gaps of resumes (not in the metrics)', ''),
 }
 
 

@@ -31,6 +31,17 @@ class Plan:
     bin_s: float
     max_bins: int = 4000
     zoom_half_s: float = 3600.0
+    cuts: tuple = ()            # (end_s, removed_s) of each gap (:func:`.gaps.cut_times`)
+
+    def index_time(self, t_s: np.ndarray) -> np.ndarray:
+        """The time axis of the time-integral indices: each gap's length (less one sample
+        spacing) taken out after it, so a gap adds nothing to ISE, IAE, ITAE."""
+        if not self.cuts:
+            return t_s
+        ends = np.array([c[0] for c in self.cuts])
+        removed = np.cumsum([c[1] for c in self.cuts])
+        i = np.searchsorted(ends, t_s, side='right')
+        return t_s - np.concatenate(([0.0], removed))[i]
 
 
 
@@ -114,7 +125,7 @@ class TrialAccumulator:
         t_s = t_ns / 1e9
         ref, air, face, fref, duty = v.T
         self.track.add(ref, air)
-        self.index.add(ref, air, t_s, 100.0 * duty)     # TV in % of duty, as Table 7
+        self.index.add(ref, air, self.plan.index_time(t_s), 100.0 * duty)   # TV in % duty
         self.face_fit.add(air, face)
         self.record.add(t_s, {'reference': ref, 'air': air, 'face': face,
                               'face_reference': fref, 'duty': duty, 'error': air - ref})
