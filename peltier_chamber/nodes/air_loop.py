@@ -25,7 +25,8 @@ from ..core.control.preview import PreviewAirLoop, PreviewFeedforward, PreviewPa
 from .common import DATA_QOS, Param, declare, spin_node
 from .topics import temperature_msg
 from .loop_node import GATE_PARAMS, LoopNode
-from .loop_params import Retuner, model_from, model_params, tuning_from, tuning_params
+from .loop_params import (Retuner, model_from, model_params, plausibility_from,
+                          plausibility_params, tuning_from, tuning_params)
 
 
 def air_params(controller_set: str) -> list[Param]:
@@ -45,7 +46,7 @@ def air_params(controller_set: str) -> list[Param]:
                      'reference_preview); false: the paper\'s pure cascade', read_only=True),
                Param('neutral_face_c', 20.0, 'face temperature at zero duty (the ambient), °C: '
                      'the preview\'s model inverse is referred to it', -50.0, 100.0)]
-            + GATE_PARAMS)
+            + plausibility_params(a.plausibility, 'air temperature') + GATE_PARAMS)
 
 
 class AirLoopNode(LoopNode):
@@ -56,7 +57,8 @@ class AirLoopNode(LoopNode):
         v = declare(self, specs)
         self._params = AirLoopParams(tuning_from(v, ''), model_from(v, 'model.'), v['dt_s'],
                                      v['face_min_c'], v['face_max_c'], v['max_age_s'],
-                                     v['measurement_filter_s'])
+                                     v['measurement_filter_s'],
+                                     plausibility=plausibility_from(v))
         self.loop = AirLoop(self._params)
         self.outer = None
         if v['preview']:

@@ -57,9 +57,20 @@ LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
 
 
+# how bad a status is, for what a publication reports: a WARN or ERROR is an event that must be
+# seen even when it lasted less than a period; OK and STALE (no input) are states
+SEVERITY = {'OK': 0, 'STALE': 0, 'WARN': 1, 'ERROR': 2}
+
+
 class Diagnostics:
     """Publishes one DiagnosticStatus for the node on /diagnostics about once a second of wall
-    time (steady clock: simulated time may run thousands of times faster, or stand still)."""
+    time (steady clock: simulated time may run thousands of times faster, or stand still).
+
+    A publication reports the worst status set since the previous one: when a WARN or ERROR was
+    set meanwhile and the current status is less severe (:data:`SEVERITY`), the first status of
+    the worst level is published (a fault of 20 samples between two publications still reaches
+    ``/diagnostics`` as ERROR), and the next publication reports the current status again.
+    :attr:`level` and :attr:`message` are always the current status."""
 
     def __init__(self, node, period_s: float = 1.0) -> None:
         self._node = node
@@ -68,6 +79,7 @@ class Diagnostics:
         self.level = 'STALE'
         self.message = 'starting'
         self.values: dict[str, object] = {}
+        self._worst: tuple[str, str] | None = None     # since the last publication
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = node.create_timer(period_s, self.publish, clock=steady)
         # heartbeat: rclpy's EventsExecutor only returns from spin_once on an event, so a steady
@@ -78,10 +90,16 @@ class Diagnostics:
         self.level = level
         self.message = message
         self.values.update(values)
+        if SEVERITY[level] > (SEVERITY[self._worst[0]] if self._worst else 0):
+            self._worst = (level, message)
 
     def publish(self) -> None:
-        status = DiagnosticStatus(level=LEVELS[self.level], name=self._name,
-                                  message=self.message, hardware_id=self._name)
+        level, message = self.level, self.message
+        if self._worst is not None and SEVERITY[self._worst[0]] > SEVERITY[level]:
+            level, message = self._worst
+        self._worst = None
+        status = DiagnosticStatus(level=LEVELS[level], name=self._name,
+                                  message=message, hardware_id=self._name)
         status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in self.values.items()]
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self._node.get_clock().now().to_msg()

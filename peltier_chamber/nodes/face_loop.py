@@ -25,7 +25,8 @@ from ..core.control.duty import safe_duty
 from ..core.control.preview import PreviewFaceLoop, PreviewFeedforward, PreviewParams
 from .common import DATA_QOS, Param, declare, spin_node
 from .loop_node import GATE_PARAMS, LoopNode
-from .loop_params import Retuner, model_from, model_params, tuning_from, tuning_params
+from .loop_params import (Retuner, model_from, model_params, plausibility_from,
+                          plausibility_params, tuning_from, tuning_params)
 
 
 def face_params(controller_set: str) -> list[Param]:
@@ -49,7 +50,7 @@ def face_params(controller_set: str) -> list[Param]:
                      1e-3, 3600.0, **ro),
                Param('preview', False, 'duty feedforward from the reference ahead (the '
                      'player\'s reference_preview); false: the paper\'s face loop', **ro)]
-            + GATE_PARAMS)
+            + plausibility_params(f.plausibility, 'face temperature') + GATE_PARAMS)
 
 
 class FaceLoopNode(LoopNode):
@@ -62,7 +63,7 @@ class FaceLoopNode(LoopNode):
             tuning_from(v, 'heating.'), tuning_from(v, 'cooling.'),
             model_from(v, 'heating_model.'), model_from(v, 'cooling_model.'), v['dt_s'],
             v['duty_max'], v['hysteresis_c'], v['min_dwell_s'], v['switch_filter_s'],
-            v['neutral_face_c'], v['max_age_s'])
+            v['neutral_face_c'], v['max_age_s'], plausibility=plausibility_from(v))
         self.loop = FaceLoop(self._params)
         self.inner = None
         if v['preview']:

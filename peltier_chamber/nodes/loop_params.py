@@ -18,6 +18,7 @@ from __future__ import annotations
 from rcl_interfaces.msg import SetParametersResult
 
 from ..core.control import LoopTuning
+from ..core.control.plausibility import PlausibilityParams
 from ..core.errors import PeltierChamberError
 from ..core.fopdt import FopdtModel
 from .common import Param
@@ -38,6 +39,25 @@ MODEL_FIELDS = (
     ('tau_s', 'time constant of the FOPDT model, s', 1e-3, 1e7),
     ('dead_time_s', 'dead time of the FOPDT model, s', 0.0, 1e5),
 )
+
+
+# the measurement's plausibility checks (core/control/plausibility.py): read-only, set at start
+# (ROS name = PlausibilityParams field, description, lo, hi)
+PLAUSIBILITY_FIELDS = (
+    ('stuck_after_s', 'a reading repeated bit for bit for longer than this is stuck: fault, '
+     'zero output until it changes, s (0: no check)', 0.0, 86400.0),
+    ('max_rate_c_per_s', 'a reading further from the last valid one than this rate allows is '
+     'rejected as a fault sample, degC/s (0: no check)', 0.0, 1000.0),
+)
+
+
+def plausibility_params(p: PlausibilityParams, what: str) -> list[Param]:
+    return [Param(name, float(getattr(p, name)), f'{what}: {desc}', lo, hi, read_only=True)
+            for name, desc, lo, hi in PLAUSIBILITY_FIELDS]
+
+
+def plausibility_from(values: dict) -> PlausibilityParams:
+    return PlausibilityParams(*(float(values[name]) for name, *_ in PLAUSIBILITY_FIELDS))
 
 
 def tuning_params(prefix: str, tuning: LoopTuning, what: str) -> list[Param]:

@@ -7,6 +7,10 @@ out-of-range parameters and the malformed profiles, one phase after the other (m
 one trial with one process per node carries the node kills. Each test asserts one row of the
 table. Behaviour that is wrong today is an ``xfail(strict=True)`` test stating what is right
 (it fails loudly once fixed, so the table is updated), and the fix is in the table.
+
+The measurement checks run with the loops' defaults (``core/control/cascade.py``
+``AIR_PLAUSIBILITY``): the air is stuck after 300 s of bit-identical readings and a reading
+more than 2 degC per second from the last valid one is rejected.
 """
 import math
 import os
@@ -29,12 +33,13 @@ from peltier_chamber_msgs.msg import LoopState
 from peltier_chamber_msgs.srv import LoadProfile
 
 from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber, ProcessChamber
-from peltier_chamber.nodes.common import CLOCK_QOS, DATA_QOS, make_executor
+from peltier_chamber.nodes.common import CLOCK_QOS, DATA_QOS, Diagnostics, make_executor
 from peltier_chamber.nodes.topics import from_stamp
 from test.nodes.graph_helpers import isolated_env, write_profile
 
 LEVEL = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 MAX_AGE_S = 5.0                # the loops' default max_age_s
+AIR_STUCK_AFTER_S = 300.0      # air_loop's default stuck_after_s (1-s samples)
 PACED = 12.0                   # 20 samples of a fault last 1.7 s: longer than a diagnostics period
 
 
@@ -216,14 +221,53 @@ def test_a_nan_sensor_gives_zero_duty_a_fault_flag_and_an_error_then_resumes(gra
     assert all(abs(d) < 0.5 for d in first), first
 
 
-@pytest.mark.xfail(strict=True, reason='a fault shorter than the 1-s diagnostics period is '
-                   'never published: Diagnostics keeps only the latest status (fix in '
-                   'docs/unattended.md)')
 def test_a_fault_shorter_than_a_diagnostics_period_is_still_reported(graph):
     g = graph
     t_on, t_off, t_end, wall = inject(g, 'nan', 'air', n=20, after=20, paced=0.0)
-    g.until(lambda: time.monotonic() > wall + 2.5, 5, 'two diagnostics periods')
-    assert g.obs.diag_since(wall, 'air_loop', 'ERROR')
+
+    def reported():
+        """The air loop's publications since the fault: an ERROR, then the current OK."""
+        seen = [(lv, msg) for w, n, lv, msg in g.obs.diags if w >= wall and n == 'air_loop']
+        errors = [i for i, (lv, _) in enumerate(seen) if lv == 'ERROR']
+        return errors and any(lv == 'OK' for lv, _ in seen[errors[0] + 1:])
+    g.until(reported, 10, 'an ERROR from air_loop, then its OK again')
+    errors = g.obs.diag_since(wall, 'air_loop', 'ERROR')
+    assert 'air temperature is not finite' in errors[0], errors[0]
+
+
+def test_diagnostics_publish_the_worst_status_since_the_last_publication(graph):
+    """The Diagnostics helper itself, on a node of its own that nothing spins (its timer never
+    fires: each publication is the call below)."""
+    node = Node('diag_probe', namespace='/fault_chamber', context=graph.ctx)
+    try:
+        d = Diagnostics(node)
+        sent = []
+        d._pub = type('Capture', (), {'publish': lambda self, arr: sent.extend(
+            (LEVEL[s.level[0] if isinstance(s.level, bytes) else s.level], s.message)
+            for s in arr.status)})()
+        d.set('OK', 'running')
+        d.publish()
+        d.set('WARN', 'inputs late')
+        d.set('ERROR', 'fault: air temperature is not finite (nan)')
+        d.set('ERROR', 'fault: air temperature is not finite (nan), again')
+        d.set('OK', 'running')
+        d.publish()                    # the worst since the last publication, its first message
+        d.publish()                    # then the current status
+        d.set('WARN', 'output saturated')
+        d.set('STALE', 'no input for more than 5 s of wall time')
+        d.publish()                    # a WARN is an event; STALE, like OK, a state
+        d.publish()
+        d.set('ERROR', 'fault: clock')
+        d.publish()                    # the current status is the worst: as it is
+        assert sent == [('OK', 'running'),
+                        ('ERROR', 'fault: air temperature is not finite (nan)'),
+                        ('OK', 'running'),
+                        ('WARN', 'output saturated'),
+                        ('STALE', 'no input for more than 5 s of wall time'),
+                        ('ERROR', 'fault: clock')]
+        assert (d.level, d.message) == ('ERROR', 'fault: clock')
+    finally:
+        node.destroy_node()
 
 
 @pytest.mark.parametrize('sensor', ['air', 'face'])
@@ -263,13 +307,31 @@ def test_a_stuck_sensor_repeats_its_value_and_the_duty_stays_bounded(graph, sens
     g.stuck = (sensor, t_on, t_off, wall)
 
 
-@pytest.mark.xfail(strict=True, reason='no stuck-sensor detector: an exactly repeated reading '
-                   'is taken as valid (fix in docs/unattended.md)')
 def test_a_stuck_sensor_is_flagged(graph):
     g = graph
-    t_on, t_off, t_end, wall = inject(g, 'stuck', 'air', n=60)
-    face = g.obs.state['air_loop']
-    assert any(v[0] for v in window(face, t_on + 30, t_off).values())
+    t_on, t_off, t_end, wall = inject(g, 'stuck', 'air', n=int(AIR_STUCK_AFTER_S) + 30,
+                                      after=40, paced=0.0)
+    air = g.obs.sensor['air_temperature']
+    state, face = g.obs.state['air_loop'], g.obs.state['face_loop']
+    flagged = sorted(t for t, v in window(state, t_on - 5, t_end + 1).items() if v[0])
+    assert flagged, 'no stuck fault'
+    first, value = flagged[0], air[flagged[0]]
+    start = first                  # the first reading of the run (the last one before the fault)
+    while air.get(start - 1) == value:
+        start -= 1
+    assert all(air[t] == value for t in np.arange(start, first + 1))
+    # held 301 s > 300 s: the 302nd identical reading is the first fault
+    assert first == start + AIR_STUCK_AFTER_S + 1, (start, first)
+    assert 'air temperature stuck' in state[first][2], state[first]
+    # every later stuck reading is a fault with zero duty, up to the first changed reading
+    changed = min(t for t in air if t > first and air[t] != value)
+    assert flagged[-1] == changed - 1 and len(flagged) == changed - first
+    assert all(face[t][0] and face[t][1] == 0.0 for t in flagged)
+    # ... which is valid again: control resumes from zero duty (bumpless, no fault after)
+    assert not state[changed][0]
+    after = sorted(window(face, changed, t_end + 1).items())
+    assert after and not any(v[0] for _, v in after)
+    assert all(abs(v[1]) < 0.5 for _, v in after[:3]), after[:3]
 
 
 def test_an_air_spike_is_one_sample_and_the_loop_recovers(graph):
@@ -285,14 +347,20 @@ def test_an_air_spike_is_one_sample_and_the_loop_recovers(graph):
     assert all(v[0] is False for v in window(face, high[0] + 5, t_end).values())
 
 
-@pytest.mark.xfail(strict=True, reason='a spike reaches the control law: no plausibility '
-                   '(rate) check on the measurement (fix in docs/unattended.md)')
 def test_an_air_spike_is_rejected_as_a_fault_sample(graph):
     g = graph
     t_on, t_off, t_end, wall = inject(g, 'spike', 'air', n=5, after=20)
     air = window(g.obs.sensor['air_temperature'], t_on - 1, t_end)
     t = spikes(air)[0]
-    assert g.obs.state['air_loop'][t][0]                        # flagged, not acted on
+    state, face = g.obs.state['air_loop'], g.obs.state['face_loop']
+    fault, _, reason = state[t]
+    assert fault and 'air temperature implausible' in reason, reason    # flagged, not acted on
+    # one bad sample: that sample's duty is zero, the loop carries on from the next one
+    faulted = [s for s, v in window(state, t_on - 1, t_end).items() if v[0]]
+    assert faulted == [t]
+    assert face[t][0] and face[t][1] == 0.0
+    nxt = sorted(s for s in face if s > t)[:3]
+    assert not any(face[s][0] for s in nxt) and all(abs(face[s][1]) < 0.5 for s in nxt)
 
 
 def test_a_clock_jump_backwards_zeroes_the_output_with_an_error_then_resumes(graph):

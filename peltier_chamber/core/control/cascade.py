@@ -33,7 +33,10 @@ Bad numbers
 A non-finite or stale (older than ``max_age_s``) measurement or reference gives zero duty and a
 fault flag on that step (``docs/controller.md``, "Bad numbers"); no controller state is updated from it, the Smith model
 records the zero input that was applied, and the loop re-initialises bumplessly when valid data
-returns. Time that does not increase is refused with :class:`ValueError`.
+returns. So does an implausible measurement (``core/control/plausibility.py``): a reading
+stuck bit for bit for longer than ``plausibility.stuck_after_s``, or one further from the last
+valid reading than ``plausibility.max_rate_c_per_s`` allows (a spike: that one sample). Time
+that does not increase is refused with :class:`ValueError`.
 
 Gaps
 ----
@@ -54,6 +57,7 @@ from ..arrays import all_finite, any_true, clip, is_batch, where
 from ..errors import is_finite_number, require
 from ..fopdt import FopdtModel
 from .pid import PidParams, TwoDofPid
+from .plausibility import PlausibilityCheck, PlausibilityParams
 from .smith import SmithPredictor
 
 
@@ -123,6 +127,28 @@ def _positive(owner: str, field: str, value: float) -> None:
             owner, field, value, 'a finite number > 0')
 
 
+def _plausibility(owner: str, value) -> None:
+    require(isinstance(value, PlausibilityParams), owner, 'plausibility', value,
+            'a PlausibilityParams (core/control/plausibility.py)')
+
+
+# The measurement checks' defaults (docs/unattended.md, "Fault catalogue", has the figures):
+# * air stuck 300 s: an SHTC3 never repeats that long (runs of 4-6 samples in 24 h); a noise-free
+#   simulated sensor holds its first reading from rest for the dead time, up to 150-200 s in the
+#   test suite (test_plausibility);
+# * air rate 2 degC/s: 10x the SHTC3's largest sample-to-sample change (0.21 degC), 18x the
+#   fastest door opening the physical plant models (0.11 degC/s with the room 40 K away);
+# * face stuck off: the simulated NTC reads its ADC window's edge, one value bit for bit, while
+#   the face is above ~70 degC, which the simulated chamber's 165-degC face limit allows (over
+#   300 s in test_graph's 8-K heating step, indefinitely for air above ~45 degC); the device's
+#   firmware reports such a face as no reading (NaN, a fault already), so on hardware a face
+#   stuck check is sound (the face_loop parameter stuck_after_s);
+# * face rate 5 degC/s: 9x the NTC's largest sample-to-sample change (0.57 degC at a -10 degC
+#   face), 15x full duty on the identified face model (0.34 degC/s).
+AIR_PLAUSIBILITY = PlausibilityParams(stuck_after_s=300.0, max_rate_c_per_s=2.0)
+FACE_PLAUSIBILITY = PlausibilityParams(stuck_after_s=0.0, max_rate_c_per_s=5.0)
+
+
 @dataclass(frozen=True)
 class AirLoopParams:
     """Outer loop C_T: tuning, Smith model G_T (face -> air, Table 5), face limits in degC."""
@@ -135,9 +161,11 @@ class AirLoopParams:
     max_age_s: float = 5.0
     measurement_filter_s: float = 20.0
     smith_predictor: bool = True     # False: the plain 2-DOF PID (Table 7's comparison)
+    plausibility: PlausibilityParams = AIR_PLAUSIBILITY       # of the air reading
 
     def __post_init__(self) -> None:
         _positive('AirLoopParams', 'dt_s', self.dt_s)
+        _plausibility('AirLoopParams', self.plausibility)
         require(isinstance(self.smith_predictor, bool), 'AirLoopParams', 'smith_predictor',
                 self.smith_predictor, 'true or false')
         require(math.isfinite(self.measurement_filter_s) and self.measurement_filter_s >= 0,
@@ -165,10 +193,12 @@ class FaceLoopParams:
     neutral_face_c: float = 20.0
     max_age_s: float = 5.0
     smith_predictor: bool = True     # False: the plain 2-DOF PIDs (Table 7's comparison)
+    plausibility: PlausibilityParams = FACE_PLAUSIBILITY       # of the face reading
 
     def __post_init__(self) -> None:
         owner = 'FaceLoopParams'
         _positive(owner, 'dt_s', self.dt_s)
+        _plausibility(owner, self.plausibility)
         require(isinstance(self.smith_predictor, bool), owner, 'smith_predictor',
                 self.smith_predictor, 'true or false')
         _positive(owner, 'max_age_s', self.max_age_s)
@@ -252,6 +282,17 @@ def _bad_input(name: str, value: float, t_s: float, stamp_s: float | None,
     return ''
 
 
+def _bad_measurement(check: PlausibilityCheck, value: float, t_s: float,
+                     stamp_s: float | None, max_age_s: float) -> str:
+    """:func:`_bad_input` of the loop's measurement, then the plausibility of a usable reading
+    (stuck, rate: ``core/control/plausibility.py``). The loops call it only when the reference
+    of the sample is usable: a sample whose reference is bad is a fault anyway, and the preview
+    air loop hands its air loop the raw air (not air minus the nominal air) on exactly those
+    samples, which must not enter the check's history."""
+    return (_bad_input(check.name, value, t_s, stamp_s, max_age_s)
+            or check.check(t_s, value))
+
+
 class AirLoop:
     """Outer loop C_T: air temperature -> face reference (degC)."""
 
@@ -268,6 +309,7 @@ class AirLoop:
         self._filter_keep = math.exp(-params.dt_s / tf) if tf > 0 else 0.0
         self._air_filtered = math.nan
         self._air_raw = math.nan
+        self.plausibility = PlausibilityCheck(params.plausibility, 'air temperature')
 
     @property
     def params(self) -> AirLoopParams:
@@ -297,7 +339,7 @@ class AirLoop:
         p = self._params
         _begin_sample(self, 'AirLoop', t_s, p.dt_s)
         reason = (_bad_input('reference', reference_c, t_s, None, p.max_age_s)
-                  or _bad_input('air temperature', air_c, t_s, air_stamp_s, p.max_age_s))
+                  or _bad_measurement(self.plausibility, air_c, t_s, air_stamp_s, p.max_age_s))
         face_ok = all_finite(face_c)
         if reason:
             self._fault = reason
@@ -359,6 +401,7 @@ class FaceLoop:
         self._ff_total = 0.0         # with a duty feedforward: last feedforward + feedback, unclipped
         self._ff_mode = False        # the last sample ran with a duty feedforward
         self._ff_saturated = False
+        self.plausibility = PlausibilityCheck(params.plausibility, 'face temperature')
 
     @property
     def params(self) -> FaceLoopParams:
@@ -492,7 +535,8 @@ class FaceLoop:
         p = self._params
         _begin_sample(self, 'FaceLoop', t_s, p.dt_s)
         reason = (_bad_input('face reference', face_ref_c, t_s, ref_stamp_s, p.max_age_s)
-                  or _bad_input('face temperature', face_c, t_s, face_stamp_s, p.max_age_s))
+                  or _bad_measurement(self.plausibility, face_c, t_s, face_stamp_s,
+                                      p.max_age_s))
         if reason:
             return self._zero_on_fault(reason)
         self._fault = ''
@@ -535,7 +579,8 @@ class FaceLoop:
         self._ff_saturated = False
         f_nom, d_heat, d_cool = feedforward
         reason = (_bad_input('face reference', face_ref_c, t_s, ref_stamp_s, p.max_age_s)
-                  or _bad_input('face temperature', face_c, t_s, face_stamp_s, p.max_age_s)
+                  or _bad_measurement(self.plausibility, face_c, t_s, face_stamp_s,
+                                      p.max_age_s)
                   or _bad_input('face feedforward', f_nom + d_heat + d_cool, t_s, None,
                                 p.max_age_s))
         if reason:
