@@ -133,7 +133,8 @@ class ChamberSpec(TrialSpec):
                                  'alarms_file': str(Path(s.bag) / 'alarms.jsonl') if s.bag
                                  else ''}
         for node, values in s.extra.items():
-            out[node].update(values)
+            if node in out:             # a recorder's or alarm node's keys: when it is there
+                out[node].update(values)
         return out
 
     def remaps(self) -> list[str]:
@@ -422,7 +423,9 @@ def apply_params_files(spec: ChamberSpec, files: list[str], given: set[str],
     refused: it is a typo or a file for another graph."""
     if not files:
         return spec
-    nodes = list(spec.parameters())
+    # the recorder and the alarm node too: they join the chamber with --bag / --alarms after
+    # the files are read, and take their keys from the files as every node does
+    nodes = list(dict.fromkeys([*spec.parameters(), 'recorder', 'alarm_node']))
     loaded = [(f, load_params_file(f)) for f in files]
     for f, sections in loaded:       # one file for simulated and hardware chambers alike
         for pattern in sections:

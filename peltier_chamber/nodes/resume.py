@@ -532,7 +532,7 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
                     'samples)')
         plan = _plan_simulated(folder, spec, k_r, replay, plant_diags, offset)
     for k, ref, air_c, _ in tail:            # the last aligned samples, before k_r only
-        if k < k_r:
+        if k < plan.first_sample:
             metrics.add(ref, air_c)
     plan.next_part = next_part
     plan.complete_parts = [p.name for p in complete]
@@ -592,9 +592,11 @@ def _plan_hardware(folder: Path, spec: ChamberSpec, info: dict, complete: list, 
     """Hardware: the device is the plant (it restarts from the zero duty its watchdog applied
     while the host was down); the profile clock continues at the planned wall-clock position,
     from the last whole sample in the complete parts: profile time there + the time since."""
-    t_last = next((t for k, _, _, t in reversed(tail) if k == last), None)
-    if t_last is None:
-        _refuse(folder, 'the last whole sample of the complete parts has no stamp')
+    # the last sample whose stamped topics are all recorded (its duty need not be: nothing
+    # is replayed on hardware)
+    if not tail:
+        _refuse(folder, 'the complete parts hold no whole sample to resume from')
+    last, t_last = max((k, t) for k, _, _, t in tail)
     pt_last = t_last - offset
     duration = float(spec.duration_s)
     if pt_last >= duration:

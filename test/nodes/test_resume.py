@@ -7,6 +7,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -296,3 +297,150 @@ def test_a_resume_with_one_process_per_node_continues_exactly_as_in_one_process(
     print(f'resume at sample {k}: {n - k} samples resumed, one process per node = one '
           f'process to {max(np.max(np.abs(procs[x][1] - one[x][1])) for x in TOPICS_COMPARED):.1e}'
           f' degC; MAE {m_procs["mae"]:.6f} / {m_one["mae"]:.6f}')
+
+
+# --- hardware: the virtual ESP32 in lockstep ---------------------------------------------------
+DOWN_MS = 60_000            # device time that passes while the host is down
+
+
+def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
+    """chamber_bringup --plant hardware against the virtual ESP32 (lockstep: device time moves
+    only by this test's steps), SIGKILLed mid-trial; the device's watchdog holds zero duty
+    while 60 s of device time pass; chamber_bringup --resume: the profile clock continues at
+    its planned position (profile time at the last recorded sample + the chamber time since:
+    the trace did not pause), the gap is in trial.json and on /diagnostics, the loops restart
+    from zero duty, and the report states the gap and keeps it out of the metrics."""
+    import math
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import Temperature
+    from std_msgs.msg import Float64
+    from peltier_chamber.nodes.topics import DATA_QOS, from_stamp
+    from peltier_chamber.report import write_report
+    from test.link.virtual_device import VirtualDevice
+    link = tmp_path / 'ttyESP32'
+    dev = VirtualDevice('--period-ms', '100', '--link', str(link), '--air0', '14',
+                        lockstep=True)
+    prof = write_profile(tmp_path / 'p.csv', [(0, 14.0), (7200, 16.0)])   # a ramp
+    params = tmp_path / 'params.yaml'
+    # parts closed every second of wall time; the watchdog outlasts a 1-s lockstep step
+    params.write_text('/**/recorder:\n  ros__parameters:\n    flush_interval_s: 1.0\n'
+                      '/**/hardware_interface:\n  ros__parameters:\n    watchdog_ms: 2000\n')
+    bag = tmp_path / 'trial'
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    tool = rclpy.create_node('hw_resume_tool', context=ctx)
+    ex.add_node(tool)
+    air, duty, ref = [], [], {}
+    tool.create_subscription(Temperature, '/chamber/air_temperature', lambda m: air.append(
+        from_stamp(m.header.stamp)), DATA_QOS)
+    tool.create_subscription(Float64, '/chamber/duty', lambda m: duty.append(m.data), DATA_QOS)
+    tool.create_subscription(Temperature, '/chamber/reference', lambda m: ref.__setitem__(
+        from_stamp(m.header.stamp), m.temperature), DATA_QOS)
+
+    def spin():
+        ex.spin_once(timeout_sec=0.005)
+
+    def first_sample(host):
+        """Step 100 ms at a time until the (re)started host publishes a sample."""
+        n = len(air)
+        for _ in range(600):
+            assert host.poll() is None, host.communicate()[1][-3000:]
+            dev.step(100, 0, spin=spin)
+            deadline = time.monotonic() + 1.0
+            while len(air) == n and time.monotonic() < deadline:
+                spin()
+            if len(air) > n:
+                return
+        raise AssertionError('the host never published a sample')
+
+    def sample():
+        """One 1-s step of device time; returns once its sample and duty were seen."""
+        n_air, n_duty = len(air), len(duty)
+        dev.step(1000, 0, spin=spin)
+        wait_for(lambda: len(air) > n_air and len(duty) > n_duty, 60, spin,
+                 f'the sample of {dev.t_ms} ms and its duty')
+
+    cmd = ['-m', 'peltier_chamber.nodes.bringup_main', '--log-level', 'warn']
+    host = start(cmd + ['--plant', 'hardware', '--port', str(link), '--profile', prof,
+                        '--bag', str(bag), '--params-file', str(params)], ros_env)
+    resumed = None
+    try:
+        first_sample(host)
+        while len(air) < 60 or len(list(bag.glob('part_*/metadata.yaml'))) < 2:
+            sample()
+        duty_before = duty[-1]
+        t_seen = air[-1]                         # the last sample before the host died
+        host.send_signal(signal.SIGKILL)
+        host.wait(10)
+        dev.send('unplug')                       # the host's port is gone
+        dev.step(DOWN_MS, 0)
+        st = dev.status()
+        assert st['duty'] == 0.0 and st['faults'] & 1      # the watchdog holds zero duty
+        dev.send('plug')
+        plan = plan_resume(bag)
+        assert plan.hardware and plan.chamber_time_s <= t_seen
+        offset = plan.chamber_time_s - plan.profile_time_s   # profile time 0 on the clock
+        old_parts = {p.name for p in bag.glob('part_*')}
+        n_old, n_duty = len(air), len(duty)
+        resumed = start(cmd + ['--resume', str(bag)], ros_env)
+        first_sample(resumed)
+        t1 = air[n_old]
+        for _ in range(30):
+            sample()
+        first_duties = duty[n_duty:n_duty + 3]
+        resumed.send_signal(signal.SIGINT)
+        _, err = resumed.communicate(timeout=60)
+        assert resumed.returncode == 0, err[-3000:]
+        assert 'resumed after a gap' in err
+    finally:
+        for p in (host, resumed):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+        tool.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        dev.close()
+    # the gap: from the last whole recorded sample to the first new one, at least the time the
+    # host was down on the chamber's clock, in trial.json
+    assert t1 - t_seen >= DOWN_MS / 1000
+    info = json.loads((bag / 'trial.json').read_text())
+    assert [s['kind'] for s in info['starts']] == ['start', 'resume']
+    gap = info['starts'][1]['gap']
+    length = t1 - plan.chamber_time_s
+    assert gap['start_s'] == plan.chamber_time_s and gap['end_s'] == t1
+    assert gap['length_s'] == pytest.approx(length, abs=1e-9)
+    assert gap['missing_samples'] == round(length) - 1
+    assert gap['profile_end_s'] == pytest.approx(plan.profile_time_s + length, abs=1e-9)
+    assert not gap['clock_restarted']
+    # the profile clock did not pause: every reference, before and after the gap, is the
+    # profile at (chamber time - the trial's one offset)
+    profile = load_profile(prof)
+    t_ref = np.array(sorted(ref))
+    want = np.array([float(profile.at(min(t - offset, profile.duration_s))) for t in t_ref])
+    np.testing.assert_allclose([ref[t] for t in t_ref], want, atol=1e-9)
+    new_parts = sorted(p.name for p in bag.glob('part_*') if p.name not in old_parts)
+    tr, vr = stamps_and_values(bag, 'reference', new_parts)
+    assert tr[0] == t1 and vr[0] == pytest.approx(float(profile.at(plan.profile_time_s + length)),
+                                                  abs=1e-12)
+    # the loops restart from zero duty (no step back to the old command)
+    assert abs(duty_before) > 0.05 and abs(first_duties[0]) < 0.05
+    assert all(abs(d) < 0.5 for d in first_duties)
+    # the report: a line with the gap; its samples apart; none of it in the metrics
+    m = write_report(bag, tmp_path / 'report', jobs=1, csv=False)
+    assert m['gaps'] == [gap] and m['gap_missing_samples'] == gap['missing_samples']
+    line = next(r for r in m['partial_reasons'] if r.startswith('gap'))
+    assert f'{plan.chamber_time_s:.3f} s to {t1:.3f} s, {length:.3f} s' in line
+    from peltier_chamber.report import load_series
+    rows = load_series(bag)['t_s']
+    inside = rows[(rows > plan.chamber_time_s) & (rows < t1)]
+    # no sample in the gap (but the one a part cut could leave with air and reference only)
+    assert inside.size == 0 or (inside.size == 1 and inside[0] == plan.chamber_time_s + 1.0)
+    assert m['samples'] == rows.size
+    print(f'hardware resume: last whole sample t = {plan.chamber_time_s:.1f} s (profile '
+          f'{plan.profile_time_s:.1f} s), last seen {t_seen:.1f} s, first new {t1:.1f} s: gap '
+          f'{length:.1f} s, {gap["missing_samples"]} samples missing; reference at resume '
+          f'{vr[0]:.4f} degC = profile at {plan.profile_time_s + length:.1f} s; duty before '
+          f'{duty_before:.3f}, first after {first_duties[0]:.4f}; report: {m["samples"]} '
+          f'samples, MAE {m["mae"]:.4f} degC')
