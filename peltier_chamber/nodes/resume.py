@@ -1,13 +1,16 @@
-"""Resume an interrupted simulated trial from its folder (``peltier-chamber run --resume DIR``).
+"""Resume an interrupted trial from its folder (``peltier-chamber run --resume DIR``,
+``chamber_bringup --resume DIR``; one process or one process per node; ``docs/resume.md``).
 
 A trial folder holds ``trial.json`` (how the trial was made) and consecutive bag parts
 ``part_0000/``, ``part_0001/``, ... of which every closed one is complete on disk; a hard kill
 leaves at most the part being written without its ``metadata.yaml``. :func:`plan_resume` reads
 the folder and refuses, with one line naming the file and what is wrong and without changing
 anything, a folder that is not a trial, a ``trial.json`` of a newer version, a damaged part (a
-part without metadata that is not the last, a part that does not read to its end), a hardware
-trial, a trial that is already complete, and a resume whose profile (path or content), controller
-set or plant differ from the original. Otherwise it returns a :class:`ResumePlan`:
+part without metadata that is not the last, a part that does not read to its end), a trial that
+is already complete, and a resume whose profile (path or content), controller set or plant
+differ from the original. Otherwise it returns a :class:`ResumePlan`, whose
+:meth:`ResumePlan.node_parameters` are the resumed chamber's start (the one path for every kind
+of chamber):
 
 * **Where**: the resume sample k_r = 1 + the last sample whose air, face, reference, face
   reference and duty are all in the complete parts. Samples before k_r come from the bag;
@@ -23,7 +26,13 @@ set or plant differ from the original. Otherwise it returns a :class:`ResumePlan
   are replayed instead, and the hidden states restart at the values ``reset`` gives them
   (``docs/unattended.md``). The sensors' noise sequence restarts from the seed.
 * **Profile clock**: profile time at k_r = k_r dt - the offset of the original trial's profile
-  clock (0 for a trial without holds; the reference player's last diagnostics must agree).
+  clock (the reference player's last diagnostics: ``sample_t_s`` - ``profile_time_s``).
+* **Hardware** (``--plant hardware``): nothing is replayed (the device is the plant and restarts
+  from the zero duty its watchdog applied); the profile clock continues at the planned
+  wall-clock position: profile time pt_last at the last recorded sample t_last, running with
+  the chamber's (the device's) clock from there, so the first new sample plays pt_last + the
+  time since; the gap is reported by the player and recorded in ``trial.json``
+  (:func:`record_gap`).
 * **Loops**: new loop nodes, from rest (zero integrators, zero duty): the same start as a
   fresh trial, the bumpless start of ``docs/unattended.md``.
 * **Bag**: the recorder (parameter ``append``) writes new parts after the highest part index
