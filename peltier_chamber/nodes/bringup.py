@@ -160,6 +160,8 @@ def _ros_value(v) -> str:
         if math.isnan(v):
             return '.nan'
         return repr(v)
+    if isinstance(v, str) and v == '':
+        return "''"               # rcl reads the value as YAML: "-p key:=" is refused
     return str(v)
 
 

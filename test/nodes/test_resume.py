@@ -231,9 +231,11 @@ def test_run_resume_refusal_is_one_line_with_status_2(killed, tmp_path):
     assert '--controller \'baseline-zn\' differs' in out.stderr.strip().splitlines()[-1]
 
 
-def test_chamber_bringup_resumes_the_same_folder(killed, tmp_path):
-    """``chamber_bringup --resume``: the same plan as ``run --resume`` (plant state, profile
-    clock, parts appended), the trial played to its end, every sample present once."""
+@pytest.mark.parametrize('mode', [[], ['--processes']], ids=['one-process', 'processes'])
+def test_chamber_bringup_resumes_the_same_folder(killed, tmp_path, mode):
+    """``chamber_bringup --resume`` (in one process, and one process per node): the same plan
+    as ``run --resume`` (plant state, profile clock, parts appended), the trial played to its
+    end, every sample present once."""
     _, prof, original = killed
     bag = tmp_path / 'trial'
     shutil.copytree(original, bag)
@@ -241,14 +243,18 @@ def test_chamber_bringup_resumes_the_same_folder(killed, tmp_path):
     plan = plan_resume(bag)
     old_parts = {p.name for p in bag.glob('part_*')}
     p = start(['-m', 'peltier_chamber.nodes.bringup_main', '--resume', str(bag),
-               '--log-level', 'warn', '--real-time-factor', '2000'], isolated_env(offset=73))
+               '--log-level', 'warn', '--real-time-factor', '2000', *mode],
+              isolated_env(offset=76 + len(mode)))
     _, err = p.communicate(timeout=240)
-    assert p.returncode == 0, err[-3000:]
+    assert p.returncode == 0, err[:3000] + '\n...\n' + err[-2000:]
     assert 'every trial is complete' in err and 'Traceback' not in err
     new_parts = sorted(q.name for q in bag.glob('part_*') if q.name not in old_parts)
     assert new_parts and new_parts[0] == f'part_{plan.next_part:04d}'
     t, _ = joined(bag, 'air_temperature', plan, new_parts)
     assert np.array_equal(t, np.arange(HOURS * 3600 + 1.0))     # every sample, once
+    _, ref = joined(bag, 'reference', plan, new_parts)           # the profile clock continued
+    np.testing.assert_allclose(ref, simulate(TrialConfig(load_profile(prof))).reference_c,
+                               atol=1e-12)
     info = json.loads((bag / 'trial.json').read_text())
     assert [s['kind'] for s in info['starts']] == ['start', 'resume']
     assert info['starts'][1]['first_sample'] == plan.first_sample
@@ -444,3 +450,61 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
           f'{vr[0]:.4f} degC = profile at {plan.profile_time_s + length:.1f} s; duty before '
           f'{duty_before:.3f}, first after {first_duties[0]:.4f}; report: {m["samples"]} '
           f'samples, MAE {m["mae"]:.4f} degC')
+
+
+@pytest.mark.parametrize('first_t_s', [5060.0, 10.0], ids=['device-clock', 'device-rebooted'])
+def test_the_player_continues_the_profile_at_the_resume_position(tmp_path, ros_env, first_t_s):
+    """reference_player with a hardware resume's start (profile time 100 s at chamber time
+    5000 s, that sample 30 s ago by UTC): a first sample at 5060 s plays profile time 160 s and
+    reports a 60-s gap; one at 10 s (the device rebooted: its clock restarted) plays profile
+    time 100 s + the UTC time since (30 s and the few this test takes)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    from sensor_msgs.msg import Temperature
+    from peltier_chamber.nodes.reference_player import ReferencePlayer
+    from peltier_chamber.nodes.topics import CLOCK_QOS, DATA_QOS, from_stamp, to_stamp
+    prof = write_profile(tmp_path / 'p.csv', [(0, 0.0), (1000, 50.0)])     # 0.05 degC / s
+    wall = time.time() - 30.0
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    player = ReferencePlayer(context=ctx, namespace='/resume_player', parameter_overrides=[
+        Parameter('use_sim_time', value=True), Parameter('profile', value=prof),
+        Parameter('publish_preview', value=False),
+        Parameter('start_profile_time_s', value=100.0),
+        Parameter('start_chamber_time_s', value=5000.0),
+        Parameter('start_wall_time_s', value=wall)])
+    tool = rclpy.create_node('tool', context=ctx)
+    refs = []
+    tool.create_subscription(Temperature, '/resume_player/reference', lambda m: refs.append(
+        (from_stamp(m.header.stamp), m.temperature)), DATA_QOS)
+    clock = tool.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+    ex.add_node(player)
+    ex.add_node(tool)
+    try:
+        wait_for(lambda: clock.get_subscription_count() > 0 and tool.count_publishers(
+            '/resume_player/reference') > 0, 30, lambda: ex.spin_once(timeout_sec=0.01),
+            'the player matched')
+        clock.publish(ClockMsg(clock=to_stamp(first_t_s)))
+        clock.publish(ClockMsg(clock=to_stamp(first_t_s + 1.0)))
+        wait_for(lambda: len(refs) == 2, 30, lambda: ex.spin_once(timeout_sec=0.01),
+                 'two references')
+        done = time.time()
+        gap = player.gap
+        if first_t_s > 5000:
+            assert refs == [(5060.0, 8.0), (5061.0, 8.05)]      # profile 160 s, then 161 s
+            assert gap['gap_s'] == 60.0 and gap['gap_missing_samples'] == 59
+            assert not gap['gap_clock_restarted']
+        else:
+            pt = refs[0][1] / 0.05
+            assert 130.0 <= pt <= 100.0 + (done - wall) + 1e-6, pt
+            assert refs[1][1] == pytest.approx(refs[0][1] + 0.05, abs=1e-9)
+            assert gap['gap_clock_restarted'] and gap['gap_s'] >= 30.0
+        assert player._diag.level == 'WARN' and 'resumed after a gap' in player._diag.message
+        assert float(player._diag.values['gap_end_s']) == first_t_s     # 17 digits
+    finally:
+        tool.destroy_node()
+        player.destroy_node()
+        rclpy.try_shutdown(context=ctx)
