@@ -56,6 +56,7 @@ rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.task import Future  # noqa: E402
 from sensor_msgs.msg import Temperature  # noqa: E402
 
@@ -63,10 +64,14 @@ from peltier_chamber_msgs.msg import LoopState  # noqa: E402
 from peltier_chamber_msgs.srv import LoadProfile  # noqa: E402
 
 from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber, ProcessChamber  # noqa
-from peltier_chamber.nodes.common import DATA_QOS, make_executor  # noqa: E402
+from peltier_chamber.nodes.common import make_executor  # noqa: E402
 from peltier_chamber.nodes.topics import from_stamp  # noqa: E402
 
 LEVEL = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+# the watcher's own history is deep: a test process that lags behind a loaded machine still
+# gets every sample (the writers' reliable pushes land in its DDS history, not Python's)
+DEEP = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                  depth=100_000)
 
 
 class Watcher(Node):
@@ -81,14 +86,14 @@ class Watcher(Node):
         self.state = {'air_loop': {}, 'face_loop': {}}
         self.diags = []                     # (node, level, message, values)
         self.create_subscription(Temperature, 'air_temperature', lambda m: self.air.append(
-            (from_stamp(m.header.stamp), m.temperature)), DATA_QOS)
+            (from_stamp(m.header.stamp), m.temperature)), DEEP)
         self.create_subscription(Temperature, 'reference', lambda m: self.refs.__setitem__(
-            from_stamp(m.header.stamp), m.temperature), DATA_QOS)
+            from_stamp(m.header.stamp), m.temperature), DEEP)
         for loop in self.state:
             self.create_subscription(LoopState, f'{loop}/state',
                                      lambda m, loop=loop: self.state[loop].__setitem__(
                                          from_stamp(m.header.stamp),
-                                         (m.fault, m.output, m.fault_reason)), DATA_QOS)
+                                         (m.fault, m.output, m.fault_reason)), DEEP)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
         self.loader = self.create_client(LoadProfile, 'reference_player/load_profile')
         self._wake = []
@@ -171,6 +176,10 @@ def test_a_restarted_plant_continues_its_clock(tmp_path, graph):
         # the downtime at 100x: at least the wall time between the kill and the new process
         assert gap >= max(3, math.floor(down_at_least * PACE))
         until(ex, w, lambda: len(w.air) >= n + 300, 120, '300 samples after the restart')
+        # what the killed process had sent can still come in late: its samples are <= k_j
+        late = [t for t, _ in w.air[n:] if t <= k_j]
+        n += len(late)
+        assert [t for t, _ in w.air[n - len(late):n]] == late    # all before the new ones
         new = [t for t, _ in w.air[n:]]
         # the clock goes on forward, G samples after the plant's last one, then every sample
         assert new[0] == k_j + gap and all(t > t_before for t in new)
