@@ -134,17 +134,18 @@ def _plausibility(owner: str, value) -> None:
 
 # The measurement checks' defaults (docs/unattended.md, "Fault catalogue", has the figures):
 # * air stuck 300 s: an SHTC3 never repeats that long (runs of 4-6 samples in 24 h); a noise-free
-#   simulated sensor holds its first reading from rest for the dead time, up to 150-200 s in the
-#   test suite (test_plausibility);
-# * air rate 2 degC/s: 10x the SHTC3's largest sample-to-sample change (0.21 degC), 18x the
-#   fastest door opening the physical plant models (0.11 degC/s with the room 40 K away);
+#   source holds its reading from rest for the plant's dead time, up to 190 s in the test suite
+#   (a 60-s rest before the step included; the virtual ESP32's 0.01-degC readings: 150-200 s);
+# * air rate 2 degC/s: 9x the SHTC3's largest sample-to-sample change (0.21 degC), 16x the
+#   fastest door opening the physical plant models (0.12 degC/s with the room 40 K away);
 # * face stuck off: the simulated NTC reads its ADC window's edge, one value bit for bit, while
 #   the face is above ~70 degC, which the simulated chamber's 165-degC face limit allows (over
-#   300 s in test_graph's 8-K heating step, indefinitely for air above ~45 degC); the device's
-#   firmware reports such a face as no reading (NaN, a fault already), so on hardware a face
-#   stuck check is sound (the face_loop parameter stuck_after_s);
+#   300 s in test_graph's 8-K heating step, indefinitely for air above ~47 degC at a 20-degC
+#   ambient); the firmware returns no reading for a face NTC outside its window (NaN, a fault
+#   already) and its interlock keeps the face inside it, so on hardware a face stuck check is
+#   sound (the face_loop parameter stuck_after_s);
 # * face rate 5 degC/s: 9x the NTC's largest sample-to-sample change (0.57 degC at a -10 degC
-#   face), 15x full duty on the identified face model (0.34 degC/s).
+#   face), 14x full cooling to full heating on either plant (0.33-0.36 degC/s).
 AIR_PLAUSIBILITY = PlausibilityParams(stuck_after_s=300.0, max_rate_c_per_s=2.0)
 FACE_PLAUSIBILITY = PlausibilityParams(stuck_after_s=0.0, max_rate_c_per_s=5.0)
 
