@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 
 from peltier_chamber.core.chamber_sim import ChamberSim
-from peltier_chamber.core.config import cascade_params
+from peltier_chamber.core.config import cascade_params, config_dir
 from peltier_chamber.core.control import AirLoop, FaceLoop
 from peltier_chamber.core.control.cascade import AIR_PLAUSIBILITY, FACE_PLAUSIBILITY
 from peltier_chamber.core.control.plausibility import PlausibilityCheck, PlausibilityParams
 from peltier_chamber.core.engine import TrialConfig, simulate
-from peltier_chamber.core.config import config_dir
 from peltier_chamber.core.errors import ConfigError
 from peltier_chamber.core.plant.sensors import FACE_NTC, SensorParams, make_sensor
 from peltier_chamber.core.profiles import load_profile
