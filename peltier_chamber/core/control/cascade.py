@@ -335,12 +335,17 @@ class AirLoop:
         self._params = replace(p, tuning=tuning)
 
     def step(self, t_s: float, reference_c: float, air_c: float, *, face_c: float = math.nan,
-             inner_saturated: bool = False, air_stamp_s: float | None = None) -> float:
-        """Face reference for this sample; NaN with :attr:`fault` set when the sample is bad."""
+             inner_saturated: bool = False, air_stamp_s: float | None = None,
+             measured_c: float | None = None) -> float:
+        """Face reference for this sample; NaN with :attr:`fault` set when the sample is bad.
+        ``measured_c``: the air as the sensor read it, when ``air_c`` is relative to a nominal
+        trajectory (the preview air loop): the plausibility checks judge the reading itself."""
         p = self._params
         _begin_sample(self, 'AirLoop', t_s, p.dt_s)
+        raw = air_c if measured_c is None else measured_c
         reason = (_bad_input('reference', reference_c, t_s, None, p.max_age_s)
-                  or _bad_measurement(self.plausibility, air_c, t_s, air_stamp_s, p.max_age_s))
+                  or _bad_measurement(self.plausibility, raw, t_s, air_stamp_s, p.max_age_s)
+                  or _bad_input('air temperature', air_c, t_s, air_stamp_s, p.max_age_s))
         face_ok = all_finite(face_c)
         if reason:
             self._fault = reason

@@ -287,7 +287,7 @@ class PreviewAirLoop:
         y0 = pv.air_nominal_c
         u = self.air.step(t_s, r - y0, air_c - y0,
                           face_c=face_c - pv.face_nominal_c, inner_saturated=inner_saturated,
-                          air_stamp_s=air_stamp_s)
+                          air_stamp_s=air_stamp_s, measured_c=air_c)
         if not math.isfinite(u):
             self.preview.reset()
             self._output = math.nan

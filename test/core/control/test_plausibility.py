@@ -221,3 +221,27 @@ def test_the_face_stuck_check_is_off_because_the_ntc_reads_its_window_edge_bit_f
     hot = {ntc.measure(t) for t in np.linspace(75.0, 120.0, 50)}    # above the ADC window
     assert len(hot) == 1 and 69.0 < hot.pop() < 71.0
     assert FACE_PLAUSIBILITY.stuck_after_s == 0.0
+
+
+def test_with_preview_the_checks_judge_the_raw_air_reading():
+    """The preview air loop hands AirLoop air minus the nominal air; the stuck check must
+    still see the sensor's own repeated value (the nominal moves on a ramp)."""
+    import numpy as np
+    from peltier_chamber.core.config import cascade_params
+    from peltier_chamber.core.control.cascade import AirLoop
+    from peltier_chamber.core.control.preview import (PreviewAirLoop, PreviewFeedforward,
+                                                      PreviewParams)
+    cp = cascade_params()
+    pp = PreviewParams.from_cascade(cp)
+    loop = PreviewAirLoop(AirLoop(cp.air), PreviewFeedforward(pp, 20.0))
+    stuck_after = cp.air.plausibility.stuck_after_s
+    n = pp.horizon_samples + 1
+    first = None
+    for k in range(int(stuck_after) + 5):
+        ramp = 10.0 - 0.001 * (k + np.arange(n))              # the reference keeps moving
+        loop.step(float(k), ramp, 9.5, face_c=0.0)            # the sensor repeats 9.5
+        if loop.fault and first is None:
+            first = k
+    # bit-identical for longer than stuck_after_s: the first sample whose run exceeds it
+    assert first == int(stuck_after) + 1, first
+    assert 'stuck' in loop.fault
