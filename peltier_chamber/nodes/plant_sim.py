@@ -146,9 +146,13 @@ class PlantSim(Node):
         self.add_on_set_parameters_callback(self._on_params)
         self.diag = Diagnostics(self)
         self.diag.set('OK', 'waiting for the controllers', plant=v['plant'])
-        if restart_note:
+        self._restart_note = restart_note
+        self._note_until = 0.0
+        if restart_note:      # with the true state it continues from (17 digits)
             self.diag.set('WARN', restart_note, restarted_at_sample=self.start_sample,
-                          restart_gap_samples=self.restart_gap)
+                          restart_gap_samples=self.restart_gap,
+                          restart_air_true_c=f'{float(sim.plant.air_c):.17g}',
+                          restart_face_true_c=f'{float(sim.plant.face_c):.17g}')
         self._timer = self.create_timer(0.005, self._on_tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -229,6 +233,9 @@ class PlantSim(Node):
                                        + (f' at sample {self.sim.k}' if self.sim.k else ''))
                 if self._journal is not None:
                     self._journal.snapshot(self.sim, time.time())
+                if self._restart_note:            # WARN at once, held for 10 s of wall time
+                    self._note_until = time.monotonic() + 10.0
+                    self.diag.publish()
                 self._publish(st.begin(wall_s()))
             return
         self._handle(st.tick(wall_s()))
@@ -267,8 +274,10 @@ class PlantSim(Node):
             self._humidity_pub.publish(humidity_msg(self.sim.relative_humidity, stamp=stamp))
         if s.k % 256 == 0:
             timeouts = self.stepper.duty_timeouts
-            self.diag.set('OK' if not timeouts else 'WARN',
-                          f'sample {s.k}, t = {s.t_s / 3600:.2f} h', sample=s.k,
+            held = self._restart_note and time.monotonic() < self._note_until
+            self.diag.set('OK' if not (timeouts or held) else 'WARN',
+                          (f'{self._restart_note}; ' if held else '')
+                          + f'sample {s.k}, t = {s.t_s / 3600:.2f} h', sample=s.k,
                           air_true_c=s.air_true_c, face_true_c=s.face_true_c,
                           duty_timeouts=timeouts)
 

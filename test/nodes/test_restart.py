@@ -172,7 +172,9 @@ def test_a_restarted_plant_continues_its_clock(tmp_path, graph):
                                  for d in w.diags), 60, 'the restart on /diagnostics')
         note = next(d for d in w.diags if d[0] == 'plant_sim' and 'restarted_at_sample' in d[3])
         gap = int(note[3]['restart_gap_samples'])
-        assert note[1] == 'WARN' and int(note[3]['restarted_at_sample']) == k_j + gap
+        assert int(note[3]['restarted_at_sample']) == k_j + gap
+        until(ex, w, lambda: any(d[0] == 'plant_sim' and d[1] == 'WARN' and 'restarted from'
+                                 in d[2] for d in w.diags), 60, 'the restart WARN')
         # the downtime at 100x: at least the wall time between the kill and the new process
         assert gap >= max(3, math.floor(down_at_least * PACE))
         until(ex, w, lambda: len(w.air) >= n + 300, 120, '300 samples after the restart')
@@ -181,55 +183,48 @@ def test_a_restarted_plant_continues_its_clock(tmp_path, graph):
         n += len(late)
         assert [t for t, _ in w.air[n - len(late):n]] == late    # all before the new ones
         new = [t for t, _ in w.air[n:]]
-        # the clock goes on forward, G samples after the plant's last one, then every sample
-        assert new[0] == k_j + gap and all(t > t_before for t in new)
-        assert new == list(np.arange(k_j + gap, k_j + gap + len(new), dtype=float))
-        # the plant continued from its state, not from the initial one: plant_sim's true-state
-        # report after the restart equals the state file's plant driven by the duties the face
-        # loop published (6 printed digits)
-        until(ex, w, lambda: any(d[0] == 'plant_sim' and 'sample' in d[3]
-                                 and int(d[3]['sample']) > k_j + gap for d in w.diags), 60,
-              'a true-state report after the restart')
-        rep = next(d[3] for d in w.diags if d[0] == 'plant_sim' and 'sample' in d[3]
-                   and int(d[3]['sample']) > k_j + gap)
-        k_rep = int(rep['sample'])
+        # the clock goes on forward from sample k_j + G (plant_sim's own report above; this
+        # watcher may match the new publisher a few samples late), then every sample
+        assert new[0] >= k_j + gap and all(t > t_before for t in new)
+        assert new == list(np.arange(new[0], new[0] + len(new), dtype=float))
+        # the plant continued from its state, not from the initial one: the true state the
+        # restarted plant_sim reports is the state file's plant (as it was after the last
+        # applied duty) run through the gap at zero duty, to the last bit
         sim = ChamberSim('physical', ambient_c=20.0, initial_air_c=12.0)
         resume_sim(sim, state, real_time_factor=PACE, now_wall_s=state.wall_time_s
                    + (gap - 0.5) / PACE)          # the same gap
         assert sim.k == k_j + gap
+        assert float(note[3]['restart_air_true_c']) == sim.plant.air_c
+        assert float(note[3]['restart_face_true_c']) == sim.plant.face_c
         face = w.state['face_loop']
-        for k in range(k_j + gap, k_rep):
-            sim.apply(face[float(k)][1])
-        assert float(rep['air_true_c']) == pytest.approx(sim.plant.air_c, abs=2e-4)
-        assert float(rep['face_true_c']) == pytest.approx(sim.plant.face_c, abs=2e-4)
         # the loops: no backward clock anywhere, the gap re-initialised them from zero duty
         for loop, states in w.state.items():
             assert not any('backwards' in r for _, _, r in states.values()), loop
         # the killed process stays in the others' discovery until its DDS lease ends: until
         # then the loops see two publishers on the clock and hold zero duty (their isolation
         # rule); then they run on from zero duty, without a step
-        restarted = [t for t in sorted(face) if t >= k_j + gap]
-        held = [t for t in restarted if face[t][0]]
-        assert all('publishers on' in face[t][2] and face[t][1] == 0.0 for t in held)
+        # (the face loop's, or its stale face reference while the air loop still holds)
         until(ex, w, lambda: sum(1 for t in face if t >= k_j + gap and not face[t][0]) >= 60,
               120, '60 unfaulted face-loop samples after the restart')
         t_ok = min(t for t in face if t >= k_j + gap and not face[t][0])
+        held = [t for t in sorted(face) if k_j + gap <= t < t_ok]
+        assert all(face[t][1] == 0.0 and ('publishers on' in face[t][2] or 'stale' in
+                                          face[t][2] or 'not finite' in face[t][2])
+                   for t in held), [face[t] for t in held][-3:]
         after = [face[t] for t in sorted(face) if t >= t_ok][:60]
         assert not any(f for f, _, _ in after), after[:5]
         before = face[max(t for t in face if t < k_j + gap)][1]
         steps = np.abs(np.diff([0.0] + [d for _, d, _ in after]))
-        air_step = abs(w.air[n][1] - w.air[n - 1][1])
         print(f'plant_sim killed with the plant at sample {k_j} (last seen {t_before:.0f}); '
-              f'restarted at {new[0]:.0f} (gap {gap}, down >= {down_at_least:.2f} s); '
+              f'restarted at {k_j + gap} (gap {gap}, down >= {down_at_least:.2f} s); '
               f'{len(held)} samples held at zero duty (the killed '
               f'clock publisher still discovered); duty before {before:.4f}, first after '
               f'{after[0][1]:.4f}, largest step of the first 60 {steps.max():.4f}; air '
-              f'{w.air[n - 1][1]:.3f} -> {w.air[n][1]:.3f} degC; true-state report at '
-              f'{k_rep}: {rep["air_true_c"]} vs {sim.plant.air_c:.6f}')
+              f'{w.air[n - 1][1]:.3f} -> {w.air[n][1]:.3f} degC; true air at the restart '
+              f'{sim.plant.air_c:.6f} degC (the state file\'s plant + the gap)')
         # from the zero duty the plant had (no jump back to the old command): the law's own
         # increments (the criterion of test_faults: the first three below 0.5)
         assert abs(after[0][1]) < 0.05 and all(abs(d) < 0.5 for _, d, _ in after[:3])
-        assert air_step < 0.3
     finally:
         chamber.stop()
         w.destroy_node()

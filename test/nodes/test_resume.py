@@ -316,7 +316,6 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
     its planned position (profile time at the last recorded sample + the chamber time since:
     the trace did not pause), the gap is in trial.json and on /diagnostics, the loops restart
     from zero duty, and the report states the gap and keeps it out of the metrics."""
-    import math
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Temperature
