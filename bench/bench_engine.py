@@ -31,7 +31,7 @@ def _one_trial(mode: str, hours: float) -> None:
     text = 'time_s,temperature_c\n' + '\n'.join(f'{a:.0f},{b:.1f}' for a, b in zip(t, v))
     profile = parse_profile(text)
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    r = simulate(TrialConfig(profile, plant='physical'), record=mode)
+    r = simulate(TrialConfig(profile, plant='physical', preview=False), record=mode)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     n = r.samples if mode == 'stream' else r.t_s.size
     print(f'{mode:6s} record, {hours:g} h physical: {n} samples, {n / r.wall_s:,.0f} steps/s, '
@@ -64,18 +64,21 @@ def main():
     profile = parse_profile(text)
     single = {}
     for name in ('fopdt', 'physical'):
-        r = simulate(TrialConfig(profile, plant=name))
+        r = simulate(TrialConfig(profile, plant=name, preview=False))   # the paper's cascade
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024   # whole process
         print(f'whole trial, {name:8s}  : {r.steps_per_s:12,.0f} steps/s  ({hours:g} h, '
               f'{r.t_s.size} samples, {r.wall_s:.1f} s, {r.t_s[-1] / r.wall_s:,.0f}x real time, '
               f'{r.steps_per_s / c_rate:.2f} x the cascade alone); peak RSS of the process '
               f'{peak / 2**20:,.0f} MiB')
         single[name] = r.steps_per_s
+        rp = simulate(TrialConfig(profile, plant=name))        # the default: with the preview
+        print(f'whole trial, {name:8s}  : {rp.steps_per_s:12,.0f} steps/s with the preview '
+              f'(the default trial; {rp.steps_per_s / r.steps_per_s:.2f} x without)')
     batch_h = float(sys.argv[2]) if len(sys.argv) > 2 else 2.0
     for name in ('fopdt', 'physical'):
         for size in (64, 256, 1024, 4096):
             cfgs = [TrialConfig(profile, plant=name, seed=s, ambient_c=15.0 + 10.0 * s / size,
-                                duration_s=batch_h * 3600) for s in range(size)]
+                                duration_s=batch_h * 3600, preview=False) for s in range(size)]
             b = simulate_batch(cfgs)
             r = b.scenario_steps_per_s
             print(f'batch, {name:8s} x {size:5d}: {r:12,.0f} scenario-steps/s  ({batch_h:g} h '

@@ -130,7 +130,8 @@ def main():
         if args.only not in label:
             continue
         cfgs = [TrialConfig(p, plant='physical', ambient_c=amb, seed=0, plant_overrides=over,
-                            duration_s=duration) for _, _, amb, p in scenarios]
+                            duration_s=duration, preview=False)    # a batch: the pure cascade
+                for _, _, amb, p in scenarios]
         b = simulate_batch(cfgs)
         err = b.air_measured_c - b.reference_c
         maes, names, sat = [], [], []

@@ -3,8 +3,10 @@
 For each trace (the bundled 24-h trace, the first ``--hours-36d`` hours of the bundled 36-day
 trace, and seeded traces of ``generate_cold_chain``: compressor cycling, defrosts, door
 openings, a loading excursion), on the fopdt and the physical plant at 20 degC ambient, Table 8
-gains, sensors with noise (seed 0), through the offline engine (``simulate``, the same samples
-as the graph):
+gains, sensors with noise (seed 0), pre-conditioned (the profile starts with the chamber settled
+on its first reference, the start of the bound; ``--from-rest`` for the engine's default start),
+figures over the profile part, through the offline engine (``simulate``, the same samples as the
+graph):
 
 * the plan's bound (``plan_profile``: LP on the Table 5 model, 6-h windows, shared bridge);
 * MAE of the true and of the measured air without preview (the paper's cascade), with the
@@ -44,6 +46,10 @@ sys.path.insert(0, str(__import__('pathlib').Path(__file__).resolve().parent))
 from bench_robustness import CONSTANTS, oscillating_windows  # noqa: E402
 
 PARAMS = cascade_params()
+# trials start settled (pre-conditioning), as the plan's bound does (PlanParams start='settled');
+# --from-rest: the engine's default start (air at the first reference, face at ambient, zero
+# duty), whose start-up transient the bound does not contain
+PRECONDITION = True
 MODES = {'off': False,
          'preview': PreviewParams.from_cascade(PARAMS),
          'preview+duty': PreviewParams.from_cascade(PARAMS, duty_feedforward=True)}
@@ -83,15 +89,19 @@ def hold_chatter(ref, duty, half_window_s=1800, band_c=0.3):
 
 
 def run(profile, plant, mode, *, controller_set='optimized', overrides=None):
+    """One trial, pre-conditioned (the chamber settled on the first reference before the
+    profile clock starts: the start the bound assumes), figures over the profile part."""
     cfg = TrialConfig(profile, controller_set=controller_set, plant=plant, ambient_c=20.0,
-                      seed=0, preview=MODES[mode], plant_overrides=overrides or {})
+                      seed=0, preview=MODES[mode], plant_overrides=overrides or {},
+                      precondition=PRECONDITION)
     r = simulate(cfg)
-    ref = r.reference_c
-    e_true = r.air_true_c - ref
-    e_meas = r.air_measured_c - ref
+    part = r.t_s >= r.profile_start_s
+    ref = r.reference_c[part]
+    e_true = r.air_true_c[part] - ref
+    e_meas = r.air_measured_c[part] - ref
     total, bad = oscillating_windows(e_true, ref, floor_c=-100.0)
     return Row(float(np.abs(e_true).mean()), float(np.abs(e_meas).mean()),
-               hold_chatter(ref, r.duty), f'{bad}/{total}')
+               hold_chatter(ref, r.duty[part]), f'{bad}/{total}')
 
 
 def trace_table(seeds, hours_36d, plants):
@@ -156,10 +166,14 @@ def main(argv=None):
     ap.add_argument('--hours-36d', type=float, default=72.0)
     ap.add_argument('--plants', default='fopdt,physical')
     ap.add_argument('--sweep', action='store_true')
+    ap.add_argument('--from-rest', action='store_true',
+                    help='no pre-conditioning (the start-up transient counts)')
     ap.add_argument('--no-traces', action='store_true')
     ap.add_argument('--delta', type=float, default=0.2)
     ap.add_argument('--sweep-modes', default='off,preview,preview+duty')
     args = ap.parse_args(argv)
+    global PRECONDITION
+    PRECONDITION = not args.from_rest
     seeds = [(int(a), float(b)) for a, b in (s.split(':') for s in args.seeds.split(',') if s)]
     if not args.no_traces:
         trace_table(seeds, args.hours_36d, args.plants.split(','))

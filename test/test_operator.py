@@ -390,7 +390,8 @@ def test_a_loop_zeroes_its_output_while_its_clock_is_not_single(context):
     from peltier_chamber.nodes.common import CLOCK_QOS, DATA_QOS, DIAGNOSTICS_QOS, to_stamp
     from peltier_chamber.nodes.face_loop import FaceLoopNode
     loop = FaceLoopNode(namespace='/c', context=context, parameter_overrides=[
-        Parameter('use_sim_time', value=True), Parameter('clock_hold_s', value=0.0)])
+        Parameter('use_sim_time', value=True), Parameter('clock_hold_s', value=0.0),
+        Parameter('preview', value=False)])        # this test sends no reference_preview
     tool = rclpy.create_node('tool', context=context)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(loop)

@@ -68,8 +68,11 @@ def _simulate_batch(args) -> int:
     combos = list(itertools.product(profiles, ambients, seeds))
     base = spec_from_args(args).engine_config()
     if base.preview:
-        print('simulate: a batch runs the paper\'s pure cascade (the preview follows each '
-              'scenario\'s own playback: simulate them one by one for it)', file=sys.stderr)
+        # a batch shares one clock and one playback: no per-scenario preview
+        if args.preview:
+            print('simulate: a batch runs the paper\'s pure cascade (the preview follows each '
+                  'scenario\'s own playback: simulate them one by one for it)',
+                  file=sys.stderr)
         base = replace(base, preview=False)
     cfgs = [replace(base, profile=p, ambient_c=a, seed=sd) for p, a, sd in combos]
     result = simulate_batch(cfgs, progress=not args.json and sys.stderr.isatty())

@@ -44,7 +44,7 @@ class TrialConfig:
     plant_overrides: dict = field(default_factory=dict)    # e.g. {'load_mass_kg': 4.0}
     doors: tuple = ()                                      # ((start_s, duration_s), ...)
     precondition: object = False          # bool, or PreconditionParams (core/playback.py)
-    preview: object = False               # bool, or PreviewParams (core/control/preview.py)
+    preview: object = _D.preview          # bool, or PreviewParams (core/control/preview.py)
 
 
 @dataclass
@@ -233,14 +233,15 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
 
 
 def _preview_params(cfg: TrialConfig, params: CascadeParams):
-    """The preview of the trial: ``cfg.preview`` True (the cascade's own models and limits), a
-    PreviewParams, or False (the paper's pure cascade)."""
+    """The preview of the trial: ``cfg.preview`` True (both feedforwards, the face reference of
+    the air loop and the duty of the face loop, from the cascade's own models and limits: what
+    ``--preview`` runs on the graph), a PreviewParams, or False (the paper's pure cascade)."""
     if not cfg.preview:
         return None
     from .control.preview import PreviewParams
     if isinstance(cfg.preview, PreviewParams):
         return cfg.preview
-    return PreviewParams.from_cascade(params)
+    return PreviewParams.from_cascade(params, duty_feedforward=True)
 
 
 def _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress, stop_profile_s

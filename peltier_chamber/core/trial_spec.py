@@ -32,9 +32,9 @@ class TrialSpec:
     ``config/controllers.yaml``, plant (``physical``, ``fopdt`` or ``hardware``), ambient (°C),
     seed of every random source, interpolation between profile samples, duration (None: the
     profile's), initial air (None: the first reference), product load (kg), real-time factor
-    (0: as fast as possible), preview feedforward on/off (off: the paper's pure cascade, the
-    default while the preview's behaviour under node restarts is not covered by the fault
-    catalogue), and pre-conditioning on/off."""
+    (0: as fast as possible), preview feedforward on/off (on: the feedforward of the known
+    trace in both loops, ``docs/tracking.md``; off: the paper's pure cascade), and
+    pre-conditioning on/off."""
 
     profile: str = ''
     controller_set: str = 'optimized'
@@ -46,7 +46,7 @@ class TrialSpec:
     initial_air_c: float | None = None
     load_kg: float = 0.0
     real_time_factor: float = 0.0
-    preview: bool = False
+    preview: bool = True
     precondition: bool = False
 
     def __post_init__(self) -> None:
@@ -136,10 +136,10 @@ def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:
     ap.add_argument('--load-kg', type=float, default=d.load_kg, help='product load in the '
                     'chamber, kg (physical plant; the paper validated with ~4 kg of tomatoes)')
     ap.add_argument('--preview', action='store_true',
-                    help='add the feedforward from the known trace to the cascade '
-                    '(docs/tracking.md); off by default: the paper\'s pure cascade')
+                    help='the feedforward from the known trace in both loops of the cascade '
+                    '(docs/tracking.md; the default)')
     ap.add_argument('--no-preview', action='store_true',
-                    help="the paper's pure cascade, without the feedforward (the default)")
+                    help="the paper's pure cascade, without the feedforward")
     ap.add_argument('--precondition', action='store_true',
                     help='bring the chamber to the first reference and hold it until settled '
                     '(±0.2 °C for 10 min) before the profile clock starts')
@@ -153,7 +153,7 @@ def spec_from_args(args, **extra) -> TrialSpec:
     return TrialSpec(profile=args.profile, controller_set=args.controller, plant=args.plant,
                      ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
                      duration_s=duration * 3600.0 if duration is not None else None,
-                     load_kg=args.load_kg, preview=args.preview and not args.no_preview,
+                     load_kg=args.load_kg, preview=not args.no_preview,
                      precondition=args.precondition,
                      real_time_factor=getattr(args, 'real_time_factor', DEFAULT.real_time_factor),
                      **extra)

@@ -22,6 +22,7 @@ from peltier_chamber_msgs.msg import LoopState
 from ..core.config import cascade_params
 from ..core.control import AirLoop, AirLoopParams
 from ..core.control.preview import PreviewAirLoop, PreviewFeedforward, PreviewParams
+from ..core.trial_spec import DEFAULT
 from .common import DATA_QOS, Param, declare, spin_node
 from .topics import temperature_msg
 from .loop_node import GATE_PARAMS, LoopNode
@@ -42,8 +43,9 @@ def air_params(controller_set: str) -> list[Param]:
                Param('measurement_filter_s', a.measurement_filter_s,
                      'first-order filter on the air measurement before C_T, s (0: none)',
                      0.0, 3600.0, read_only=True),
-               Param('preview', False, 'feedforward from the reference ahead (the player\'s '
-                     'reference_preview); false: the paper\'s pure cascade', read_only=True),
+               Param('preview', DEFAULT.preview, 'feedforward from the reference ahead (the '
+                     'player\'s reference_preview); false: the paper\'s pure cascade',
+                     read_only=True),
                Param('neutral_face_c', 20.0, 'face temperature at zero duty (the ambient), °C: '
                      'the preview\'s model inverse is referred to it', -50.0, 100.0)]
             + plausibility_params(a.plausibility, 'air temperature') + GATE_PARAMS)
@@ -63,8 +65,10 @@ class AirLoopNode(LoopNode):
         self.outer = None
         if v['preview']:
             cascade = cascade_params(cset)
+            # the preview's parameters with both feedforwards (the face loop's preview): the
+            # same PreviewParams the offline engine runs for preview=True
             self._preview = PreviewParams.from_cascade(
-                replace(cascade, air=self._params))
+                replace(cascade, air=self._params), duty_feedforward=True)
             self.outer = PreviewAirLoop(self.loop, PreviewFeedforward(self._preview,
                                                                       v['neutral_face_c']))
             self._n_ahead = self._preview.horizon_samples + 1

@@ -106,7 +106,7 @@ class ChamberSpec(TrialSpec):
             'reference_player': dict(sim, profile=s.profile, interpolation=s.interpolation,
                                      precondition=bool(s.precondition)),
             'air_loop': dict(loops, preview=bool(s.preview), neutral_face_c=float(s.ambient_c)),
-            'face_loop': dict(loops, neutral_face_c=float(s.ambient_c)),
+            'face_loop': dict(loops, preview=bool(s.preview), neutral_face_c=float(s.ambient_c)),
             'plant_sim': {'plant': s.plant, 'dt_s': s.dt_s, 'ambient_c': float(s.ambient_c), 'seed': int(s.seed),
                           'initial_air_c': float(s.initial_air_c),
                           'real_time_factor': float(s.real_time_factor),

@@ -23,6 +23,7 @@ from ..core.config import cascade_params
 from ..core.control import FaceLoop, FaceLoopParams
 from ..core.control.duty import safe_duty
 from ..core.control.preview import PreviewFaceLoop, PreviewFeedforward, PreviewParams
+from ..core.trial_spec import DEFAULT
 from .common import DATA_QOS, Param, declare, spin_node
 from .loop_node import GATE_PARAMS, LoopNode
 from .loop_params import (Retuner, model_from, model_params, plausibility_from,
@@ -48,8 +49,8 @@ def face_params(controller_set: str) -> list[Param]:
                      'face temperature at zero duty (the ambient), degC', -50.0, 100.0),
                Param('max_age_s', f.max_age_s, 'older inputs are stale: fault, zero duty',
                      1e-3, 3600.0, **ro),
-               Param('preview', False, 'duty feedforward from the reference ahead (the '
-                     'player\'s reference_preview); false: the paper\'s face loop', **ro)]
+               Param('preview', DEFAULT.preview, 'duty feedforward from the reference ahead '
+                     '(the player\'s reference_preview); false: the paper\'s face loop', **ro)]
             + plausibility_params(f.plausibility, 'face temperature') + GATE_PARAMS)
 
 

@@ -54,10 +54,12 @@ def test_a_batch_is_exactly_its_scenarios_run_one_by_one(plant):
     the same classes; each column equals its own single run, noise included, to rounding
     (numpy's vectorised exp / log in the NTC model may differ from math's in the last bit)."""
     from peltier_chamber.core.engine import simulate_batch
-    cfgs = [TrialConfig(PROFILE, plant=plant, seed=3, duration_s=5400),
-            TrialConfig(WARM, plant=plant, seed=4, ambient_c=25.0, duration_s=5400),
+    # a batch runs the paper's pure cascade (no per-scenario preview)
+    cfgs = [TrialConfig(PROFILE, plant=plant, seed=3, duration_s=5400, preview=False),
+            TrialConfig(WARM, plant=plant, seed=4, ambient_c=25.0, duration_s=5400,
+                        preview=False),
             TrialConfig(PROFILE, plant=plant, seed=5, ambient_c=15.0, initial_air_c=12.0,
-                        duration_s=5400)]
+                        duration_s=5400, preview=False)]
     b = simulate_batch(cfgs)
     assert b.duty.shape == (5401, 3) and b.scenarios == 3
     heating = cooling = False
@@ -82,4 +84,7 @@ def test_a_batch_refuses_what_its_scenarios_cannot_share_and_sensor_faults():
         simulate_batch([])
     with pytest.raises(ValueError, match=r'not finite in scenario\(s\) \[1\] at t = 0.0 s'):
         simulate_batch([TrialConfig(PROFILE, plant='fopdt', seed=s, duration_s=60,
-                                    initial_air_c=a) for s, a in ((0, 20.0), (1, float('nan')))])
+                                    initial_air_c=a, preview=False)
+                        for s, a in ((0, 20.0), (1, float('nan')))])
+    with pytest.raises(ValueError, match='a batch runs the pure cascade'):
+        simulate_batch([TrialConfig(PROFILE, plant='fopdt')])     # the default has a preview

@@ -166,7 +166,9 @@ def test_alarms_on_a_running_chamber(tmp_path):
     # 20 degC (the ambient: the air sits there) for 10 min, then a step to 26 degC: the air cannot
     # follow within a minute (dead time and a time constant of minutes), so the deviation
     # alarm is raised 60 s after the step whatever the controller does next; an air sensor
-    # fault injected for ~100 samples, a link report from a hardware-like node
+    # fault injected for ~100 samples, a link report from a hardware-like node. The paper's pure
+    # cascade: the preview would start heating minutes ahead of the step (the reference ahead
+    # is known), so the excursion would begin before it
     prof = write_profile(tmp_path / 'p.csv', [(0, 20.0), (600, 20.0), (601, 26.0),
                                               (1800, 26.0)])
     got = tmp_path / 'on_alarm.jsonl'
@@ -209,8 +211,12 @@ def test_alarms_on_a_running_chamber(tmp_path):
             link_report(col, 'up')
             state['up'] = True
 
-    col, nodes, spec = run_chamber(ChamberSpec(profile=prof), make, during=during,
-                                   caught_up=lambda nodes: nodes[0].monitor.t_s == 1800.0)
+    # caught up: the node has evaluated the last sample and its command worker has handled
+    # every event (the command runs in a worker thread; on a loaded machine the last ones can
+    # still be running when the trial ends)
+    col, nodes, spec = run_chamber(
+        ChamberSpec(profile=prof, preview=False), make, during=during,
+        caught_up=lambda nodes: nodes[0].monitor.t_s == 1800.0 and nodes[0].sink.idle())
     node = nodes[0]
     assert col.count() == spec.samples == 1801
     assert all(len(r) == 4 for r in col.samples.values()) and len(col.duty) == 1801

@@ -5,8 +5,8 @@ and the graph's answer to each: zero duty and a fault flag where it applies, ERR
 One lockstep trial in one process carries the sensor faults, the backward clock jump, the
 out-of-range parameters and the malformed profiles, one phase after the other (module fixture);
 one trial with one process per node carries the node kills. Each test asserts one row of the
-table. Behaviour that is wrong today is an ``xfail(strict=True)`` test stating what is right
-(it fails loudly once fixed, so the table is updated), and the fix is in the table.
+table. Behaviour found wrong gets an ``xfail(strict=True)`` test stating what is right (it
+fails loudly once fixed, so the table is updated); none is open today.
 
 The measurement checks run with the loops' defaults (``core/control/cascade.py``
 ``AIR_PLAUSIBILITY``): the air is stuck after 300 s of bit-identical readings and a reading
@@ -211,10 +211,20 @@ def test_a_nan_sensor_gives_zero_duty_a_fault_flag_and_an_error_then_resumes(gra
         assert fault and reason, (t, reason)
         assert states['face_loop'][t][1] == 0.0            # the modules get zero
     assert g.obs.diag_since(wall, loop, 'ERROR')
-    # resumes: the last 20 samples without a fault, the duty moving again, |duty| <= 1
-    tail = sorted(window(states['face_loop'], t_end - 20, t_end + 1).items())
-    assert tail and not any(v[0] for _, v in tail)
-    assert all(abs(v[1]) <= 1.0 for _, v in tail) and any(v[1] != 0.0 for _, v in tail)
+    # resumes: no fault after the fault's last sample, the duty moving again within 150
+    # samples, |duty| <= 1. The restart picks the branch of the face reference at that sample;
+    # when the reference crosses the neutral face just then (the preview turning from a
+    # pre-cooling to a hold, say), the branch follows once the switching signal (30-s filter)
+    # is past the 0.5-degC band, about a minute of zero duty
+    face = states['face_loop']
+    g.until(lambda: any(v[1] != 0.0 for t, v in face.items() if t > max(bad)), 60,
+            'the duty to move again')
+    t_move = min(t for t, v in face.items() if t > max(bad) and v[1] != 0.0)
+    assert t_move <= max(bad) + 150, (max(bad), t_move)
+    g.samples(20)
+    tail = sorted(window(face, max(bad) + 5, g.obs.last_t() + 1).items())
+    assert len(tail) >= 20 and not any(v[0] for _, v in tail), [x for x in tail if x[1][0]][:3]
+    assert all(abs(v[1]) <= 1.0 for _, v in tail)
     # bumpless: the first duty after the fault starts from zero, no jump to a limit
     first = [states['face_loop'][t][1] for t in sorted(states['face_loop'])
              if t > max(bad)][:3]
@@ -609,7 +619,8 @@ def test_a_killed_recorder_does_not_disturb_control(procs):
     g.kill('recorder')
     g.samples(60)
     face = window(g.obs.state['face_loop'], t0, g.obs.last_t())
-    assert len(face) >= 55 and not any(v[0] for v in face.values())
+    assert len(face) >= 55 and not any(v[0] for v in face.values()), \
+        (t0, sorted((t, v) for t, v in face.items() if v[0])[:5])
     parts = sorted((g.tmp / 'bag').glob('part_*'))
     assert parts                                                # what was closed stays
 

@@ -127,7 +127,7 @@ def test_preview_over_the_graph_equals_the_offline_engine(tmp_path):
     for topic, field in SERIES.items():
         got, want = trial.series[topic], getattr(eng, field)
         assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
-    plain = simulate(TrialConfig(load_profile(prof), plant='fopdt'))
+    plain = simulate(TrialConfig(load_profile(prof), plant='fopdt', preview=False))
     ramp = (eng.t_s >= 3300) & (eng.t_s <= 4200)     # settled by then: the ramp alone
     lag_preview = np.mean(np.abs(eng.air_true_c - eng.reference_c)[ramp])
     lag_plain = np.mean(np.abs(plain.air_true_c - plain.reference_c)[ramp])

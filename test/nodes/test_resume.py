@@ -410,6 +410,12 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
     # the gap: from the last whole recorded sample to the first new one, at least the time the
     # host was down on the chamber's clock, in trial.json
     assert t1 - t_seen >= DOWN_MS / 1000
+    # the first sample the resumed chamber recorded (this test's reader can match the new
+    # publishers a sample or two late on a loaded machine: it saw t1 >= that)
+    new_parts = sorted(p.name for p in bag.glob('part_*') if p.name not in old_parts)
+    tr, vr = stamps_and_values(bag, 'reference', new_parts)
+    assert tr[0] <= t1
+    t1 = float(tr[0])
     info = json.loads((bag / 'trial.json').read_text())
     assert [s['kind'] for s in info['starts']] == ['start', 'resume']
     gap = info['starts'][1]['gap']
@@ -425,10 +431,7 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
     t_ref = np.array(sorted(ref))
     want = np.array([float(profile.at(min(t - offset, profile.duration_s))) for t in t_ref])
     np.testing.assert_allclose([ref[t] for t in t_ref], want, atol=1e-9)
-    new_parts = sorted(p.name for p in bag.glob('part_*') if p.name not in old_parts)
-    tr, vr = stamps_and_values(bag, 'reference', new_parts)
-    assert tr[0] == t1 and vr[0] == pytest.approx(float(profile.at(plan.profile_time_s + length)),
-                                                  abs=1e-12)
+    assert vr[0] == pytest.approx(float(profile.at(plan.profile_time_s + length)), abs=1e-12)
     # the loops restart from zero duty (no step back to the old command)
     assert abs(duty_before) > 0.05 and abs(first_duties[0]) < 0.05
     assert all(abs(d) < 0.5 for d in first_duties)

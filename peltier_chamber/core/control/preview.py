@@ -66,6 +66,11 @@ def face_loop_lag_s(tuning: LoopTuning, model: FopdtModel) -> float:
     return model.dead_time_s + tuning.ti_s * (1.0 / kk + 1.0 - tuning.lam)
 
 
+# with both feedforwards, the heating branch looks ahead this many times the face loop's lag
+# (Table 8: 1.386 x 216.5 s = 300 s; the cooling branch looks ahead by its lag)
+HEATING_LOOKAHEAD = 300.0 / 216.5
+
+
 @dataclass(frozen=True)
 class PreviewParams:
     """Models, limits and shaping of the feedforward (SI units, degC)."""
@@ -84,6 +89,10 @@ class PreviewParams:
     duty_feedforward: bool = False  # the face loop adds the inverse of G_D (PreviewFaceLoop)
     duty_smoothing_s: float = 300.0  # window of the face trajectory's slope in that inverse
     duty_reference_smoothing_s: float = 600.0  # window of the reference slope in that f*
+    # after a (re)start of the face loop (the first sample, a fault, a gap: a lost link) the
+    # duty feedforward is ramped in from zero over this time, so the duty restarts from the
+    # zero the modules had, in steps of at most duty_max / feedforward_ramp_s (0: at once)
+    feedforward_ramp_s: float = 60.0
 
     def __post_init__(self) -> None:
         o = 'PreviewParams'
@@ -92,7 +101,7 @@ class PreviewParams:
         require(isinstance(self.duty_feedforward, bool), o, 'duty_feedforward',
                 self.duty_feedforward, 'true or false')
         for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s', 'duty_smoothing_s',
-                     'duty_reference_smoothing_s'):
+                     'duty_reference_smoothing_s', 'feedforward_ramp_s'):
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, o, name, v,
                     'a finite number >= 0 s')
@@ -121,18 +130,27 @@ class PreviewParams:
                   heating_lag_s=face_loop_lag_s(f.heating, f.heating_model),
                   cooling_lag_s=face_loop_lag_s(f.cooling, f.cooling_model), dt_s=a.dt_s,
                   face_min_c=a.face_min_c, face_max_c=a.face_max_c, duty_max=f.duty_max)
+        if overrides.get('duty_feedforward'):
+            # both feedforwards (the default preview): the windows and the heating look-ahead
+            # tuned on the physical plant (docs/tracking.md, "Tuned windows"): a heat pulse
+            # that comes earlier, lower and longer, because the cooling that must follow it
+            # is weak and slow and a branch is kept at least min_dwell_s
+            kw.update(smoothing_s=300.0, duty_reference_smoothing_s=900.0,
+                      duty_smoothing_s=150.0, heating_lag_s=HEATING_LOOKAHEAD * kw['heating_lag_s'])
         kw.update(overrides)
         return cls(**kw)
 
     @property
     def horizon_s(self) -> float:
-        """How far ahead the reference is read."""
+        """How far ahead the reference is read: the end of the furthest slope window, centred
+        on t + lag + L_T (+ half the duty inverse's window) unless it would start before now,
+        then [0, window]."""
         smoothing, extra = self.smoothing_s, 0.0
         if self.duty_feedforward:
             smoothing = max(smoothing, self.duty_reference_smoothing_s)
             extra = 0.5 * self.duty_smoothing_s
-        return (max(self.heating_lag_s, self.cooling_lag_s) + self.air_model.dead_time_s
-                + 0.5 * smoothing + extra)
+        centre = max(self.heating_lag_s, self.cooling_lag_s) + self.air_model.dead_time_s + extra
+        return max(centre + 0.5 * smoothing, smoothing)
 
     @property
     def horizon_samples(self) -> int:
@@ -344,6 +362,7 @@ class PreviewFaceLoop:
         self.preview = preview
         self._x = None                  # nominal delay-free face - ambient
         self._t = None
+        self._t_start = None            # when the feedforward (re)started: its ramp
         self._fault = ''
         self.last: tuple[float, float, float] | None = None
         if preview is not None:
@@ -407,7 +426,14 @@ class PreviewFaceLoop:
         amb = self.preview._amb
         if self._x is None or gap or face.fault:
             self._x = face_c - amb if math.isfinite(face_c) else 0.0
+            self._t_start = t_s
         d_heat, d_cool = self.feedforward(ahead)
+        ramp = p.feedforward_ramp_s
+        if ramp > 0 and t_s - self._t_start < ramp:
+            # restart from the modules' zero duty: the feedforward ramps in (the nominal
+            # face follows what is applied)
+            w = (t_s - self._t_start) / ramp
+            d_heat, d_cool = w * d_heat, w * d_cool
         f_nom = amb + self._x
         self.last = (f_nom, d_heat, d_cool)
         duty = face.step(t_s, face_ref_c, face_c, face_stamp_s=face_stamp_s,

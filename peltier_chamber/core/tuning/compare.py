@@ -43,13 +43,14 @@ PAPER_TABLE7 = {
 
 def step_test(params: CascadeParams, plant: str, step_c: float, ambient_c: float = 20.0,
               duration_s: float = TEST_DURATION_S) -> TrialResult:
-    """One closed-loop, noise-free step of the air reference from rest at ambient."""
+    """One closed-loop, noise-free step of the air reference from rest at ambient, on the
+    paper's pure cascade (no preview: Table 7 compares the feedback tunings)."""
     ref = ambient_c + step_c
     profile = Profile(np.array([0.0, duration_s]), np.array([ref, ref]), 'step test')
     exact = SensorParams()
     return simulate(TrialConfig(profile, plant=plant, ambient_c=ambient_c, air_sensor=exact,
                                 face_sensor=exact, duration_s=duration_s - params.air.dt_s,
-                                initial_air_c=ambient_c), params)
+                                initial_air_c=ambient_c, preview=False), params)
 
 
 def indices_for(params: CascadeParams, plant: str = 'fopdt') -> dict[str, float]:

@@ -6,6 +6,7 @@ as CascadeController.step does (air loop first, told whether the face loop satur
 the reference ahead sliced from the trace sampled at 1 s.
 """
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -254,12 +255,17 @@ OMEGA_C, TAU_C = 34.67, 18.17 * 60
 
 
 def test_duty_feedforward_lags_and_horizon():
-    # the same look-ahead as without it (the face loop's mean delay); the horizon: half the
-    # window of the reference slope inside the duty inverse (600 s) and half the window of
-    # the face trajectory's slope (300 s)
-    assert DUTY_FF.heating_lag_s == PREVIEW.heating_lag_s
+    # with both feedforwards the heating branch looks ahead 300 s (1.386 x its face-loop lag
+    # of 216.5 s, docs/tracking.md "Tuned windows"), the cooling branch by its lag; the
+    # horizon: the reference-slope window of the duty inverse (900 s), centred on
+    # t + 300 + 70.2 + 75 s, would start before now, so it is [0, 900 s]
+    assert DUTY_FF.heating_lag_s == pytest.approx(300.0, abs=0.02)
     assert DUTY_FF.cooling_lag_s == PREVIEW.cooling_lag_s
-    assert DUTY_FF.horizon_samples == math.ceil(242.35 + 70.2 + 300.0 + 150.0)
+    assert (DUTY_FF.smoothing_s, DUTY_FF.duty_reference_smoothing_s,
+            DUTY_FF.duty_smoothing_s) == (300.0, 900.0, 150.0)
+    assert DUTY_FF.horizon_samples == 900
+    # without the duty feedforward: the lag, and half the 120-s window past t + lag + L_T
+    assert PREVIEW.horizon_samples == math.ceil(242.35 + 70.2 + 60.0)
 
 
 def test_duty_feedforward_by_hand():
@@ -310,10 +316,33 @@ def test_ramp_lag_is_within_one_sample_with_the_duty_feedforward():
     assert np.abs(air_on - ref)[corner].max() < (PREVIEW.cooling_lag_s - 60.0) / 3600 * 1.0
 
 
-def test_duty_feedforward_bad_preview_gives_zero_duty_and_recovers():
+def test_duty_feedforward_ramps_in_after_a_restart():
+    # a hold at 10 degC: the feedforward is -0.53011; after the first sample (and after a
+    # fault) it ramps in from the modules' zero over feedforward_ramp_s = 60 s
     face = FaceLoop(PARAMS.face)
     face.set_neutral(20.0)
     inner = PreviewFaceLoop(face, PreviewFeedforward(DUTY_FF, 20.0))
+    ahead = np.full(DUTY_FF.horizon_samples + 1, 10.0)
+    f_star = 20 - 10 / GAMMA
+    d_ff = (f_star - 20) / OMEGA_C
+    duties = [inner.step(float(k), ahead, f_star, f_star) for k in range(61)]
+    assert duties[0] == 0.0
+    # the feedforward part is k/60 of d_ff (the face loop's law adds its own small
+    # correction around the nominal face, which follows the ramped duty)
+    assert inner.last[2] == pytest.approx(d_ff, abs=1e-9)             # full after 60 s
+    steps = [abs(b - a) for a, b in zip(duties, duties[1:])]
+    assert max(steps) < 0.02                                          # no duty step
+    assert all(d <= 0.0 for d in duties) and duties[60] < 0.5 * d_ff   # cooling, most of it
+    assert inner.step(61.0, ahead, f_star, math.nan) == 0.0           # a fault ...
+    assert inner.step(62.0, ahead, f_star, f_star) == 0.0             # ... restarts the ramp
+    assert inner.last[2] == 0.0
+
+
+def test_duty_feedforward_bad_preview_gives_zero_duty_and_recovers():
+    face = FaceLoop(PARAMS.face)
+    face.set_neutral(20.0)
+    at_once = replace(DUTY_FF, feedforward_ramp_s=0.0)       # no ramp: the values by hand
+    inner = PreviewFaceLoop(face, PreviewFeedforward(at_once, 20.0))
     ahead = np.full(DUTY_FF.horizon_samples + 1, 10.0)
     f_star = 20 - 10 / GAMMA
     d0 = inner.step(0.0, ahead, f_star, f_star)
