@@ -489,10 +489,28 @@ class ProcessGraph:
         self.ex = make_executor(self.ctx)
         self.obs = Observer(spec.namespace, self.ctx)
         self.ex.add_node(self.obs)
+        self.restarts = 0
 
     spin = InProcessGraph.spin
-    until = InProcessGraph.until
     samples = InProcessGraph.samples
+
+    def until(self, pred, timeout_s, what):
+        try:
+            InProcessGraph.until(self, pred, timeout_s, what)
+        except AssertionError as e:          # say what the graph looked like
+            raise AssertionError(f'{e}; {self.describe()}') from None
+
+    def describe(self) -> str:
+        procs = ', '.join(f'{p.args[3]}: ' + ('running' if p.poll() is None else
+                                              f'exited {p.returncode}')
+                          for p in self.chamber.procs)
+        seen = sorted(f'{ns.rstrip("/")}/{n}'
+                      for n, ns in self.obs.get_node_names_and_namespaces())
+        pubs = {t: self.obs.count_publishers(t) for t in
+                ('cell_reference', 'air_loop/state', 'reference_preview')}
+        logs = ''.join(f'\n--- {f.name}:\n' + f.read_text()[-2000:]
+                       for f in sorted(self.tmp.glob('restart-*.log')))
+        return f'processes: {procs}; nodes seen: {seen}; publishers: {pubs}{logs}'
 
     def proc(self, name):
         return next(p for p in self.chamber.procs if p.args[3] == name)
@@ -505,7 +523,11 @@ class ProcessGraph:
     def restart(self, name, *extra):
         i = next(i for i, p in enumerate(self.chamber.procs) if p.args[3] == name)
         old = self.chamber.procs[i]
-        self.chamber.procs[i] = subprocess.Popen(list(old.args) + list(extra))   # same env
+        self.restarts += 1
+        log = self.tmp / f'restart-{self.restarts}-{name}.log'     # what it said, on failure
+        with open(log, 'w') as out:                                 # same env
+            self.chamber.procs[i] = subprocess.Popen(list(old.args) + list(extra), stdout=out,
+                                                     stderr=subprocess.STDOUT)
 
     def close(self):
         self.chamber.stop()
