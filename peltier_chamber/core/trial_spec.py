@@ -97,7 +97,9 @@ class TrialSpec:
         unknown = sorted(set(data) - names)
         if unknown:
             raise ConfigError(f'{source}: unknown trial field(s) {unknown}')
-        return cls(**data)
+        # a field missing from an older file takes the value trials had before it existed,
+        # not today's default (a resumed trial keeps its controller)
+        return cls(**{**ABSENT_BEFORE, **data})
 
     def engine_config(self, **extra):
         """The offline engine's :class:`~peltier_chamber.core.engine.TrialConfig` of this trial."""
@@ -114,6 +116,10 @@ class TrialSpec:
 
 
 DEFAULT = TrialSpec()
+
+# what a trial.json without the field ran with: the preview became a field (and the default,
+# 21 Dec 2026) after trials without it had been recorded with the pure cascade
+ABSENT_BEFORE = {'preview': False}
 
 
 def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:

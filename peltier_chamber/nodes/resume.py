@@ -58,6 +58,7 @@ from pathlib import Path
 
 from ..core.errors import PeltierChamberError
 from ..core.metrics import StreamingMetrics
+from ..core.trial_spec import ABSENT_BEFORE
 from .bringup import ChamberSpec
 
 TRIAL_JSON = 'trial.json'
@@ -280,7 +281,8 @@ def read_trial_json(folder: Path) -> dict:
 def spec_of(info: dict, path: Path) -> ChamberSpec:
     names = {f.name for f in fields(ChamberSpec)}
     try:
-        return ChamberSpec(**{k: v for k, v in info.items() if k in names})
+        # a field an older trial.json lacks: the value its trial ran with (TrialSpec)
+        return ChamberSpec(**{**ABSENT_BEFORE, **{k: v for k, v in info.items() if k in names}})
     except (TypeError, ValueError, PeltierChamberError) as exc:
         _refuse(path, f'not a trial specification: {exc}')
 

@@ -39,6 +39,16 @@ def test_parsed_defaults_are_the_specs_and_round_trip_through_json():
         TrialSpec.from_json({**s2.to_json(), 'kpp': 1})
 
 
+def test_a_trial_json_from_before_the_preview_field_resumes_the_pure_cascade():
+    # the preview is on by default, but a trial recorded before the field existed ran the
+    # paper's cascade: a resume must not switch its controller
+    assert DEFAULT.preview
+    old = {k: v for k, v in DEFAULT.to_json().items() if k != 'preview'}
+    assert TrialSpec.from_json(old).preview is False
+    assert TrialSpec.from_json({**old, 'preview': True}).preview is True
+    assert TrialSpec.from_json(DEFAULT.to_json()) == DEFAULT
+
+
 def test_the_params_file_states_the_same_defaults():
     """config/chamber.yaml is a ROS params file users start from: its trial values are the
     TrialSpec's."""

@@ -510,3 +510,14 @@ def test_the_player_continues_the_profile_at_the_resume_position(tmp_path, ros_e
         tool.destroy_node()
         player.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_trial_json_without_the_preview_field_resumes_with_the_pure_cascade(tmp_path):
+    """Trials recorded before the preview was a trial field ran the paper's cascade: their
+    resume keeps it (today's default is the preview)."""
+    from peltier_chamber.nodes.bringup import ChamberSpec
+    from peltier_chamber.nodes.resume import spec_of
+    info = ChamberSpec(profile='p.csv').to_json()
+    assert info.pop('preview') is True
+    assert spec_of(info, tmp_path / 'trial.json').preview is False
+    assert spec_of({**info, 'preview': True}, tmp_path / 'trial.json').preview is True
