@@ -1,4 +1,4 @@
-"""``peltier-chamber plan``: text, --json keys (DESIGN: bound_mae, bound_max, infeasible), --png,
+"""``peltier-chamber plan``: text, --json keys (docs/cli.md: bound_mae, bound_max, infeasible), --png,
 and bad input as one line with exit status 2."""
 import json
 
