@@ -117,7 +117,9 @@ def _domain_in_use(domain: int, wait_s: float = 0.5) -> bool:
 def isolate(domain_id: int | None) -> int:
     """The ROS domain of this run, set in the environment before any rclpy context exists (the
     nodes of --processes inherit it): ``domain_id`` if given (refused while another chamber is
-    there), else the first free domain of 150-232 counted from this process's id."""
+    there), else the first free domain counted from this process's id: of 215-232 first (their
+    DDS ports lie outside Linux's ephemeral range, 32768-60999, as do those of 0-101, the
+    lab's own), then of 150-214."""
     import os
     from ..core.errors import ConfigError
     if domain_id is not None:
@@ -128,10 +130,11 @@ def isolate(domain_id: int | None) -> int:
                               'rehearsal there could disturb them: leave --domain-id out')
         chosen = domain_id
     else:
-        start = os.getpid() % 83
-        for i in range(83):
-            chosen = 150 + (start + i) % 83
-            if not _domain_in_use(chosen, 0.2):
+        k = os.getpid()
+        for band in (range(215, 233), range(150, 215)):
+            order = [band[(k + i) % len(band)] for i in range(len(band))]
+            chosen = next((d for d in order if not _domain_in_use(d, 0.2)), None)
+            if chosen is not None:
                 break
         else:
             raise ConfigError('run: no free ROS domain in 150-232 for an isolated run')
