@@ -55,7 +55,7 @@ idf-check:
 	  $(MAKE) --no-print-directory idf-check-selftest; \
 	fi
 
-# the check must fail on a wrong symbol: the glue with ds18x20_read_temperature misspelled
+# the check must fail on a wrong symbol: the glue with ds18x20_read_scratchpad misspelled
 idf-check-selftest:
 	@if [ ! -x "$(IDF_HEADERS)/check.sh" ] || [ ! -d /usr/include/newlib ]; then \
 	  echo "idf-check-selftest: skipped (no ESP-IDF headers or newlib)"; \
