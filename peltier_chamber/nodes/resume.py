@@ -58,7 +58,6 @@ from pathlib import Path
 
 from ..core.errors import PeltierChamberError
 from ..core.metrics import StreamingMetrics
-from ..core.trial_spec import ABSENT_BEFORE
 from .bringup import ChamberSpec
 
 TRIAL_JSON = 'trial.json'
@@ -281,8 +280,8 @@ def read_trial_json(folder: Path) -> dict:
 def spec_of(info: dict, path: Path) -> ChamberSpec:
     names = {f.name for f in fields(ChamberSpec)}
     try:
-        # a field an older trial.json lacks: the value its trial ran with (TrialSpec)
-        return ChamberSpec(**{**ABSENT_BEFORE, **{k: v for k, v in info.items() if k in names}})
+        # from_json: a field an older trial.json lacks takes the value its trial ran with
+        return ChamberSpec.from_json({k: v for k, v in info.items() if k in names}, str(path))
     except (TypeError, ValueError, PeltierChamberError) as exc:
         _refuse(path, f'not a trial specification: {exc}')
 
