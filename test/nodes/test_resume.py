@@ -160,7 +160,9 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     exact = trial_metrics(air, ref)
     for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
         assert metrics[key] == pytest.approx(exact[key], rel=1e-9, abs=1e-12), key
-    assert abs(metrics['medae'] - exact['medae']) <= 0.0005
+    # half a 0.001-degC bin; + 1e-12: an exact median on a bin edge is half a bin from the
+    # centre in real numbers, 0.0005000000000000004 in floats
+    assert abs(metrics['medae'] - exact['medae']) <= 0.0005 + 1e-12
 
 
 def refused(bag, match, **kw):
