@@ -21,6 +21,7 @@ from .errors import DataError
 
 TRACKING_KEYS = ('mae', 'medae', 'mse', 'rmse', 'bias', 'sd', 'r2')
 INDEX_KEYS = ('ise', 'iae', 'itae', 'tv')
+MEDAE_BIN_C = 0.001       # the streamed median's bin: eq. (28) to within half of it
 
 
 def tracking_metrics(measured, reference) -> dict[str, float]:
@@ -218,7 +219,7 @@ class AbsErrorHistogram:
     A median that falls in the overflow bin cannot be located and is NaN.
     """
 
-    def __init__(self, bin_c: float = 0.001, bound_c: float = 100.0) -> None:
+    def __init__(self, bin_c: float = MEDAE_BIN_C, bound_c: float = 100.0) -> None:
         if not (bin_c > 0 and bound_c > bin_c and math.isfinite(bound_c)):
             raise DataError(f'AbsErrorHistogram: bin_c = {bin_c!r} and bound_c = {bound_c!r}: '
                             'need 0 < bin_c < bound_c (finite)')

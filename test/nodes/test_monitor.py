@@ -11,6 +11,7 @@ from peltier_chamber.nodes.bringup import ChamberSpec
 from peltier_chamber.nodes.monitor import STAMPED, SampleAligner
 from peltier_chamber.nodes.trial import Progress, format_duration, run_graph
 from test.nodes.graph_helpers import isolated_env, write_profile
+from test.metric_checks import assert_streamed_metrics
 
 NS = 1_000_000_000
 
@@ -73,9 +74,7 @@ def test_aligned_samples_and_metrics_equal_the_array_forms():
         np.testing.assert_array_equal(a[name], data[name])        # the duty by sample order
     exact = trial_metrics(a['air_temperature'], a['reference'])
     got = al.metrics.result()
-    for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
-        assert got[key] == pytest.approx(exact[key], rel=1e-9), key
-    assert abs(got['medae'] - exact['medae']) <= 0.0005
+    assert_streamed_metrics(got, exact)
     assert got['samples'] == n
     # the decimated record: every bin's min / max / mean are those of its samples
     rec = al.decimated()
@@ -151,9 +150,7 @@ def test_run_metrics_equal_the_array_metrics_and_progress_is_live(tmp_path):
     assert kept.samples == 3601
     exact = trial_metrics(s['air_temperature'], s['reference'])
     assert kept.metrics == exact                             # the exact array form when kept
-    for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
-        assert kept.stream_metrics[key] == pytest.approx(exact[key], rel=1e-9), key
-    assert abs(kept.stream_metrics['medae'] - exact['medae']) <= 0.0005
+    assert_streamed_metrics(kept.stream_metrics, exact)
     # the record bounds every sample
     rec = kept.record
     assert np.nanmin(rec['air_temperature_min']) == s['air_temperature'].min()

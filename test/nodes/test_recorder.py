@@ -13,6 +13,7 @@ from peltier_chamber.nodes.trial import run_graph
 from peltier_chamber.recording.bag import RotatingBagWriter, complete_parts, read_messages
 from peltier_chamber.report import load_series, write_report
 from test.nodes.graph_helpers import isolated_env, start, wait_for, write_profile
+from test.metric_checks import assert_streamed_metrics
 
 STAMPED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
 
@@ -40,9 +41,7 @@ def test_24h_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path)
     # the report: the run's metrics to 1e-9, every figure a non-empty PNG
     out = tmp_path / 'report'
     m = write_report(bag, out)
-    for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
-        assert abs(m[key] - trial.metrics[key]) <= 1e-9, key
-    assert abs(m['medae'] - trial.metrics['medae']) <= 0.0005     # half a histogram bin
+    assert_streamed_metrics(m, trial.metrics, rel=0, abs_=1e-9)
     assert not m['partial'] and set(m['missing_samples'].values()) == {0}
     assert json.loads((out / 'metrics.json').read_text())['mae'] == m['mae']
     # electrical energy equals the plant's own integral (same trial offline, same samples)

@@ -16,6 +16,7 @@ from peltier_chamber.core.engine import TrialConfig, simulate
 from peltier_chamber.core.profiles import load_profile
 from peltier_chamber.nodes.resume import ResumeError, plan_resume
 from test.nodes.graph_helpers import REPO, isolated_env, start, wait_for, write_profile
+from test.metric_checks import assert_streamed_metrics
 
 HOURS = 3
 
@@ -158,11 +159,7 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     assert metrics['rmse'] == pytest.approx(eng.metrics['rmse'], rel=0.08)
     from peltier_chamber.core.metrics import trial_metrics
     exact = trial_metrics(air, ref)
-    for key in ('mae', 'mse', 'rmse', 'bias', 'sd', 'r2'):
-        assert metrics[key] == pytest.approx(exact[key], rel=1e-9, abs=1e-12), key
-    # half a 0.001-degC bin; + 1e-12: an exact median on a bin edge is half a bin from the
-    # centre in real numbers, 0.0005000000000000004 in floats
-    assert abs(metrics['medae'] - exact['medae']) <= 0.0005 + 1e-12
+    assert_streamed_metrics(metrics, exact)
 
 
 def refused(bag, match, **kw):
@@ -377,7 +374,6 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
         first_sample(host)
         while len(air) < 60 or len(list(bag.glob('part_*/metadata.yaml'))) < 2:
             sample()
-        duty_before = duty[-1]
         t_seen = air[-1]                         # the last sample before the host died
         host.send_signal(signal.SIGKILL)
         host.wait(10)
@@ -390,13 +386,12 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
         assert plan.hardware and plan.chamber_time_s <= t_seen
         offset = plan.chamber_time_s - plan.profile_time_s   # profile time 0 on the clock
         old_parts = {p.name for p in bag.glob('part_*')}
-        n_old, n_duty = len(air), len(duty)
+        n_old = len(air)
         resumed = start(cmd + ['--resume', str(bag)], ros_env)
         first_sample(resumed)
         t1 = air[n_old]
         for _ in range(30):
             sample()
-        first_duties = duty[n_duty:n_duty + 3]
         resumed.send_signal(signal.SIGINT)
         _, err = resumed.communicate(timeout=60)
         assert resumed.returncode == 0, err[-3000:]
@@ -434,7 +429,16 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
     want = np.array([float(profile.at(min(t - offset, profile.duration_s))) for t in t_ref])
     np.testing.assert_allclose([ref[t] for t in t_ref], want, atol=1e-9)
     assert vr[0] == pytest.approx(float(profile.at(plan.profile_time_s + length)), abs=1e-12)
-    # the loops restart from zero duty (no step back to the old command)
+    # the loops restart from zero duty (no step back to the old command), read from the bag:
+    # this test's own reader can still hold a duty the killed host sent just before it died
+    # and deliver it after the resume
+    from peltier_chamber.report import load_series
+    series = load_series(bag)
+    rows, duties = series['t_s'], series['duty']
+    recorded = ~np.isnan(duties)
+    duty_before = float(duties[recorded & (rows <= plan.chamber_time_s)][-1])
+    first_duties = duties[recorded & (rows >= t1)][:3]
+    assert first_duties.size == 3
     assert abs(duty_before) > 0.05 and abs(first_duties[0]) < 0.05
     assert all(abs(d) < 0.5 for d in first_duties)
     # the report: a line with the gap; its samples apart; none of it in the metrics
@@ -442,8 +446,6 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
     assert m['gaps'] == [gap] and m['gap_missing_samples'] == gap['missing_samples']
     line = next(r for r in m['partial_reasons'] if r.startswith('gap'))
     assert f'{plan.chamber_time_s:.3f} s to {t1:.3f} s, {length:.3f} s' in line
-    from peltier_chamber.report import load_series
-    rows = load_series(bag)['t_s']
     inside = rows[(rows > plan.chamber_time_s) & (rows < t1)]
     # no sample in the gap (but the one a part cut could leave with air and reference only)
     assert inside.size == 0 or (inside.size == 1 and inside[0] == plan.chamber_time_s + 1.0)

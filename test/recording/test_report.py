@@ -11,6 +11,7 @@ from peltier_chamber.core.metrics import (INDEX_KEYS, TRACKING_KEYS, performance
                                           regression, trial_metrics)
 from peltier_chamber.recording.bag import RotatingBagWriter
 from peltier_chamber.report import load_series, write_report
+from test.metric_checks import assert_streamed_metrics
 
 NS = '/chamber'
 TEMPS = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
@@ -107,10 +108,9 @@ def test_metrics_equal_the_array_formulas_and_rows_cut_across_parts_count_once(t
     m = write_report(tmp_path / 'bag', tmp_path / 'r', jobs=1)
     want = tr.expected()
     assert m['samples'] == tr.t.size and m['incomplete_sample_times'] == 0
-    for k in TRACKING_KEYS + INDEX_KEYS:
-        if k != 'medae':
-            assert m[k] == pytest.approx(want[k], rel=1e-9), k
-    assert abs(m['medae'] - want['medae']) <= 0.0005
+    assert_streamed_metrics(m, want)
+    for k in INDEX_KEYS:
+        assert m[k] == pytest.approx(want[k], rel=1e-9), k
     for key, (x, y) in (('regression_air_on_reference', (tr.ref, tr.air)),
                         ('regression_face_on_air', (tr.air, tr.face))):
         for f in ('slope', 'intercept'):
