@@ -8,18 +8,16 @@ if str(REPO) not in sys.path:
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
-import zlib  # noqa: E402
-
 import pytest  # noqa: E402
 
 
 @pytest.fixture
 def ros_env(monkeypatch, request):
-    """This test's own ROS domain: a ROS_DOMAIN_ID (1-100) from the process id and the test's
-    id, localhost-only discovery, set in this process (monkeypatched back afterwards) and
+    """This test's own ROS domain (``test/ros_isolation.py``: one no other test of the session
+    has used), localhost-only discovery, set in this process (monkeypatched back afterwards) and
     returned as an environment for the processes the test starts."""
     from test.ros_isolation import isolated_env
-    env = isolated_env(offset=zlib.crc32(request.node.nodeid.encode()) % 97)
+    env = isolated_env()
     for k, v in env.items():
         if k.startswith('ROS_'):
             monkeypatch.setenv(k, v)

@@ -30,7 +30,7 @@ from test.nodes.graph_helpers import isolated_env, write_profile
 
 @pytest.fixture(autouse=True)
 def domain(monkeypatch):
-    for k, v in isolated_env(offset=71).items():
+    for k, v in isolated_env().items():
         if k.startswith('ROS_'):
             monkeypatch.setenv(k, v)
 

@@ -151,7 +151,7 @@ def window(d, t0, t1):
 
 @pytest.fixture(scope='module')
 def graph(tmp_path_factory):
-    env = isolated_env(offset=83)
+    env = isolated_env()
     saved = {k: v for k, v in os.environ.items() if k.startswith('ROS_')}
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
     tmp = tmp_path_factory.mktemp('faults')
@@ -537,7 +537,7 @@ class ProcessGraph:
 
 @pytest.fixture(scope='module')
 def procs(tmp_path_factory):
-    env = isolated_env(offset=84)
+    env = isolated_env()
     saved = {k: v for k, v in os.environ.items() if k.startswith('ROS_')}
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
     tmp = tmp_path_factory.mktemp('kills')

@@ -24,7 +24,7 @@ SUBPROTOCOL = 'foxglove.sdk.v1'
 
 @pytest.fixture(autouse=True)
 def domain(monkeypatch):
-    for k, v in isolated_env(offset=83).items():
+    for k, v in isolated_env().items():
         if k.startswith('ROS_'):
             monkeypatch.setenv(k, v)
 

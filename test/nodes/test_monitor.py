@@ -18,7 +18,7 @@ NS = 1_000_000_000
 
 @pytest.fixture(autouse=True)
 def domain(monkeypatch):
-    for k, v in isolated_env(offset=41).items():
+    for k, v in isolated_env().items():
         if k.startswith('ROS_'):
             monkeypatch.setenv(k, v)
 

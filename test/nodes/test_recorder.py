@@ -20,7 +20,7 @@ STAMPED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
 
 @pytest.fixture(autouse=True)
 def domain(monkeypatch):
-    for k, v in isolated_env(offset=63).items():
+    for k, v in isolated_env().items():
         if k.startswith('ROS_'):
             monkeypatch.setenv(k, v)
 
@@ -121,7 +121,7 @@ sys.exit(main(sys.argv[1:]))
 
 
 def test_sigint_mid_rotation_closes_a_complete_bag(tmp_path):
-    env = isolated_env(offset=64)
+    env = isolated_env()
     prof = write_profile(tmp_path / 'p.csv', [(h * 3600, 5) for h in range(0, 7 * 24, 6)])
     bag = tmp_path / 'bag'
     p = start(['-c', SIGINT_MID_ROTATION, 'run', '--profile', prof, '--bag', str(bag),
@@ -143,7 +143,7 @@ def test_sigint_mid_rotation_closes_a_complete_bag(tmp_path):
 
 
 def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
-    env = isolated_env(offset=65)
+    env = isolated_env()
     p, bag = long_run(tmp_path, env)
     wait_for(lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3 or p.poll() is not None,
              90, what='a third flushed part')          # the kill lands inside a later part

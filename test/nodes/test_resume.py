@@ -40,7 +40,7 @@ def killed(tmp_path_factory):
     prof = write_profile(tmp / 'p.csv', [(0, 12), (600, 12), (601, 6), (9000, 6),
                                          (9001, 10), (HOURS * 3600, 10)])
     bag = tmp / 'trial'
-    env = isolated_env(offset=71)
+    env = isolated_env()
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
                '--flush-interval-s', '1', '--real-time-factor', '2000'], env)
     try:
@@ -96,7 +96,7 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     # the plant rebuilt on every recorded duty agrees with plant_sim's own reports (6 digits)
     assert plan.state_source == 'replay' and plan.state_deviation_c <= 0.002
     assert plan.missing_duties == 0 and plan.state_sample < plan.first_sample
-    env = isolated_env(offset=72)
+    env = isolated_env()
     out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume', str(bag),
                           '--json', '--flush-interval-s', '2'], env=env, cwd=REPO,
                          capture_output=True, text=True, timeout=300)
@@ -221,7 +221,7 @@ def test_refusals_name_the_file_and_change_nothing(killed, tmp_path):
 
 def test_run_resume_refusal_is_one_line_with_status_2(killed, tmp_path):
     _, _, src = killed
-    env = isolated_env(offset=73)
+    env = isolated_env()
     out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
                           str(src), '--controller', 'baseline-zn'], env=env, cwd=REPO,
                          capture_output=True, text=True, timeout=120)
@@ -243,7 +243,7 @@ def test_chamber_bringup_resumes_the_same_folder(killed, tmp_path, mode):
     old_parts = {p.name for p in bag.glob('part_*')}
     p = start(['-m', 'peltier_chamber.nodes.bringup_main', '--resume', str(bag),
                '--log-level', 'warn', '--real-time-factor', '2000', *mode],
-              isolated_env(offset=76 + len(mode)))
+              isolated_env())
     _, err = p.communicate(timeout=240)
     assert p.returncode == 0, err[:3000] + '\n...\n' + err[-2000:]
     assert 'every trial is complete' in err and 'Traceback' not in err
@@ -277,7 +277,7 @@ def test_a_resume_with_one_process_per_node_continues_exactly_as_in_one_process(
         old = {p.name for p in bag.glob('part_*')}
         out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
                               str(bag), '--json', '--flush-interval-s', '2', *extra],
-                             env=isolated_env(offset=74 + i), cwd=REPO, capture_output=True,
+                             env=isolated_env(), cwd=REPO, capture_output=True,
                              text=True, timeout=600)
         assert out.returncode == 0, out.stderr[-3000:]
         new = sorted(p.name for p in bag.glob('part_*') if p.name not in old)
