@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -59,6 +60,19 @@ from ..fopdt import FopdtModel
 from .pid import PidParams, TwoDofPid
 from .plausibility import PlausibilityCheck, PlausibilityParams
 from .smith import SmithPredictor
+
+
+class DutyFeedforward(NamedTuple):
+    """What :class:`~peltier_chamber.core.control.preview.PreviewFaceLoop` gives
+    :meth:`FaceLoop.step` each sample: the delay-free face the model gives for the feedforward
+    now, each branch's feedforward duty (within its range), and the target of the switching
+    signal, the face excess over neutral that the trajectory's duty needs (``docs/tracking.md``,
+    "The branch with a duty feedforward")."""
+
+    face_nominal_c: float
+    duty_heating: float
+    duty_cooling: float
+    switch_c: float
 
 
 class Branch(Enum):
@@ -522,18 +536,19 @@ class FaceLoop:
 
     def step(self, t_s: float, face_ref_c: float, face_c: float, *,
              face_stamp_s: float | None = None, ref_stamp_s: float | None = None,
-             feedforward: tuple[float, float, float] | None = None) -> float:
+             feedforward: DutyFeedforward | None = None) -> float:
         """Signed duty in [-duty_max, duty_max] for this sample (0 on a fault): the input
         check, the branch (initialise or switch), then the active law through the Smith
         predictor; the same code for one scenario and for a batch (arrays).
 
-        ``feedforward = (face_nominal_c, duty_heating, duty_cooling)`` (one scenario only; see
+        ``feedforward`` (a :class:`DutyFeedforward`, one scenario only; see
         :class:`~peltier_chamber.core.control.preview.PreviewFaceLoop`): the duty of each
-        branch's feedforward (within that branch's duty range) and the delay-free face the
-        model gives for it now. The active law then runs around that nominal trajectory (its
-        reference and Smith prediction relative to ``face_nominal_c``) and its output is
-        added to the branch's feedforward duty; the clip and the back-calculation act on the
-        sum. ``None``: the paper's face loop, bit for bit."""
+        branch's feedforward (within that branch's duty range), the delay-free face the
+        model gives for it now, and the switching signal's target. The active law then runs
+        around that nominal trajectory (its reference and Smith prediction relative to
+        ``face_nominal_c``) and its output is added to the branch's feedforward duty; the clip
+        and the back-calculation act on the sum; the switching signal filters ``switch_c``
+        instead of ``face_ref - neutral``. ``None``: the paper's face loop, bit for bit."""
         if feedforward is not None:
             return self._step_ff(t_s, face_ref_c, face_c, face_stamp_s, ref_stamp_s,
                                  feedforward)
@@ -583,17 +598,17 @@ class FaceLoop:
         _begin_sample(self, 'FaceLoop', t_s, p.dt_s)
         self._ff_mode = True
         self._ff_saturated = False
-        f_nom, d_heat, d_cool = feedforward
+        f_nom, d_heat, d_cool, switch_c = feedforward
         reason = (_bad_input('face reference', face_ref_c, t_s, ref_stamp_s, p.max_age_s)
                   or _bad_measurement(self.plausibility, face_c, t_s, face_stamp_s,
                                       p.max_age_s)
-                  or _bad_input('face feedforward', f_nom + d_heat + d_cool, t_s, None,
-                                p.max_age_s))
+                  or _bad_input('face feedforward', f_nom + d_heat + d_cool + switch_c, t_s,
+                                None, p.max_age_s))
         if reason:
             self._ff_total = 0.0
             return self._zero_on_fault(reason)
         self._fault = ''
-        target = face_ref_c - self._neutral_c
+        target = switch_c          # the sign of the duty the trajectory needs, not of the face's
         started = self._need_init
         if started:
             self._initialise(target, face_ref_c, face_c)

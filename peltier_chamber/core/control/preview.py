@@ -47,7 +47,7 @@ import numpy as np
 
 from ..errors import require
 from ..fopdt import FopdtModel, zoh_coefficients
-from .cascade import AirLoop, CascadeParams, FaceLoop, LoopTuning
+from .cascade import AirLoop, CascadeParams, DutyFeedforward, FaceLoop, LoopTuning
 
 
 def face_loop_lag_s(tuning: LoopTuning, model: FopdtModel) -> float:
@@ -346,6 +346,11 @@ class PreviewFaceLoop:
     model their error is the air loop's correction alone, and with model error they correct
     as before. ``preview=None``: the bare face loop, bit for bit.
 
+    The branch follows the duty the trajectory needs (:meth:`switch_target`), not the face
+    reference's side of neutral: below ambient a fast warm-up needs heating although its face
+    reference is below neutral (the face relaxes to neutral at zero duty with the model's tau,
+    heating gets there faster).
+
     A non-finite value in the reference ahead faults the sample (zero duty) and the nominal
     restarts from the measured face; so do a face-loop fault and a gap of more than 2 samples.
     """
@@ -388,22 +393,43 @@ class PreviewFaceLoop:
         if self.preview is not None:
             self.preview.set_ambient(ambient_c)
 
-    def feedforward(self, ahead: np.ndarray) -> tuple[float, float]:
-        """(d_heating, d_cooling) for a padded reference ahead (see the class docstring)."""
+    def slopes(self, ahead: np.ndarray) -> list[tuple[float, float]]:
+        """(f*(t + lag_b), its mean slope around there) for the heating, then the cooling
+        branch (see the class docstring)."""
         pv = self.preview
         p = pv.params
-        amb = pv._amb
         w = p.duty_smoothing_s
         out = []
-        for model, lag, lo, hi in ((p.heating_model, p.heating_lag_s, 0.0, p.duty_max),
-                                   (p.cooling_model, p.cooling_lag_s, -p.duty_max, 0.0)):
+        for lag in (p.heating_lag_s, p.cooling_lag_s):
             a = max(lag - 0.5 * w, 0.0)       # the past is not in the reference ahead
             b = lag + 0.5 * w
-            f0 = pv._face(ahead, lag)
-            slope = (pv._face(ahead, b) - pv._face(ahead, a)) / (b - a)
-            d = (f0 - amb + model.tau_s * slope) / model.gain
-            out.append(min(max(d, lo), hi))
-        return out[0], out[1]
+            out.append((pv._face(ahead, lag),
+                        (pv._face(ahead, b) - pv._face(ahead, a)) / (b - a)))
+        return out
+
+    def feedforward(self, ahead: np.ndarray) -> tuple[float, float]:
+        """(d_heating, d_cooling) for a padded reference ahead (see the class docstring)."""
+        return self._duties(self.slopes(ahead))
+
+    def _duties(self, slopes) -> tuple[float, float]:
+        p = self.preview.params
+        amb = self.preview._amb
+        (fh, sh), (fc, sc) = slopes
+        d_h = (fh - amb + p.heating_model.tau_s * sh) / p.heating_model.gain
+        d_c = (fc - amb + p.cooling_model.tau_s * sc) / p.cooling_model.gain
+        return min(max(d_h, 0.0), p.duty_max), min(max(d_c, -p.duty_max), 0.0)
+
+    def switch_target(self, face_ref_c: float, slopes) -> float:
+        """The switching signal's target: the face excess over neutral that the duty this
+        trajectory needs would hold in steady state. Heating is needed when the face reference
+        plus the heating model's tau times the face slope is above neutral (d_h > 0 for the
+        reference the face loop has), cooling when the same with the cooling model's tau is
+        below; 0 where neither is (the signal decays into the band: no change)."""
+        p = self.preview.params
+        excess = face_ref_c - self.preview._amb
+        (_, sh), (_, sc) = slopes
+        return (max(excess + p.heating_model.tau_s * sh, 0.0)
+                + min(excess + p.cooling_model.tau_s * sc, 0.0))
 
     def step(self, t_s: float, reference_ahead, face_ref_c: float, face_c: float, *,
              face_stamp_s: float | None = None, ref_stamp_s: float | None = None) -> float:
@@ -427,7 +453,8 @@ class PreviewFaceLoop:
         if self._x is None or gap or face.fault:
             self._x = face_c - amb if math.isfinite(face_c) else 0.0
             self._t_start = t_s
-        d_heat, d_cool = self.feedforward(ahead)
+        slopes = self.slopes(ahead)
+        d_heat, d_cool = self._duties(slopes)
         ramp = p.feedforward_ramp_s
         if ramp > 0 and t_s - self._t_start < ramp:
             # restart from the modules' zero duty: the feedforward ramps in (the nominal
@@ -436,8 +463,9 @@ class PreviewFaceLoop:
             d_heat, d_cool = w * d_heat, w * d_cool
         f_nom = amb + self._x
         self.last = (f_nom, d_heat, d_cool)
+        ff = DutyFeedforward(f_nom, d_heat, d_cool, self.switch_target(face_ref_c, slopes))
         duty = face.step(t_s, face_ref_c, face_c, face_stamp_s=face_stamp_s,
-                         ref_stamp_s=ref_stamp_s, feedforward=(f_nom, d_heat, d_cool))
+                         ref_stamp_s=ref_stamp_s, feedforward=ff)
         if face.fault:
             self._x = None
             return duty

@@ -194,22 +194,22 @@ def test_face_loop_feedforward_adds_to_the_law_and_clips_the_sum():
     loop.set_neutral(20.0)
     # cooling start (reference below neutral) on the nominal: reference = face = nominal, so
     # the law's correction starts at 0 and the duty is the cooling feedforward alone
-    assert loop.step(0.0, 5.0, 5.0, feedforward=(5.0, 0.0, -0.4)) == -0.4
+    assert loop.step(0.0, 5.0, 5.0, feedforward=(5.0, 0.0, -0.4, -15.0)) == -0.4
     assert loop.branch is Branch.COOLING and not loop.saturated
     # 1 degC above the nominal face: P = Kp (lam * 0 - 1) on top of the feedforward; the
     # Smith prediction equals the measurement at rest plus the model's response to the duty
     # applied so far, so compare with the law's own terms
-    d = loop.step(1.0, 5.0, 6.0, feedforward=(5.0, 0.0, -0.4))
+    d = loop.step(1.0, 5.0, 6.0, feedforward=(5.0, 0.0, -0.4, -15.0))
     t = loop.pid(Branch.COOLING).terms
     assert d == pytest.approx(-0.4 + t.unclipped, abs=1e-12)
     assert t.p == pytest.approx(p.cooling.kp * (t.reference * p.cooling.lam - t.measurement))
     # a feedforward at the limit: the sum is clipped to [-1, 0] and the face loop saturates;
     # the back-calculation sees the clipped sum (applied - feedforward)
-    d = loop.step(2.0, 5.0, 9.0, feedforward=(5.0, 0.0, -0.99))
+    d = loop.step(2.0, 5.0, 9.0, feedforward=(5.0, 0.0, -0.99, -15.0))
     assert d == -1.0 and loop.saturated
     assert loop.pid(Branch.COOLING).applied == pytest.approx(-1.0 + 0.99, abs=1e-12)
     # a bad feedforward is a fault: zero duty
-    assert loop.step(3.0, 5.0, 5.0, feedforward=(math.nan, 0.0, -0.4)) == 0.0
+    assert loop.step(3.0, 5.0, 5.0, feedforward=(math.nan, 0.0, -0.4, -15.0)) == 0.0
     assert 'face feedforward is not finite' in loop.fault
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from peltier_chamber.core.chamber_sim import ChamberSim
 from peltier_chamber.core.config import cascade_params, config_dir, load_models
-from peltier_chamber.core.control import AirLoop, FaceLoop
+from peltier_chamber.core.control import AirLoop, Branch, FaceLoop
 from peltier_chamber.core.control.preview import (PreviewAirLoop, PreviewFaceLoop,
                                                   PreviewFeedforward, PreviewParams,
                                                   face_loop_lag_s)
@@ -295,6 +295,52 @@ def test_duty_feedforward_by_hand():
     f0 = 20 + (25 - s * (lag_h + L_T) - TAU_T * s - 20) / GAMMA
     d_h, _ = inner.feedforward(ahead)
     assert d_h == pytest.approx((f0 - 20 - TAU_H * s / GAMMA) / OMEGA_H, abs=1e-6)
+
+
+def test_switch_target_by_hand():
+    inner = PreviewFaceLoop(FaceLoop(PARAMS.face), PreviewFeedforward(DUTY_FF, 20.0))
+    n = DUTY_FF.horizon_samples + 1
+    # a hold: no slope, the target is the face reference's side of neutral (the paper's)
+    assert inner.switch_target(1.621, inner.slopes(np.full(n, 10.0))) == \
+        pytest.approx(1.621 - 20.0, abs=1e-12)
+    # a warm-up of +0.5 degC/min at 4 degC: f* is a ramp of slope s/Gamma (inside the face
+    # limits all the way), so with the face reference at 15 degC (5 K below neutral):
+    # heating: 15 - 20 + tau_h s/Gamma = -5 + 8.1235 > 0, the target; (the cooling term,
+    # -5 + tau_c s/Gamma = +11.70, is not below 0 and adds nothing)
+    s = 0.5 / 60
+    slopes = inner.slopes(4.0 + s * np.arange(n))
+    for _, slope in slopes:
+        assert slope == pytest.approx(s / GAMMA, rel=1e-9)
+    want = 15.0 - 20.0 + TAU_H * s / GAMMA
+    assert want == pytest.approx(3.1235, abs=1e-4)
+    assert inner.switch_target(15.0, slopes) == pytest.approx(want, rel=1e-9)
+    # a cool-down of -0.5 degC/min above ambient (face reference 25): cooling is needed,
+    # 25 - 20 - tau_c s/Gamma = 5 - 16.70 < 0; heating's term 5 - 8.124 < 0 adds nothing
+    slopes = inner.slopes(30.0 - s * np.arange(n))
+    assert inner.switch_target(25.0, slopes) == pytest.approx(5.0 - TAU_C * s / GAMMA, rel=1e-9)
+    # in between (a slow warm-up just below neutral): neither, 0 (the signal decays, no change)
+    slopes = inner.slopes(15.0 + 0.02 / 60 * np.arange(n))     # -0.5 + 0.325, -0.5 + 0.668
+    assert inner.switch_target(19.5, slopes) == 0.0
+
+
+def test_a_warm_up_below_ambient_heats_with_the_duty_feedforward():
+    # the face reference 5 K below neutral (15 degC, ambient 20) and the face below it, during
+    # a steep warm-up (+0.5 degC/min ahead): the paper's switching keeps the cooling branch
+    # (the reference is below neutral), its duty clipped at 0, the face left to drift; with the
+    # duty feedforward the branch follows the duty the trajectory needs: heating
+    n = DUTY_FF.horizon_samples + 1
+    ahead = 4.0 + 0.5 / 60 * np.arange(n + 120)
+    bare = FaceLoop(PARAMS.face)
+    bare.set_neutral(20.0)
+    inner = PreviewFaceLoop(FaceLoop(PARAMS.face), PreviewFeedforward(DUTY_FF, 20.0))
+    inner.set_ambient(20.0)
+    for k in range(120):
+        d_bare = bare.step(float(k), 15.0, 10.0)
+        d_ff = inner.step(float(k), ahead[k:k + n], 15.0, 10.0)
+        assert d_bare == 0.0 and bare.branch is Branch.COOLING
+        # (the first sample restarts from zero duty: the feedforward ramps in over 60 s)
+        assert inner.face.branch is Branch.HEATING and (d_ff > 0.0 or k == 0)
+    assert inner.face.switch_count == 0 and bare.switch_count == 0
 
 
 def test_ramp_lag_is_within_one_sample_with_the_duty_feedforward():
