@@ -11,7 +11,7 @@ import pytest
 
 from peltier_chamber.cli import main as cli_main
 from peltier_chamber.cli.common import describe_os_error, one_line_errors
-from test.nodes.graph_helpers import REPO, wait_for, write_profile
+from test.nodes.graph_helpers import REPO, stop, wait_for, write_profile
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.parameter import Parameter  # noqa: E402
@@ -506,8 +506,7 @@ def test_ctrl_c_mid_trial_prints_no_stack_trace(ros_env, tmp_path, sig):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        p.send_signal(sig)
-        _, err = p.communicate(timeout=30)
+        _, err = stop(p, sig, 30)
     assert p.returncode == 0, err[-2000:]
     for bad in ('Traceback', 'FATAL', 'Error occurred at', 'KeyboardInterrupt'):
         assert bad not in err, err[-3000:]

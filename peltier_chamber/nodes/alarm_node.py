@@ -5,7 +5,8 @@ recorder's when given ``tap=``), the stamped samples of ``reference``, ``air_tem
 ``air_loop/state`` and ``face_loop/state`` (whose ``output`` is the duty applied at that sample,
 stamped, so no alignment of the unstamped ``duty`` is needed), ``/diagnostics`` (a status with a
 ``link`` value of ``lost`` / ``up``, as ``hardware_interface`` reports it) and the optional
-``infeasible_ahead`` (std_msgs/Bool, from a planner). Each sample, in chamber time, goes through
+``infeasible_ahead`` (std_msgs/Bool, from the reference player's plan). Each sample, in
+chamber time, goes through
 one :class:`~peltier_chamber.core.alarms.AlarmMonitor`; when no sample has come for
 ``stale_after_s`` of wall time while the trial runs, the link counts as lost.
 

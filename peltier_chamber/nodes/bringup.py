@@ -104,7 +104,8 @@ class ChamberSpec(TrialSpec):
         loops = dict(sim, controller_set=s.controller_set)
         out = {
             'reference_player': dict(sim, profile=s.profile, interpolation=s.interpolation,
-                                     precondition=bool(s.precondition)),
+                                     precondition=bool(s.precondition),
+                                     plan_ambient_c=float(s.ambient_c)),
             'air_loop': dict(loops, preview=bool(s.preview), neutral_face_c=float(s.ambient_c)),
             'face_loop': dict(loops, preview=bool(s.preview), neutral_face_c=float(s.ambient_c)),
             'plant_sim': {'plant': s.plant, 'dt_s': s.dt_s, 'ambient_c': float(s.ambient_c), 'seed': int(s.seed),
@@ -766,6 +767,8 @@ def main(argv=None) -> int:
     input (one line, nothing started, no bag folder left; with ``--processes`` also when a node
     process refused its input), 1 when a node process died otherwise."""
     from ..cli.common import error_line
+    from .common import dump_stacks_on_sigusr1
+    dump_stacks_on_sigusr1()
     argv = list(sys.argv[1:] if argv is None else argv)
     made: list = []
     try:

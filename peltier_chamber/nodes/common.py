@@ -337,6 +337,18 @@ def make_executor(context=None):
         return SingleThreadedExecutor(context=context)
 
 
+def dump_stacks_on_sigusr1() -> None:
+    """``kill -USR1 PID`` prints every thread's stack to stderr (a process that does not
+    stop, or seems stuck, tells where it is; the process goes on). Not where stderr is no file
+    (a caller that captures it, as a test does in-process)."""
+    import faulthandler
+    import io
+    try:
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+    except (io.UnsupportedOperation, AttributeError, ValueError, RuntimeError):
+        pass
+
+
 def spin_node(node_factory, args=None) -> int:
     """The ``main`` of every node executable: init, spin until Ctrl-C or SIGTERM, clean up.
 
@@ -349,6 +361,7 @@ def spin_node(node_factory, args=None) -> int:
     fallback = re.sub(r'(?<!^)(?=[A-Z])', '_', getattr(node_factory, '__name__', 'node')).lower()
     fallback = fallback[:-5] if fallback.endswith('_node') else fallback
     node = None
+    dump_stacks_on_sigusr1()
     try:
         for f in files:
             load_params_file(f)

@@ -39,6 +39,9 @@ LATCHED_RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
 HOLD_S = 10.0
 HOLD_MAX = 10000
 
+# recorded with a latched subscription: a value published before the recorder matched is kept
+LATCHED_RECORDED = ('_complete', 'infeasible_ahead')
+
 PARAMS = [
     Param('bag', '', 'bag directory to create (must not exist or be empty)', read_only=True),
     Param('storage', 'mcap', 'mcap or sqlite3', read_only=True),
@@ -104,7 +107,7 @@ class Recorder(Node):
             # was received. /diagnostics has a publisher per node: its sequence numbers
             # interleave.
             self.tap.add(full, topic.msg_class,
-                         LATCHED_RECORD_QOS if rel.endswith('_complete') else record_qos,
+                         LATCHED_RECORD_QOS if rel.endswith(LATCHED_RECORDED) else record_qos,
                          first=clock, sequenced=rel != '/diagnostics')
         self.tap.consume(self._write)
         self.diag.set('OK', f'recording to {v["bag"]} ({v["storage"]})')

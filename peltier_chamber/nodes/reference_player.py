@@ -24,10 +24,24 @@
   status carries. A first sample *before* ``start_chamber_time_s`` (the device rebooted and its
   clock restarted) places the profile by the host's UTC clock instead:
   ``start_profile_time_s`` + the wall time since ``start_wall_time_s``.
+* ``infeasible_ahead`` (std_msgs/Bool, latched, published when it changes): true while a
+  segment the plan cannot follow (:func:`~peltier_chamber.core.planning.plan_profile`, the LP on
+  the identified model at ``plan_ambient_c``; ``peltier-chamber plan``) overlaps the next
+  ``infeasible_ahead_s`` of profile time; false in a manual hold, a pause and after the
+  profile. The plan is made by a child process (``peltier-chamber plan``) when a profile is
+  loaded (1-2 s for 24 h, about 25 s of CPU for 36 days), so the graph never waits for it;
+  until it is ready nothing is published, and a plan that cannot be made is a WARN on
+  ``/diagnostics`` naming the cause (``plan`` in its values) while the trace plays on.
 """
 from __future__ import annotations
 
+import json
 import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
 
 from rclpy.node import Node
@@ -39,6 +53,7 @@ from peltier_chamber_msgs.msg import ReferencePreview
 from peltier_chamber_msgs.srv import LoadProfile
 
 from ..core.errors import PeltierChamberError
+from ..core.planning import InfeasibleAhead, InfeasibleSegment
 from ..core.playback import PREVIEW_STEP_S, Mode, Playback, PreconditionParams
 from ..core.profiles import ProfileLimits, load_profile
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node
@@ -82,6 +97,11 @@ PARAMS = [
     Param('start_wall_time_s', math.nan, 'resume: UTC time (s since the epoch) of '
           'start_chamber_time_s, for a chamber clock that restarted (device reboot)',
           read_only=True),
+    Param('infeasible_ahead_s', 1800.0, 'infeasible_ahead turns true this much profile time '
+          'before a segment the plan cannot follow (0: no plan, not published), s', 0.0,
+          86400.0, read_only=True),
+    Param('plan_ambient_c', 20.0, 'the ambient the plan assumes (the face loop\'s '
+          'neutral_face_c), °C', -50.0, 100.0, read_only=True),
     Param('notice_hold_s', 10.0, 'wall time a WARN (refused profile, resume gap) stays the '
           'diagnostics level', 0.0, 3600.0, read_only=True),
 ]
@@ -124,6 +144,16 @@ class ReferencePlayer(Node):
         self._pub = self.create_publisher(TOPICS['reference'].msg_class, 'reference', DATA_QOS)
         self._done_pub = self.create_publisher(Bool, 'profile_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
+        self._ahead_s = p['infeasible_ahead_s']
+        self._plan_ambient_c = p['plan_ambient_c']
+        self._infeasible_pub = None
+        self._plan = None                   # InfeasibleAhead, or why there is no plan
+        self._plan_proc = self._plan_err = self._plan_dir = self._plan_out = None
+        self._plan_status = 'off'
+        self._infeasible_last: bool | None = None
+        if self._ahead_s > 0:
+            self._infeasible_pub = self.create_publisher(Bool, 'infeasible_ahead', LATCHED_QOS)
+            self._start_plan(p['profile'] or default_profile_path(), p['interpolation'])
         self.create_subscription(Float64, 'setpoint', self._on_setpoint, DATA_QOS)
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
@@ -204,6 +234,81 @@ class ReferencePlayer(Node):
                                       for k, v in self.gap.items()})
             self._warn(text)
 
+    # --- the plan: infeasible_ahead ---------------------------------------------------------
+    def _start_plan(self, path: str, interpolation: str) -> None:
+        """Plan the profile at ``path`` in a child process (``peltier-chamber plan``, module
+        docstring): it runs on another core, never holds this process's GIL, and is ended at
+        once when the node stops or another profile is loaded."""
+        self._stop_plan()
+        self._plan_status = 'planning'
+        self._plan_dir = tempfile.mkdtemp(prefix='reference_player_plan-')
+        out = os.path.join(self._plan_dir, 'plan.json')
+        self._plan_err = open(os.path.join(self._plan_dir, 'stderr'), 'w+')
+        self._plan_proc = subprocess.Popen(
+            [sys.executable, '-m', 'peltier_chamber', 'plan', path,
+             '--ambient', repr(self._plan_ambient_c), '--interpolation', interpolation,
+             '--json', out], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=self._plan_err)
+        self._plan_out = out
+
+    def _stop_plan(self) -> None:
+        proc, self._plan_proc = self._plan_proc, None
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if self._plan_err is not None:
+            self._plan_err.close()
+            self._plan_err = None
+        if self._plan_dir is not None:
+            shutil.rmtree(self._plan_dir, ignore_errors=True)
+            self._plan_dir = None
+
+    def _collect_plan(self):
+        """The finished plan: an InfeasibleAhead, or the reason there is none."""
+        rc = self._plan_proc.returncode
+        try:
+            if rc == 0:
+                with open(self._plan_out) as f:
+                    segments = [InfeasibleSegment(float(d['start_s']), float(d['end_s']),
+                                                  float(d['worst_error_c']))
+                                for d in json.load(f)['infeasible']]
+                return InfeasibleAhead(segments, self._ahead_s)
+            self._plan_err.seek(0)
+            lines = [x for x in self._plan_err.read().splitlines() if x.strip()]
+            return f'no plan: {lines[-1] if lines else f"peltier-chamber plan exit {rc}"}'
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            return f'no plan: unreadable result ({exc})'
+        finally:
+            self._stop_plan()
+
+    def _publish_infeasible(self) -> None:
+        if self._plan_proc is not None:
+            if self._plan_proc.poll() is None:
+                return                      # not planned yet: nothing to say
+            self._plan = self._collect_plan()
+        result = self._plan
+        if result is None:
+            return
+        if isinstance(result, str):
+            if self._plan_status != 'failed':
+                self._plan_status = 'failed'
+                self.get_logger().warning(f'{result}; infeasible_ahead is not published')
+                self._warn(f'{result}; infeasible_ahead is not published')
+            return
+        if self._plan_status != 'ready':
+            self._plan_status = 'ready'
+            self.get_logger().info(f'plan ready: {len(result.segments)} infeasible segment(s)')
+        pb = self.playback
+        flag = (pb.mode in (Mode.PROFILE, Mode.PRECONDITION)
+                and result(pb.profile_time_s))
+        if flag != self._infeasible_last:
+            self._infeasible_last = flag
+            self._infeasible_pub.publish(Bool(data=flag))
+
+    def destroy_node(self) -> None:
+        self._stop_plan()
+        super().destroy_node()
+
     def _warn(self, text: str) -> None:
         """A WARN on /diagnostics at once, held for notice_hold_s of wall time."""
         self._notice = (text, time.monotonic() + self._notice_hold_s)
@@ -237,6 +342,8 @@ class ReferencePlayer(Node):
             m.header.frame_id = 'reference'
             self._preview_pub.publish(m)
         self._pub.publish(temperature_msg('reference', value, t_s))
+        if self._infeasible_pub is not None:
+            self._publish_infeasible()
         self._published += 1
         if self._published % 64 == 1:
             self._update_diag()
@@ -280,6 +387,11 @@ class ReferencePlayer(Node):
             self._warn(f'load_profile refused: {exc}')
             return response
         self._done_pub.publish(Bool(data=False))
+        if self._infeasible_pub is not None:      # the new trace's plan
+            self._infeasible_last = False
+            self._infeasible_pub.publish(Bool(data=False))
+            self._plan = None
+            self._start_plan(request.path, self.playback.interpolation)
         response.success = True
         response.message = (f'loaded {profile.source}: {profile.t_s.size} samples, '
                             f'{profile.duration_s / 3600:.2f} h; '
@@ -301,7 +413,8 @@ class ReferencePlayer(Node):
         self._diag.set(level, text, mode=mode, profile=pb.profile.source,
                        profile_start_s=f'{start:.17g}', profile_time_s=f'{pb.profile_time_s:.17g}',
                        profile_duration_s=pb.profile.duration_s, reference_c=pb.value,
-                       sample_t_s=f'{pb.last_t_s:.17g}' if pb.last_t_s is not None else 'nan')
+                       sample_t_s=f'{pb.last_t_s:.17g}' if pb.last_t_s is not None else 'nan',
+                       plan=self._plan_status)
 
 
 def main(args=None) -> int:

@@ -78,6 +78,7 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic('face_loop/state', _LS, DATA_QOS, True, 'face_loop'),
     Topic('profile_complete', _B, LATCHED_QOS, False, 'reference_player'),
     Topic('profile_start', _F, LATCHED_QOS, False, 'reference_player'),
+    Topic('infeasible_ahead', _B, LATCHED_QOS, False, 'reference_player (the plan)'),
     Topic('trial_complete', _B, LATCHED_QOS, False, 'plant_sim'),
     Topic('alarms', 'std_msgs/msg/String', ALARMS_QOS, False, 'alarm_node (JSON events)'),
     Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS, True,

@@ -1,5 +1,6 @@
 """Helpers of the graph tests: isolated domains, profiles, process bookkeeping."""
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -16,8 +17,9 @@ def write_profile(path: Path, points) -> str:
     return str(path)
 
 
-def children_of(pid: int) -> list[int]:
-    """Direct children of ``pid`` (from /proc)."""
+def children_of(pid: int, planner: bool = True) -> list[int]:
+    """Direct children of ``pid`` (from /proc); ``planner=False`` leaves out the reference
+    player's ``peltier-chamber plan`` child (it ends when its plan is made)."""
     out = []
     for d in os.listdir('/proc'):
         if d.isdigit():
@@ -27,6 +29,13 @@ def children_of(pid: int) -> list[int]:
                 continue
             ppid = int(stat.rsplit(')', 1)[1].split()[1])
             if ppid == pid:
+                if not planner:
+                    try:
+                        argv = Path(f'/proc/{d}/cmdline').read_bytes().split(b'\0')
+                    except OSError:
+                        continue
+                    if argv[1:4] == [b'-m', b'peltier_chamber', b'plan']:
+                        continue
                 out.append(int(d))
     return out
 
@@ -55,4 +64,24 @@ def wait_for(pred, timeout_s: float, spin=None, what: str = 'condition') -> None
             time.sleep(0.02)
 
 
-__all__ = ['isolated_env', 'write_profile', 'children_of', 'alive', 'start', 'wait_for']
+def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 20.0):
+    """Send ``sig`` and return ``(stdout, stderr)`` once the process has ended. One that does
+    not end within ``timeout_s`` is asked for its stacks (SIGUSR1: faulthandler), killed, and
+    reported with them: a test never leaves a process behind (a stray one keeps its serial
+    port, its ROS domain and a second /clock)."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGUSR1)
+        try:
+            _, err = proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        raise AssertionError(f'the process did not stop on {signal.Signals(sig).name} within '
+                             f'{timeout_s} s; its stderr ends with:\n{err[-6000:]}') from None
+
+
+__all__ = ['isolated_env', 'write_profile', 'children_of', 'alive', 'start', 'stop', 'wait_for']

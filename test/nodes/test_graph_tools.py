@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from test.nodes.graph_helpers import alive, children_of, start, wait_for, \
+from test.nodes.graph_helpers import alive, children_of, start, stop, wait_for, \
     write_profile
 
 rclpy = pytest.importorskip('rclpy')
@@ -40,17 +40,6 @@ def tool(env):
     yield node
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
-
-
-def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 20.0):
-    if proc.poll() is None:
-        proc.send_signal(sig)
-    try:
-        return proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        raise AssertionError('the process did not stop on SIGINT')
 
 
 def call(node, client, request, timeout_s=10.0):
@@ -146,8 +135,10 @@ def test_ctrl_c_mid_trial_stops_every_process(env, tool, tmp_path, processes):
         tool.create_subscription(Temperature, '/chamber/reference',
                                  lambda m: refs.append(m.temperature), DATA_QOS)
         wait_for(lambda: len(refs) > 50, 60, tool.spin, 'a running trial')
-        kids = children_of(bringup.pid)
-        assert len(kids) == (4 if processes else 0)
+        assert len(children_of(bringup.pid, planner=False)) == (4 if processes else 0)
+        # the nodes, and the player's planner if it still plans the week (ended with it)
+        kids = children_of(bringup.pid) + [g for k in children_of(bringup.pid)
+                                           for g in children_of(k)]
     finally:
         out, err = stop(bringup, signal.SIGINT)
     assert bringup.returncode == 0, err[-2000:]

@@ -194,7 +194,7 @@ def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, ros_en
     import json
     import signal
     from peltier_chamber.recording.bag import read_messages
-    from test.nodes.graph_helpers import start, write_profile
+    from test.nodes.graph_helpers import start, stop, write_profile
     proc, pty = device
     env = ros_env
     prof = write_profile(tmp_path / 'p.csv', [(0, 30.0), (3600, 30.0)])
@@ -215,8 +215,7 @@ def test_bringup_runs_the_cascade_on_the_virtual_device(device, tmp_path, ros_en
     finally:
         tool.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        bringup.send_signal(signal.SIGINT)
-        out, err = bringup.communicate(timeout=20)
+        out, err = stop(bringup, signal.SIGINT)
     assert bringup.returncode == 0, err[-2000:]
     info = json.loads((bag / 'trial.json').read_text())
     assert info['plant'] == 'hardware' and info['port'] == pty

@@ -76,6 +76,33 @@ def test_24h_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path)
                     if channel.topic == '/chamber/face_loop/state':
                         assert msg.loop in ('C_Dh', 'C_Dc')
     assert seen['/chamber/face_loop/state'] == n and seen['/chamber/air_temperature'] == n
+    check_infeasible_ahead(bag, n)
+
+
+def check_infeasible_ahead(bag, n):
+    """The recorded ``infeasible_ahead``: the player publishes a change from the first sample
+    after its background plan is ready (a wall-time moment: what comes before is not
+    asserted), and from then every value is the plan's (30 min ahead, 20 degC) at the profile
+    time of its sample: each message within 2 s of a change, none missed in between."""
+    from peltier_chamber.core.planning import InfeasibleAhead, plan_profile
+    from peltier_chamber.core.profiles import load_profile
+    from peltier_chamber.nodes.reference_player import default_profile_path
+    msgs = [(t_ns / 1e9, m.data) for _, t_ns, m in
+            read_messages(bag, topics=['/chamber/infeasible_ahead'])]
+    (start,) = [m.data for _, _, m in read_messages(bag, topics=['/chamber/profile_start'])]
+    plan = plan_profile(load_profile(default_profile_path()))
+    ahead = InfeasibleAhead(plan.infeasible, 1800.0)
+    t = np.arange(n, dtype=float)
+    want = np.array([ahead(x - start) for x in t])
+    changes = int(np.sum(want[1:] != want[:-1]))
+    assert len(plan.infeasible) == 19 and changes >= 10     # (segments 30 min apart merge)
+    assert 2 <= len(msgs) and msgs[0][0] < n / 2       # the plan was ready early in the day
+    for i, (t_i, v) in enumerate(msgs):
+        k = int(round(t_i))
+        assert v in want[max(k - 2, 0):k + 1], (t_i, v)   # published at t_i or up to 2 s before
+        end = int(round(msgs[i + 1][0])) - 2 if i + 1 < len(msgs) else n - 1
+        assert (want[k + 1:end] == v).all(), (t_i, v)     # no change missed until the next
+    assert msgs[-1][1] == bool(want[-1])
 
 
 def long_run(tmp_path, env):

@@ -1,6 +1,6 @@
 """The plan: the chamber's physical limit on a known trace (an LP on the Table 5 model)."""
-from .planner import (STARTS, InfeasibleSegment, Plan, PlanError, PlanParams, plan_profile,
-                      plan_reference)
+from .planner import (STARTS, InfeasibleAhead, InfeasibleSegment, Plan, PlanError, PlanParams,
+                      plan_profile, plan_reference)
 
-__all__ = ['STARTS', 'InfeasibleSegment', 'Plan', 'PlanError', 'PlanParams', 'plan_profile',
+__all__ = ['STARTS', 'InfeasibleAhead', 'InfeasibleSegment', 'Plan', 'PlanError', 'PlanParams', 'plan_profile',
            'plan_reference']

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import time
+from bisect import bisect_left
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -40,7 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from ..errors import PeltierChamberError, require
+from ..errors import PeltierChamberError, is_finite_number, require
 from ..fopdt import FopdtModel
 from .discretise import DelayedChain, air_chain, face_chain
 
@@ -128,6 +129,26 @@ class InfeasibleSegment:
     def to_dict(self) -> dict:
         return {'start_s': self.start_s, 'end_s': self.end_s,
                 'worst_error_c': self.worst_error_c, 'shortfall': self.shortfall}
+
+
+class InfeasibleAhead:
+    """Whether a segment the plan cannot follow overlaps the next ``ahead_s`` of profile time:
+    ``InfeasibleAhead(plan.infeasible, 1800.0)(profile_time_s)`` (the reference player's
+    ``infeasible_ahead``). The segments are disjoint and in time order (:attr:`Plan.infeasible`),
+    so one bisection on their ends answers: the first segment not yet over, and whether it
+    starts within the look-ahead."""
+
+    def __init__(self, segments, ahead_s: float) -> None:
+        require(is_finite_number(ahead_s) and ahead_s >= 0, 'InfeasibleAhead', 'ahead_s',
+                ahead_s, 'a finite number >= 0 s')
+        self.segments = tuple(segments)
+        self.ahead_s = float(ahead_s)
+        self._ends = [s.end_s for s in self.segments]
+        self._starts = [s.start_s for s in self.segments]
+
+    def __call__(self, profile_time_s: float) -> bool:
+        i = bisect_left(self._ends, profile_time_s)
+        return i < len(self._ends) and self._starts[i] <= profile_time_s + self.ahead_s
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,8 @@ import pytest
 
 from peltier_chamber.core.config import load_models
 from peltier_chamber.core.errors import ConfigError, PeltierChamberError
-from peltier_chamber.core.planning import PlanError, PlanParams, plan_profile, plan_reference
+from peltier_chamber.core.planning import (InfeasibleAhead, InfeasibleSegment, PlanError,
+                                           PlanParams, plan_profile, plan_reference)
 from peltier_chamber.core.planning.discretise import air_chain, face_chain
 from peltier_chamber.core.profiles import load_profile
 from peltier_chamber.core.config import config_dir
@@ -111,6 +112,36 @@ def test_dip_below_the_floor_is_one_segment_and_the_duty_saturates():
     assert seg.worst_error_c > FLOOR_C + 1.0 - 1e-6     # never below the floor
     assert plan.air_c.min() >= FLOOR_C - 1e-6
     assert plan.duty_cool.max() == pytest.approx(1.0, abs=1e-9)
+
+
+def test_infeasible_ahead_by_hand():
+    # two segments, [100, 200] and [500, 600] s, looked at 60 s ahead: true from 40 s before
+    # a segment to its end (inclusive), false between and after
+    ahead = InfeasibleAhead([InfeasibleSegment(100.0, 200.0, 2.0),
+                             InfeasibleSegment(500.0, 600.0, -1.0)], 60.0)
+    want = {0.0: False, 39.9: False, 40.0: True, 150.0: True, 200.0: True, 200.1: False,
+            439.9: False, 440.0: True, 600.0: True, 600.1: False, 1e6: False}
+    assert {t: ahead(t) for t in want} == want
+    assert not InfeasibleAhead((), 1800.0)(0.0)
+    # zero look-ahead: only inside a segment
+    inside = InfeasibleAhead(ahead.segments, 0.0)
+    assert [inside(t) for t in (99.9, 100.0, 200.0, 200.1)] == [False, True, True, False]
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ConfigError, match='InfeasibleAhead.ahead_s'):
+            InfeasibleAhead((), bad)
+
+
+def test_infeasible_ahead_of_a_planned_dip():
+    # the dip of the test above, 30 min ahead: true from 30 min before the plan's segment
+    # (which itself starts before the dip: the pre-cooling) to its end
+    t = grid(5)
+    ref = np.where((t >= 2 * 3600) & (t < 2.5 * 3600), -1.0, 6.0)
+    (seg,) = plan_reference(t, ref, MODELS, PlanParams()).infeasible
+    ahead = InfeasibleAhead((seg,), 1800.0)
+    flags = np.array([ahead(x) for x in t])
+    on = t[flags]
+    assert on[0] == pytest.approx(seg.start_s - 1800.0, abs=60.0) and on[-1] == seg.end_s
+    assert flags[(t >= on[0]) & (t <= on[-1])].all()
 
 
 def test_one_h_bridge_and_duty_limits():
