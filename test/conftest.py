@@ -7,6 +7,13 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
+# A session started in the background of a script (`cmd &` without job control ignores SIGINT)
+# would hand the ignored SIGINT on to every process a test starts, and the tests that stop a
+# chamber with Ctrl-C would wait for nothing: Ctrl-C means Ctrl-C here.
+import signal  # noqa: E402
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 import pytest  # noqa: E402
 

@@ -215,7 +215,10 @@ def test_alarms_on_a_running_chamber(tmp_path):
     # every event (the command runs in a worker thread; on a loaded machine the last ones can
     # still be running when the trial ends)
     col, nodes, spec = run_chamber(
-        ChamberSpec(profile=prof, preview=False), make, during=during,
+        # (the player's plan off: this test's replay has no infeasible_ahead input; that flag
+        # is checked against the plan in test_recorder)
+        ChamberSpec(profile=prof, preview=False,
+                    extra={'reference_player': {'infeasible_ahead_s': 0.0}}), make, during=during,
         caught_up=lambda nodes: nodes[0].monitor.t_s == 1800.0 and nodes[0].sink.idle())
     node = nodes[0]
     assert col.count() == spec.samples == 1801
