@@ -96,6 +96,8 @@ class Recorder(Node):
         self._clockless = False
         self._started = time.monotonic()
         for rel, topic in TOPICS.items():
+            if not topic.recorded:
+                continue
             full = rel if rel.startswith('/') else f'{ns}/{rel}'
             self.writer.add_topic(full, topic.type_name)
             self._pending_qos[full] = topic.type_name

@@ -43,13 +43,15 @@ NS_PER_S = 1_000_000_000
 @dataclass(frozen=True)
 class Topic:
     """One chamber topic: its name, its message type (``pkg/msg/Name``), its QoS, whether its
-    messages carry a header stamp, and who publishes it."""
+    messages carry a header stamp, who publishes it, and whether a trial's bag records it
+    (the live view serves every topic)."""
 
     name: str
     type_name: str
     qos: QoSProfile
     stamped: bool
     source: str
+    recorded: bool = True
 
     @property
     def msg_class(self):
@@ -78,6 +80,10 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic('face_loop/state', _LS, DATA_QOS, True, 'face_loop'),
     Topic('profile_complete', _B, LATCHED_QOS, False, 'reference_player'),
     Topic('profile_start', _F, LATCHED_QOS, False, 'reference_player'),
+    # the reference ahead (121 values each sample): watched live, not recorded (it is the
+    # profile itself, replayable from trial.json; in the bag it would be 1 kB per sample)
+    Topic('reference_preview', 'peltier_chamber_msgs/msg/ReferencePreview', DATA_QOS, True,
+          'reference_player (with preview)', recorded=False),
     Topic('infeasible_ahead', _B, LATCHED_QOS, False, 'reference_player (the plan)'),
     Topic('trial_complete', _B, LATCHED_QOS, False, 'plant_sim'),
     Topic('alarms', 'std_msgs/msg/String', ALARMS_QOS, False, 'alarm_node (JSON events)'),

@@ -28,7 +28,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from ..core.errors import PeltierChamberError
 
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
-CUSTOM_MSGS = ('LoopState',)
+CUSTOM_MSGS = ('LoopState', 'ReferencePreview')
 
 class RecordingError(PeltierChamberError):
     """The bag cannot be written (path, permissions, disk)."""
