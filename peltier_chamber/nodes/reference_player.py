@@ -249,6 +249,10 @@ class ReferencePlayer(Node):
              '--ambient', repr(self._plan_ambient_c), '--interpolation', interpolation,
              '--json', out], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=self._plan_err)
+        try:        # background work: the control processes of the chamber come first
+            os.setpriority(os.PRIO_PROCESS, self._plan_proc.pid, 19)
+        except OSError:
+            pass    # it has already ended, or the system refuses: it plans at normal priority
         self._plan_out = out
 
     def _stop_plan(self) -> None:
