@@ -857,6 +857,7 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
     rclpy.init(context=context, args=['--ros-args', '--log-level', specs[0].log_level])
     from .common import on_stop_signal
     chambers, watcher, view, watch = [], None, None, None
+    last_word = None
     # SIGTERM as Ctrl-C: raised between callbacks, ending even a busy executor's turn
     old_term = signal.signal(signal.SIGTERM, on_stop_signal)
     try:
@@ -897,9 +898,10 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
                 made.clear()          # the trial runs: its bag folders are kept from now on
             bad = [f for c in chambers for f in getattr(c, 'failed', lambda: [])()]
             if bad:
-                print(f'chamber_bringup: {"; ".join(bad)}', file=sys.stderr)
                 codes = {p.returncode for c in chambers for p in getattr(c, 'procs', [])
                          if p.poll() is not None and p.returncode != 0}
+                # said once the other processes have stopped: the last line the user reads
+                last_word = f'chamber_bringup: {"; ".join(bad)}'
                 return 2 if codes == {2} else 1     # 2: a node refused its input
             watch.update()
             if watch.finished() and not args.stay:
@@ -919,4 +921,6 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
             watcher.destroy_node()
         rclpy.try_shutdown(context=context)
         signal.signal(signal.SIGTERM, old_term)
+        if last_word:
+            print(last_word, file=sys.stderr)
     return 0

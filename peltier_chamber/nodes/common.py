@@ -361,11 +361,13 @@ def spin_node(node_factory, args=None) -> int:
     fallback = re.sub(r'(?<!^)(?=[A-Z])', '_', getattr(node_factory, '__name__', 'node')).lower()
     fallback = fallback[:-5] if fallback.endswith('_node') else fallback
     node = None
+    inited = False
     dump_stacks_on_sigusr1()
     try:
         for f in files:
             load_params_file(f)
         rclpy.init(args=args)
+        inited = True
         node = node_factory()
         check_declared(node, files)
         executor = make_executor()
@@ -374,6 +376,10 @@ def spin_node(node_factory, args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a configuration error: one clear line, not a traceback
+        if inited and not rclpy.ok():
+            # Ctrl-C (or chamber_bringup stopping it) while the node was being built: rcl's
+            # own handler shut the context under the constructor; stop quietly, as later
+            return 130
         line = error_line(exc) or (str(exc) if isinstance(exc, ValueError) else None)
         if line is None:
             raise
