@@ -9,7 +9,8 @@
   ros__parameters:
     controller_set: optimized
     measurement_filter_s: 20.0     # air pre-filter before C_T (README, "Controller choices")
-    sync_timeout_s: 1.0
+    sync_timeout_s: 1.0            # a late input whose node is gone
+    stall_timeout_s: 30.0          # a late input whose node is there (docs/node_graph.md)
 /**/face_loop:
   ros__parameters:
     controller_set: optimized
@@ -26,4 +27,5 @@
     ambient_c: 20.0
     seed: 0
     real_time_factor: 0.0
-    duty_timeout_s: 2.0
+    duty_timeout_s: 2.0            # no duty publisher (or no face reading)
+    stall_timeout_s: 60.0          # the face loop is there but silent

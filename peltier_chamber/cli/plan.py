@@ -34,6 +34,8 @@ def add_arguments(p) -> None:
     p.add_argument('--json', nargs='?', const='-', default=None, metavar='FILE',
                    help='JSON to stdout (or FILE): bound_mae, bound_max, infeasible, '
                    'trajectories')
+    p.add_argument('--no-trajectories', action='store_true',
+                   help='--json without the trajectories (the bound and the segments only)')
     p.add_argument('--png', default=None, metavar='FILE', help='plot of the plan (PNG)')
 
 
@@ -82,7 +84,7 @@ def run(args) -> int:
     if args.png:
         _png(plan, args.png)
     if args.json is not None:
-        write_json(plan.to_dict(), args.json)
+        write_json(plan.to_dict(trajectories=not args.no_trajectories), args.json)
         if args.json == '-':
             return 0
     print(f'{args.profile}: bound MAE {plan.bound_mae_c:.4f} °C, max {plan.bound_max_c:.3f} °C '

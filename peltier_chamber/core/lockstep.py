@@ -10,7 +10,10 @@ sample cycle needs beyond the physics (``docs/node_graph.md``, "Simulated time")
 * injected sensor faults (``Fault``): a sensor reading NaN, stuck at its last value, dropping out
   (no reading), or spiking (``spike_c`` added to one reading);
 * the node's wall-clock policies, with the wall time passed in (no clock is read here): the duty
-  timeout (a duty that does not arrive within ``duty_timeout_s`` is replaced by 0) and pacing
+  timeout (a duty that does not arrive is replaced by 0: after ``duty_timeout_s`` when no node
+  publishes it any more, or when this sample's face reading dropped out so that the face loop
+  has nothing to compute; after ``stall_timeout_s`` while its node is there, so that a slow node
+  or a loaded machine only slows the trial and never changes it) and pacing
   (with a real-time factor F > 0, sample k is not due before k dt / F of wall time from the
   start).
 
@@ -93,13 +96,15 @@ class LockstepPlant:
 
     def __init__(self, sim: ChamberSim, *, samples: int | None = None,
                  real_time_factor: float = 0.0, duty_timeout_s: float = 2.0,
-                 spike_c: float = 10.0) -> None:
+                 stall_timeout_s: float = 60.0, spike_c: float = 10.0) -> None:
         if samples is not None and samples < 1:
             raise ConfigError(f'LockstepPlant.samples = {samples!r}: must be >= 1 (or None)')
         self.sim = sim
         self.samples = samples
         self.set_real_time_factor(real_time_factor)
         self.duty_timeout_s = duty_timeout_s
+        self.stall_timeout_s = stall_timeout_s
+        self._no_face = False               # this sample's face reading dropped out
         self.spike_c = spike_c
         self.faults = {'air': Fault.NONE, 'face': Fault.NONE}
         self._last = {'air': math.nan, 'face': math.nan}
@@ -174,17 +179,25 @@ class LockstepPlant:
             return Outcome()
         return self._advance(duty, now_s, timed_out=False)
 
-    def tick(self, now_s: float) -> Outcome:
-        """Called often: applies 0 when the duty is overdue, publishes a paced sample when due."""
+    def tick(self, now_s: float, duty_publisher=None) -> Outcome:
+        """Called often: applies 0 when the duty is overdue, publishes a paced sample when due.
+        ``duty_publisher()`` tells whether a node still publishes the duty (None: none does)."""
         if self.phase is not Phase.RUNNING:
             return Outcome()
-        if self.awaiting and now_s - self._sent_s > self.duty_timeout_s:
+        if self.awaiting and self._overdue(now_s - self._sent_s, duty_publisher):
             self.duty_timeouts += 1
             return self._advance(0.0, now_s, timed_out=True)
         if self._due_s is not None and now_s >= self._due_s:
             self._due_s = None
             return Outcome(readings=self._emit(now_s))
         return Outcome()
+
+    def _overdue(self, waited_s: float, duty_publisher) -> bool:
+        if waited_s <= self.duty_timeout_s:
+            return False
+        if waited_s > self.stall_timeout_s or self._no_face or duty_publisher is None:
+            return True
+        return not duty_publisher()
 
     def _advance(self, duty: float, now_s: float, timed_out: bool) -> Outcome:
         self.awaiting = False
@@ -204,6 +217,7 @@ class LockstepPlant:
 
     def _emit(self, now_s: float) -> Readings:
         r = self.readings()
+        self._no_face = r.face_c is None
         self.awaiting = True
         self._sent_s = now_s
         return r

@@ -26,6 +26,7 @@ from ..core.trial_spec import DEFAULT
 from .common import DATA_QOS, Param, declare, spin_node
 from .topics import temperature_msg
 from .loop_node import GATE_PARAMS, LoopNode
+from .ready import ReadyAnnouncer
 from .loop_params import (Retuner, model_from, model_params, plausibility_from,
                           plausibility_params, tuning_from, tuning_params)
 
@@ -82,6 +83,7 @@ class AirLoopNode(LoopNode):
         if self.outer is not None:
             self.add_preview_input(self._n_ahead, self._params.dt_s)
         self._pub = self.create_publisher(Temperature, 'cell_reference', DATA_QOS)
+        ReadyAnnouncer(self, [(self._pub, 1), (self.state_pub, 0)])      # the start handshake
         self._inner_seen = False
         names = [p.name for p in specs if not p.read_only]
         Retuner(self, names, self._retune)

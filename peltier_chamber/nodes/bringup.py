@@ -265,6 +265,8 @@ class ProcessChamber:
             _remove_state_dir(self)
             raise
         if 'plant_sim' in params:
+            # the lockstep links wait for the start handshake (nodes/ready.py); this margin is
+            # for the recorder, whose subscriptions are matched from the publishers' side only
             params['plant_sim'].setdefault('start_delay_s', 1.0)
         env = dict(os.environ)
         try:

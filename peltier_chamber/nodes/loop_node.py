@@ -3,7 +3,8 @@
 A loop computes sample k when its trigger measurement (stamp t_k) and every other input of that
 sample have arrived (:class:`~.sync.SampleGate`); inputs older than ``max_age_s`` of ROS time
 reach the core as NaN, so the core's fault handling (zero output, fault flag, bumpless restart)
-is the only one. ``sync_timeout_s`` of wall time bounds the wait when a peer is missing.
+is the only one. ``sync_timeout_s`` of wall time bounds the wait when a peer is gone,
+``stall_timeout_s`` when it is there but silent (``.sync``: a slow peer never changes a result).
 
 Isolation: a loop is only right on its own chamber's clock. When its clock topic (``/clock``
 remapped, e.g. ``/a/clock``) has more than one publisher (another chamber or simulation on this
@@ -30,8 +31,12 @@ from .sync import SampleGate
 GATE_PARAMS = [
     Param('lockstep', True, 'wait until every input of a sample has arrived (simulation); '
           'false: compute on each trigger with the latest inputs (hardware)', read_only=True),
-    Param('sync_timeout_s', 1.0, 'longest wall-time wait for a late input before computing '
-          'with the latest values (and a WARN)', 0.001, 60.0),
+    Param('sync_timeout_s', 1.0, 'wall-time wait for a late input whose topic has no '
+          'publisher (its node is gone) before computing with the latest values (and a WARN)',
+          0.001, 60.0),
+    Param('stall_timeout_s', 30.0, 'wall-time wait for a late input whose node is still there '
+          '(a slow node or machine only slows the graph) before computing with the latest '
+          'values (and a WARN)', 0.001, 3600.0),
     Param('clock_hold_s', 2.0, 'after the clock went backwards, the output stays zero (fault) '
           'until this much wall time passed without another backward step, s', 0.0, 600.0),
 ]
@@ -43,6 +48,7 @@ class LoopNode(Node):
     def __init__(self, name: str, **kwargs) -> None:
         super().__init__(name, **kwargs)
         self.gate = SampleGate()
+        self._topics: dict[str, str] = {}          # input name -> resolved topic
         self._trigger: str | None = None
         self._last_t: float | None = None
         self.samples = 0
@@ -63,6 +69,7 @@ class LoopNode(Node):
     def setup_gate(self, values: dict) -> None:
         self._lockstep = bool(values['lockstep'])
         self._timeout_s = float(values['sync_timeout_s'])
+        self._stall_timeout_s = float(values['stall_timeout_s'])
         self._clock_hold_s = float(values.get('clock_hold_s', self._clock_hold_s))
         self.add_post_set_parameters_callback(self._on_gate_params)
         self.create_timer(min(self._timeout_s / 4, 0.25), self._on_watch,
@@ -75,6 +82,8 @@ class LoopNode(Node):
                 self._clock_hold_s = float(p.value)
             elif p.name == 'sync_timeout_s':
                 self._timeout_s = float(p.value)
+            elif p.name == 'stall_timeout_s':
+                self._stall_timeout_s = float(p.value)
 
     # --- isolation ------------------------------------------------------------------------------
     def _on_clock_jump(self, jump) -> None:
@@ -116,6 +125,7 @@ class LoopNode(Node):
                   lag_s: float = 0.0, required: bool = True, value=None) -> None:
         """Subscribe ``topic``; ``value(msg)`` extracts what the loop needs (default: the msg)."""
         self.gate.add_input(name, lag_s, required and not trigger)
+        self._topics[name] = self.resolve_topic_name(topic)
         get = value or (lambda m: m)
 
         def callback(msg, name=name, get=get):
@@ -141,8 +151,11 @@ class LoopNode(Node):
             return
         if not ready:
             self.late_samples += 1
-            self.diag.set('WARN', f'inputs late at t = {t:.1f} s: {self.gate.missing(t)}; '
-                          'computed with the latest values')
+            text = (f'inputs late at t = {t:.1f} s: {self.gate.missing(t)}; computed with the '
+                    f'latest values ({self.late_samples} late samples)')
+            self.diag.set('WARN', text)
+            if self.late_samples == 1 or self.late_samples % 1000 == 0:
+                self.get_logger().warning(text)
         self.gate.done()
         self._last_t = t
         self.compute(t)
@@ -150,7 +163,8 @@ class LoopNode(Node):
 
     def _on_watch(self) -> None:
         self.check_clock()
-        if self.gate.pending is not None and self.gate.timed_out(wall_s(), self._timeout_s):
+        if self.gate.must_compute(wall_s(), self._timeout_s, self._stall_timeout_s,
+                                  lambda name: self.count_publishers(self._topics[name]) > 0):
             self._try(force=True)
         if self.samples and wall_s() - self._last_input_wall > 5.0 and not self.clock_fault:
             self.diag.set('STALE', 'no input for more than 5 s of wall time')

@@ -5,11 +5,16 @@ Lockstep: publish ``/clock`` and the sensor samples of sample k (``air_temperatu
 ``cell_temperature``, ``humidity``; stamps k * dt_s), wait for the ``duty`` of that sample, hold it for one
 sample, advance (publishing the modules' ``electrical_power`` over that sample), repeat. With ``real_time_factor`` 0 (default) the graph runs as fast as it can;
 with F > 0 sample k is not published before k * dt_s / F of wall time from the start. A duty that
-does not arrive within ``duty_timeout_s`` of wall time is replaced by 0 (WARN), so a missing
-controller never stalls the trial and the modules never keep a stale command.
+does not arrive is replaced by 0 (WARN): after ``duty_timeout_s`` of wall time when no node
+publishes ``duty`` (or the sample's face reading dropped out), after ``stall_timeout_s`` while
+the face loop is there. So a missing controller never stalls the trial, the modules never keep a
+stale command, and a slow controller or a loaded machine only slows the trial, never changes it.
 
-The trial starts once the controllers are matched (``wait_cell_subscribers`` subscribers on
-``cell_temperature``, one on ``air_temperature``, a ``duty`` publisher) and ends after
+The trial starts once the graph can carry every sample (the start handshake of
+:mod:`~peltier_chamber.nodes.ready`): ``/clock`` and the sensor topics have matched every
+subscription the graph knows (and ``cell_temperature`` at least ``wait_cell_subscribers``), a
+``duty`` publisher is there, and the nodes of ``wait_ready_nodes`` said on ``lockstep_ready``
+that their outputs reach their subscribers. It ends after
 ``duration_s`` (0: never): ``trial_complete`` (std_msgs/Bool, latched) turns true.
 
 Start state and restart (``docs/resume.md``): with ``state_file`` set, the node keeps its
@@ -44,6 +49,7 @@ from ..core.chamber_sim import PLANTS, ChamberSim
 from ..core.lockstep import (FAULTS, LockstepPlant, Outcome, Phase, Readings, StateJournal,
                              read_state_file, resume_sim)
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node, wall_s
+from .ready import ReadyWaiter, delivered
 from .topics import humidity_msg, temperature_msg, to_stamp
 
 PARAMS = [
@@ -60,14 +66,20 @@ PARAMS = [
     Param('duration_from_profile_start', False, 'with a pre-conditioning player: the trial '
           'ends duration_s after the chamber time the player publishes on profile_start',
           read_only=True),
-    Param('duty_timeout_s', 2.0, 'wall time to wait for the duty of a sample before applying 0',
-          0.001, 600.0),
+    Param('duty_timeout_s', 2.0, 'wall time to wait for the duty of a sample before applying 0 '
+          'when no node publishes the duty (or the face reading dropped out)', 0.001, 600.0),
+    Param('stall_timeout_s', 60.0, 'wall time to wait for the duty of a sample before applying 0 '
+          'while its node is there (a slow node or machine only slows the trial)',
+          0.001, 3600.0),
     Param('wait_cell_subscribers', 2, 'start once cell_temperature has this many subscribers',
           0, 100, read_only=True),
     Param('autostart', True, 'start as soon as the graph is ready; false: wait for ~/start',
           read_only=True),
     Param('wait_reference', True, 'also wait until reference has a publisher and a subscriber',
           read_only=True),
+    Param('wait_ready_nodes', 'reference_player air_loop face_loop', 'start once these nodes '
+          '(names in this namespace, space-separated; empty: none) said on lockstep_ready that '
+          'their outputs reach their subscribers (nodes/ready.py)', read_only=True),
     Param('start_delay_s', 0.0, 'wall time between the graph being ready and sample 0 (lets '
           'peers in other processes finish matching)', 0.0, 60.0, read_only=True),
     Param('load_mass_kg', 0.0, 'product load in the chamber, kg (physical plant)', 0.0, 1000.0,
@@ -101,7 +113,8 @@ class PlantSim(Node):
         self.stepper = LockstepPlant(
             sim, samples=int(v['duration_s'] // dt) + 1 if v['duration_s'] > 0 and not from_start
             else None,
-            real_time_factor=v['real_time_factor'], duty_timeout_s=v['duty_timeout_s'])
+            real_time_factor=v['real_time_factor'], duty_timeout_s=v['duty_timeout_s'],
+            stall_timeout_s=v['stall_timeout_s'])
         for key in ('fault_air', 'fault_face'):
             self.stepper.set_fault(key[6:], v[key])
         self.sim = sim
@@ -140,6 +153,11 @@ class PlantSim(Node):
         self._done_pub = self.create_publisher(Bool, 'trial_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
         self._duty_sub = self.create_subscription(Float64, 'duty', self._on_duty, DATA_QOS)
+        self._created_wall, self._wait_note = wall_s(), False
+        self._ready_waiter = ReadyWaiter(self, v['wait_ready_nodes'].split())
+        self._outputs = [(self._clock_pub, 1), (self._air_pub, 1),
+                         (self._cell_pub, self._wait_cells)] + [
+            (p, 0) for p in (self._power_pub, self._humidity_pub) if p is not None]
         if from_start:
             self.create_subscription(Float64, 'profile_start', self._on_profile_start,
                                      LATCHED_QOS)
@@ -197,6 +215,8 @@ class PlantSim(Node):
                 self.stepper.set_real_time_factor(p.value)
             elif p.name == 'duty_timeout_s':
                 self.stepper.duty_timeout_s = p.value
+            elif p.name == 'stall_timeout_s':
+                self.stepper.stall_timeout_s = p.value
             elif p.name == 'door_open':
                 self.sim.plant.door_open = bool(p.value)
             elif p.name in ('fault_air', 'fault_face'):
@@ -205,9 +225,17 @@ class PlantSim(Node):
 
     # --- the lockstep cycle ---------------------------------------------------------------------
     def _ready(self) -> bool:
-        ok = (self._air_pub.get_subscription_count() >= 1
-              and self._cell_pub.get_subscription_count() >= self._wait_cells
-              and self._duty_sub.get_publisher_count() >= 1)
+        # the start handshake (nodes/ready.py): what this node publishes reaches every
+        # subscriber, and the lockstep nodes said the same of theirs
+        ok = (self._duty_sub.get_publisher_count() >= 1 and not self._ready_waiter.missing()
+              and not delivered(self, self._outputs))
+        if not ok and not self._wait_note and wall_s() - self._created_wall > 10.0:
+            self._wait_note = True
+            self.get_logger().warning(
+                'still waiting to start after 10 s: '
+                + '; '.join(([] if self._duty_sub.get_publisher_count() else ['no duty publisher'])
+                            + [f'{n} not ready' for n in self._ready_waiter.missing()]
+                            + delivered(self, self._outputs)))
         if ok and self._wait_ref:
             ok = self.count_publishers('reference') >= 1 and self.count_subscribers('reference') >= 1
         if ok and self.count_publishers(self._clock_pub.topic_name) > 1:
@@ -238,7 +266,10 @@ class PlantSim(Node):
                     self.diag.publish()
                 self._publish(st.begin(wall_s()))
             return
-        self._handle(st.tick(wall_s()))
+        self._handle(st.tick(wall_s(), self._duty_publisher))
+
+    def _duty_publisher(self) -> bool:
+        return self._duty_sub.get_publisher_count() >= 1
 
     def _on_duty(self, msg: Float64) -> None:
         self._handle(self.stepper.receive_duty(msg.data, wall_s()))
@@ -246,8 +277,12 @@ class PlantSim(Node):
     def _handle(self, out: Outcome) -> None:
         st = self.stepper
         if out.timed_out:
-            self.diag.set('WARN', f'no duty for sample {self.sim.k - 1} within '
-                          f'{st.duty_timeout_s} s: applied 0', duty_timeouts=st.duty_timeouts)
+            text = (f'no duty for sample {self.sim.k - 1} within {st.duty_timeout_s} s (no duty '
+                    f'publisher, or no face reading) or {st.stall_timeout_s} s: applied 0 '
+                    f'({st.duty_timeouts} timeouts)')
+            self.diag.set('WARN', text, duty_timeouts=st.duty_timeouts)
+            if st.duty_timeouts == 1 or st.duty_timeouts % 1000 == 0:
+                self.get_logger().warning(text)
         if out.duty_note:
             self.diag.set('WARN', out.duty_note, bad_duties=st.bad_duties)
         if out.applied_duty is not None:

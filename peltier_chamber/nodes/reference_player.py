@@ -57,6 +57,7 @@ from ..core.planning import InfeasibleAhead, InfeasibleSegment
 from ..core.playback import PREVIEW_STEP_S, Mode, Playback, PreconditionParams
 from ..core.profiles import ProfileLimits, load_profile
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node
+from .ready import ReadyAnnouncer
 from .topics import TOPICS, from_stamp, temperature_msg, to_ns, to_stamp
 
 
@@ -144,6 +145,9 @@ class ReferencePlayer(Node):
         self._pub = self.create_publisher(TOPICS['reference'].msg_class, 'reference', DATA_QOS)
         self._done_pub = self.create_publisher(Bool, 'profile_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
+        # the start handshake: the plant starts once reference (and the preview) reach the loops
+        ReadyAnnouncer(self, [(self._pub, 1)] + ([(self._preview_pub, 0)]
+                                                 if self._preview_pub is not None else []))
         self._ahead_s = p['infeasible_ahead_s']
         self._plan_ambient_c = p['plan_ambient_c']
         self._infeasible_pub = None
@@ -247,7 +251,7 @@ class ReferencePlayer(Node):
         self._plan_proc = subprocess.Popen(
             [sys.executable, '-m', 'peltier_chamber', 'plan', path,
              '--ambient', repr(self._plan_ambient_c), '--interpolation', interpolation,
-             '--json', out], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+             '--json', out, '--no-trajectories'], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=self._plan_err)
         try:        # background work: the control processes of the chamber come first
             os.setpriority(os.PRIO_PROCESS, self._plan_proc.pid, 19)
@@ -273,8 +277,7 @@ class ReferencePlayer(Node):
         try:
             if rc == 0:
                 with open(self._plan_out) as f:
-                    segments = [InfeasibleSegment(float(d['start_s']), float(d['end_s']),
-                                                  float(d['worst_error_c']))
+                    segments = [InfeasibleSegment.from_dict(d)
                                 for d in json.load(f)['infeasible']]
                 return InfeasibleAhead(segments, self._ahead_s)
             self._plan_err.seek(0)

@@ -4,9 +4,12 @@ In simulation the plant advances only after the duty of the current sample arriv
 input of sample k eventually arrives, but over DDS in no guaranteed order across topics. A loop
 therefore computes sample k (time t_k, from the trigger message's stamp) only when every
 required input carries a stamp >= t_k - lag (lag 0: the same sample; lag dt: the previous one,
-e.g. the inner loop's state). With ``timeout_s`` of wall time and still incomplete, the sample is
-computed with the latest values and the gate reports which inputs were late: a missing node
-degrades the loop (and shows in diagnostics), it never deadlocks the graph.
+e.g. the inner loop's state). A late input is waited for as long as its node is there
+(:meth:`SampleGate.must_compute`): after ``timeout_s`` of wall time the sample is computed with
+the latest values when a late input has no publisher (its node is gone), and after
+``stall_timeout_s`` when every late input still has one (its node hangs). A slow node, or a
+loaded machine, therefore only slows the graph and never changes a result; a missing or hung
+node degrades the loop (and shows in diagnostics), it never deadlocks the graph.
 """
 from __future__ import annotations
 
@@ -66,6 +69,20 @@ class SampleGate:
 
     def timed_out(self, now_wall_s: float, timeout_s: float) -> bool:
         return self._pending is not None and now_wall_s - self._pending_since >= timeout_s
+
+    def must_compute(self, now_wall_s: float, timeout_s: float, stall_timeout_s: float,
+                     publishing) -> bool:
+        """The pending sample must be computed now with the latest values: it waited
+        ``timeout_s`` and a late input has no publisher (``publishing(name)`` is False), or it
+        waited ``stall_timeout_s`` (the larger of the two counts)."""
+        if self._pending is None:
+            return False
+        waited = now_wall_s - self._pending_since
+        if waited < timeout_s:
+            return False
+        late = self.missing(self._pending)
+        return (not late or waited >= stall_timeout_s
+                or not all(publishing(name) for name in late))
 
     def done(self) -> None:
         self._pending = None

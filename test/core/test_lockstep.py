@@ -33,6 +33,41 @@ def test_duty_timeout_applies_zero_and_counts():
     assert out.readings.sample.k == 1
 
 
+def test_a_duty_whose_node_is_there_is_awaited_until_the_stall_timeout():
+    # the face loop still publishes duty: a slow graph is waited for, not overridden
+    lp = plant(duty_timeout_s=2.0, stall_timeout_s=60.0)
+    lp.begin(0.0)
+    there = lambda: True                                        # noqa: E731
+    assert lp.tick(59.0, there).applied_duty is None
+    out = lp.receive_duty(0.25, 59.5)                          # late, but it is the duty
+    assert out.applied_duty == 0.25 and not out.timed_out and lp.duty_timeouts == 0
+    assert lp.tick(119.5, there).applied_duty is None          # 60.0 s: not yet over
+    out = lp.tick(119.501, there)
+    assert out.timed_out and out.applied_duty == 0.0 and lp.duty_timeouts == 1
+
+
+def test_a_duty_whose_node_is_gone_times_out_at_the_duty_timeout():
+    lp = plant(duty_timeout_s=2.0, stall_timeout_s=60.0)
+    lp.begin(0.0)
+    gone = lambda: False                                        # noqa: E731
+    assert lp.tick(2.0, gone).applied_duty is None
+    assert lp.tick(2.001, gone).timed_out
+
+
+def test_a_dropped_out_face_reading_times_out_at_the_duty_timeout():
+    # no face reading: the face loop has nothing to compute, so no duty will come
+    lp = plant(duty_timeout_s=2.0, stall_timeout_s=60.0)
+    lp.set_fault('face', 'dropout')
+    assert lp.begin(0.0).face_c is None
+    out = lp.tick(2.001, lambda: True)
+    assert out.timed_out and out.applied_duty == 0.0
+    lp.set_fault('face', 'none')
+    assert out.readings.face_c is None                         # sample 1 read before the change
+    out = lp.tick(4.002, lambda: True)
+    assert out.timed_out and out.readings.face_c is not None   # sample 2 has its reading
+    assert lp.tick(10.0, lambda: True).applied_duty is None    # so its duty is awaited
+
+
 def test_bad_duties_are_clipped_or_zeroed_and_counted():
     lp = plant()
     lp.begin(0.0)

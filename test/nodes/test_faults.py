@@ -161,9 +161,10 @@ def graph(tmp_path_factory):
     # neither seen nor disturbed
     spec = ChamberSpec(profile=prof, namespace='/fault_chamber',
                        clock_topic='/fault_chamber/clock', extra={
-        'plant_sim': {'duty_timeout_s': 0.3},
-        'air_loop': {'sync_timeout_s': 0.05, 'clock_hold_s': 0.3},
-        'face_loop': {'sync_timeout_s': 0.05, 'clock_hold_s': 0.3}})
+        # short waits for a silent peer, so that a fault's degraded samples come quickly
+        'plant_sim': {'duty_timeout_s': 0.3, 'stall_timeout_s': 0.5},
+        'air_loop': {'sync_timeout_s': 0.05, 'stall_timeout_s': 0.1, 'clock_hold_s': 0.3},
+        'face_loop': {'sync_timeout_s': 0.05, 'stall_timeout_s': 0.1, 'clock_hold_s': 0.3}})
     g = InProcessGraph(spec)
     g.tmp = tmp
     try:
@@ -544,8 +545,11 @@ def procs(tmp_path_factory):
     prof = write_profile(tmp / 'p.csv', [(h * 3600, 12) for h in range(25)])
     spec = ChamberSpec(profile=prof, bag=str(tmp / 'bag'), log_level='warn',
                        namespace='/kill_chamber', clock_topic='/kill_chamber/clock', extra={
-        'plant_sim': {'duty_timeout_s': 0.5, 'real_time_factor': 100.0},
-        'air_loop': {'sync_timeout_s': 0.1}, 'face_loop': {'sync_timeout_s': 0.1}})
+        # a SIGKILLed node's publisher stays discovered for a while (its lease): short waits
+        # for a silent peer, so that the degraded samples come before the lease ends
+        'plant_sim': {'duty_timeout_s': 0.5, 'stall_timeout_s': 1.0, 'real_time_factor': 100.0},
+        'air_loop': {'sync_timeout_s': 0.1, 'stall_timeout_s': 0.3},
+        'face_loop': {'sync_timeout_s': 0.1, 'stall_timeout_s': 0.3}})
     g = ProcessGraph(spec)
     g.tmp = tmp
     try:

@@ -40,3 +40,19 @@ def test_timeout_counts_from_the_first_offer_of_a_sample():
     assert g.timed_out(11.0, timeout_s=1.0)
     g.done()
     assert g.pending is None and not g.timed_out(99.0, timeout_s=1.0)
+
+
+def test_a_late_input_is_awaited_while_its_node_is_there():
+    g = make_gate()
+    g.update('air', 7.0, 20.0)
+    assert not g.offer(7.0, now_wall_s=10.0)                   # reference late
+    there = {'reference': True}.__getitem__
+    gone = {'reference': False}.__getitem__
+    assert not g.must_compute(10.99, 1.0, 30.0, gone)          # under sync_timeout_s
+    assert g.must_compute(11.0, 1.0, 30.0, gone)               # its node is gone
+    assert not g.must_compute(39.99, 1.0, 30.0, there)         # there: wait on
+    assert g.must_compute(40.0, 1.0, 30.0, there)              # stall_timeout_s
+    g.update('reference', 7.0, 4.0)
+    assert g.offer(7.0, now_wall_s=12.0)
+    g.done()
+    assert not g.must_compute(99.0, 1.0, 30.0, gone)           # nothing pending

@@ -130,6 +130,11 @@ class InfeasibleSegment:
         return {'start_s': self.start_s, 'end_s': self.end_s,
                 'worst_error_c': self.worst_error_c, 'shortfall': self.shortfall}
 
+    @classmethod
+    def from_dict(cls, d: dict) -> 'InfeasibleSegment':
+        """The segment of :meth:`to_dict` (``shortfall`` follows from the error's sign)."""
+        return cls(float(d['start_s']), float(d['end_s']), float(d['worst_error_c']))
+
 
 class InfeasibleAhead:
     """Whether a segment the plan cannot follow overlaps the next ``ahead_s`` of profile time:

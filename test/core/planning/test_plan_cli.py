@@ -35,6 +35,20 @@ def test_plan_json_and_png(profile, tmp_path, capsys):
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b'\x89PNG'
 
 
+def test_plan_json_without_trajectories_keeps_the_segments(profile, tmp_path, capsys):
+    # what the reference player's planning child writes: the same bound and segments, no arrays
+    assert main(['plan', str(profile), '--json']) == 0
+    full = json.loads(capsys.readouterr().out)
+    out = tmp_path / 'plan.json'
+    assert main(['plan', str(profile), '--json', str(out), '--no-trajectories']) == 0
+    short = json.loads(out.read_text())
+    assert 'trajectories' not in short
+    assert short['infeasible'] == full['infeasible'] and short['bound_mae'] == full['bound_mae']
+    from peltier_chamber.core.planning import InfeasibleSegment
+    segs = [InfeasibleSegment.from_dict(d) for d in short['infeasible']]
+    assert [s.to_dict() for s in segs] == full['infeasible']
+
+
 def test_plan_text(profile, capsys):
     assert main(['plan', str(profile), '--window-h', '0']) == 0
     out = capsys.readouterr().out
