@@ -83,7 +83,7 @@ class AirLoopNode(LoopNode):
         if self.outer is not None:
             self.add_preview_input(self._n_ahead, self._params.dt_s)
         self._pub = self.create_publisher(Temperature, 'cell_reference', DATA_QOS)
-        ReadyAnnouncer(self, [(self._pub, 1), (self.state_pub, 0)])      # the start handshake
+        ReadyAnnouncer(self, [(self._pub, 1), (self.state_pub, 0)], self.cycle_inputs)
         self._inner_seen = False
         names = [p.name for p in specs if not p.read_only]
         Retuner(self, names, self._retune)

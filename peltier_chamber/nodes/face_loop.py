@@ -81,7 +81,7 @@ class FaceLoopNode(LoopNode):
         if self.inner is not None:
             self.add_preview_input(self._n_ahead, self._params.dt_s)
         self._pub = self.create_publisher(Float64, 'duty', DATA_QOS)
-        ReadyAnnouncer(self, [(self._pub, 1), (self.state_pub, 0)])      # the start handshake
+        ReadyAnnouncer(self, [(self._pub, 1), (self.state_pub, 0)], self.cycle_inputs)
         names = [p.name for p in specs if not p.read_only]
         Retuner(self, names, self._retune)
         self.diag.set('OK', 'waiting for the first face sample', controller_set=cset)

@@ -49,6 +49,7 @@ class LoopNode(Node):
         super().__init__(name, **kwargs)
         self.gate = SampleGate()
         self._topics: dict[str, str] = {}          # input name -> resolved topic
+        self.cycle_inputs = []                     # subscriptions every sample needs
         self._trigger: str | None = None
         self._last_t: float | None = None
         self.samples = 0
@@ -140,7 +141,9 @@ class LoopNode(Node):
                 self._try()
         if trigger:
             self._trigger = name
-        self.create_subscription(msg_type, topic, callback, DATA_QOS)
+        sub = self.create_subscription(msg_type, topic, callback, DATA_QOS)
+        if required or trigger:
+            self.cycle_inputs.append(sub)     # the start handshake: matched before sample 0
 
     def _try(self, force: bool = False) -> None:
         t = self.gate.stamp(self._trigger)

@@ -7,12 +7,14 @@ computes with stale values (one trial in a few, under load: results that depend 
 machine was). So the simulated chamber starts only when every link of the sample cycle has been
 matched, as seen from the side that sends:
 
-* each lockstep node (``reference_player``, ``air_loop``, ``face_loop``) watches its outputs and
-  says so once, with its name, on ``lockstep_ready`` (std_msgs/String, latched) when each of
-  them has matched every subscription the graph knows on its topic, and at least the one the
-  cycle needs (:func:`delivered`);
-* ``plant_sim`` checks its own outputs the same way (``/clock`` and the sensor topics) and waits
-  for the names of ``wait_ready_nodes`` (:class:`ReadyWaiter`).
+* each lockstep node (``reference_player``, ``air_loop``, ``face_loop``) says once, with its
+  name, on ``lockstep_ready`` (std_msgs/String, latched) that both sides of its links are
+  matched (:func:`delivered`): each subscription the cycle needs (the loops' trigger and
+  required inputs, the player's ``/clock``) has found its publisher, and each of its outputs
+  has matched every subscription the graph knows on its topic, and at least the one the cycle
+  needs;
+* ``plant_sim`` checks its own links the same way (``/clock``, the sensor topics, ``duty``) and
+  waits for the names of ``wait_ready_nodes`` (:class:`ReadyWaiter`).
 
 A subscription that never matches (an incompatible QoS, e.g. a tool subscribing transient-local
 to a volatile topic) would hold the start for ever: after ``give_up_s`` of wall time the node
@@ -35,10 +37,16 @@ _READER_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
                          depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def delivered(node, outputs) -> list[str]:
-    """The topics of ``outputs`` (``(publisher, at_least)`` pairs) whose publisher has not yet
-    matched every subscription the graph knows on its topic, or fewer than ``at_least``."""
-    late = []
+def delivered(node, outputs, inputs=()) -> list[str]:
+    """What is not matched yet: the topics of ``outputs`` (``(publisher, at_least)`` pairs)
+    whose publisher has not matched every subscription the graph knows on its topic, or fewer
+    than ``at_least``, and those of ``inputs`` (subscriptions) that have matched no publisher.
+
+    The two sides of a link are matched separately (each participant when it learns of the
+    other's endpoint), so a node checks both: the subscriptions of the cycle it reads have found
+    their publisher, and what it publishes reaches every subscription it knows of."""
+    late = [f'{sub.topic_name} (no publisher matched)' for sub in inputs
+            if sub.get_publisher_count() < 1]
     for pub, at_least in outputs:
         want = max(at_least, node.count_subscribers(pub.topic_name))
         if pub.get_subscription_count() < want:
@@ -51,9 +59,11 @@ class ReadyAnnouncer:
     """Say once on ``lockstep_ready`` that ``outputs`` reach their subscribers (module
     docstring); checks every ``period_s`` of wall time until then."""
 
-    def __init__(self, node, outputs, period_s: float = 0.02, give_up_s: float = 30.0) -> None:
+    def __init__(self, node, outputs, inputs=(), period_s: float = 0.02,
+                 give_up_s: float = 30.0) -> None:
         self._node = node
         self.outputs = list(outputs)
+        self.inputs = list(inputs)
         self._pub = node.create_publisher(String, READY_TOPIC, LATCHED_QOS)
         self._clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._since = self._clock.now()
@@ -63,7 +73,7 @@ class ReadyAnnouncer:
         self._timer = node.create_timer(period_s, self._check, clock=self._clock)
 
     def _check(self) -> None:
-        late = delivered(self._node, self.outputs)
+        late = delivered(self._node, self.outputs, self.inputs)
         waited_s = (self._clock.now() - self._since).nanoseconds / 1e9
         if late and waited_s < self._give_up_s:
             if waited_s > 5.0 and not self._noted:

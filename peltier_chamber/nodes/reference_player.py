@@ -145,9 +145,6 @@ class ReferencePlayer(Node):
         self._pub = self.create_publisher(TOPICS['reference'].msg_class, 'reference', DATA_QOS)
         self._done_pub = self.create_publisher(Bool, 'profile_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
-        # the start handshake: the plant starts once reference (and the preview) reach the loops
-        ReadyAnnouncer(self, [(self._pub, 1)] + ([(self._preview_pub, 0)]
-                                                 if self._preview_pub is not None else []))
         self._ahead_s = p['infeasible_ahead_s']
         self._plan_ambient_c = p['plan_ambient_c']
         self._infeasible_pub = None
@@ -163,14 +160,21 @@ class ReferencePlayer(Node):
         self.create_service(Trigger, '~/resume', self._on_resume)
         self.create_service(LoadProfile, '~/load_profile', self._on_load)
         self._diag = Diagnostics(self)
+        cycle_inputs = []               # what every sample needs (the start handshake)
         if pc.enabled:
-            self.create_subscription(TOPICS['air_temperature'].msg_class, 'air_temperature',
-                                     self._on_air, DATA_QOS)
+            cycle_inputs.append(self.create_subscription(
+                TOPICS['air_temperature'].msg_class, 'air_temperature', self._on_air, DATA_QOS))
         self._sim = self.get_parameter('use_sim_time').value
         if self._sim:
-            self.create_subscription(ClockMsg, '/clock', self._on_clock, CLOCK_QOS)
+            cycle_inputs.append(self.create_subscription(ClockMsg, '/clock', self._on_clock,
+                                                         CLOCK_QOS))
         else:
             self.create_timer(p['dt_s'], self._on_timer)
+        # the start handshake: the plant starts once the clock reaches this node and its
+        # reference (and preview) reach the loops
+        ReadyAnnouncer(self, [(self._pub, 1)] + ([(self._preview_pub, 0)]
+                                                 if self._preview_pub is not None else []),
+                       cycle_inputs)
         self._update_diag()
         self.get_logger().info(f'playing {profile.source}: {profile.t_s.size} samples, '
                                f'{profile.duration_s / 3600:.2f} h ({p["interpolation"]})')

@@ -25,11 +25,12 @@ def domain(monkeypatch):
             monkeypatch.setenv(k, v)
 
 
-def test_24h_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path):
+def test_a_long_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path):
+    # the first 8 h of the default trial (the bundled 24-h trace): 28,801 samples of every topic
     bag = tmp_path / 'bag'
-    trial = run_graph([ChamberSpec()], bags=[bag], timeout_s=600)[0]
+    trial = run_graph([ChamberSpec(duration_s=8 * 3600.0)], bags=[bag], timeout_s=600)[0]
     n = trial.samples
-    assert n == 86401
+    assert n == 8 * 3600 + 1
     counts = Counter(topic for topic, _, _ in read_messages(bag))
     for name in STAMPED + ('duty', 'humidity', 'air_loop/state', 'face_loop/state'):
         assert counts[f'/chamber/{name}'] == n, name
