@@ -22,7 +22,7 @@ demo: bootstrap
 test: bootstrap test-firmware test-python
 
 test-python: bootstrap
-	@$(ENV); python -m pytest -q $(PYTEST_ARGS); rc=$$?; \
+	@$(ENV); python -m pytest -q --durations=20 $(PYTEST_ARGS); rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; exit $$rc
 
 # the firmware's host tests and the compile check of its ESP-IDF glue (skipped, saying so, when

@@ -96,7 +96,8 @@ def check_infeasible_ahead(bag, n):
     t = np.arange(n, dtype=float)
     want = np.array([ahead(x - start) for x in t])
     changes = int(np.sum(want[1:] != want[:-1]))
-    assert len(plan.infeasible) == 19 and changes >= 10     # (segments 30 min apart merge)
+    # 19 segments in the 24 h (those 30 min apart merge); the first 8 h hold 5 changes
+    assert len(plan.infeasible) == 19 and changes == 5
     assert 2 <= len(msgs) and msgs[0][0] < n / 2       # the plan was ready early in the day
     for i, (t_i, v) in enumerate(msgs):
         k = int(round(t_i))
