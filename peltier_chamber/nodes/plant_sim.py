@@ -79,7 +79,8 @@ PARAMS = [
           read_only=True),
     Param('wait_ready_nodes', 'reference_player air_loop face_loop', 'start once these nodes '
           '(names in this namespace, space-separated; empty: none) said on lockstep_ready that '
-          'their outputs reach their subscribers (nodes/ready.py)', read_only=True),
+          'their links are matched: their inputs found their publishers, their outputs reach '
+          'their subscribers (nodes/ready.py)', read_only=True),
     Param('start_delay_s', 0.0, 'wall time between the graph being ready and sample 0 (lets '
           'peers in other processes finish matching)', 0.0, 60.0, read_only=True),
     Param('load_mass_kg', 0.0, 'product load in the chamber, kg (physical plant)', 0.0, 1000.0,
@@ -153,7 +154,7 @@ class PlantSim(Node):
         self._done_pub = self.create_publisher(Bool, 'trial_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
         self._duty_sub = self.create_subscription(Float64, 'duty', self._on_duty, DATA_QOS)
-        self._created_wall, self._wait_note = wall_s(), False
+        self._created_wall, self._wait_note, self._late_note = wall_s(), False, False
         self._ready_waiter = ReadyWaiter(self, v['wait_ready_nodes'].split())
         self._outputs = [(self._clock_pub, 1), (self._air_pub, 1),
                          (self._cell_pub, self._wait_cells)] + [
@@ -227,8 +228,16 @@ class PlantSim(Node):
     def _ready(self) -> bool:
         # the start handshake (nodes/ready.py): what this node publishes reaches every
         # subscriber, and the lockstep nodes said the same of theirs
+        late = delivered(self, self._outputs)
+        if late and wall_s() - self._created_wall > 30.0:       # as ReadyAnnouncer: give up
+            if not self._late_note:
+                self._late_note = True
+                self.get_logger().warning(f'outputs not matched after 30 s: {"; ".join(late)} '
+                                          '(a subscription with an incompatible QoS?); '
+                                          'starting anyway')
+            late = []
         ok = (self._duty_sub.get_publisher_count() >= 1 and not self._ready_waiter.missing()
-              and not delivered(self, self._outputs))
+              and not late)
         if not ok and not self._wait_note and wall_s() - self._created_wall > 10.0:
             self._wait_note = True
             self.get_logger().warning(

@@ -17,8 +17,8 @@ matched, as seen from the side that sends:
   waits for the names of ``wait_ready_nodes`` (:class:`ReadyWaiter`).
 
 A subscription that never matches (an incompatible QoS, e.g. a tool subscribing transient-local
-to a volatile topic) would hold the start for ever: after ``give_up_s`` of wall time the node
-says it is ready anyway and names the topic in a WARN.
+to a volatile topic) would hold the start for ever: after ``give_up_s`` (30 s) of wall time a
+node says it is ready anyway, and ``plant_sim`` starts anyway, each naming the topic in a WARN.
 """
 from __future__ import annotations
 
