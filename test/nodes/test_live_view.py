@@ -197,8 +197,10 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
             late.start()
             state['clients'].append(late)
 
+    wall0 = time.monotonic()
     col, nodes, spec = run_chamber(ChamberSpec(profile=prof), make, during=during,
                                    settle_s=1.5)
+    wall_s = time.monotonic() - wall0
     good, late = state['clients']
     for c in (good, late):
         c.stop.set()
@@ -224,9 +226,10 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
     assert len(got_duty) >= 10
     for t, msg in got_duty:
         assert msg.data == col.duty[index[t]], t
-    # decimated: at most one air message per tick (50 Hz) of the ~wall time of the trial, and
-    # far fewer than the samples; but some arrive after each bad client
-    assert len(got_air) < spec.samples / 4
+    # decimated: at most one air message per tick (50 Hz) of the wall time the trial took
+    # (25 % and 25 messages for the tick jitter), so a slow machine does not fail it, and
+    # never more than the samples; but some arrive after each bad client
+    assert len(got_air) <= min(50.0 * wall_s * 1.25 + 25, spec.samples)
     last_air_s = max(t for t, _ in got_air) / 1e9
     first_bad_s = stamps[state['bad'][0][0]] / 1e9
     assert last_air_s > first_bad_s
