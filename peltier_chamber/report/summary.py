@@ -185,8 +185,8 @@ class TrialAccumulator:
 @dataclass
 class PartResult:
     acc: TrialAccumulator
-    head: list                  # events within EDGE_S of the part's start
-    tail: list                  # ... and of its end
+    head: list                  # events near the part's start (:func:`edge_window_ns`)
+    tail: list                  # ... and near its end
     duty_end: float             # duty in force at the end of the middle
     power: _Neumaier
     power_count: int
@@ -200,8 +200,9 @@ def summarise(scan: BagScan, part: PartInfo, plan: Plan, csv_path=None) -> PartR
     try:
         acc = TrialAccumulator(plan, csv)
         al = Aligner(acc.add)
-        head_until = part.start_ns + int(EDGE_S * 1e9)
-        tail_from = part.end_ns - int(EDGE_S * 1e9)
+        edge_ns = edge_window_ns(part)
+        head_until = part.start_ns + edge_ns
+        tail_from = part.end_ns - edge_ns
         head, tail = [], []
         power, n_power = _Neumaier(), 0
         flags = dict.fromkeys(FLAGS, False)
@@ -213,7 +214,7 @@ def summarise(scan: BagScan, part: PartInfo, plan: Plan, csv_path=None) -> PartR
                 n_power += 1
             elif name in flags:
                 flags[name] = flags[name] or bool(v)
-            elif t_ns < head_until:
+            elif t_ns <= head_until:
                 head.append(ev)
                 if name == 'duty':
                     al.duty = v
@@ -227,6 +228,14 @@ def summarise(scan: BagScan, part: PartInfo, plan: Plan, csv_path=None) -> PartR
             csv.close()
     acc.csv = None
     return PartResult(acc, head, tail, al.duty, power, n_power, flags, al.incomplete)
+
+
+def edge_window_ns(part: PartInfo) -> int:
+    """The graph time at each end of ``part`` whose events are joined with its neighbour's:
+    ``EDGE_S``, or half the part when it is shorter than two of them (a part closed on wall
+    time at real-time speed spans ``flush_interval_s`` of graph time, 60 s by default). A part
+    of one sample time is all head; :func:`stitch` joins it with both neighbours."""
+    return min(int(EDGE_S * 1e9), (part.end_ns - part.start_ns) // 2)
 
 
 def _summarise_job(args):
@@ -262,6 +271,15 @@ def stitch(results, plan: Plan, csv_paths=None):
 
     k = 0                                     # boundaries done
     for res in results:
+        if not res.tail and res.acc.rows == 0 and not res.incomplete:
+            # all head (a part of one sample time): its events may belong with both
+            # neighbours, so they join the next boundary's (the duty before them stays)
+            prev_tail = prev_tail + res.head
+            power.merge(res.power)
+            n_power += res.power_count
+            flags = {f: flags[f] or res.flags[f] for f in FLAGS}
+            k += 1
+            continue
         incomplete += edge(k, prev_tail + res.head, prev_duty)
         total.merge(res.acc)
         power.merge(res.power)

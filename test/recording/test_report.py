@@ -101,10 +101,14 @@ class Trial:
         return m
 
 
-def test_metrics_equal_the_array_formulas_and_rows_cut_across_parts_count_once(tmp_path):
+@pytest.mark.parametrize('flush_every,parts', [(13, 7), (1, 81)], ids=['1300-s', '100-s'])
+def test_metrics_equal_the_array_formulas_and_rows_cut_across_parts_count_once(tmp_path,
+                                                                             flush_every, parts):
+    """Parts of 1300 s and of 100 s (shorter than the report's 600-s edge: a part closed every
+    60 s of wall time at real-time speed): every sample a cut split counts once."""
     tr = Trial()
-    w = tr.write(tmp_path / 'bag', flush_every=13)
-    assert len(w.parts) == 7                          # 80 batches, a new part every 13
+    w = tr.write(tmp_path / 'bag', flush_every=flush_every)
+    assert len(w.parts) == parts                      # 80 batches, a new part every flush_every
     m = write_report(tmp_path / 'bag', tmp_path / 'r', jobs=1)
     want = tr.expected()
     assert m['samples'] == tr.t.size and m['incomplete_sample_times'] == 0
