@@ -1,7 +1,8 @@
 """Tracking a known trace against the plan's bound (issue 14's targets): figures, not a test.
 
 For each trace (the bundled 24-h trace, the first ``--hours-36d`` hours of the bundled 36-day
-trace, and seeded traces of ``generate_cold_chain``: compressor cycling, defrosts, door
+trace, three 12-h chilled-room traces without warm events (``chilled_room_traces``; off with
+``--no-chilled``), and seeded traces of ``generate_cold_chain``: compressor cycling, defrosts, door
 openings, a loading excursion), on the fopdt and the physical plant at 20 degC ambient, Table 8
 gains, sensors with noise (seed 0), pre-conditioned (the profile starts with the chamber settled
 on its first reference, the start of the bound; ``--from-rest`` for the engine's default start),
@@ -11,7 +12,7 @@ graph):
 * the plan's bound (``plan_profile``: LP on the Table 5 model, 6-h windows, shared bridge);
 * MAE of the true and of the measured air without preview (the paper's cascade), with the
   face-reference feedforward (``preview``) and with the duty feedforward of the face loop too
-  (``preview+duty``, ``PreviewParams(duty_feedforward=True)``);
+  (``preview+duty``, ``PreviewParams(duty_feedforward=True)``, the default);
 * the ratio of the true-air MAE to the bound and the issue's target 1.5 x bound + 0.02;
 * sigma(delta duty) on holds: the samples whose reference stays within +-0.3 degC over the
   30 min either side (the issue's duty chatter);
@@ -63,7 +64,22 @@ class Row:
     osc: str
 
 
-def traces(seeds, hours_36d):
+def chilled_room_traces(hours=12.0):
+    """Three 12-h traces of a chilled room, logged at 60 s and 0.1 degC, with no warm event:
+    a 27-min compressor ripple of +-0.4 degC on a 6-h swing of +-0.3 degC around 4 degC; a
+    compressor sawtooth (1 K, slow warm-up, 5-min pull-down); a slow random drift around
+    5 degC (seed 0)."""
+    t = np.arange(0.0, hours * 3600 + 1, 60.0)
+    ph = (t % 1620.0) / 1620.0
+    shapes = {
+        'chilled ripple': 4 + 0.4 * np.sin(2 * np.pi * t / 1620) + 0.3 * np.sin(
+            2 * np.pi * t / 21600),
+        'chilled sawtooth': 3.5 + np.where(ph < 0.8, ph / 0.8, (1 - ph) / 0.2),
+        'chilled drift': 5 + np.cumsum(np.random.default_rng(0).normal(0, 0.02, t.size))}
+    return [(k, Profile(t, np.round(v, 1), k)) for k, v in shapes.items()]
+
+
+def traces(seeds, hours_36d, chilled=True):
     base = config_dir() / 'profiles'
     out = [('cold_chain_24h', load_profile(base / 'cold_chain_24h.csv'))]
     if hours_36d > 0:
@@ -71,6 +87,8 @@ def traces(seeds, hours_36d):
         keep = full.t_s <= hours_36d * 3600
         out.append((f'cold_chain_36d[:{hours_36d:g}h]',
                     Profile(full.t_s[keep], full.temperature_c[keep], 'cold_chain_36d')))
+    if chilled:
+        out += chilled_room_traces()
     for seed, hours in seeds:
         t, v, _ = generate_cold_chain(hours, seed=seed)
         out.append((f'seed {seed}, {hours:g} h', Profile(np.asarray(t, float),
@@ -104,7 +122,7 @@ def run(profile, plant, mode, *, controller_set='optimized', overrides=None):
                hold_chatter(ref, r.duty[part]), f'{bad}/{total}')
 
 
-def trace_table(seeds, hours_36d, plants):
+def trace_table(seeds, hours_36d, plants, chilled=True):
     models = load_models()
     print('Tracking on traces (20 degC ambient, Table 8, sensors with noise, seed 0). MAE true '
           '/ measured air (degC), ratio true MAE / bound, target 1.5 x bound + 0.02, '
@@ -112,7 +130,7 @@ def trace_table(seeds, hours_36d, plants):
     print(f'{"trace":24s} {"bound":>6s} {"target":>6s}  {"plant":8s} {"mode":12s} '
           f'{"true":>6s} {"meas":>6s} {"ratio":>6s} {"ok":>3s} {"chatter":>7s} {"osc":>5s} '
           f'{"s/run":>6s}')
-    for name, prof in traces(seeds, hours_36d):
+    for name, prof in traces(seeds, hours_36d, chilled):
         t0 = time.process_time()
         plan = plan_profile(prof, models, PlanParams())
         bound = plan.bound_mae_c
@@ -169,6 +187,7 @@ def main(argv=None):
     ap.add_argument('--from-rest', action='store_true',
                     help='no pre-conditioning (the start-up transient counts)')
     ap.add_argument('--no-traces', action='store_true')
+    ap.add_argument('--no-chilled', action='store_true', help='no chilled-room traces')
     ap.add_argument('--delta', type=float, default=0.2)
     ap.add_argument('--sweep-modes', default='off,preview,preview+duty')
     args = ap.parse_args(argv)
@@ -176,7 +195,7 @@ def main(argv=None):
     PRECONDITION = not args.from_rest
     seeds = [(int(a), float(b)) for a, b in (s.split(':') for s in args.seeds.split(',') if s)]
     if not args.no_traces:
-        trace_table(seeds, args.hours_36d, args.plants.split(','))
+        trace_table(seeds, args.hours_36d, args.plants.split(','), not args.no_chilled)
     if args.sweep:
         sweep(args.delta, ['off'] + [m for m in args.sweep_modes.split(',') if m != 'off'])
     return 0
