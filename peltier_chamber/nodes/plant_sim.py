@@ -49,7 +49,7 @@ from ..core.chamber_sim import PLANTS, ChamberSim
 from ..core.lockstep import (FAULTS, LockstepPlant, Outcome, Phase, Readings, StateJournal,
                              read_state_file, resume_sim)
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node, wall_s
-from .ready import ReadyWaiter, delivered
+from .ready import GIVE_UP_S, ReadyWaiter, delivered
 from .topics import humidity_msg, temperature_msg, to_stamp
 
 PARAMS = [
@@ -228,23 +228,24 @@ class PlantSim(Node):
     def _ready(self) -> bool:
         # the start handshake (nodes/ready.py): what this node publishes reaches every
         # subscriber, and the lockstep nodes said the same of theirs
-        late = delivered(self, self._outputs)
-        if late and wall_s() - self._created_wall > 30.0:       # as ReadyAnnouncer: give up
+        unmatched = delivered(self, self._outputs)
+        late = unmatched
+        if late and wall_s() - self._created_wall > GIVE_UP_S:    # as ReadyAnnouncer
             if not self._late_note:
                 self._late_note = True
-                self.get_logger().warning(f'outputs not matched after 30 s: {"; ".join(late)} '
-                                          '(a subscription with an incompatible QoS?); '
-                                          'starting anyway')
+                self.get_logger().warning(f'outputs not matched after {GIVE_UP_S:g} s: '
+                                          f'{"; ".join(late)} (a subscription with an '
+                                          'incompatible QoS?); starting anyway')
             late = []
-        ok = (self._duty_sub.get_publisher_count() >= 1 and not self._ready_waiter.missing()
-              and not late)
+        duty_pub = self._duty_publisher()
+        ok = duty_pub and not self._ready_waiter.missing() and not late
         if not ok and not self._wait_note and wall_s() - self._created_wall > 10.0:
             self._wait_note = True
             self.get_logger().warning(
                 'still waiting to start after 10 s: '
-                + '; '.join(([] if self._duty_sub.get_publisher_count() else ['no duty publisher'])
+                + '; '.join(([] if duty_pub else ['no duty publisher'])
                             + [f'{n} not ready' for n in self._ready_waiter.missing()]
-                            + delivered(self, self._outputs)))
+                            + unmatched))
         if ok and self._wait_ref:
             ok = self.count_publishers('reference') >= 1 and self.count_subscribers('reference') >= 1
         if ok and self.count_publishers(self._clock_pub.topic_name) > 1:

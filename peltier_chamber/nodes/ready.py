@@ -25,16 +25,15 @@ from __future__ import annotations
 from rclpy.clock import Clock, ClockType
 from std_msgs.msg import String
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-from .topics import LATCHED_QOS
+from .topics import ALARMS_QOS, LATCHED_QOS
 
 READY_TOPIC = 'lockstep_ready'
 # each node's writer keeps its last word (LATCHED_QOS, depth 1); the reader keeps the words of
 # many writers (keep-last 1 there would drop all but the newest of announcements that came
-# together)
-_READER_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                         depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# together): reliable, transient local, keep-last 100, as the alarms' readers
+_READER_QOS = ALARMS_QOS
+# wall time after which a node stops waiting for a link that does not match (module docstring)
+GIVE_UP_S = 30.0
 
 
 def delivered(node, outputs, inputs=()) -> list[str]:
@@ -60,7 +59,7 @@ class ReadyAnnouncer:
     docstring); checks every ``period_s`` of wall time until then."""
 
     def __init__(self, node, outputs, inputs=(), period_s: float = 0.02,
-                 give_up_s: float = 30.0) -> None:
+                 give_up_s: float = GIVE_UP_S) -> None:
         self._node = node
         self.outputs = list(outputs)
         self.inputs = list(inputs)
@@ -68,7 +67,6 @@ class ReadyAnnouncer:
         self._clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._since = self._clock.now()
         self._give_up_s = give_up_s
-        self.ready = False
         self._noted = False
         self._timer = node.create_timer(period_s, self._check, clock=self._clock)
 
@@ -85,7 +83,6 @@ class ReadyAnnouncer:
                 f'outputs not matched after {self._give_up_s:g} s: {"; ".join(late)} (no '
                 'subscriber yet, or one with an incompatible QoS); saying lockstep_ready anyway')
         self._pub.publish(String(data=self._node.get_name()))
-        self.ready = True
         self._timer.cancel()
 
 
