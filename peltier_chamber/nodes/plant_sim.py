@@ -49,7 +49,7 @@ from ..core.chamber_sim import PLANTS, ChamberSim
 from ..core.lockstep import (FAULTS, LockstepPlant, Outcome, Phase, Readings, StateJournal,
                              read_state_file, resume_sim)
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node, wall_s
-from .ready import GIVE_UP_S, ReadyWaiter, delivered
+from .ready import GIVE_UP_S, ReadyWaiter, unmatched_links
 from .topics import humidity_msg, temperature_msg, to_stamp
 
 PARAMS = [
@@ -228,7 +228,7 @@ class PlantSim(Node):
     def _ready(self) -> bool:
         # the start handshake (nodes/ready.py): what this node publishes reaches every
         # subscriber, and the lockstep nodes said the same of theirs
-        unmatched = delivered(self, self._outputs)
+        unmatched = unmatched_links(self, self._outputs)
         late = unmatched
         if late and wall_s() - self._created_wall > GIVE_UP_S:    # as ReadyAnnouncer
             if not self._late_note:

@@ -9,7 +9,7 @@ matched, as seen from the side that sends:
 
 * each lockstep node (``reference_player``, ``air_loop``, ``face_loop``) says once, with its
   name, on ``lockstep_ready`` (std_msgs/String, latched) that both sides of its links are
-  matched (:func:`delivered`): each subscription the cycle needs (the loops' trigger and
+  matched (:func:`unmatched_links`): each subscription the cycle needs (the loops' trigger and
   required inputs, the player's ``/clock``) has found its publisher, and each of its outputs
   has matched every subscription the graph knows on its topic, and at least the one the cycle
   needs;
@@ -36,7 +36,7 @@ _READER_QOS = ALARMS_QOS
 GIVE_UP_S = 30.0
 
 
-def delivered(node, outputs, inputs=()) -> list[str]:
+def unmatched_links(node, outputs, inputs=()) -> list[str]:
     """What is not matched yet: the topics of ``outputs`` (``(publisher, at_least)`` pairs)
     whose publisher has not matched every subscription the graph knows on its topic, or fewer
     than ``at_least``, and those of ``inputs`` (subscriptions) that have matched no publisher.
@@ -71,7 +71,7 @@ class ReadyAnnouncer:
         self._timer = node.create_timer(period_s, self._check, clock=self._clock)
 
     def _check(self) -> None:
-        late = delivered(self._node, self.outputs, self.inputs)
+        late = unmatched_links(self._node, self.outputs, self.inputs)
         waited_s = (self._clock.now() - self._since).nanoseconds / 1e9
         if late and waited_s < self._give_up_s:
             if waited_s > 5.0 and not self._noted:
