@@ -420,8 +420,9 @@ export default function script(event: Input<"NS/air_loop/state">): Output {
 def chamber_layout(namespace: str = '/chamber'):
     """The Foxglove layout of one chamber (``config/foxglove/chamber_layout.json`` is this for
     ``/chamber``), built with the SDK's ``foxglove.layouts``: air vs reference, faces, duty,
-    errors (tracking error, faults, saturation, branch), progress, diagnostics, alarms. Every
-    series is plotted on its log time, which is graph time live and in our bags alike."""
+    errors (tracking error, faults, saturation, branch), progress, the reference ahead (the
+    preview, live only: the bag does not record it), diagnostics, alarms. Every time series is
+    plotted on its log time, which is graph time live and in our bags alike."""
     import foxglove.layouts as fl
     ns = namespace.rstrip('/')
 
@@ -458,9 +459,16 @@ def chamber_layout(namespace: str = '/chamber'):
             (f'{ns}/face_loop/state.saturated', 'saturated'),
             (f'{ns}/face_loop/state.branch', 'branch')]), 0.7),
     ])
+    # the reference the player will play from now on (the preview's newest message, its values
+    # against their index: one index is the message's step_s, 10 s)
+    ahead = fl.PlotPanel(title='reference ahead (degC; x: steps of 10 s)', config=fl.PlotConfig(
+        paths=[fl.PlotSeries(value=f'{ns}/reference_preview.temperature_c[:]',
+                             label='reference ahead', timestamp_method='receiveTime')],
+        show_legend=False, x_axis_val='index', time_range='latest'))
     right = fl.SplitContainer(direction='column', items=[
         item(fl.GaugePanel(title='trial progress', config=fl.GaugeConfig(
             path=f'{ns}/progress.fraction', min_value=0.0, max_value=1.0, style='bar')), 0.4),
+        item(ahead, 0.8),
         item(fl.DiagnosticsSummaryPanel(title='diagnostics', config=fl.DiagnosticsSummaryConfig(
             topic_to_render='/diagnostics', sort_by_level=True))),
         item(fl.DiagnosticsDetailPanel(title='diagnostic detail', config=fl.DiagnosticsDetailConfig(

@@ -307,7 +307,7 @@ def test_layout_file_is_the_generated_layout_and_names_only_served_fields():
             continue
         assert topic in types, p
         if field:
-            first = field.split('.')[0]
+            first = field.split('.')[0].split('[')[0]         # temperature_c[:]: the array
             assert first in types[topic].get_fields_and_field_types(), p
     # every input of the script is served too
     assert 'inputs = ["/chamber/air_loop/state"]' in script
