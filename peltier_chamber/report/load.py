@@ -9,8 +9,9 @@ sample; the rows go, chunk by chunk, into a consumer (the report's accumulators,
 
 Stamped messages are logged at their header stamp, so the reader's time order is sample order.
 A part closed on wall time (the recorder's flush) can cut one sample's topics across two parts:
-rows within ``EDGE_S`` of a part's ends (half the part, when it is shorter than two of them)
-are therefore assembled from both neighbours (:func:`~peltier_chamber.report.summary.stitch`).
+the events of the times a part can share with a neighbour (those within the neighbour's span,
+at most ``EDGE_S``) are therefore assembled from both (:func:`~peltier_chamber.report.summary.edges`,
+:func:`~peltier_chamber.report.summary.stitch`).
 """
 from __future__ import annotations
 

@@ -185,24 +185,52 @@ class TrialAccumulator:
 @dataclass
 class PartResult:
     acc: TrialAccumulator
-    head: list                  # events near the part's start (:func:`edge_window_ns`)
-    tail: list                  # ... and near its end
+    head: list                  # events of times an earlier part may share (:func:`edges`)
+    tail: list                  # ... a later part may share
     duty_end: float             # duty in force at the end of the middle
     power: _Neumaier
     power_count: int
     flags: dict
     incomplete: int
+    middle_duty: bool = False   # the middle had a duty event (else the edge's duty holds on)
+    carry: bool = False         # every event may be shared with both neighbours: all in head
 
 
-def summarise(scan: BagScan, part: PartInfo, plan: Plan, csv_path=None) -> PartResult:
-    """One part: its middle accumulated here, its edges returned as events for :func:`stitch`."""
-    csv = open(csv_path, 'w') if csv_path is not None else None
+def edges(part: PartInfo, prev_end_ns: int | None, next_start_ns: int | None
+          ) -> tuple[int, int]:
+    """``(head_until, tail_from)`` of ``part``: its events at or before ``head_until`` may
+    share their sample time with an earlier part, those at or after ``tail_from`` with a later
+    one. A part's span runs from its first to past its last message, so a time two parts share
+    lies within both spans: ``prev_end_ns`` is the latest end of the earlier parts,
+    ``next_start_ns`` the earliest start of the later ones (None: there is none). Each window
+    is at most ``EDGE_S`` long, which bounds the memory whatever the neighbours' spans."""
+    edge = int(EDGE_S * 1e9)
+    head_until = part.start_ns - 1 if prev_end_ns is None else \
+        min(prev_end_ns, part.start_ns + edge)
+    tail_from = part.end_ns + 1 if next_start_ns is None else \
+        max(next_start_ns, part.end_ns - edge)
+    return head_until, tail_from
+
+
+def summarise(scan: BagScan, part: PartInfo, plan: Plan, csv_path=None,
+              prev_end_ns: int | None = None, next_start_ns: int | None = None) -> PartResult:
+    """One part: its middle accumulated here, its edges (:func:`edges`) returned as events for
+    :func:`stitch`. When the two edges meet, the whole part is head and ``carry`` is set: its
+    events join the boundary after it together with the one before it. The head runs on to the
+    part's first duty event (within ``EDGE_S``), so that the middle's rows hold the duty in
+    force; rows of a part's middle before any duty of that part (none in its first
+    ``EDGE_S``) have none (NaN)."""
+    head_until, tail_from = edges(part, prev_end_ns, next_start_ns)
+    carry = head_until >= tail_from
+    # the head also runs to the part's first duty time (at most EDGE_S): the middle's rows then
+    # start with the duty in force, which only the boundary knows before the part's first duty
+    edge = int(EDGE_S * 1e9)
+    first_duty_ns = math.inf
+    csv = open(csv_path, 'w') if csv_path is not None and not carry else None
+    middle_duty = False
     try:
         acc = TrialAccumulator(plan, csv)
         al = Aligner(acc.add)
-        edge_ns = edge_window_ns(part)
-        head_until = part.start_ns + edge_ns
-        tail_from = part.end_ns - edge_ns
         head, tail = [], []
         power, n_power = _Neumaier(), 0
         flags = dict.fromkeys(FLAGS, False)
@@ -214,28 +242,24 @@ def summarise(scan: BagScan, part: PartInfo, plan: Plan, csv_path=None) -> PartR
                 n_power += 1
             elif name in flags:
                 flags[name] = flags[name] or bool(v)
-            elif t_ns <= head_until:
+            elif carry or t_ns <= head_until or (
+                    t_ns < tail_from and t_ns <= first_duty_ns and t_ns - part.start_ns <= edge):
                 head.append(ev)
                 if name == 'duty':
                     al.duty = v
+                    first_duty_ns = min(first_duty_ns, t_ns)
             elif t_ns >= tail_from:
                 tail.append(ev)
             else:
+                middle_duty = middle_duty or name == 'duty'
                 event(t_ns, name, v)
         al.flush()
     finally:
         if csv is not None:
             csv.close()
     acc.csv = None
-    return PartResult(acc, head, tail, al.duty, power, n_power, flags, al.incomplete)
-
-
-def edge_window_ns(part: PartInfo) -> int:
-    """The graph time at each end of ``part`` whose events are joined with its neighbour's:
-    ``EDGE_S``, or half the part when it is shorter than two of them (a part closed on wall
-    time at real-time speed spans ``flush_interval_s`` of graph time, 60 s by default). A part
-    of one sample time is all head; :func:`stitch` joins it with both neighbours."""
-    return min(int(EDGE_S * 1e9), (part.end_ns - part.start_ns) // 2)
+    return PartResult(acc, head, tail, al.duty, power, n_power, flags, al.incomplete,
+                      middle_duty, carry)
 
 
 def _summarise_job(args):
@@ -247,7 +271,7 @@ def stitch(results, plan: Plan, csv_paths=None):
     trial's: each boundary's rows from the tail of one part and the head of the next, between
     the two middles. Returns the trial's accumulator, its power sum and count, the flags and
     the count of incomplete sample times; ``csv_paths`` (one per boundary, parts + 1) get the
-    boundary rows."""
+    boundary rows (none for the boundary before a carried part: its rows are in the next)."""
     total = TrialAccumulator(plan)
     power, n_power = _Neumaier(), 0
     flags = dict.fromkeys(FLAGS, False)
@@ -255,6 +279,7 @@ def stitch(results, plan: Plan, csv_paths=None):
     prev_tail, prev_duty = [], math.nan
 
     def edge(k, events, duty):
+        """The boundary's rows; returns its incomplete sample times and the duty after it."""
         csv = open(csv_paths[k], 'w') if csv_paths else None
         try:
             acc = TrialAccumulator(plan, csv)
@@ -267,28 +292,26 @@ def stitch(results, plan: Plan, csv_paths=None):
                 csv.close()
         acc.csv = None
         total.merge(acc)
-        return al.incomplete
+        return al.incomplete, al.duty
 
     k = 0                                     # boundaries done
     for res in results:
-        if not res.tail and res.acc.rows == 0 and not res.incomplete:
-            # all head (a part of one sample time): its events may belong with both
-            # neighbours, so they join the next boundary's (the duty before them stays)
-            prev_tail = prev_tail + res.head
-            power.merge(res.power)
-            n_power += res.power_count
-            flags = {f: flags[f] or res.flags[f] for f in FLAGS}
-            k += 1
-            continue
-        incomplete += edge(k, prev_tail + res.head, prev_duty)
-        total.merge(res.acc)
         power.merge(res.power)
         n_power += res.power_count
-        incomplete += res.incomplete
         flags = {f: flags[f] or res.flags[f] for f in FLAGS}
-        prev_tail, prev_duty = res.tail, res.duty_end
+        if res.carry:
+            # every event of the part may share its time with either neighbour: they join
+            # the next boundary's (the duty before them stays); this boundary writes no rows
+            prev_tail = prev_tail + res.head
+            k += 1
+            continue
+        n_bad, duty = edge(k, prev_tail + res.head, prev_duty)
+        incomplete += n_bad + res.incomplete
+        total.merge(res.acc)
+        prev_tail = res.tail
+        prev_duty = res.duty_end if res.middle_duty else duty
         k += 1
-    incomplete += edge(k, prev_tail, prev_duty)
+    incomplete += edge(k, prev_tail, prev_duty)[0]
     return total, power, n_power, flags, incomplete
 
 
@@ -298,7 +321,12 @@ def summarise_bag(scan: BagScan, plan: Plan, *, jobs: int = 1, csv_dir=None):
     (:func:`csv_pieces` gives their order)."""
     n = len(scan.parts)
     mids = [None] * n if csv_dir is None else [csv_dir / f'.rows_{k:04d}_b.csv' for k in range(n)]
-    args = [(scan, p, plan, m) for p, m in zip(scan.parts, mids)]
+    # each part's neighbours: the latest end before it, the earliest start after it (edges)
+    prev_end = [None] + list(np.maximum.accumulate([p.end_ns for p in scan.parts]))[:-1]
+    next_start = list(np.minimum.accumulate([p.start_ns for p in scan.parts][::-1]))[::-1][1:]
+    next_start.append(None)
+    args = [(scan, p, plan, m, None if a is None else int(a), None if b is None else int(b))
+            for p, m, a, b in zip(scan.parts, mids, prev_end, next_start)]
     if jobs > 1 and n > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor

@@ -130,6 +130,7 @@ def test_metrics_equal_the_array_formulas_and_rows_cut_across_parts_count_once(t
     rows = np.loadtxt(tmp_path / 'r' / 'series.csv', delimiter=',', skiprows=1)
     np.testing.assert_array_equal(rows[:, 0], tr.t)
     np.testing.assert_allclose(rows[:, 2], tr.air, rtol=1e-8)
+    np.testing.assert_allclose(rows[:, 5], tr.duty, rtol=1e-8)      # the duty held across cuts
     s = load_series(tmp_path / 'bag')
     np.testing.assert_array_equal(s['cell_reference'], tr.fref)
     np.testing.assert_array_equal(s['duty'], tr.duty)
