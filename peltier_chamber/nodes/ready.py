@@ -59,38 +59,29 @@ class ReadyAnnouncer:
     docstring); checks every ``period_s`` of wall time until then."""
 
     def __init__(self, node, outputs, inputs=(), period_s: float = 0.02,
-                 give_up_s: float = GIVE_UP_S, waiting=None,
-                 waiting_give_up_s: float = GIVE_UP_S) -> None:
-        """``waiting``: a function listing what else the node still waits for (the player's
-        plan), awaited up to ``waiting_give_up_s`` of wall time."""
+                 give_up_s: float = GIVE_UP_S) -> None:
         self._node = node
         self.outputs = list(outputs)
         self.inputs = list(inputs)
-        self._waiting = waiting
         self._pub = node.create_publisher(String, READY_TOPIC, LATCHED_QOS)
         self._clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._since = self._clock.now()
         self._give_up_s = give_up_s
-        self._waiting_give_up_s = waiting_give_up_s
         self._noted = False
         self._timer = node.create_timer(period_s, self._check, clock=self._clock)
 
     def _check(self) -> None:
-        links = unmatched_links(self._node, self.outputs, self.inputs)
-        other = self._waiting() if self._waiting is not None else []
+        late = unmatched_links(self._node, self.outputs, self.inputs)
         waited_s = (self._clock.now() - self._since).nanoseconds / 1e9
-        late = links + other
-        if (links and waited_s < self._give_up_s) or (other and
-                                                      waited_s < self._waiting_give_up_s):
+        if late and waited_s < self._give_up_s:
             if waited_s > 5.0 and not self._noted:
                 self._noted = True
-                self._node.get_logger().info(f'waiting for: {"; ".join(late)}')
+                self._node.get_logger().info(f'waiting for outputs to match: {"; ".join(late)}')
             return
         if late:
             self._node.get_logger().warning(
-                f'still not ready after {waited_s:.0f} s: {"; ".join(late)} (a link with no '
-                'subscriber yet or an incompatible QoS, or a slow plan); saying lockstep_ready '
-                'anyway')
+                f'outputs not matched after {self._give_up_s:g} s: {"; ".join(late)} (no '
+                'subscriber yet, or one with an incompatible QoS); saying lockstep_ready anyway')
         self._pub.publish(String(data=self._node.get_name()))
         self._timer.cancel()
 

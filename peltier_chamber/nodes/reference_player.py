@@ -29,10 +29,8 @@
   the identified model at ``plan_ambient_c``; ``peltier-chamber plan``) overlaps the next
   ``infeasible_ahead_s`` of profile time; false in a manual hold, a pause and after the
   profile. The plan is made by a child process (``peltier-chamber plan``) when a profile is
-  loaded (1-2 s for 24 h, about 25 s of CPU for 36 days). In simulation the start handshake
-  waits for it (at most ``plan_wait_s`` of wall time), so the recorded flag holds from the
-  first sample whatever the machine's speed; on hardware (and past that wait) the trace plays
-  on and nothing is published until the plan is ready. A plan that cannot be made is a WARN on
+  loaded (1-2 s for 24 h, about 25 s of CPU for 36 days), so the graph never waits for it;
+  until it is ready nothing is published, and a plan that cannot be made is a WARN on
   ``/diagnostics`` naming the cause (``plan`` in its values) while the trace plays on.
 """
 from __future__ import annotations
@@ -105,9 +103,6 @@ PARAMS = [
           86400.0, read_only=True),
     Param('plan_ambient_c', 20.0, 'the ambient the plan assumes (the face loop\'s '
           'neutral_face_c), °C', -50.0, 100.0, read_only=True),
-    Param('plan_wait_s', 120.0, 'simulation (lockstep): wall time the start handshake waits '
-          'for the plan, so that infeasible_ahead holds from the first sample (0: do not '
-          'wait), s', 0.0, 3600.0, read_only=True),
     Param('notice_hold_s', 10.0, 'wall time a WARN (refused profile, resume gap) stays the '
           'diagnostics level', 0.0, 3600.0, read_only=True),
 ]
@@ -177,12 +172,9 @@ class ReferencePlayer(Node):
             self.create_timer(p['dt_s'], self._on_timer)
         # the start handshake: the plant starts once the clock reaches this node and its
         # reference (and preview) reach the loops
-        # in simulation also the plan, up to plan_wait_s: the trial's infeasible_ahead then
-        # holds from its first sample, whatever the machine's speed
         ReadyAnnouncer(self, [(self._pub, 1)] + ([(self._preview_pub, 0)]
                                                  if self._preview_pub is not None else []),
-                       cycle_inputs, waiting=self._planning if self._sim else None,
-                       waiting_give_up_s=p['plan_wait_s'])
+                       cycle_inputs)
         self._update_diag()
         self.get_logger().info(f'playing {profile.source}: {profile.t_s.size} samples, '
                                f'{profile.duration_s / 3600:.2f} h ({p["interpolation"]})')
@@ -270,11 +262,6 @@ class ReferencePlayer(Node):
         except OSError:
             pass    # it has already ended, or the system refuses: it plans at normal priority
         self._plan_out = out
-
-    def _planning(self) -> list[str]:
-        """What the start handshake still waits for: the plan, while its child runs."""
-        proc = self._plan_proc
-        return ['the plan of the profile'] if proc is not None and proc.poll() is None else []
 
     def _stop_plan(self) -> None:
         proc, self._plan_proc = self._plan_proc, None

@@ -81,10 +81,10 @@ def test_a_long_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_pa
 
 
 def check_infeasible_ahead(bag, n):
-    """The recorded ``infeasible_ahead``: the start handshake waits for the player's plan, so
-    the flag is published at the first sample, and every value is the plan's (30 min ahead,
-    20 degC) at the profile time of its sample: each message within 2 s of a change, none
-    missed in between."""
+    """The recorded ``infeasible_ahead``: the player publishes a change from the first sample
+    after its background plan is ready (a wall-time moment: what comes before is not
+    asserted), and from then every value is the plan's (30 min ahead, 20 degC) at the profile
+    time of its sample: each message within 2 s of a change, none missed in between."""
     from peltier_chamber.core.planning import InfeasibleAhead, plan_profile
     from peltier_chamber.core.profiles import load_profile
     from peltier_chamber.nodes.reference_player import default_profile_path
@@ -98,7 +98,7 @@ def check_infeasible_ahead(bag, n):
     changes = int(np.sum(want[1:] != want[:-1]))
     # 19 segments in the 24 h (those 30 min apart merge); the first 8 h hold 5 changes
     assert len(plan.infeasible) == 19 and changes == 5
-    assert len(msgs) == changes + 1 and msgs[0][0] <= 2.0    # from the first sample on
+    assert 2 <= len(msgs) and msgs[0][0] < n / 2       # the plan was ready early in the day
     for i, (t_i, v) in enumerate(msgs):
         k = int(round(t_i))
         assert v in want[max(k - 2, 0):k + 1], (t_i, v)   # published at t_i or up to 2 s before
