@@ -8,6 +8,7 @@ input is refused before anything starts, with the file, line number and reason
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from datetime import datetime
@@ -47,6 +48,16 @@ class Profile:
     @property
     def duration_s(self) -> float:
         return float(self.t_s[-1])
+
+    @property
+    def sha256(self) -> str:
+        """The trace's fingerprint: SHA-256 of its times and temperatures (float64,
+        little-endian), so the same samples give the same digest whatever the file's layout
+        (a plan made for it says which trace it is for: ``peltier-chamber plan --json``)."""
+        h = hashlib.sha256()
+        for a in (self.t_s, self.temperature_c):
+            h.update(np.ascontiguousarray(a, dtype='<f8').tobytes())
+        return h.hexdigest()
 
     def at(self, t_s, interpolation: str = 'linear'):
         """Reference at time(s) ``t_s``; held at the last value after the end."""

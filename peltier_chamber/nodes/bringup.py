@@ -35,7 +35,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, PeltierChamberError
 from ..core.trial_spec import DEFAULT, SIM_PLANTS, TrialSpec, add_trial_arguments, spec_from_args
 from .common import (check_declared, load_params_file, make_executor,  # noqa: F401
                      node_pattern_matches, params_for)
@@ -363,6 +363,10 @@ def add_chamber_arguments(ap: argparse.ArgumentParser, log_level: str = 'info',
     ap.add_argument('--real-time-factor', type=float, default=DEFAULT.real_time_factor,
                     help='0: as fast as possible (default); F > 0: F times real time')
     ap.add_argument('--processes', action='store_true', help='one OS process per node')
+    ap.add_argument('--plan-file', default='', metavar='FILE',
+                    help='the profile\'s plan made beforehand (peltier-chamber plan PROFILE '
+                    '--json FILE): infeasible_ahead from the first sample (default: the player '
+                    'plans in a child process)')
     ap.add_argument('--log-level', default=log_level, choices=['debug', 'info', 'warn', 'error'],
                     help=f'log level of the nodes (default {log_level})')
 
@@ -500,7 +504,23 @@ def specs_from_args(args) -> list[ChamberSpec]:
             raise ConfigError(f'--namespace {n!r}: a ROS namespace (/name or /a/b: letters, '
                               'digits and underscores, no empty or leading-digit parts)')
         specs.append(replace(base, namespace=n).resolved())
+    plan_file = getattr(args, 'plan_file', '')
+    if plan_file:
+        specs = [with_plan_file(s, plan_file) for s in specs]
     return with_clock_topics(specs)
+
+
+def with_plan_file(spec: ChamberSpec, path: str) -> ChamberSpec:
+    """``--plan-file``: the reference player's ``plan_file``, checked here against the trial
+    (refused before anything starts, with the file and the field) and again by the node."""
+    from ..core.planning import read_plan
+    path = os.path.abspath(path)
+    try:
+        read_plan(path, spec.load_profile(), spec.interpolation, float(spec.ambient_c))
+    except PeltierChamberError as exc:
+        raise ConfigError(f'--plan-file: {exc}') from None
+    player = {**spec.extra.get('reference_player', {}), 'plan_file': path}
+    return replace(spec, extra={**spec.extra, 'reference_player': player})
 
 
 def check_port(port: str) -> None:

@@ -32,10 +32,13 @@
   loaded (1-2 s for 24 h, about 25 s of CPU for 36 days), so the graph never waits for it;
   until it is ready nothing is published, and a plan that cannot be made is a WARN on
   ``/diagnostics`` naming the cause (``plan`` in its values) while the trace plays on.
+  ``plan_file`` (a plan made beforehand: ``peltier-chamber plan PROFILE --json FILE``) is read
+  at start instead, so the flag holds from the first sample; a plan of another trace,
+  interpolation or ambient stops the node with the file and the field
+  (:func:`~peltier_chamber.core.planning.read_plan`).
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
@@ -53,7 +56,7 @@ from peltier_chamber_msgs.msg import ReferencePreview
 from peltier_chamber_msgs.srv import LoadProfile
 
 from ..core.errors import PeltierChamberError
-from ..core.planning import InfeasibleAhead, InfeasibleSegment
+from ..core.planning import InfeasibleAhead, read_plan
 from ..core.playback import PREVIEW_STEP_S, Mode, Playback, PreconditionParams
 from ..core.profiles import ProfileLimits, load_profile
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node
@@ -101,6 +104,10 @@ PARAMS = [
     Param('infeasible_ahead_s', 1800.0, 'infeasible_ahead turns true this much profile time '
           'before a segment the plan cannot follow (0: no plan, not published), s', 0.0,
           86400.0, read_only=True),
+    Param('plan_file', '', 'a plan made beforehand (peltier-chamber plan PROFILE --json FILE) '
+          'for this profile, interpolation and plan_ambient_c: read at start, so '
+          'infeasible_ahead holds from the first sample (empty: planned in a child process)',
+          read_only=True),
     Param('plan_ambient_c', 20.0, 'the ambient the plan assumes (the face loop\'s '
           'neutral_face_c), °C', -50.0, 100.0, read_only=True),
     Param('notice_hold_s', 10.0, 'wall time a WARN (refused profile, resume gap) stays the '
@@ -150,11 +157,20 @@ class ReferencePlayer(Node):
         self._infeasible_pub = None
         self._plan = None                   # InfeasibleAhead, or why there is no plan
         self._plan_proc = self._plan_err = self._plan_dir = self._plan_out = None
+        self._plan_for = None               # (profile, interpolation) the child plans
         self._plan_status = 'off'
         self._infeasible_last: bool | None = None
         if self._ahead_s > 0:
             self._infeasible_pub = self.create_publisher(Bool, 'infeasible_ahead', LATCHED_QOS)
-            self._start_plan(p['profile'] or default_profile_path(), p['interpolation'])
+            if p['plan_file']:          # refused at start, as a bad profile is
+                self._plan = InfeasibleAhead(read_plan(p['plan_file'], profile,
+                                                       p['interpolation'],
+                                                       self._plan_ambient_c), self._ahead_s)
+                self._plan_status = 'file'
+                self.get_logger().info(f'plan {p["plan_file"]}: '
+                                       f'{len(self._plan.segments)} infeasible segment(s)')
+            else:
+                self._start_plan(profile, p['interpolation'])
         self.create_subscription(Float64, 'setpoint', self._on_setpoint, DATA_QOS)
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
@@ -243,11 +259,15 @@ class ReferencePlayer(Node):
             self._warn(text)
 
     # --- the plan: infeasible_ahead ---------------------------------------------------------
-    def _start_plan(self, path: str, interpolation: str) -> None:
-        """Plan the profile at ``path`` in a child process (``peltier-chamber plan``, module
+    def _start_plan(self, profile, interpolation: str) -> None:
+        """Plan ``profile`` (its file) in a child process (``peltier-chamber plan``, module
         docstring): it runs on another core, never holds this process's GIL, and is ended at
-        once when the node stops or another profile is loaded."""
+        once when the node stops or another profile is loaded. Its result is read as a plan
+        file is (:func:`~peltier_chamber.core.planning.read_plan`): a file changed on disk
+        since it was loaded gives no plan, not another trace's."""
         self._stop_plan()
+        path = profile.source
+        self._plan_for = (profile, interpolation)
         self._plan_status = 'planning'
         self._plan_dir = tempfile.mkdtemp(prefix='reference_player_plan-')
         out = os.path.join(self._plan_dir, 'plan.json')
@@ -280,15 +300,14 @@ class ReferencePlayer(Node):
         rc = self._plan_proc.returncode
         try:
             if rc == 0:
-                with open(self._plan_out) as f:
-                    segments = [InfeasibleSegment.from_dict(d)
-                                for d in json.load(f)['infeasible']]
-                return InfeasibleAhead(segments, self._ahead_s)
+                profile, interpolation = self._plan_for
+                return InfeasibleAhead(read_plan(self._plan_out, profile, interpolation,
+                                                 self._plan_ambient_c), self._ahead_s)
             self._plan_err.seek(0)
             lines = [x for x in self._plan_err.read().splitlines() if x.strip()]
             return f'no plan: {lines[-1] if lines else f"peltier-chamber plan exit {rc}"}'
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            return f'no plan: unreadable result ({exc})'
+        except (OSError, PeltierChamberError) as exc:
+            return f'no plan: {exc}'
         finally:
             self._stop_plan()
 
@@ -306,7 +325,7 @@ class ReferencePlayer(Node):
                 self.get_logger().warning(f'{result}; infeasible_ahead is not published')
                 self._warn(f'{result}; infeasible_ahead is not published')
             return
-        if self._plan_status != 'ready':
+        if self._plan_status not in ('ready', 'file'):
             self._plan_status = 'ready'
             self.get_logger().info(f'plan ready: {len(result.segments)} infeasible segment(s)')
         pb = self.playback
@@ -402,7 +421,7 @@ class ReferencePlayer(Node):
             self._infeasible_last = False
             self._infeasible_pub.publish(Bool(data=False))
             self._plan = None
-            self._start_plan(request.path, self.playback.interpolation)
+            self._start_plan(profile, self.playback.interpolation)
         response.success = True
         response.message = (f'loaded {profile.source}: {profile.t_s.size} samples, '
                             f'{profile.duration_s / 3600:.2f} h; '

@@ -19,6 +19,18 @@ def test_seconds_and_iso_timestamps_and_comments():
     assert list(q.t_s) == [0.0, 900.0]
 
 
+def test_the_digest_is_of_the_samples_not_the_file():
+    import hashlib
+    q = parse_profile('timestamp,temperature_c\n2024-03-01T10:00:00Z,3\n2024-03-01T10:15:00Z,4\n')
+    want = hashlib.sha256(np.array([0.0, 900.0]).tobytes() + np.array([3.0, 4.0]).tobytes())
+    assert q.sha256 == want.hexdigest()
+    # the same samples with a comment, in seconds, CRLF: the same trace
+    assert parse_profile('# logger 3\r\ntime_s,temperature_c\r\n0,3.0\r\n900,4\r\n').sha256 == \
+        q.sha256
+    assert parse_profile('time_s,temperature_c\n0,3\n900,4.001\n').sha256 != q.sha256
+    assert parse_profile('time_s,temperature_c\n0,3\n901,4\n').sha256 != q.sha256
+
+
 @pytest.mark.parametrize('text,fragment', [
     ('time_s,temp\n0,1\n', 'lacks the columns'),
     ('time_s,temperature_c\n0,4\n60,abc\n', ':3: temperature_c \'abc\' is not a number'),

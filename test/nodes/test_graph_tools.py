@@ -158,6 +158,27 @@ def test_bad_profile_is_refused_before_anything_starts(env, tmp_path):
         assert f'{bad}:3:' in err and 'not a number' in err, err
 
 
+def test_a_plan_file_of_another_trace_is_refused_before_anything_starts(env, tmp_path):
+    import json
+    from peltier_chamber.core.planning import plan_profile
+    from peltier_chamber.core.profiles import load_profile
+    trace, other = tmp_path / 'trace.csv', tmp_path / 'other.csv'
+    trace.write_text('time_s,temperature_c\n0,5\n3600,6\n')
+    other.write_text('time_s,temperature_c\n0,5\n3600,7\n')
+    plan = tmp_path / 'other.plan.json'
+    plan.write_text(json.dumps(plan_profile(load_profile(other)).to_dict(trajectories=False)))
+    for cmd, prefix in (
+            (['-m', 'peltier_chamber', 'run', '--profile', str(trace), '--no-bag',
+              '--plan-file', str(plan)], '--plan-file: '),
+            (['-m', 'peltier_chamber.nodes', 'reference_player', '--ros-args', '-p',
+              f'profile:={trace}', '-p', f'plan_file:={plan}'], '')):
+        p = start(cmd, env)
+        out, err = p.communicate(timeout=60)
+        assert p.returncode == 2, (cmd, err)
+        assert f'{prefix}plan {plan}: profile_sha256 ' in err, err
+        assert f'is not the trace played ({trace}: ' in err, err
+
+
 def test_a_node_loads_the_bundled_params_file_and_refuses_bad_values(env, tool, tmp_path):
     params = tmp_path / 'air.yaml'
     params.write_text('/**/air_loop:\n  ros__parameters:\n    kp: 30.5\n    ti_s: 600.0\n')

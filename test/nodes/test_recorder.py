@@ -28,7 +28,9 @@ def domain(monkeypatch):
 def test_a_long_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_path):
     # the first 8 h of the default trial (the bundled 24-h trace): 28,801 samples of every topic
     bag = tmp_path / 'bag'
-    trial = run_graph([ChamberSpec(duration_s=8 * 3600.0)], bags=[bag], timeout_s=600)[0]
+    plan_file = write_default_plan(tmp_path / 'plan.json')
+    trial = run_graph([ChamberSpec(duration_s=8 * 3600.0, extra={
+        'reference_player': {'plan_file': str(plan_file)}})], bags=[bag], timeout_s=600)[0]
     n = trial.samples
     assert n == 8 * 3600 + 1
     counts = Counter(topic for topic, _, _ in read_messages(bag))
@@ -80,25 +82,35 @@ def test_a_long_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_pa
     check_infeasible_ahead(bag, n)
 
 
-def check_infeasible_ahead(bag, n):
-    """The recorded ``infeasible_ahead``: the player publishes a change from the first sample
-    after its background plan is ready (a wall-time moment: what comes before is not
-    asserted), and from then every value is the plan's (30 min ahead, 20 degC) at the profile
-    time of its sample: each message within 2 s of a change, none missed in between."""
-    from peltier_chamber.core.planning import InfeasibleAhead, plan_profile
+def default_plan():
+    from peltier_chamber.core.planning import plan_profile
     from peltier_chamber.core.profiles import load_profile
     from peltier_chamber.nodes.reference_player import default_profile_path
+    return plan_profile(load_profile(default_profile_path()))
+
+
+def write_default_plan(path):
+    """The plan file of the default trace (``peltier-chamber plan --json FILE`` writes this)."""
+    path.write_text(json.dumps(default_plan().to_dict(trajectories=False)))
+    return path
+
+
+def check_infeasible_ahead(bag, n):
+    """The recorded ``infeasible_ahead`` with the player's plan file: the first sample's value,
+    then every change of the plan's flag (30 min ahead, 20 degC) at the profile time of its
+    sample, and nothing else: each message within 2 s of log time after its sample."""
+    from peltier_chamber.core.planning import InfeasibleAhead
     msgs = [(t_ns / 1e9, m.data) for _, t_ns, m in
             read_messages(bag, topics=['/chamber/infeasible_ahead'])]
     (start,) = [m.data for _, _, m in read_messages(bag, topics=['/chamber/profile_start'])]
-    plan = plan_profile(load_profile(default_profile_path()))
+    plan = default_plan()
     ahead = InfeasibleAhead(plan.infeasible, 1800.0)
     t = np.arange(n, dtype=float)
     want = np.array([ahead(x - start) for x in t])
     changes = int(np.sum(want[1:] != want[:-1]))
     # 19 segments in the 24 h (those 30 min apart merge); the first 8 h hold 5 changes
     assert len(plan.infeasible) == 19 and changes == 5
-    assert 2 <= len(msgs) and msgs[0][0] < n / 2       # the plan was ready early in the day
+    assert len(msgs) == changes + 1 and msgs[0][0] <= 2.0 and msgs[0][1] == bool(want[0])
     for i, (t_i, v) in enumerate(msgs):
         k = int(round(t_i))
         assert v in want[max(k - 2, 0):k + 1], (t_i, v)   # published at t_i or up to 2 s before

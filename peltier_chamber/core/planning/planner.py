@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import time
 from bisect import bisect_left
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping
 
 import numpy as np
@@ -170,6 +170,8 @@ class Plan:
     windows: int
     solve_s: float
     infeasible: tuple[InfeasibleSegment, ...] = field(default=())
+    profile_sha256: str = ''    # plan_profile: the trace planned (Profile.sha256), and how it
+    interpolation: str = ''     # was interpolated; '' for plan_reference on a bare array
 
     @property
     def error_c(self) -> np.ndarray:
@@ -200,7 +202,8 @@ class Plan:
              'infeasible': [s.to_dict() for s in self.infeasible],
              'step_s': self.params.step_s, 'ambient_c': self.params.ambient_c,
              'start': self.params.start, 'windows': self.windows, 'solve_s': self.solve_s,
-             'threshold_c': self.params.threshold_c}
+             'threshold_c': self.params.threshold_c, 'profile_sha256': self.profile_sha256,
+             'interpolation': self.interpolation}
         if trajectories:
             d['trajectories'] = {k: getattr(self, k).tolist() for k in (
                 't_s', 'reference_c', 'air_c', 'face_c', 'duty_heat', 'duty_cool')}
@@ -481,4 +484,64 @@ def plan_profile(profile, models: Mapping[str, FopdtModel] | None = None,
     h = params.step_s
     n = int(math.ceil(profile.duration_s / h - 1e-9))
     t = np.arange(n + 1) * h
-    return plan_reference(t, profile.at(t, interpolation), models, params)
+    plan = plan_reference(t, profile.at(t, interpolation), models, params)
+    return replace(plan, profile_sha256=profile.sha256, interpolation=interpolation)
+
+
+def read_plan(path, profile=None, interpolation: str | None = None,
+              ambient_c: float | None = None) -> tuple[InfeasibleSegment, ...]:
+    """The infeasible segments of a plan written by ``peltier-chamber plan --json FILE``
+    (:meth:`Plan.to_dict`), checked against what it is used for: the
+    :class:`~peltier_chamber.core.profiles.Profile` (its ``sha256``), the interpolation and the
+    ambient, each when given. Refused with the file and the field (:class:`PlanError`): a
+    missing or unreadable file, a field missing or of the wrong type, or a plan made for
+    another trace, interpolation or ambient."""
+    import json
+    try:
+        with open(path) as f:
+            d = json.load(f)
+    except OSError as exc:
+        raise PlanError(f'plan {path}: cannot be read ({exc.strerror or exc})') from None
+    except ValueError as exc:
+        raise PlanError(f'plan {path}: not JSON ({exc})') from None
+    if not isinstance(d, dict):
+        raise PlanError(f'plan {path}: a JSON object expected, found {type(d).__name__}')
+
+    def field_(name, kind):
+        if name not in d:
+            raise PlanError(f'plan {path}: field {name!r} missing (written by peltier-chamber '
+                            'plan PROFILE --json FILE?)')
+        v = d[name]
+        if not isinstance(v, kind) or isinstance(v, bool):
+            raise PlanError(f'plan {path}: field {name!r} = {v!r} is not a '
+                            f'{getattr(kind, "__name__", "number")}')
+        return v
+
+    segments = []
+    for i, seg in enumerate(field_('infeasible', list)):
+        try:
+            s = InfeasibleSegment.from_dict(seg)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PlanError(f'plan {path}: infeasible[{i}] = {seg!r} is not a segment '
+                            f'(start_s, end_s, worst_error_c): {exc}') from None
+        if not (math.isfinite(s.start_s) and math.isfinite(s.end_s) and s.end_s >= s.start_s
+                and (not segments or s.start_s > segments[-1].end_s)):
+            raise PlanError(f'plan {path}: infeasible[{i}] [{s.start_s}, {s.end_s}] s is not a '
+                            'finite interval after the previous segment')
+        segments.append(s)
+    if profile is not None:
+        digest = field_('profile_sha256', str)
+        if digest != profile.sha256:
+            raise PlanError(f'plan {path}: profile_sha256 {digest[:12] or "(none)"}... is not '
+                            f'the trace played ({profile.source}: {profile.sha256[:12]}...): '
+                            f'a plan of another trace; plan this one with peltier-chamber plan '
+                            f'{profile.source} --json {path}')
+    if interpolation is not None and field_('interpolation', str) != interpolation:
+        raise PlanError(f'plan {path}: interpolation {d["interpolation"]!r}, the player '
+                        f'interpolates {interpolation!r}')
+    if ambient_c is not None:
+        amb = field_('ambient_c', (int, float))
+        if amb != ambient_c:
+            raise PlanError(f'plan {path}: ambient_c {amb!r} degC, the player assumes '
+                            f'{ambient_c!r} degC (plan_ambient_c)')
+    return tuple(segments)

@@ -63,3 +63,48 @@ def test_plan_refusals_are_one_line(profile, tmp_path, capsys):
     bad.write_text('time_s,temperature_c\n0,4\n60,x\n')
     assert main(['plan', str(bad)]) == 2
     assert 'bad.csv:3' in capsys.readouterr().err
+
+
+def test_a_plan_file_is_read_for_its_trace_only(profile, tmp_path, capsys):
+    # the reference player's plan_file: the segments of `plan --json FILE`, refused with the
+    # file and the field when it is not this trace's, interpolation's or ambient's
+    from peltier_chamber.core.planning import PlanError, read_plan
+    from peltier_chamber.core.profiles import load_profile
+    out = tmp_path / 'plan.json'
+    assert main(['plan', str(profile), '--json', str(out), '--no-trajectories']) == 0
+    data = json.loads(out.read_text())
+    prof = load_profile(profile)
+    assert data['profile_sha256'] == prof.sha256 and data['interpolation'] == 'linear'
+    segs = read_plan(out, prof, 'linear', 20.0)
+    assert [s.to_dict() for s in segs] == data['infeasible'] and len(segs) >= 1
+    assert read_plan(out) == segs                       # nothing to check against: read only
+    other = tmp_path / 'other.csv'
+    other.write_text(PROFILE.replace('1800,8', '1800,7'))
+    with pytest.raises(PlanError, match=rf'plan {out}: profile_sha256 {prof.sha256[:12]}\.\.\. '
+                       rf'is not the trace played \({other}: '):
+        read_plan(out, load_profile(other))
+    with pytest.raises(PlanError, match=r"interpolation 'linear', the player interpolates 'hold'"):
+        read_plan(out, prof, 'hold')
+    with pytest.raises(PlanError, match=r'ambient_c 20.0 degC, the player assumes 25.0 degC'):
+        read_plan(out, prof, 'linear', 25.0)
+
+    def refused(d, fragment):
+        bad = tmp_path / 'bad.json'
+        bad.write_text(d if isinstance(d, str) else json.dumps(d))
+        with pytest.raises(PlanError, match=fragment):
+            read_plan(bad, prof, 'linear', 20.0)
+
+    refused('{"infeasible": [', rf'plan {tmp_path / "bad.json"}: not JSON')
+    refused([1], 'a JSON object expected, found list')
+    refused({k: v for k, v in data.items() if k != 'profile_sha256'},
+            "field 'profile_sha256' missing")
+    refused(dict(data, infeasible={}), "field 'infeasible' = {} is not a list")
+    refused(dict(data, ambient_c='20'), "field 'ambient_c' = '20' is not a number")
+    refused(dict(data, infeasible=[{'start_s': 0}]), r'infeasible\[0\] = .* is not a segment')
+    seg = data['infeasible'][0]
+    refused(dict(data, infeasible=[seg, seg]), r'infeasible\[1\] .* is not a finite interval '
+            'after the previous segment')
+    refused(dict(data, infeasible=[dict(seg, end_s=seg['start_s'] - 1)]),
+            r'infeasible\[0\] .* is not a finite interval')
+    with pytest.raises(PlanError, match=rf'plan {tmp_path / "none.json"}: cannot be read'):
+        read_plan(tmp_path / 'none.json')

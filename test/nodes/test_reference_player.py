@@ -1,0 +1,154 @@
+"""reference_player's ``infeasible_ahead`` (nodes/reference_player.py), samples fed straight
+into the node in lockstep (no graph, no wall-time race): from a plan file at the first sample;
+from its planning child at the first sample after the child has ended (the test waits for the
+child, then feeds time); a new profile re-plans; a child that fails is a WARN, not a flag."""
+import json
+import sys
+
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+from peltier_chamber.core.planning import InfeasibleAhead, PlanError, plan_profile
+from peltier_chamber.core.profiles import load_profile
+from peltier_chamber.nodes.reference_player import ReferencePlayer
+from peltier_chamber_msgs.srv import LoadProfile
+
+# 8 degC, a dip to -3 degC (below the cooling floor at 20 degC ambient) for 50 min, back to
+# 6 degC: one segment the plan cannot follow (too warm)
+DIP = 'time_s,temperature_c\n0,8\n1800,8\n2400,-3\n4200,-3\n5400,6\n10800,6\n'
+# a rise to 45 degC and back, later in the trace: another segment
+RISE = 'time_s,temperature_c\n0,20\n3600,20\n3660,45\n5400,45\n5460,20\n10800,20\n'
+AHEAD_S = 1800.0
+TIMES = [60.0 * k for k in range(0, 181)]       # 3 h of samples, one a minute
+
+
+@pytest.fixture
+def ctx():
+    c = rclpy.Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.try_shutdown(context=c)
+
+
+class Recorder:
+    def __init__(self):
+        self.values = []
+
+    def publish(self, msg):
+        self.values.append(msg.data)
+
+
+def make_player(ctx, profile, **params):
+    node = ReferencePlayer(namespace='/chamber', context=ctx, parameter_overrides=[
+        Parameter('use_sim_time', value=True), Parameter('profile', value=str(profile)),
+        Parameter('infeasible_ahead_s', value=AHEAD_S)]
+        + [Parameter(k, value=v) for k, v in params.items()])
+    node._infeasible_pub = Recorder()
+    return node
+
+
+def feed(node, times):
+    """One /clock per time; what infeasible_ahead published at each (None: nothing)."""
+    out = []
+    for t in times:
+        before = len(node._infeasible_pub.values)
+        node._on_clock(Clock(clock=Time(sec=int(t), nanosec=round((t % 1) * 1e9))))
+        new = node._infeasible_pub.values[before:]
+        assert len(new) <= 1
+        out.append(new[0] if new else None)
+    return out
+
+
+def expected(profile_path, times, first):
+    """The plan's flag at each time (profile time = chamber time here): its value at the
+    index ``first`` and at every change after it, None elsewhere."""
+    flag = InfeasibleAhead(plan_profile(load_profile(profile_path)).infeasible, AHEAD_S)
+    want, last = [], None
+    for i, t in enumerate(times):
+        v = flag(t) if i >= first else None
+        want.append(v if v is not None and v != last else None)
+        last = v if v is not None else last
+    return want
+
+
+@pytest.fixture
+def dip(tmp_path):
+    p = tmp_path / 'dip.csv'
+    p.write_text(DIP)
+    return p
+
+
+def test_a_plan_file_holds_from_the_first_sample(ctx, dip, tmp_path):
+    plan = tmp_path / 'plan.json'
+    plan.write_text(json.dumps(plan_profile(load_profile(dip)).to_dict(trajectories=False)))
+    node = make_player(ctx, dip, plan_file=str(plan))
+    try:
+        assert node._plan_proc is None                     # no child: the file is the plan
+        got = feed(node, TIMES)
+        want = expected(dip, TIMES, 0)
+        assert got == want
+        # the plan cannot follow 720-4860 s (the descent to -3 degC, begun early) nor
+        # 5340-5460 s (the rise to 6 degC): within 30 min from the first sample, so true there,
+        # false from the first sample after 5460 s (5520 s)
+        assert [(TIMES[i], v) for i, v in enumerate(got) if v is not None] == [
+            (0.0, True), (5520.0, False)]
+    finally:
+        node.destroy_node()
+
+
+def test_a_plan_file_of_another_trace_stops_the_node(ctx, dip, tmp_path):
+    rise = tmp_path / 'rise.csv'
+    rise.write_text(RISE)
+    plan = tmp_path / 'plan.json'
+    plan.write_text(json.dumps(plan_profile(load_profile(rise)).to_dict(trajectories=False)))
+    with pytest.raises(PlanError, match=rf'plan {plan}: profile_sha256 .* is not the trace '
+                       rf'played \({dip}: '):
+        make_player(ctx, dip, plan_file=str(plan))
+    with pytest.raises(PlanError, match=r"ambient_c 20.0 degC, the player assumes 25.0 degC"):
+        make_player(ctx, rise, plan_file=str(plan), plan_ambient_c=25.0)
+    with pytest.raises(PlanError, match=rf'plan {tmp_path / "none.json"}: cannot be read'):
+        make_player(ctx, rise, plan_file=str(tmp_path / 'none.json'))
+
+
+def test_the_planning_child_then_a_new_profile(ctx, dip, tmp_path):
+    node = make_player(ctx, dip)
+    try:
+        child = node._plan_proc
+        assert child is not None and child.args[1:4] == ['-m', 'peltier_chamber', 'plan']
+        assert child.wait(timeout=300) == 0           # lockstep: the test waits, then feeds
+        got = feed(node, TIMES[:90])
+        assert got == expected(dip, TIMES[:90], 0) and got[0] is True
+        assert node._plan_status == 'ready' and node._plan_proc is None
+        # another trace: false at once, then its own plan from the first sample after its child
+        rise = tmp_path / 'rise.csv'
+        rise.write_text(RISE)
+        res = node._on_load(LoadProfile.Request(path=str(rise), start_now=True),
+                            LoadProfile.Response())
+        assert res.success, res.message
+        assert node._infeasible_pub.values[-1] is False
+        assert node._plan_proc.wait(timeout=300) == 0
+        n = len(node._infeasible_pub.values)
+        got = feed(node, [TIMES[90] + t for t in TIMES])   # the new profile starts at 90 min
+        flag = InfeasibleAhead(plan_profile(load_profile(rise)).infeasible, AHEAD_S)
+        changes = [flag(t) for t in TIMES]
+        want = [v if (i == 0 and v is not False) or (i > 0 and v != changes[i - 1]) else None
+                for i, v in enumerate(changes)]
+        assert got == want and True in got and node._infeasible_pub.values[n:][-1] is False
+    finally:
+        node.destroy_node()
+
+
+def test_a_child_that_fails_is_a_warn_and_no_flag(ctx, dip, monkeypatch):
+    monkeypatch.setattr(sys, 'executable', '/bin/false')     # the child exits 1, says nothing
+    node = make_player(ctx, dip)
+    try:
+        assert node._plan_proc.wait(timeout=60) == 1
+        assert feed(node, TIMES[:5]) == [None] * 5
+        assert node._plan_status == 'failed'
+        assert node._notice[0] == ('no plan: peltier-chamber plan exit 1; infeasible_ahead is '
+                                   'not published')
+    finally:
+        node.destroy_node()
