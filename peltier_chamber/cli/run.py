@@ -81,6 +81,9 @@ def _resume_plan(args):
         if bad:
             raise ConfigError(f'--resume {args.resume}: {flag} cannot be used with a resume '
                               '(the trial folder is the bag; one chamber)')
+    if getattr(args, 'plan_file', ''):
+        raise ConfigError(f'--resume {args.resume}: --plan-file cannot be used with a resume '
+                          '(the resumed player plans its trace in a child process)')
     # options given on the command line (not their defaults) must match the trial
     plan = plan_resume(
         args.resume,

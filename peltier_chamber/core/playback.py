@@ -134,7 +134,8 @@ class Playback:
             self._offset_s = t_s - self.profile_time_s
             if self.profile_start_s is None:
                 self.profile_start_s = t_s
-        elif self.mode is not Mode.PROFILE and self._offset_s is not None:
+        elif (self.mode is not Mode.PROFILE and self._offset_s is not None
+              and self.last_t_s is not None):
             self._offset_s += t_s - self.last_t_s       # the profile clock stands still
         self.last_t_s = t_s
         if self.mode in (Mode.PROFILE, Mode.COMPLETE):
@@ -220,6 +221,46 @@ class Playback:
         self.profile_time_s = float(profile_time_s)
         self._offset_s = float(chamber_time_s) - float(profile_time_s)
         self.profile_start_s = self._offset_s
+
+    def snapshot(self) -> dict | None:
+        """What a restarted player needs to continue this playback (JSON-able; after an
+        :meth:`advance`), or None before the profile has started (pre-conditioning starts
+        over): the mode, the profile time at the last sample's chamber time, the held value,
+        and which trace (:attr:`Profile.sha256`, its file, the interpolation). The profile clock
+        runs with the chamber clock in ``PROFILE`` mode, so a snapshot stays true until the
+        next command, the start or the end: taking one then is enough (:meth:`restore`)."""
+        if self.last_t_s is None or self.mode is Mode.PRECONDITION:
+            return None
+        return {'mode': self.mode.value, 'profile_time_s': self.profile_time_s,
+                'chamber_time_s': self.last_t_s, 'hold_c': self.hold_c,
+                'profile_start_s': self.profile_start_s, 'profile': self.profile.source,
+                'profile_sha256': self.profile.sha256, 'interpolation': self.interpolation}
+
+    def restore(self, snap: dict, t_s: float, elapsed_wall_s: float = math.nan) -> float:
+        """Continue a :meth:`snapshot` of a playback of this profile at the first sample
+        ``t_s`` (call before the first :meth:`advance`); returns the profile time it continues
+        at. ``PROFILE`` (and ``COMPLETE``): the profile clock ran on while the player was down,
+        so profile time = snapshot's + (``t_s`` - its chamber time); a chamber clock that
+        restarted (``t_s`` before the snapshot) places it by ``elapsed_wall_s``, the wall time
+        since the snapshot. ``PAUSED``, ``MANUAL``: the same profile time and the same held
+        value (the clock stood still)."""
+        mode = Mode(snap['mode'])
+        pt, c = float(snap['profile_time_s']), float(snap['chamber_time_s'])
+        now = pt
+        if mode in (Mode.PROFILE, Mode.COMPLETE) and t_s >= c:
+            self.continue_at(pt, c)
+            now = pt + (t_s - c)
+        else:
+            if mode in (Mode.PROFILE, Mode.COMPLETE) and is_finite_number(elapsed_wall_s):
+                now = pt = pt + max(elapsed_wall_s, 0.0)
+            self.continue_at(pt, t_s)
+        if mode in (Mode.PAUSED, Mode.MANUAL):
+            self.mode, self.hold_c = mode, float(snap['hold_c'])
+        if snap.get('profile_start_s') is not None and t_s >= c:
+            # where the profile started, as first published (on the same chamber clock; a
+            # clock that restarted gets continue_at's start on the new clock)
+            self.profile_start_s = float(snap['profile_start_s'])
+        return now
 
     # --- commands ----------------------------------------------------------------------------
     def set_manual(self, value_c: float) -> None:

@@ -167,22 +167,25 @@ def _ros_value(v) -> str:
 
 
 def _state_dir() -> Path:
-    """A private directory for plant_sim's state file (removed when the chamber stops)."""
+    """A private directory for the state files of reference_player and plant_sim (removed
+    when the chamber stops)."""
     import tempfile
     return Path(tempfile.mkdtemp(prefix='peltier_chamber-'))
 
 
 def chamber_parameters(spec: ChamberSpec, resume=None, state_dir: Path | None = None
                        ) -> dict[str, dict]:
-    """Every node's parameters: ``spec.parameters()``, plus, with ``state_dir``, plant_sim's
-    ``state_file`` there (a killed plant_sim restarted with the same command continues its
-    clock, ``docs/resume.md``), plus, for a resume (a
+    """Every node's parameters: ``spec.parameters()``, plus, with ``state_dir``, the state
+    files of reference_player and plant_sim there (a killed player or plant_sim restarted with
+    the same command continues its trace or its clock, ``docs/resume.md``), plus, for a resume (a
     :class:`~peltier_chamber.nodes.resume.ResumePlan`), the start state of the resumed trial
     (:meth:`~peltier_chamber.nodes.resume.ResumePlan.node_parameters`, its plant state
     written into the state file): one path for a chamber in one process and one process per
     node."""
     params = spec.parameters()
     state_file = None
+    if state_dir is not None:
+        params['reference_player']['state_file'] = str(state_dir / 'reference_player.state.json')
     if state_dir is not None and 'plant_sim' in params:
         state_file = str(state_dir / 'plant_sim.state.json')
         params['plant_sim']['state_file'] = state_file
@@ -251,14 +254,15 @@ def _die_with_parent() -> None:
 
 
 class ProcessChamber:
-    """One OS process per node of one chamber; plant_sim keeps its state file in a private
-    directory (a killed plant_sim restarted with the same command line continues its clock);
+    """One OS process per node of one chamber; reference_player and plant_sim keep their
+    state files in a private directory (a killed one restarted with the same command line
+    continues its trace or its clock);
     ``resume``: a :class:`~peltier_chamber.nodes.resume.ResumePlan` to continue."""
 
     def __init__(self, spec: ChamberSpec, resume=None) -> None:
         self.spec = spec
         self.procs: list[subprocess.Popen] = []
-        self.state_dir = _state_dir() if spec.plant != 'hardware' else None
+        self.state_dir = _state_dir()
         try:
             params = chamber_parameters(spec, resume, self.state_dir)
         except BaseException:
@@ -847,6 +851,9 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
         if bad:
             raise ConfigError(f'--resume {args.resume}: {flag} cannot be used with a resume '
                               '(the trial folder is the bag; one chamber)')
+    if getattr(args, 'plan_file', ''):
+        raise ConfigError(f'--resume {args.resume}: --plan-file cannot be used with a resume '
+                          '(the resumed player plans its trace in a child process)')
     s = specs[0]
     plan = plan_resume(args.resume, profile=args.profile or None,
                        controller_set=s.controller_set if 'controller' in given else None,

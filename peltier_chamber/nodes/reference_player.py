@@ -24,6 +24,14 @@
   status carries. A first sample *before* ``start_chamber_time_s`` (the device rebooted and its
   clock restarted) places the profile by the host's UTC clock instead:
   ``start_profile_time_s`` + the wall time since ``start_wall_time_s``.
+* Restart: with ``state_file`` the node keeps its playback's snapshot there (mode, profile
+  time at a chamber time, held value, which trace; written when the profile starts, after each
+  command and at the end, renamed into place); a node started when that file exists continues
+  it (:meth:`~peltier_chamber.core.playback.Playback.restore`: the profile clock ran on while
+  the node was down, a pause or a manual hold is kept) and wins over ``start_profile_time_s``.
+  A file it cannot use (unreadable, its trace gone or changed) is a WARN and the profile
+  starts afresh. ``chamber_bringup --processes`` gives the player a state file in the chamber's
+  private directory, so a killed player restarted with the same command line continues.
 * ``infeasible_ahead`` (std_msgs/Bool, latched, published when it changes): true while a
   segment the plan cannot follow (:func:`~peltier_chamber.core.planning.plan_profile`, the LP on
   the identified model at ``plan_ambient_c``; ``peltier-chamber plan``) overlaps the next
@@ -39,6 +47,7 @@
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -55,10 +64,10 @@ from std_srvs.srv import Trigger
 from peltier_chamber_msgs.msg import ReferencePreview
 from peltier_chamber_msgs.srv import LoadProfile
 
-from ..core.errors import PeltierChamberError
+from ..core.errors import PeltierChamberError, is_finite_number
 from ..core.planning import InfeasibleAhead, read_plan
 from ..core.playback import PREVIEW_STEP_S, Mode, Playback, PreconditionParams
-from ..core.profiles import ProfileLimits, load_profile
+from ..core.profiles import INTERPOLATIONS, ProfileLimits, load_profile
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node
 from .ready import ReadyAnnouncer
 from .topics import TOPICS, from_stamp, temperature_msg, to_ns, to_stamp
@@ -101,6 +110,10 @@ PARAMS = [
     Param('start_wall_time_s', math.nan, 'resume: UTC time (s since the epoch) of '
           'start_chamber_time_s, for a chamber clock that restarted (device reboot)',
           read_only=True),
+    Param('state_file', '', 'keep the playback state here (written when the profile starts, '
+          'after every command and at its end) and, when it exists at start, continue from it: '
+          'a killed player restarted with the same command line continues its trace '
+          '(chamber_bringup --processes sets it; docs/resume.md)', read_only=True),
     Param('infeasible_ahead_s', 1800.0, 'infeasible_ahead turns true this much profile time '
           'before a segment the plan cannot follow (0: no plan, not published), s', 0.0,
           86400.0, read_only=True),
@@ -122,11 +135,20 @@ class ReferencePlayer(Node):
         super().__init__('reference_player', **kwargs)
         p = declare(self, PARAMS)
         self._limits = ProfileLimits(p['min_c'], p['max_c'], p['max_gap_s'])
-        profile = load_profile(p['profile'] or default_profile_path(), self._limits)
+        profile = given = load_profile(p['profile'] or default_profile_path(), self._limits)
         pc = PreconditionParams(p['precondition'], p['precondition_tolerance_c'],
                                 p['precondition_hold_s'], p['precondition_timeout_s'],
                                 p['precondition_filter_s'])
-        self.playback = Playback(profile, p['interpolation'], pc)
+        interpolation = p['interpolation']
+        self._fresh = (given, interpolation, pc)     # what a fresh start plays
+        self._state_file = p['state_file']
+        self._state_note = None             # a state file that could not be used (a WARN)
+        self._restore = self._read_state(given) if self._state_file else None
+        if self._restore is not None:
+            profile, interpolation = self._restore['_profile'], self._restore['interpolation']
+        self._state_dirty = False
+        self._queued = []                   # commands before the first sample of a restart
+        self.playback = Playback(profile, interpolation, pc)
         self._dt_s = p['dt_s']
         self._start = (p['start_profile_time_s'], p['start_chamber_time_s'],
                        p['start_wall_time_s'])
@@ -162,7 +184,8 @@ class ReferencePlayer(Node):
         self._infeasible_last: bool | None = None
         if self._ahead_s > 0:
             self._infeasible_pub = self.create_publisher(Bool, 'infeasible_ahead', LATCHED_QOS)
-            if p['plan_file']:          # refused at start, as a bad profile is
+            if p['plan_file'] and profile is given and interpolation == p['interpolation']:
+                # refused at start, as a bad profile is
                 self._plan = InfeasibleAhead(read_plan(p['plan_file'], profile,
                                                        p['interpolation'],
                                                        self._plan_ambient_c), self._ahead_s)
@@ -170,7 +193,7 @@ class ReferencePlayer(Node):
                 self.get_logger().info(f'plan {p["plan_file"]}: '
                                        f'{len(self._plan.segments)} infeasible segment(s)')
             else:
-                self._start_plan(profile, p['interpolation'])
+                self._start_plan(profile, interpolation)
         self.create_subscription(Float64, 'setpoint', self._on_setpoint, DATA_QOS)
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
@@ -192,6 +215,9 @@ class ReferencePlayer(Node):
                                                  if self._preview_pub is not None else []),
                        cycle_inputs)
         self._update_diag()
+        if self._state_note is not None:
+            self.get_logger().warning(self._state_note)
+            self._warn(self._state_note)
         self.get_logger().info(f'playing {profile.source}: {profile.t_s.size} samples, '
                                f'{profile.duration_s / 3600:.2f} h ({p["interpolation"]})')
 
@@ -232,6 +258,7 @@ class ReferencePlayer(Node):
         self._start = None
         if math.isnan(pt):
             return
+        self._state_dirty = True                # the resumed position is the first snapshot
         t_ref = t_s if math.isnan(t_ref) else t_ref
         restarted = t_s < t_ref - 1e-6
         if restarted:                  # the chamber clock restarted: place it by UTC time
@@ -256,6 +283,95 @@ class ReferencePlayer(Node):
             self.get_logger().warning(text)
             self._diag.values.update({k: f'{v:.17g}' if isinstance(v, float) else v
                                       for k, v in self.gap.items()})
+            self._warn(text)
+
+    # --- restart: the state file -------------------------------------------------------------
+    def _read_state(self, profile):
+        """The snapshot in ``state_file`` (:meth:`Playback.snapshot`, with the wall time it was
+        taken) and the profile it plays (``_profile``: this node's, or the one loaded later by
+        ``~/load_profile`` when its file still holds the same samples), or None: no file, or one
+        that cannot be used (why: a WARN once the node is up; the trace starts afresh)."""
+        path = self._state_file
+        if not os.path.exists(path):
+            return None
+        def number(key, low=-math.inf, none=False):
+            v = snap[key]
+            if v is None and none:
+                return
+            if not (is_finite_number(v) and v >= low):
+                raise ValueError(f'{key} = {v!r}')
+        try:
+            with open(path) as f:
+                snap = json.load(f)
+            mode = Mode(snap['mode'])
+            number('profile_time_s', 0.0)
+            number('chamber_time_s')
+            number('wall_time_s')
+            number('profile_start_s', none=True)
+            if mode in (Mode.PAUSED, Mode.MANUAL):
+                number('hold_c')
+            sha, source = snap['profile_sha256'], snap['profile']
+            if snap['interpolation'] not in INTERPOLATIONS:
+                raise ValueError(f'interpolation {snap["interpolation"]!r}')
+            configured = snap['configured_sha256']
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            self._state_note = (f'state file {path}: unreadable ({exc}): the profile starts '
+                                'afresh')
+            return None
+        if configured != profile.sha256:
+            self._state_note = (f'state file {path}: of a trial of another profile (this '
+                                f'node plays {profile.source}): the profile starts afresh')
+            return None
+        if sha != profile.sha256:
+            try:
+                profile = load_profile(source, self._limits)
+            except (PeltierChamberError, OSError) as exc:
+                profile = None
+                why = str(exc)
+            else:
+                why = f'{source} has other samples now'
+            if profile is None or profile.sha256 != sha:
+                self._state_note = (f'state file {path}: its profile cannot be played again '
+                                    f'({why}): the profile starts afresh')
+                return None
+        return dict(snap, _profile=profile)
+
+    def _restart(self, t_s: float) -> None:
+        """The first sample after a restart: the playback continues its snapshot."""
+        snap, self._restore, self._start = self._restore, None, None
+        try:
+            pt = self.playback.restore(snap, t_s,
+                                       max(time.time() - float(snap['wall_time_s']), 0.0))
+        except (PeltierChamberError, ValueError, TypeError, KeyError) as exc:
+            given, interpolation, pc = self._fresh
+            self.playback = Playback(given, interpolation, pc)
+            text = f'state file {self._state_file}: cannot be continued ({exc}): the profile starts afresh'
+            self.get_logger().warning(text)
+            self._warn(text)
+            return
+        self._start_pub.publish(Float64(data=self.playback.profile_start_s))
+        self._diag.values['restarted_from'] = self._state_file
+        self._state_dirty = True
+        self.get_logger().info(f'restarted from {self._state_file}: {snap["profile"]} at '
+                               f'profile time {pt:.1f} s ({snap["mode"]}) at t = {t_s:.1f} s')
+
+    def _write_state(self) -> None:
+        """The snapshot to ``state_file`` (a new file renamed over the old: a kill leaves
+        the old one or the new one, never half of one)."""
+        self._state_dirty = False
+        snap = self.playback.snapshot()
+        if snap is None:
+            return
+        snap['wall_time_s'] = time.time()
+        snap['configured_sha256'] = self._fresh[0].sha256   # whose trial (the node's profile)
+        tmp = f'{self._state_file}.tmp'
+        try:
+            with open(tmp, 'w') as f:
+                json.dump(snap, f)
+            os.replace(tmp, self._state_file)
+        except OSError as exc:
+            text = f'state file {self._state_file}: cannot be written ({exc})'
+            self.get_logger().warning(text)
             self._warn(text)
 
     # --- the plan: infeasible_ahead ---------------------------------------------------------
@@ -347,13 +463,17 @@ class ReferencePlayer(Node):
 
     def _advance(self, t_s: float, air_c: float) -> None:
         pb = self.playback
-        if self._start is not None:
+        if self._restore is not None:
+            self._restart(t_s)
+        elif self._start is not None:
             self._continue(t_s)
         was_started = pb.profile_start_s is not None
         value = pb.advance(t_s, air_c)
         if value is None:
             return                  # the same sample twice (or time going back): publish once
         self._prev_ns = round(t_s * 1e9)
+        while self._queued:     # what came before the first sample, in order, from the next
+            self._queued.pop(0)()          # sample on (as every command), after the restart
         if not was_started and pb.profile_start_s is not None:
             self._start_pub.publish(Float64(data=pb.profile_start_s))
             if pb.precondition.enabled:
@@ -365,6 +485,9 @@ class ReferencePlayer(Node):
         if pb.completed_now:
             self._done_pub.publish(Bool(data=True))
             self.get_logger().info(f'profile complete at t = {t_s:.0f} s')
+        if self._state_file and (self._state_dirty or pb.completed_now or (
+                not was_started and pb.profile_start_s is not None)):
+            self._write_state()
         if self._preview_pub is not None:       # before the reference: the air loop's trigger
             m = ReferencePreview(step_s=PREVIEW_STEP_S, temperature_c=pb.preview(
                 self._preview_n, PREVIEW_STEP_S).tolist())
@@ -387,20 +510,40 @@ class ReferencePlayer(Node):
                                       f'[{lim.min_c}, {lim.max_c}] °C or not finite')
             self._diag.set('WARN', f'setpoint {v!r} refused (range [{lim.min_c}, {lim.max_c}])')
             return
-        self.playback.set_manual(v)
+        self._command(lambda: self.playback.set_manual(v))
         self.get_logger().info(f'manual hold at {v} °C')
         self._update_diag()
 
+    def _continuing(self) -> bool:
+        """Whether the first sample will continue a trial (a restart or a resume), which would
+        overwrite a command given before it."""
+        return self._restore is not None or (self._start is not None
+                                             and not math.isnan(self._start[0]))
+
+    def _command(self, apply) -> bool:
+        """Apply a command now, or after the first sample has placed a continued trial
+        (True: queued)."""
+        self._state_dirty = True
+        if self._continuing():
+            self._queued.append(apply)
+            return True
+        apply()
+        return False
+
     def _on_pause(self, request, response):
-        self.playback.pause()
         response.success = True
+        if self._command(lambda: self.playback.pause()):
+            response.message = 'pauses at the first sample, once the trial is continued there'
+            return response
         response.message = f'{self.playback.mode.value}: holding {self.playback.hold_c:.3f} °C'
         self._update_diag()
         return response
 
     def _on_resume(self, request, response):
-        self.playback.resume()
         response.success = True
+        if self._command(lambda: self.playback.resume()):
+            response.message = 'resumes at the first sample, once the trial is continued there'
+            return response
         response.message = (f'{self.playback.mode.value} at {self.playback.profile_time_s:.0f} s '
                             'of the profile')
         self._update_diag()
@@ -410,6 +553,8 @@ class ReferencePlayer(Node):
         try:
             profile = load_profile(request.path, self._limits)
             self.playback.load(profile, request.interpolation or None, request.start_now)
+            self._restore = self._start = None     # another trace, from its start
+            self._queued.clear()
         except (PeltierChamberError, OSError) as exc:
             response.success = False
             response.message = str(exc)
@@ -417,6 +562,7 @@ class ReferencePlayer(Node):
             self._warn(f'load_profile refused: {exc}')
             return response
         self._done_pub.publish(Bool(data=False))
+        self._state_dirty = True
         if self._infeasible_pub is not None:      # the new trace's plan
             self._infeasible_last = False
             self._infeasible_pub.publish(Bool(data=False))

@@ -114,3 +114,60 @@ def test_preview_is_what_the_playback_will_play():
     pb2.set_manual(6.5)
     pb2.advance(1.0)
     assert pb2.preview(3, 10.0).tolist() == [6.5, 6.5, 6.5]
+
+
+def restarted(pb, t_s, elapsed_wall_s=math.nan):
+    """A new playback continuing ``pb``'s snapshot at its first sample ``t_s``."""
+    snap = pb.snapshot()
+    new = Playback(RAMP)
+    return new, new.restore(snap, t_s, elapsed_wall_s)
+
+
+def test_a_snapshot_continues_the_profile_clock_across_a_restart():
+    pb = Playback(RAMP)
+    assert pb.snapshot() is None                             # nothing played yet
+    [pb.advance(t) for t in (100.0, 110.0)]                  # the profile started at 100 s
+    pb.pause()
+    [pb.advance(t) for t in (120.0, 130.0)]                  # paused 20 s at profile time 10 s
+    pb.resume()
+    assert pb.advance(140.0) == pytest.approx(2.0)           # profile time 20 s
+    snap = pb.snapshot()
+    assert snap == {'mode': 'profile', 'profile_time_s': pytest.approx(20.0),
+                    'chamber_time_s': 140.0, 'hold_c': pytest.approx(1.0),
+                    'profile_start_s': 100.0, 'profile': 'ramp',
+                    'profile_sha256': RAMP.sha256, 'interpolation': 'linear'}
+    # down from 140 s to 175 s: the clock ran on, profile time 55 s at 175 s
+    new, now = restarted(pb, 175.0)
+    assert now == pytest.approx(55.0)
+    assert new.advance(175.0) == pytest.approx(5.5) and new.profile_start_s == 100.0
+    assert new.advance(185.0) == pytest.approx(6.5) and new.mode is Mode.PROFILE
+    # the chamber clock restarted (a device reboot: 3 s), 40 s of wall time since the snapshot
+    new, now = restarted(pb, 3.0, 40.0)
+    assert now == pytest.approx(60.0) and new.advance(3.0) == pytest.approx(6.0)
+    assert new.advance(13.0) == pytest.approx(7.0)
+    assert new.profile_start_s == pytest.approx(3.0 - 60.0)   # on the new clock
+    new, now = restarted(pb, 3.0, -5.0)                       # the host's clock stepped back
+    assert now == pytest.approx(20.0)
+
+
+def test_a_snapshot_keeps_a_pause_or_a_manual_hold_and_the_end():
+    pb = Playback(RAMP)
+    [pb.advance(t) for t in (0.0, 30.0)]
+    pb.pause()
+    pb.advance(40.0)
+    new, now = restarted(pb, 500.0)                          # paused: the clock stood still
+    assert now == pytest.approx(30.0)
+    assert [new.advance(t) for t in (500.0, 510.0)] == [pytest.approx(3.0)] * 2
+    new.resume()
+    assert new.advance(520.0) == pytest.approx(3.0 + 1.0)    # on from 30 s: 10 s later
+    pb.set_manual(-2.5)
+    pb.advance(50.0)
+    new, _ = restarted(pb, 900.0)
+    assert new.mode is Mode.MANUAL and new.advance(900.0) == -2.5
+    new.resume()
+    assert new.advance(910.0) == pytest.approx(4.0)          # 30 s + the 10 s since resume
+    pb.resume()
+    [pb.advance(t) for t in (60.0, 200.0)]
+    assert pb.mode is Mode.COMPLETE
+    new, _ = restarted(pb, 300.0)
+    assert new.advance(300.0) == 10.0 and new.mode is Mode.COMPLETE and new.completed_now

@@ -15,6 +15,7 @@ from peltier_chamber.core.planning import InfeasibleAhead, PlanError, plan_profi
 from peltier_chamber.core.profiles import load_profile
 from peltier_chamber.nodes.reference_player import ReferencePlayer
 from peltier_chamber_msgs.srv import LoadProfile
+from std_srvs.srv import Trigger
 
 # 8 degC, a dip to -3 degC (below the cooling floor at 20 degC ambient) for 50 min, back to
 # 6 degC: one segment the plan cannot follow (too warm)
@@ -152,3 +153,142 @@ def test_a_child_that_fails_is_a_warn_and_no_flag(ctx, dip, monkeypatch):
                                    'not published')
     finally:
         node.destroy_node()
+
+
+# --- restart from the state file ---------------------------------------------------------------
+RAMP = 'time_s,temperature_c\n0,0\n1000,10\n'          # 0.01 degC per second of profile time
+
+
+class References(Recorder):
+    def publish(self, msg):
+        self.values.append(round(msg.temperature, 9))
+
+
+def player_with_state(ctx, profile, state, **params):
+    node = make_player(ctx, profile, state_file=str(state), infeasible_ahead_s=0.0, **params)
+    node._pub = References()
+    node._start_pub = Recorder()
+    return node
+
+
+def play(node, times):
+    before = len(node._pub.values)
+    for t in times:
+        node._on_clock(Clock(clock=Time(sec=int(t))))
+    return node._pub.values[before:]
+
+
+def test_a_restarted_player_continues_its_trace_its_pause_and_its_loaded_profile(ctx,
+                                                                                  tmp_path):
+    ramp = tmp_path / 'ramp.csv'
+    ramp.write_text(RAMP)
+    state = tmp_path / 'player.state.json'
+    a = player_with_state(ctx, ramp, state)
+    assert play(a, [100, 110, 120]) == [0.0, 0.1, 0.2]        # the profile starts at 100 s
+    assert json.loads(state.read_text())['profile_start_s'] == 100.0
+    a.destroy_node()                                          # killed at 120 s
+    b = player_with_state(ctx, ramp, state)                   # the same command line
+    # down 120 s to 300 s: the trace ran on (profile time 200 s at 300 s), same start
+    assert play(b, [300, 310]) == [2.0, 2.1] and b._start_pub.values == [100.0]
+    assert b._diag.values['restarted_from'] == str(state)
+    b._on_pause(None, Trigger.Response())
+    assert play(b, [320, 330]) == [2.1, 2.1]
+    b.destroy_node()
+    c = player_with_state(ctx, ramp, state)
+    assert play(c, [900, 910]) == [2.1, 2.1]                  # still paused at 210 s
+    c._on_resume(None, Trigger.Response())
+    assert play(c, [920]) == [2.2]                            # on from 210 s, 10 s later
+    rise = tmp_path / 'rise.csv'
+    rise.write_text('time_s,temperature_c\n0,20\n100,30\n')
+    res = c._on_load(LoadProfile.Request(path=str(rise), start_now=True), LoadProfile.Response())
+    assert res.success and play(c, [930, 940]) == [20.0, 21.0]
+    c.destroy_node()
+    d = player_with_state(ctx, ramp, state)                   # the loaded profile goes on
+    assert play(d, [960]) == [23.0] and d.playback.profile.source == str(rise)
+    d.destroy_node()
+    # its file changed meanwhile: a WARN, and this node's own profile from its start
+    rise.write_text('time_s,temperature_c\n0,25\n100,30\n')
+    e = player_with_state(ctx, ramp, state)
+    assert e._notice[0].startswith(f'state file {state}: its profile cannot be played again '
+                                   f'({rise} has other samples now): the profile starts afresh')
+    assert play(e, [1000, 1010]) == [0.0, 0.1]
+    e.destroy_node()
+    state.write_text('{"mode": "profile"')
+    f = player_with_state(ctx, ramp, state)
+    assert f._notice[0].startswith(f'state file {state}: unreadable (')
+    assert play(f, [5, 15]) == [0.0, 0.1]
+    f.destroy_node()
+
+
+def test_a_restart_keeps_commands_given_before_its_first_sample_and_its_clock(ctx, tmp_path,
+                                                                              monkeypatch):
+    import types
+    from peltier_chamber.nodes import reference_player
+    ramp = tmp_path / 'ramp.csv'
+    ramp.write_text(RAMP)
+    state = tmp_path / 'player.state.json'
+    # a resumed player (start_profile_time_s: profile 500 s at chamber time 1000 s) takes its
+    # first snapshot at its first sample
+    a = player_with_state(ctx, ramp, state, start_profile_time_s=500.0,
+                          start_chamber_time_s=1000.0)
+    assert play(a, [1000, 1010]) == [5.0, 5.1]
+    snap = json.loads(state.read_text())
+    assert (snap['profile_time_s'], snap['chamber_time_s']) == (500.0, 1000.0)
+    a.destroy_node()
+    # restarted with the same command line: the state wins over start_*; a pause asked for
+    # before the first sample comes after the trial is placed (not lost under the restore)
+    b = player_with_state(ctx, ramp, state, start_profile_time_s=500.0,
+                          start_chamber_time_s=1000.0)
+    res = b._on_pause(None, Trigger.Response())
+    assert res.success and res.message.startswith('pauses at the first sample')
+    assert play(b, [1100, 1110]) == [6.0, 6.0] and b.gap is None     # no resume gap
+    b.destroy_node()
+    # the chamber clock restarted (a device reboot) while it was paused: still paused at 600 s
+    c = player_with_state(ctx, ramp, state)
+    assert play(c, [2]) == [6.0] and c.playback.mode.value == 'paused'
+    c._on_resume(None, Trigger.Response())
+    assert play(c, [12, 22]) == [6.1, 6.2]
+    c.destroy_node()
+    # playing, and the clock restarted: placed by UTC time since the snapshot (40 s)
+    wall = json.loads(state.read_text())['wall_time_s']
+    monkeypatch.setattr(reference_player, 'time', types.SimpleNamespace(
+        time=lambda: wall + 40.0, monotonic=reference_player.time.monotonic))
+    d = player_with_state(ctx, ramp, state)
+    assert play(d, [5]) == [6.5] and d._start_pub.values == [pytest.approx(5 - 650.0)]
+    d.destroy_node()
+    monkeypatch.undo()
+    # load_profile before the first sample: the new trace from its start, not the old clock
+    e = player_with_state(ctx, ramp, state)
+    rise = tmp_path / 'rise.csv'
+    rise.write_text('time_s,temperature_c\n0,20\n100,30\n')
+    assert e._on_load(LoadProfile.Request(path=str(rise), start_now=True),
+                      LoadProfile.Response()).success
+    assert play(e, [3000, 3010]) == [20.0, 21.0]
+    e.destroy_node()
+
+
+def test_a_state_file_of_another_trial_or_torn_starts_afresh(ctx, tmp_path):
+    ramp, other = tmp_path / 'ramp.csv', tmp_path / 'other.csv'
+    ramp.write_text(RAMP)
+    other.write_text('time_s,temperature_c\n0,5\n1000,6\n')
+    state = tmp_path / 'player.state.json'
+    a = player_with_state(ctx, other, state)
+    play(a, [0, 500])
+    a.destroy_node()
+    b = player_with_state(ctx, ramp, state)            # a leftover file of another trial
+    assert b._notice[0].startswith(f'state file {state}: of a trial of another profile (this '
+                                   f'node plays {ramp}): the profile starts afresh')
+    assert play(b, [600, 610]) == [0.0, 0.1]
+    b.destroy_node()
+    snap = json.loads(state.read_text())
+    for bad, why in ((dict(snap, mode='paused', hold_c=None), 'hold_c = None'),
+                     (dict(snap, profile_time_s=-1.0), 'profile_time_s = -1.0'),
+                     (dict(snap, chamber_time_s='600'), "chamber_time_s = '600'"),
+                     ({k: v for k, v in snap.items() if k != 'configured_sha256'},
+                      "'configured_sha256'")):
+        state.write_text(json.dumps(bad))
+        c = player_with_state(ctx, ramp, state)
+        assert c._notice[0].startswith(f'state file {state}: unreadable (') and why in \
+            c._notice[0], c._notice[0]
+        assert play(c, [700, 710]) == [0.0, 0.1]
+        c.destroy_node()

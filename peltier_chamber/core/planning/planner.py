@@ -518,14 +518,14 @@ def read_plan(path, profile=None, interpolation: str | None = None,
         return v
 
     segments = []
+    keys = ('start_s', 'end_s', 'worst_error_c')
     for i, seg in enumerate(field_('infeasible', list)):
-        try:
-            s = InfeasibleSegment.from_dict(seg)
-        except (KeyError, TypeError, ValueError) as exc:
+        if not (isinstance(seg, dict) and all(
+                k in seg and is_finite_number(seg[k]) for k in keys)):
             raise PlanError(f'plan {path}: infeasible[{i}] = {seg!r} is not a segment '
-                            f'(start_s, end_s, worst_error_c): {exc}') from None
-        if not (math.isfinite(s.start_s) and math.isfinite(s.end_s) and s.end_s >= s.start_s
-                and (not segments or s.start_s > segments[-1].end_s)):
+                            f'({", ".join(keys)}: finite numbers)')
+        s = InfeasibleSegment.from_dict(seg)
+        if not (s.end_s >= s.start_s and (not segments or s.start_s > segments[-1].end_s)):
             raise PlanError(f'plan {path}: infeasible[{i}] [{s.start_s}, {s.end_s}] s is not a '
                             'finite interval after the previous segment')
         segments.append(s)

@@ -101,6 +101,11 @@ def test_a_plan_file_is_read_for_its_trace_only(profile, tmp_path, capsys):
     refused(dict(data, infeasible={}), "field 'infeasible' = {} is not a list")
     refused(dict(data, ambient_c='20'), "field 'ambient_c' = '20' is not a number")
     refused(dict(data, infeasible=[{'start_s': 0}]), r'infeasible\[0\] = .* is not a segment')
+    seg0 = data['infeasible'][0]
+    for bad in ('720', True, float('nan')):
+        refused(dict(data, infeasible=[dict(seg0, worst_error_c=bad)]),
+                r'infeasible\[0\] = .* is not a segment \(start_s, end_s, worst_error_c: '
+                'finite numbers\)')
     seg = data['infeasible'][0]
     refused(dict(data, infeasible=[seg, seg]), r'infeasible\[1\] .* is not a finite interval '
             'after the previous segment')
