@@ -11,6 +11,7 @@ import struct
 import threading
 import time
 
+import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
@@ -166,13 +167,14 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
     prof = write_profile(tmp_path / 'p.csv', [(0, 5.0), (900, 5.0), (1800, 8.0), (3600, 4.0)])
     ns = '/chamber'
     air, duty, progress = f'{ns}/air_temperature', f'{ns}/duty', f'{ns}/progress'
+    preview = f'{ns}/reference_preview'
     state = {'clients': [], 'bad': [], 'next': 800}
 
     def make(ctx):
         lv = LiveView(namespace=ns, context=ctx, parameter_overrides=[
             Parameter('port', value=0), Parameter('max_rate_hz', value=50.0),
             Parameter('duration_s', value=3600.0)])
-        good = Client(lv.port, [air, duty, progress, '/diagnostics'])
+        good = Client(lv.port, [air, duty, progress, '/diagnostics', preview])
         good.start()
         state['clients'].append(good)
         state['lv'] = lv
@@ -243,6 +245,17 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
     late_air = late.of(air)
     assert late_air and all(m.temperature == col.samples[t]['air_temperature']
                             for t, m in late_air)
+    # reference_preview (live only, not recorded) decoded with its advertised schema (our
+    # message type, a float64 array): the profile ahead of its stamp, 121 values 10 s apart
+    from peltier_chamber.core.profiles import load_profile
+    trace = load_profile(prof)
+    got_preview = good.of(preview)
+    assert len(got_preview) >= 10
+    for t, msg in got_preview:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        assert t == stamp and stamp in col.samples and msg.step_s == 10.0
+        ahead = np.minimum(stamp / 1e9 + 10.0 * np.arange(121), trace.duration_s)
+        assert np.array_equal(np.asarray(msg.temperature_c), trace.at(ahead)), stamp
     # /diagnostics decoded with its advertised schema (nested arrays): every node reports
     names = {s.name for _, d in good.of('/diagnostics') for s in d.status}
     assert {f'{ns}/plant_sim', f'{ns}/air_loop', f'{ns}/live_view'} <= names
