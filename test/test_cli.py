@@ -30,6 +30,20 @@ def test_simulate_json_metrics(tmp_path, capsys):
     assert out['samples'] == 3601 and out['invalid_samples'] == 0
     assert json.loads((tmp_path / 'm.json').read_text()) == out
     assert 0.0 < out['mae'] < 1.0   # a 30-min ramp: the lag of a type-1 loop (~3 min)
+    # pre-conditioned: the measured and the true air over the profile part alone (both),
+    # the pre-conditioning apart, and the same samples as the record says
+    from peltier_chamber.core.engine import TrialConfig, simulate
+    from peltier_chamber.core.metrics import trial_metrics
+    from peltier_chamber.core.profiles import load_profile
+    assert main(['simulate', '--profile', str(prof), '--json', '--precondition']) == 0
+    pre = json.loads(capsys.readouterr().out)
+    assert list(pre) == TRACKING + ['samples', 'invalid_samples', 'true_air', 'precondition']
+    n_pre = pre['precondition']['samples']
+    assert n_pre > 0 and pre['samples'] == pre['true_air']['samples'] == 3601
+    r = simulate(TrialConfig(load_profile(prof), precondition=True))
+    part = r.t_s >= r.profile_start_s
+    assert int((~part).sum()) == n_pre
+    assert pre['true_air']['mae'] == trial_metrics(r.air_true_c[part], r.reference_c[part])['mae']
 
 
 def test_bad_profile_is_refused_with_line_and_exit_2(tmp_path):

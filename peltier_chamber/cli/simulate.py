@@ -23,15 +23,14 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..core.engine import simulate
-    from ..core.metrics import trial_metrics
     from ..core.trial_spec import spec_from_args
     if args.batch > 1 or args.profiles or args.ambients:
         return _simulate_batch(args)
     cfg = spec_from_args(args).engine_config()
     profile = cfg.profile
     result = simulate(cfg, progress=not args.json and sys.stderr.isatty())
-    # the measured air (as a bag records it), and the plant's true air (simulation only)
-    result.metrics['true_air'] = trial_metrics(result.air_true_c, result.reference_c)
+    # the measured air (as a bag records it), and the plant's true air (simulation only), both
+    # over the profile part (after pre-conditioning)
     if args.json:
         write_json(result.metrics, '-')
     else:

@@ -224,6 +224,7 @@ def simulate(cfg: TrialConfig, params: CascadeParams | None = None, progress: bo
     start = playback.profile_start_s or 0.0
     part = t >= start
     metrics = trial_metrics(air_m[part], ref[part])
+    metrics['true_air'] = trial_metrics(air_t[part], ref[part])    # simulation only
     if pc.enabled:
         metrics['precondition'] = {'duration_s': start, 'samples': int((~part).sum()),
                                    'timed_out': playback.precondition_timed_out}

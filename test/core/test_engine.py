@@ -23,7 +23,9 @@ def test_trial_tracks_a_chilled_hold_and_reports_its_metrics():
     assert abs(np.mean(r.air_true_c[hold]) - 8.0) < 0.1
     assert np.all(np.isfinite(r.duty)) and np.abs(r.duty).max() <= 1.0
     assert r.metrics == {**tracking_metrics(r.air_measured_c, r.reference_c),
-                         'samples': r.t_s.size, 'invalid_samples': 0}
+                         'samples': r.t_s.size, 'invalid_samples': 0,
+                         'true_air': {**tracking_metrics(r.air_true_c, r.reference_c),
+                                      'samples': r.t_s.size, 'invalid_samples': 0}}
 
 
 def test_door_openings_and_a_product_load_disturb_the_physical_chamber():
@@ -68,7 +70,8 @@ def test_a_batch_is_exactly_its_scenarios_run_one_by_one(plant):
         np.testing.assert_allclose(b.duty[:, i], r.duty, rtol=0, atol=1e-12)
         np.testing.assert_allclose(b.air_measured_c[:, i], r.air_measured_c, rtol=0, atol=1e-12)
         assert np.array_equal(r.reference_c, b.reference_c[:, i])
-        assert b.metrics[i] == pytest.approx(r.metrics, abs=1e-12)
+        measured = {k: v for k, v in r.metrics.items() if k != 'true_air'}   # a batch: the
+        assert b.metrics[i] == pytest.approx(measured, abs=1e-12)             # measured air
         heating |= bool(np.any(r.duty > 0.05))
         cooling |= bool(np.any(r.duty < -0.05))
     assert heating and cooling                  # both branches (and switches) were exercised
