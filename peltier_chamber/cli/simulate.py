@@ -73,6 +73,13 @@ def _simulate_batch(args) -> int:
                   'scenario\'s own playback: simulate them one by one for it)',
                   file=sys.stderr)
         base = replace(base, preview=False)
+    if base.precondition:
+        # nor pre-conditioning: the scenarios would start their profiles at different samples
+        if args.precondition:
+            print('simulate: a batch starts every scenario from rest (pre-conditioning would '
+                  'start their profiles at different samples: simulate them one by one for it)',
+                  file=sys.stderr)
+        base = replace(base, precondition=False)
     cfgs = [replace(base, profile=p, ambient_c=a, seed=sd) for p, a, sd in combos]
     result = simulate_batch(cfgs, progress=not args.json and sys.stderr.isatty())
     rows = [{'profile': p.source, 'ambient_c': a, 'seed': sd, 'metrics': m}

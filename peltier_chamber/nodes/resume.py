@@ -453,6 +453,9 @@ def _profile_offset(player_diags, folder: Path, dt: float) -> float:
             pt, t_d, mode = float(v['profile_time_s']), v['_t_s'], v.get('mode', 'profile')
         except (KeyError, ValueError):
             continue
+        if mode == 'precondition':
+            _refuse(folder, 'the reference player last reported pre-conditioning: the trial '
+                    'stopped before its profile started (or just after): start it again')
         if mode not in ('profile', 'complete'):
             _refuse(folder, f'the reference player was in mode {mode!r} (a pause or a manual '
                     'hold): a resume continues the profile clock of an uninterrupted '
