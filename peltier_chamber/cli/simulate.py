@@ -66,20 +66,18 @@ def _simulate_batch(args) -> int:
     seeds = range(args.seed, args.seed + args.batch)
     combos = list(itertools.product(profiles, ambients, seeds))
     base = spec_from_args(args).engine_config()
-    if base.preview:
-        # a batch shares one clock and one playback: no per-scenario preview
-        if args.preview:
-            print('simulate: a batch runs the paper\'s pure cascade (the preview follows each '
-                  'scenario\'s own playback: simulate them one by one for it)',
-                  file=sys.stderr)
-        base = replace(base, preview=False)
-    if base.precondition:
-        # nor pre-conditioning: the scenarios would start their profiles at different samples
-        if args.precondition:
-            print('simulate: a batch starts every scenario from rest (pre-conditioning would '
-                  'start their profiles at different samples: simulate them one by one for it)',
-                  file=sys.stderr)
-        base = replace(base, precondition=False)
+    # a batch shares one clock and one playback: no per-scenario preview, no pre-conditioning
+    # (the scenarios would start their profiles at different samples)
+    for name, asked, what in (
+            ('preview', args.preview, "runs the paper's pure cascade (the preview follows "
+             "each scenario's own playback"),
+            ('precondition', args.precondition, 'starts every scenario from rest '
+             '(pre-conditioning would start their profiles at different samples')):
+        if getattr(base, name):
+            if asked:
+                print(f'simulate: a batch {what}: simulate them one by one for it)',
+                      file=sys.stderr)
+            base = replace(base, **{name: False})
     cfgs = [replace(base, profile=p, ambient_c=a, seed=sd) for p, a, sd in combos]
     result = simulate_batch(cfgs, progress=not args.json and sys.stderr.isatty())
     rows = [{'profile': p.source, 'ambient_c': a, 'seed': sd, 'metrics': m}
