@@ -339,8 +339,7 @@ def test_bringup_ends_when_the_trial_is_complete_with_progress(ros_env, tmp_path
     f = tmp_path / 'c.yaml'
     f.write_text('/**/plant_sim:\n  ros__parameters:\n    seed: 3\n')
     p = subprocess.run([sys.executable, '-m', 'peltier_chamber.nodes.bringup_main', '--profile',
-                        prof, '--duration-h', '0.25', '--no-precondition', '--ros-args',
-                        '--params-file', str(f)],
+                        prof, '--duration-h', '0.25', '--ros-args', '--params-file', str(f)],
                        env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr[-2000:]
     assert 'trial complete: 901 samples' in p.stderr

@@ -47,8 +47,6 @@ class TrialSpec:
     load_kg: float = 0.0
     real_time_factor: float = 0.0
     preview: bool = True
-    # the command lines pre-condition unless --no-precondition (spec_from_args); a trial built
-    # in code starts its profile at once unless asked (the engine's and the graph's tests)
     precondition: bool = False
 
     def __post_init__(self) -> None:
@@ -150,9 +148,7 @@ def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:
                     help="the paper's pure cascade, without the feedforward")
     ap.add_argument('--precondition', action='store_true',
                     help='bring the chamber to the first reference and hold it until settled '
-                    '(±0.2 °C for 10 min) before the profile clock starts (the default)')
-    ap.add_argument('--no-precondition', action='store_true',
-                    help='start the profile clock at once, the chamber from rest')
+                    '(±0.2 °C for 10 min) before the profile clock starts')
 
 
 def spec_from_args(args, **extra) -> TrialSpec:
@@ -164,6 +160,6 @@ def spec_from_args(args, **extra) -> TrialSpec:
                      ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
                      duration_s=duration * 3600.0 if duration is not None else None,
                      load_kg=args.load_kg, preview=not args.no_preview,
-                     precondition=not args.no_precondition,
+                     precondition=args.precondition,
                      real_time_factor=getattr(args, 'real_time_factor', DEFAULT.real_time_factor),
                      **extra)

@@ -42,8 +42,7 @@ def killed(tmp_path_factory):
     bag = tmp / 'trial'
     env = isolated_env()
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
-               '--flush-interval-s', '1', '--real-time-factor', '2000',
-               '--no-precondition'], env)    # killed in the profile part (a resume's case)
+               '--flush-interval-s', '1', '--real-time-factor', '2000'], env)
     try:
         wait_for(lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3
                  or p.poll() is not None, 120, what='three complete parts')
@@ -369,8 +368,7 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
 
     cmd = ['-m', 'peltier_chamber.nodes.bringup_main', '--log-level', 'warn']
     host = start(cmd + ['--plant', 'hardware', '--port', str(link), '--profile', prof,
-                        '--bag', str(bag), '--params-file', str(params),
-                        '--no-precondition'], ros_env)
+                        '--bag', str(bag), '--params-file', str(params)], ros_env)
     resumed = None
     try:
         first_sample(host)
