@@ -131,8 +131,11 @@ def main() -> int:
     wall = time.perf_counter() - t0
     nparts, problems, counts = check_parts(bag, spec.samples)
     n = spec.samples
+    # per-sample topics only: the latched and on-change ones (infeasible_ahead: a message per
+    # change of the flag) are not one a sample
     short = {t: n - c for t, c in counts.items()
-             if not t.endswith(('_complete', '_start', 'diagnostics', 'setpoint', 'alarms'))
+             if not t.endswith(('_complete', '_start', 'diagnostics', 'setpoint', 'alarms',
+                                'infeasible_ahead'))
              and c != n}
     print(f'wall time {format_duration(wall)} ({n / wall:,.0f} samples/s)')
     if tr is not None:
