@@ -29,7 +29,8 @@ def assert_equal_to_engine(trial, profile_path, **cfg):
         got, want = trial.series[topic], getattr(eng, field)
         assert got.shape == want.shape, topic
         assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
-    assert trial.metrics == pytest.approx(eng.metrics, abs=1e-12, nan_ok=True)
+    measured = {k: v for k, v in eng.metrics.items() if k != 'true_air'}   # the graph's run
+    assert trial.metrics == pytest.approx(measured, abs=1e-12, nan_ok=True)  # has the measured
     return eng
 
 
