@@ -8,6 +8,7 @@ input is refused before anything starts, with the file, line number and reason
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 from dataclasses import dataclass
@@ -49,11 +50,12 @@ class Profile:
     def duration_s(self) -> float:
         return float(self.t_s[-1])
 
-    @property
+    @functools.cached_property
     def sha256(self) -> str:
         """The trace's fingerprint: SHA-256 of its times and temperatures (float64,
         little-endian), so the same samples give the same digest whatever the file's layout
-        (a plan made for it says which trace it is for: ``peltier-chamber plan --json``)."""
+        (a plan made for it says which trace it is for: ``peltier-chamber plan --json``).
+        Computed once per profile (a profile is not changed after it is made)."""
         h = hashlib.sha256()
         for a in (self.t_s, self.temperature_c):
             h.update(np.ascontiguousarray(a, dtype='<f8').tobytes())
