@@ -75,15 +75,14 @@ def _resume_plan(args):
     """The plan of ``--resume`` (refused with a one-line reason, nothing changed)."""
     from ..core.errors import ConfigError
     from ..core.trial_spec import DEFAULT
+    from ..nodes.bringup import refuse_plan_file_with_resume
     from ..nodes.resume import plan_resume
     for flag, bad in (('--bag', args.bag), ('--no-bag', args.no_bag),
                       ('--namespace', args.namespace and len(args.namespace) > 1)):
         if bad:
             raise ConfigError(f'--resume {args.resume}: {flag} cannot be used with a resume '
                               '(the trial folder is the bag; one chamber)')
-    if getattr(args, 'plan_file', ''):
-        raise ConfigError(f'--resume {args.resume}: --plan-file cannot be used with a resume '
-                          '(the resumed player plans its trace in a child process)')
+    refuse_plan_file_with_resume(args)
     # options given on the command line (not their defaults) must match the trial
     plan = plan_resume(
         args.resume,

@@ -527,6 +527,14 @@ def with_plan_file(spec: ChamberSpec, path: str) -> ChamberSpec:
     return replace(spec, extra={**spec.extra, 'reference_player': player})
 
 
+def refuse_plan_file_with_resume(args) -> None:
+    """``--resume`` with ``--plan-file`` (``run`` and ``chamber_bringup``): refused, the resumed
+    player plans its trace in a child process."""
+    if getattr(args, 'plan_file', ''):
+        raise ConfigError(f'--resume {args.resume}: --plan-file cannot be used with a resume '
+                          '(the resumed player plans its trace in a child process)')
+
+
 def check_port(port: str) -> None:
     """Refuse a serial device that is not there or not ours before any node starts (a
     pyserial URL such as ``socket://`` or ``loop://`` is left to the link)."""
@@ -851,9 +859,7 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
         if bad:
             raise ConfigError(f'--resume {args.resume}: {flag} cannot be used with a resume '
                               '(the trial folder is the bag; one chamber)')
-    if getattr(args, 'plan_file', ''):
-        raise ConfigError(f'--resume {args.resume}: --plan-file cannot be used with a resume '
-                          '(the resumed player plans its trace in a child process)')
+    refuse_plan_file_with_resume(args)
     s = specs[0]
     plan = plan_resume(args.resume, profile=args.profile or None,
                        controller_set=s.controller_set if 'controller' in given else None,
