@@ -24,6 +24,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 from peltier_chamber.core.config import config_dir  # noqa: E402
 from peltier_chamber.nodes.bringup import ChamberSpec  # noqa: E402
+from peltier_chamber.nodes.topics import CLOCK_QOS, DATA_QOS, TOPICS  # noqa: E402
 from peltier_chamber.nodes.trial import format_duration, run_graph  # noqa: E402
 
 
@@ -99,6 +100,15 @@ def check_parts(bag: Path, samples: int) -> tuple[int, list[str], dict]:
     return len(parts), problems, counts
 
 
+def per_sample_topics(ns: str) -> set[str]:
+    """The recorded topics of the table that carry one message a sample: the data topics and
+    /clock, not ``setpoint`` (any ROS tool, when it will) nor the latched, on-change, alarm and
+    diagnostics topics."""
+    return {t.name if t.name.startswith('/') else f'{ns.rstrip("/")}/{t.name}'
+            for t in TOPICS.values()
+            if t.recorded and t.qos in (DATA_QOS, CLOCK_QOS) and t.name != 'setpoint'}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--days', type=float, default=36.0)
@@ -131,12 +141,8 @@ def main() -> int:
     wall = time.perf_counter() - t0
     nparts, problems, counts = check_parts(bag, spec.samples)
     n = spec.samples
-    # per-sample topics only: the latched and on-change ones (infeasible_ahead: a message per
-    # change of the flag) are not one a sample
-    short = {t: n - c for t, c in counts.items()
-             if not t.endswith(('_complete', '_start', 'diagnostics', 'setpoint', 'alarms',
-                                'infeasible_ahead'))
-             and c != n}
+    per_sample = per_sample_topics(spec.namespace)
+    short = {t: n - c for t, c in counts.items() if t in per_sample and c != n}
     print(f'wall time {format_duration(wall)} ({n / wall:,.0f} samples/s)')
     if tr is not None:
         print(f'samples aligned {tr.samples:,} of {n:,}; MAE {tr.metrics["mae"]:.4f} °C, '
