@@ -17,9 +17,9 @@ from peltier_chamber.nodes.reference_player import ReferencePlayer
 from peltier_chamber_msgs.srv import LoadProfile
 from std_srvs.srv import Trigger
 
-# 8 degC, a dip to -3 degC (below the cooling floor at 20 degC ambient) for 50 min, back to
-# 6 degC: one segment the plan cannot follow (too warm)
-DIP = 'time_s,temperature_c\n0,8\n1800,8\n2400,-3\n4200,-3\n5400,6\n10800,6\n'
+# the plan CLI's trace: 8 degC, a dip to -3 degC (below the cooling floor at 20 degC ambient)
+# for 50 min, back to 6 degC: the dip and the rise after it are segments the plan cannot follow
+from test.core.planning.test_plan_cli import PROFILE as DIP  # noqa: E402
 # a rise to 45 degC and back, later in the trace: another segment
 RISE = 'time_s,temperature_c\n0,20\n3600,20\n3660,45\n5400,45\n5460,20\n10800,20\n'
 AHEAD_S = 1800.0
