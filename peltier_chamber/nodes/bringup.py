@@ -128,7 +128,8 @@ class ChamberSpec(TrialSpec):
             out['hardware_interface'] = {'port': s.port, 'autostart': True,
                                          'sample_period_s': s.dt_s}
         if s.bag:
-            out['recorder'] = {'bag': s.bag, 'storage': s.storage}
+            # the graph always has a /clock (plant_sim's or the device's): wait for it
+            out['recorder'] = {'bag': s.bag, 'storage': s.storage, 'clock_wait_s': 0.0}
         if s.alarms or s.on_alarm:
             out['alarm_node'] = {'use_sim_time': True, 'on_alarm': s.on_alarm,
                                  'alarms_file': str(Path(s.bag) / 'alarms.jsonl') if s.bag

@@ -11,7 +11,12 @@ hardware), so each part's metadata gives its true start and duration (``docs/rec
   ``/diagnostics``, whose stamps come from each node's clock, which may be wall time) at the
   ``/clock`` value in force when it was received; a message received before the first
   ``/clock`` is held and logged at the first one. Only a graph without any ``/clock`` (none
-  within 10 s of wall time or 10,000 messages) logs these at their reception time.
+  within ``clock_wait_s`` of wall time, 10 s by default, or 10,000 messages) logs these at
+  their reception time. The chamber's own graphs (``chamber_bringup``, ``peltier-chamber run``)
+  always have a ``/clock`` and set ``clock_wait_s`` to 0: wait for it however long the start
+  takes, since a message logged at a wall-clock time would stretch its part's span over
+  decades (a loaded machine took more than 10 s to the first ``/clock`` of a resumed hardware
+  trial, and that part's span then hid a sample cut across two parts from the report).
 
 SIGINT / SIGTERM close the bag cleanly (even in the middle of a part's rotation); an unwritable
 path stops the node before anything is recorded; a write error mid-trial (disk full) closes what
@@ -35,8 +40,8 @@ LATCHED_RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                                 history=HistoryPolicy.KEEP_LAST, depth=10,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-# messages received before the first /clock wait for it, at most this long / this many
-HOLD_S = 10.0
+# messages received before the first /clock wait for it, at most this many (with
+# clock_wait_s = 0 the oldest beyond are dropped, and said, instead of going clockless)
 HOLD_MAX = 10000
 
 # recorded with a latched subscription: a value published before the recorder matched is kept
@@ -54,6 +59,10 @@ PARAMS = [
     Param('split_size_mb', 512.0, 'largest bag part, MiB', 1.0, 1e6, read_only=True),
     Param('queue_depth', 10000, 'messages each subscription queue holds between two '
           'drains (reliable, keep last)', 10, 1000000, read_only=True),
+    Param('clock_wait_s', 10.0, 'wall time to wait for a first /clock before logging the '
+          'unstamped messages at their reception time (a graph without /clock); 0: wait for '
+          'it however long it takes (the graph has a /clock: chamber_bringup and run set 0)',
+          0.0, 3600.0, read_only=True),
     Param('drain_period_s', 0.05, 'steady time between two drains of the subscription queues, '
           's', 0.001, 1.0, read_only=True),
 ]
@@ -94,6 +103,8 @@ class Recorder(Node):
         ns = self.get_namespace().rstrip('/')
         self._held = []               # (topic, raw, rx) received before the first /clock
         self._clockless = False
+        self._clock_wait_s = v['clock_wait_s']
+        self._held_dropped = 0
         self._started = time.monotonic()
         for rel, topic in TOPICS.items():
             if not topic.recorded:
@@ -155,11 +166,20 @@ class Recorder(Node):
             if held:
                 timed += [(clock_ns[0], topic, raw) for topic, raw, _ in held]
                 held.clear()
-        elif held and self._clock_ns is None and (
-                len(held) > HOLD_MAX or time.monotonic() - self._started > HOLD_S):
-            self._clockless = True       # no /clock came: stop holding, keep memory flat
-            timed += [(rx, topic, raw) for topic, raw, rx in held]
-            held.clear()
+        elif held and self._clock_ns is None:
+            if self._clock_wait_s == 0.0:
+                if len(held) > HOLD_MAX:     # keep memory flat while the graph starts
+                    n = len(held) - HOLD_MAX
+                    del held[:n]
+                    self._held_dropped += n
+                    msg = (f'{self._held_dropped} message(s) received before the first '
+                           f'/clock dropped (the oldest; at most {HOLD_MAX} are held)')
+                    self.get_logger().error(msg)
+                    self.diag.set('ERROR', msg)
+            elif len(held) > HOLD_MAX or time.monotonic() - self._started > self._clock_wait_s:
+                self._clockless = True       # no /clock came: stop holding, keep memory flat
+                timed += [(rx, topic, raw) for topic, raw, rx in held]
+                held.clear()
         if self._pending_qos and not self.writer.parts:
             self._refresh_qos()   # the first part's connections carry the offered QoS
         try:

@@ -15,9 +15,11 @@ at most ``EDGE_S``) are therefore assembled from both (:func:`~peltier_chamber.r
 """
 from __future__ import annotations
 
+import heapq
 import json
 import math
 from dataclasses import dataclass, field
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -235,12 +237,14 @@ def load_series(bag, namespace: str | None = None) -> dict[str, np.ndarray]:
     scan = scan_bag(bag, namespace)
     times, rows, power = [], [], []
     al = Aligner(lambda t, v: (times.append(t), rows.append(v)))
-    for part in scan.parts:
-        for t_ns, name, v in read_events(scan, part):
-            if name == 'electrical_power':
-                power.append(v)
-            elif name not in FLAGS:
-                al.event(t_ns, name, v)
+    # the parts' events merged in time order: a sample cut across two parts has its topics in
+    # both, and a topic's cut need not be another's (each drains on its own)
+    for t_ns, name, v in heapq.merge(*(read_events(scan, p) for p in scan.parts),
+                                     key=itemgetter(0)):
+        if name == 'electrical_power':
+            power.append(v)
+        elif name not in FLAGS:
+            al.event(t_ns, name, v)
     al.flush()
     if not rows or sum(len(t) for t in times) < 2:
         raise DataError(f'bag {bag}: fewer than 2 samples with both reference and air')

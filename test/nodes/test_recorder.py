@@ -320,3 +320,53 @@ def test_every_part_is_on_the_graph_clock_and_the_parts_tile_the_trial(tmp_path)
     rec = json.loads((bag / 'trial.json').read_text())['recording']
     assert rec['closed'] and len(rec['parts']) == len(parts)
     assert [(r['graph_start_ns'], r['graph_end_ns']) for r in rec['parts']] == spans
+
+
+@pytest.mark.parametrize('clock_wait_s', [0.0, 10.0], ids=['graph-with-clock', 'default'])
+def test_messages_before_the_first_clock_wait_for_it_as_long_as_the_graph_says(tmp_path,
+                                                                              clock_wait_s):
+    """Duties received before the first /clock, the recorder started long ago (3 h of wall
+    time, set on the node, not waited): with clock_wait_s = 0 (chamber_bringup's and run's
+    graphs) they are logged at the first /clock, 100 s, however long the start took; with the
+    default 10 s the recorder has given up on a clock and logs them at their reception time
+    (wall clock), as for a graph without /clock."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+    from peltier_chamber.nodes.common import DATA_QOS
+    from peltier_chamber.nodes.recorder import Recorder
+    from peltier_chamber.nodes.topics import CLOCK_QOS
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    t_wall_ns = time.time_ns()
+    try:
+        rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
+            Parameter('bag', value=str(tmp_path / 'bag')),
+            Parameter('clock_wait_s', value=clock_wait_s)])
+        rec._started -= 3 * 3600.0
+        node = rclpy.create_node('pub', namespace='c', context=ctx)
+        pub = node.create_publisher(Float64, 'duty', DATA_QOS)
+        clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
+        wait_for(lambda: pub.get_subscription_count() == 1 and
+                 clock.get_subscription_count() == 1, 10.0)
+        for k in range(5):
+            pub.publish(Float64(data=k / 10))
+        seen = [0]
+        wait_for(lambda: seen.__setitem__(0, seen[0] + rec.drain()) or seen[0] == 5, 10.0,
+                 what='the five duties')
+        clock.publish(Clock(clock=to_stamp(100.0)))
+        wait_for(lambda: rec.drain() == 1, 10.0, what='the first /clock')
+        assert rec.diag.level == 'OK'
+        rec.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    got = [(topic, t) for topic, t, _ in read_messages(tmp_path / 'bag')]
+    assert ('/clock', 100 * 10**9) in got
+    duty_t = [t for topic, t in got if topic == '/c/duty']
+    assert len(duty_t) == 5
+    if clock_wait_s == 0.0:
+        assert duty_t == [100 * 10**9] * 5
+    else:
+        assert all(t_wall_ns <= t <= time.time_ns() for t in duty_t)

@@ -57,6 +57,20 @@ def killed(tmp_path_factory):
     return tmp, prof, bag
 
 
+def recorded_air_samples(bag) -> int:
+    """Air samples in the bag's closed parts (their metadata.yaml): what a hard kill keeps."""
+    from rosbags.rosbag2 import Reader, ReaderError
+    n = 0
+    for part in sorted(p.parent for p in bag.glob('part_*/metadata.yaml')):
+        try:
+            with Reader(part) as r:
+                n += sum(c.msgcount for c in r.connections
+                         if c.topic == '/chamber/air_temperature')
+        except ReaderError:        # its metadata.yaml is being written: counts once it is
+            pass
+    return n
+
+
 def stamps_and_values(bag, name, parts=None):
     """Stamps and values of a Temperature topic over the complete parts (or ``parts``)."""
     from rosbags.highlevel import AnyReader
@@ -372,7 +386,9 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
     resumed = None
     try:
         first_sample(host)
-        while len(air) < 60 or len(list(bag.glob('part_*/metadata.yaml'))) < 2:
+        # parts close on wall time (1 s here): a slow start can close several before the
+        # first samples, so go on until closed parts hold 60 samples and one is still open
+        while len(air) < 60 or recorded_air_samples(bag) < 60:
             sample()
         t_seen = air[-1]                         # the last sample before the host died
         host.send_signal(signal.SIGKILL)

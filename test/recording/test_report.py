@@ -229,3 +229,51 @@ def test_the_alarms_of_the_trial_on_a_timeline(tmp_path):
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and 'alarms.png' in (
         tmp_path / 'r1' / 'index.html').read_text()
     assert json.loads((tmp_path / 'r1' / 'metrics.json').read_text())['alarms']['raised'] == 1
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_each_topic_cut_at_its_own_sample_counts_every_sample_once(tmp_path, seed):
+    """Parts cut where each topic's drain happened to be (a topic's cut up to 3 samples from
+    another's), parts as short as one sample, a few messages missing: the report and
+    load_series both find exactly the samples that have a reference and an air (load_series
+    read the parts one after the other and lost the samples whose topics were cut apart)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(40, 120))
+    wall = [0.0]
+    w = RotatingBagWriter(tmp_path / 'bag', storage='mcap', split_duration_s=1e7,
+                          flush_interval_s=1.0, wall_clock=lambda: wall[0])
+    T = w.typestore.types
+    for name in TEMPS:
+        w.add_topic(f'{NS}/{name}', 'sensor_msgs/msg/Temperature')
+    w.add_topic(f'{NS}/duty', 'std_msgs/msg/Float64')
+
+    def temp(k):
+        return w.typestore.serialize_cdr(T['sensor_msgs/msg/Temperature'](
+            header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
+                sec=k, nanosec=0), frame_id='x'), temperature=float(k % 7), variance=0.0),
+            'sensor_msgs/msg/Temperature')
+    duty = w.typestore.serialize_cdr(T['std_msgs/msg/Float64'](data=0.25),
+                                     'std_msgs/msg/Float64')
+    topics = [f'{NS}/{t}' for t in TEMPS] + [f'{NS}/duty']
+    bases = np.sort(rng.choice(np.arange(2, n - 2), size=int(rng.integers(3, 9)), replace=False))
+    parts = [[] for _ in range(bases.size + 1)]
+    missing = {}
+    for topic in topics:
+        cuts = np.maximum.accumulate(np.clip(bases + rng.integers(-3, 4, bases.size), 0, n))
+        missing[topic] = set(rng.choice(n, size=2, replace=False).tolist())
+        for k in range(n):
+            if k not in missing[topic]:
+                raw = duty if topic.endswith('duty') else temp(k)
+                parts[int(np.searchsorted(cuts, k, side='right'))].append((k * 10**9, topic,
+                                                                           raw))
+    for batch in parts:
+        if batch:
+            w.write_batch(sorted(batch, key=lambda e: e[0]))
+        wall[0] += 2.0                               # the next batch opens the next part
+    w.close()
+    (tmp_path / 'bag' / 'trial.json').write_text(json.dumps({'duration_s': float(n - 1)}))
+    want = [k for k in range(n) if k not in missing[topics[0]] | missing[topics[1]]]
+    assert len(w.parts) >= 3
+    m = write_report(tmp_path / 'bag', tmp_path / 'r', jobs=1, csv=False)
+    assert m['samples'] == len(want)
+    np.testing.assert_array_equal(load_series(tmp_path / 'bag')['t_s'], want)
