@@ -15,8 +15,8 @@ hardware), so each part's metadata gives its true start and duration (``docs/rec
   their reception time. The chamber's own graphs (``chamber_bringup``, ``peltier-chamber run``)
   always have a ``/clock`` and set ``clock_wait_s`` to 0: wait for it however long the start
   takes, since a message logged at a wall-clock time would stretch its part's span over
-  decades (a loaded machine took more than 10 s to the first ``/clock`` of a resumed hardware
-  trial, and that part's span then hid a sample cut across two parts from the report).
+  decades, and the report, which joins a sample cut across two parts within their spans, would
+  miss the samples cut at that part's boundaries.
 
 SIGINT / SIGTERM close the bag cleanly (even in the middle of a part's rotation); an unwritable
 path stops the node before anything is recorded; a write error mid-trial (disk full) closes what
