@@ -553,7 +553,12 @@ def procs(tmp_path_factory):
     g = ProcessGraph(spec)
     g.tmp = tmp
     try:
-        g.until(lambda: g.obs.last_t() >= 60, 60, 'the trial to run')
+        # every series the tests read, not only the newest loop state: the observer's
+        # subscription to one process's topic can match seconds after the others (DDS
+        # discovery), and a kill test then finds nothing of the node it killed
+        series = (*g.obs.state.values(), *g.obs.sensor.values())
+        g.until(lambda: all(s and max(s) >= 60 for s in series), 120,
+                'the trial to run, every loop state and sensor seen past 60 s')
         yield g
     finally:
         g.close()
