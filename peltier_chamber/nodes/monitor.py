@@ -29,8 +29,7 @@ from std_srvs.srv import Trigger
 from ..core.metrics import Decimator, StreamingMetrics
 from .common import LATCHED_QOS
 from .tap import Tap, tap_qos
-
-STAMPED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
+from .topics import SAMPLE_TEMPERATURES as STAMPED
 CHANNELS = STAMPED + ('duty',)
 
 

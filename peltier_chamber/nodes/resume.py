@@ -59,10 +59,10 @@ from pathlib import Path
 from ..core.errors import PeltierChamberError
 from ..core.metrics import StreamingMetrics
 from .bringup import ChamberSpec
+from .topics import SAMPLE_TEMPERATURES as STAMPED
 
 TRIAL_JSON = 'trial.json'
 TRIAL_JSON_VERSION = 1          # the trial.json layout this software reads and writes
-STAMPED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
 PLANT_DIAG_EVERY = 256          # plant_sim's diagnostics carry the true state every 256 samples
 
 

@@ -97,6 +97,11 @@ FRAME_IDS = {'reference': 'reference', 'air_temperature': 'chamber_air',
              'cell_temperature': 'module_face', 'cell_reference': 'module_face',
              'humidity': 'chamber_air'}
 TEMPERATURE_TOPICS = tuple(n for n, t in TOPICS.items() if t.type_name == _T)
+# one sample's stamped temperatures in the order a sample row holds them (the report's columns,
+# the run monitor's aligner, a resume's scan of the bag): the reference and the air, which
+# every row needs, then the face and its reference
+SAMPLE_TEMPERATURES = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
+assert set(SAMPLE_TEMPERATURES) <= set(TEMPERATURE_TOPICS)
 
 
 def to_stamp(t_s: float):

@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import DataError
-from ..nodes.topics import TOPICS
+from ..nodes.topics import SAMPLE_TEMPERATURES, TOPICS
 from ..recording.bag import SIDECAR, make_typestore
 
 # the row's stamped columns, in order; the first two are needed
-COLUMNS = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
+COLUMNS = SAMPLE_TEMPERATURES
 NEEDED = COLUMNS[:2]
 OPTIONAL = COLUMNS[2:]
 FLAGS = ('trial_complete', 'profile_complete')
