@@ -233,6 +233,52 @@ def test_refusals_name_the_file_and_change_nothing(killed, tmp_path):
     refused(done, 'nothing to resume: the trial is complete')
 
 
+def player_diagnostics_recorded(bag) -> bool:
+    """A closed part holds a status of the reference player (its mode is what a resume reads)."""
+    from peltier_chamber.recording.bag import RecordingError, complete_parts, read_messages
+    try:
+        parts = complete_parts(bag)
+    except RecordingError:                   # no part closed yet
+        return False
+    for part in parts:
+        try:
+            for _, _, msg in read_messages(part, topics=['/diagnostics']):
+                if any(st.name.endswith('/reference_player') for st in msg.status):
+                    return True
+        except Exception:  # noqa: BLE001 - its metadata.yaml is being written: next time
+            return False
+    return False
+
+
+def test_a_trial_killed_while_pre_conditioning_is_refused_with_the_reason(tmp_path):
+    """run --precondition, killed before the chamber settled on the first reference (at 20x
+    real time the settling takes at least 10 min of chamber time, 30 s of wall time; the kill
+    comes once a closed part holds the player's diagnostics, about 2 s): the profile never
+    started, so --resume refuses it, names the reason and changes nothing."""
+    prof = write_profile(tmp_path / 'p.csv', [(0, 4.0), (3600, 4.0), (7200, 8.0)])
+    bag = tmp_path / 'trial'
+    p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
+               '--precondition', '--flush-interval-s', '1', '--real-time-factor', '20'],
+              isolated_env())
+    try:
+        wait_for(lambda: player_diagnostics_recorded(bag) or p.poll() is not None, 120,
+                 what="a closed part with the player's diagnostics")
+        assert p.poll() is None, p.communicate()[1][-2000:]
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    refused(bag, 'last reported pre-conditioning: the trial stopped before its profile '
+                 'started')
+    out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
+                          str(bag)], env=isolated_env(), cwd=REPO, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2 and 'Traceback' not in out.stderr
+    assert 'pre-conditioning' in out.stderr.strip().splitlines()[-1]
+
+
 def test_run_resume_refusal_is_one_line_with_status_2(killed, tmp_path):
     _, _, src = killed
     env = isolated_env()
