@@ -5,7 +5,9 @@ recorder's when given ``tap=``), the stamped samples of ``reference``, ``air_tem
 ``air_loop/state`` and ``face_loop/state`` (whose ``output`` is the duty applied at that sample,
 stamped, so no alignment of the unstamped ``duty`` is needed), ``/diagnostics`` (a status with a
 ``link`` value of ``lost`` / ``up``, as ``hardware_interface`` reports it) and the optional
-``infeasible_ahead`` (std_msgs/Bool, from the reference player's plan). Each sample, in
+``infeasible_ahead`` (std_msgs/Bool, from the reference player's plan) and the recorder's own
+status on ``/diagnostics`` (its ``recording`` value, ``ok`` / ``problem``, and its message:
+the recording alarm). Each sample, in
 chamber time, goes through
 one :class:`~peltier_chamber.core.alarms.AlarmMonitor`; when no sample has come for
 ``stale_after_s`` of wall time while the trial runs, the link counts as lost.
@@ -152,6 +154,8 @@ class AlarmNode(Node):
         self._last_sample_wall = None
         self._link_reported = None            # last link state a diagnostics status gave
         self._infeasible = None
+        self._recording = None                # the recorder's problem ('' none), None: no word
+        self._recorder_name = f'{ns}/recorder'
         self.complete = False
         self.tap = tap or Tap(self, 'alarm_node_tap', cli_args=kwargs.get('cli_args'))
         self._own_tap = tap is None
@@ -218,6 +222,14 @@ class AlarmNode(Node):
         for st in deserialize_message(raw, DiagnosticArray).status:
             if st.name.startswith(self._name):
                 continue
+            if st.name == self._recorder_name:
+                said = {kv.key: kv.value for kv in st.values}.get('recording')
+                if said in ('ok', 'problem'):
+                    problem = st.message if said == 'problem' else ''
+                    if problem != self._recording:
+                        self._recording = problem
+                        self._step_link()       # at once: a disk does not wait for samples
+                continue
             for kv in st.values:
                 if kv.key == 'link' and kv.value in ('lost', 'up'):
                     self._link_reported = kv.value == 'up'
@@ -254,7 +266,7 @@ class AlarmNode(Node):
                 faults['face_loop'] = face_fault
             t_s = k / NS_PER_S
             self._emit(self.monitor.step(t_s, ref, air, duty, faults, self._link_ok(),
-                                         self._infeasible))
+                                         self._infeasible, self._recording))
 
     def _link_ok(self) -> bool | None:
         if self._link_reported is False:
@@ -271,7 +283,8 @@ class AlarmNode(Node):
         if self.monitor.t_s is None:
             return
         self._emit(self.monitor.step(self.monitor.t_s, link_ok=self._link_ok(),
-                                     infeasible_ahead=self._infeasible))
+                                     infeasible_ahead=self._infeasible,
+                                     recording_problem=self._recording))
 
     # --- output -----------------------------------------------------------------------------
     def _emit(self, events: list[AlarmEvent]) -> None:

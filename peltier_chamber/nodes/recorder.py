@@ -28,10 +28,11 @@ import time
 from bisect import bisect_right
 from struct import unpack_from
 
+from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.node import Node
 
-from ..recording.bag import RecordingError, RotatingBagWriter
+from ..recording.bag import RecordingError, RotatingBagWriter, disk_problem, free_bytes
 from .common import Diagnostics, Param, declare, spin_node
 from .tap import Tap, tap_qos
 from .topics import TOPICS
@@ -63,6 +64,10 @@ PARAMS = [
           'unstamped messages at their reception time (a graph without /clock); 0: wait for '
           'it however long it takes (the graph has a /clock: chamber_bringup and run set 0)',
           0.0, 3600.0, read_only=True),
+    Param('disk_warn_h', 24.0, 'ERROR on /diagnostics (and the recording alarm) when the '
+          'device would fill up within this many hours of wall time at the rate the trial '
+          'writes, or has less than 256 MiB free; checked every 30 s', 0.0, 1e4,
+          read_only=True),
     Param('drain_period_s', 0.05, 'steady time between two drains of the subscription queues, '
           's', 0.001, 1.0, read_only=True),
 ]
@@ -123,7 +128,51 @@ class Recorder(Node):
                          LATCHED_RECORD_QOS if rel.endswith(LATCHED_RECORDED) else record_qos,
                          first=clock, sequenced=rel != '/diagnostics')
         self.tap.consume(self._write)
-        self.diag.set('OK', f'recording to {v["bag"]} ({v["storage"]})')
+        self._recording_to = f'recording to {v["bag"]} ({v["storage"]})'
+        self._problems: dict[str, str] = {}   # what is wrong with the record, by cause
+        self._disk_warn_h = v['disk_warn_h']
+        self._first_write_wall: float | None = None
+        self._show()
+        self.create_timer(30.0, self.check_disk, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _problem(self, cause: str, text: str) -> None:
+        """Set (``text``) or clear (``''``) one cause of a bad record, and show the status."""
+        if text:
+            self._problems[cause] = text
+        else:
+            self._problems.pop(cause, None)
+        self._show()
+
+    def _show(self) -> None:
+        """OK while the record is whole and safe, else ERROR with every cause (``recording``
+        = ``ok`` / ``problem``: what alarm_node's recording alarm reads)."""
+        causes = [self._problems[k] for k in ('write', 'loss', 'held', 'disk')
+                  if k in self._problems]
+        if causes:
+            self.diag.set('ERROR', '; '.join(causes), recording='problem')
+        else:
+            self.diag.set('OK', self._recording_to, recording='ok')
+
+    def check_disk(self, free: int | None = None) -> str:
+        """The space left for the recording (:func:`~..recording.bag.disk_problem`; ``free``
+        given by a test): ERROR while it is short, OK again once space was freed. Returns the
+        problem (``''``: none)."""
+        if self.failed or self._first_write_wall is None:
+            return ''
+        try:
+            free = free_bytes(self.writer.root) if free is None else free
+        except OSError as exc:
+            text = f'cannot read the free space of {self.writer.root}: {exc.strerror or exc}'
+        else:
+            text = disk_problem(free, self.writer.bytes_written(),
+                                time.monotonic() - self._first_write_wall, self._disk_warn_h)
+            self.diag.values['free_mib'] = round(free / 2**20)
+        if text and 'disk' not in self._problems:     # once, not at each new forecast
+            self.get_logger().error(text)
+        elif not text and 'disk' in self._problems:
+            self.get_logger().info(f'disk space for {self.writer.root} is enough again')
+        self._problem('disk', text)
+        return text
 
     @property
     def lost(self) -> dict[str, int]:
@@ -175,7 +224,7 @@ class Recorder(Node):
                     msg = (f'{self._held_dropped} message(s) received before the first '
                            f'/clock dropped (the oldest; at most {HOLD_MAX} are held)')
                     self.get_logger().error(msg)
-                    self.diag.set('ERROR', msg)
+                    self._problem('held', msg)
             elif len(held) > HOLD_MAX or time.monotonic() - self._started > self._clock_wait_s:
                 self._clockless = True       # no /clock came: stop holding, keep memory flat
                 timed += [(rx, topic, raw) for topic, raw, rx in held]
@@ -184,10 +233,13 @@ class Recorder(Node):
             self._refresh_qos()   # the first part's connections carry the offered QoS
         try:
             self.writer.write_batch(timed)
+            if timed and self._first_write_wall is None:
+                self._first_write_wall = time.monotonic()
         except OSError as exc:
             self.failed = f'write failed: {exc}'
             self.get_logger().error(f'{self.failed}; closing the bag')
-            self.diag.set('ERROR', self.failed)
+            self._problem('write', f'{self.failed}: the bag is closed, the trial runs '
+                          'unrecorded')
             try:
                 self.writer.close(failed=self.failed)
             except Exception:  # noqa: BLE001 - keep what is on disk
@@ -196,7 +248,7 @@ class Recorder(Node):
     def _report_loss(self, topic: str, n: int) -> None:
         msg = f'messages lost before recording: {self.tap.lost}'
         self.get_logger().error(msg)
-        self.diag.set('ERROR', msg)
+        self._problem('loss', msg)
 
     def _refresh_qos(self) -> None:
         for topic in list(self._pending_qos):

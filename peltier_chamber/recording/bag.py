@@ -75,10 +75,78 @@ def check_writable(root: Path, allow_parts: bool = False) -> None:
         probe.unlink()
     except OSError as exc:
         raise RecordingError(f'bag {root}: cannot write: {exc.strerror or exc}') from exc
-    st = os.statvfs(root)
-    free = st.f_bavail * st.f_frsize
+    free = free_bytes(root)
     if free < 16 * 2**20:
         raise RecordingError(f'bag {root}: only {free / 2**20:.1f} MiB free on the device')
+
+
+# what a recording needs per sample (all topics of one sample, the default trial with the
+# preview): 2,860 MiB for the 3,110,401 samples of the 36-day soak in MCAP (docs/unattended.md)
+BYTES_PER_SAMPLE = {'mcap': 965}
+DISK_FLOOR_BYTES = 256 * 2**20     # below this much free space the recording is in danger now
+DISK_RATE_AFTER_S = 60.0           # wall time of writing before its rate means something
+
+
+def free_bytes(path) -> int:
+    """Bytes the current user may still write on the device holding ``path``."""
+    st = os.statvfs(path)
+    return st.f_bavail * st.f_frsize
+
+
+def space_needed(samples: int, storage: str) -> int | None:
+    """About the bytes a trial of ``samples`` samples records (None: no figure for that
+    storage)."""
+    per = BYTES_PER_SAMPLE.get(storage)
+    return None if per is None else int(samples * per)
+
+
+def space_warning(root, samples: int, storage: str, free: int | None = None) -> str:
+    """A warning when the device of ``root`` has less free space than the trial will record
+    (``''`` when it has enough or there is no figure for the storage).
+
+    >>> space_warning('/x', 3_110_401, 'mcap', free=1024 * 2**20)[:72]
+    'bag /x: the trial records about 2862 MiB (965 bytes a sample in mcap), o'
+    """
+    need = space_needed(samples, storage)
+    if need is None:
+        return ''
+    if free is None:
+        probe = Path(root)
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        free = free_bytes(probe)
+    if free >= need:
+        return ''
+    return (f'bag {root}: the trial records about {need / 2**20:.0f} MiB '
+            f'({BYTES_PER_SAMPLE[storage]} bytes a sample in {storage}), only '
+            f'{free / 2**20:.0f} MiB are free on the device: the recording stops at about '
+            f'{100.0 * free / need:.0f} % of the trial (free space, or choose another path)')
+
+
+def disk_problem(free: int, written: int, elapsed_s: float, warn_h: float) -> str:
+    """What is wrong with the space left for a running recording, in words (``''``: nothing):
+    less than :data:`DISK_FLOOR_BYTES` free, or, once it has written for
+    :data:`DISK_RATE_AFTER_S`, the device filling up within ``warn_h`` hours of wall time at the
+    rate it has written so far (``written`` bytes in ``elapsed_s``).
+
+    >>> disk_problem(100 * 2**20, 10**6, 100.0, 24.0)
+    'only 100 MiB free on the device'
+    >>> disk_problem(1000 * 2**20, 360 * 10**6, 3600.0, 24.0)     # 100 kB/s: 10,486 s
+    'the disk fills up in about 2.9 h at the rate the trial writes (1000 MiB free)'
+    >>> disk_problem(1000 * 2**20, 360 * 10**6, 30.0, 24.0)       # too early to tell
+    ''
+    >>> disk_problem(1000 * 2**20, 36 * 10**6, 3600.0, 24.0)      # 29.1 h left
+    ''
+    """
+    if free < DISK_FLOOR_BYTES:
+        return f'only {free / 2**20:.0f} MiB free on the device'
+    if elapsed_s < DISK_RATE_AFTER_S or written <= 0:
+        return ''
+    hours = free / (written / elapsed_s) / 3600.0
+    if hours < warn_h:
+        return (f'the disk fills up in about {hours:.1f} h at the rate the trial writes '
+                f'({free / 2**20:.0f} MiB free)')
+    return ''
 
 
 @dataclass
@@ -217,6 +285,16 @@ class RotatingBagWriter:
     def _part_bytes(self) -> int:
         path = self.parts[-1]
         return sum(f.stat().st_size for f in path.iterdir() if f.is_file())
+
+    def bytes_written(self) -> int:
+        """Bytes on disk of the parts this writer wrote (a resumed trial's older ones not)."""
+        total = 0
+        for path in list(self.parts):
+            try:
+                total += sum(f.stat().st_size for f in path.iterdir() if f.is_file())
+            except OSError:          # a part renamed or removed under us: not ours to count
+                pass
+        return total
 
     def write(self, topic: str, t_ns: int, data) -> None:
         """Append one serialized (CDR) message at graph time ``t_ns``."""

@@ -343,6 +343,23 @@ def test_sample_alignment_of_the_node():
         node._read([link('lost'), link('up')])
         assert [(e.alarm_id, e.action, e.t_s) for e in node.events][-1] == (
             'link_loss', 'raise', 3.0)
+        # the recorder's word (its own status only, not another chamber's): the recording
+        # alarm with its message, at once and at the last chamber time; cleared once it is ok
+        def recorder(name, said, message):
+            st = DiagnosticStatus(name=name, message=message,
+                                  values=[KeyValue(key='recording', value=said)])
+            return ('/diagnostics', serialize_message(DiagnosticArray(status=[st])), {})
+        n = len(node.events)
+        full = 'the disk fills up in about 3.0 h at the rate the trial writes (900 MiB free)'
+        node._read([recorder('/other/recorder', 'problem', 'not ours'),
+                    recorder('/chamber/recorder', 'ok', 'recording to x (mcap)')])
+        assert len(node.events) == n
+        node._read([recorder('/chamber/recorder', 'problem', full)])
+        node._read(sample(4, 5.2))
+        node._read([recorder('/chamber/recorder', 'ok', 'recording to x (mcap)')])
+        assert [(e.alarm_id, e.action, e.t_s, e.message) for e in node.events[n:]] == [
+            ('recording', 'raise', 3.0, 'recording: ' + full),
+            ('recording', 'clear', 4.0, 'the recorder records again')]
     finally:
         if node is not None:
             node.destroy_node()

@@ -370,3 +370,59 @@ def test_messages_before_the_first_clock_wait_for_it_as_long_as_the_graph_says(t
         assert duty_t == [100 * 10**9] * 5
     else:
         assert all(t_wall_ns <= t <= time.time_ns() for t in duty_t)
+
+
+def test_the_disk_filling_up_is_an_error_before_it_is_full_and_clears_when_space_is_freed(
+        tmp_path):
+    """check_disk with the free space given (no disk is filled): nothing before the first
+    write; after an hour of writing 2 GiB, 10 GiB free is 5.0 h of recording, under the 24-h
+    warning: ERROR with recording = problem (the alarm node's recording alarm); 200 GiB free
+    is OK again; under 256 MiB free is an ERROR whatever the rate."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+    from peltier_chamber.nodes.common import DATA_QOS
+    from peltier_chamber.nodes.recorder import Recorder
+    from peltier_chamber.nodes.topics import CLOCK_QOS
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
+            Parameter('bag', value=str(tmp_path / 'bag'))])
+        assert rec.check_disk(free=1) == '' and rec.diag.level == 'OK'    # nothing written
+        node = rclpy.create_node('pub', namespace='c', context=ctx)
+        pub = node.create_publisher(Float64, 'duty', DATA_QOS)
+        clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
+        wait_for(lambda: pub.get_subscription_count() == 1 and
+                 clock.get_subscription_count() == 1, 10.0)
+        clock.publish(Clock(clock=to_stamp(100.0)))
+        pub.publish(Float64(data=0.5))
+        seen = [0]
+        wait_for(lambda: seen.__setitem__(0, seen[0] + rec.drain()) or seen[0] == 2, 10.0,
+                 what='the first messages')
+        rec._first_write_wall -= 3600.0                 # as if it had written for an hour
+        rec.writer.bytes_written = lambda: 2 * 2**30
+        want = 'the disk fills up in about 5.0 h at the rate the trial writes (10240 MiB free)'
+        assert rec.check_disk(free=10 * 2**30) == want
+        assert (rec.diag.level, rec.diag.message, rec.diag.values['recording']) == (
+            'ERROR', want, 'problem')
+        assert rec.check_disk(free=200 * 2**30) == ''
+        assert (rec.diag.level, rec.diag.values['recording']) == ('OK', 'ok')
+        assert rec.check_disk(free=100 * 2**20) == 'only 100 MiB free on the device'
+        assert rec.diag.level == 'ERROR'
+        rec.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_a_trial_larger_than_the_free_space_is_told_at_the_start():
+    from peltier_chamber.recording.bag import space_warning
+    # 36 days at 1 s: 3,110,401 samples, 965 bytes each in MCAP: 2,862 MiB
+    text = space_warning('/data/lot42', 3_110_401, 'mcap', free=1024 * 2**20)
+    assert text == ('bag /data/lot42: the trial records about 2862 MiB (965 bytes a sample in '
+                    'mcap), only 1024 MiB are free on the device: the recording stops at about '
+                    '36 % of the trial (free space, or choose another path)')
+    assert space_warning('/data/lot42', 3_110_401, 'mcap', free=3000 * 2**20) == ''
+    assert space_warning('/data/lot42', 3_110_401, 'sqlite3', free=0) == ''   # no figure
