@@ -1,6 +1,7 @@
 """Operator-proofing (issue 18): every bad input ends in one line naming the option, file or
 value, exit status 2, no traceback and nothing half-made; chambers cannot disturb each other;
 nothing is accepted silently; chamber_bringup ends when the trial is complete."""
+import os
 import re
 import signal
 import subprocess
@@ -219,6 +220,48 @@ def test_bringup_bad_inputs_are_one_line(ros_env, tmp_path, capsys):
         assert bringup.main(['--profile', prof, *args]) == 2, args
         line = one_line(capsys.readouterr().err)
         assert line.startswith(start), (args, line)
+
+
+def test_run_bad_inputs_are_one_line_and_leave_no_bag_folder(ros_env, tmp_path, capsys):
+    """peltier-chamber run's own refusals (the options chamber_bringup does not have, and the
+    trial's through run): exit 2, one line naming the option, no bag folder made."""
+    prof = write_profile(tmp_path / 'p.csv', [(0, 10), (600, 11)])
+    bag = tmp_path / 'bags' / 'trial'
+    cases = [
+        (['--flush-interval-s', '0'], 'peltier-chamber run: error: --flush-interval-s 0: the '
+         'wall time between bag parts must be 1-3600 s'),
+        (['--domain-id', '300'], 'peltier-chamber run: error: --domain-id 300: a ROS domain '
+         'is 0-232'),
+        (['--real-time-factor', '-1'], 'peltier-chamber run: error: --real-time-factor -1.0'),
+        (['--load-kg', '-3'], 'peltier-chamber run: error: --load-kg -3.0'),
+        (['--ambient', '200'], 'peltier-chamber run: error: --ambient 200.0'),
+    ]
+    for args, start in cases:
+        assert cli_main(['run', '--profile', prof, '--bag', str(bag), *args]) == 2, args
+        line = one_line(capsys.readouterr().err)
+        assert line.startswith(start), (args, line)
+        assert not (tmp_path / 'bags').exists(), args
+
+
+def test_run_takes_a_free_domain_of_its_own_and_refuses_a_busy_one(ros_env, monkeypatch):
+    """isolate(): a given domain where another node runs is refused with the reason; without
+    --domain-id the run takes a free one of 215-232 / 150-214 and sets it before any node
+    starts (ROS_DOMAIN_ID, which --processes children inherit)."""
+    from peltier_chamber.cli.run import isolate
+    from peltier_chamber.core.errors import ConfigError
+    busy = int(ros_env['ROS_DOMAIN_ID'])
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=busy)
+    try:
+        tool = rclpy.create_node('someone_elses_tool', context=ctx)   # kept alive
+        with pytest.raises(ConfigError, match=f'--domain-id {busy}: other ROS nodes run on '
+                           'that domain'):
+            isolate(busy)
+        tool.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    chosen = isolate(None)
+    assert 150 <= chosen <= 232 and os.environ['ROS_DOMAIN_ID'] == str(chosen)
 
 
 def test_bringup_unknown_key_leaves_no_bag_folder(ros_env, tmp_path, capfd):

@@ -127,7 +127,7 @@ def isolate(domain_id: int | None) -> int:
     if domain_id is not None:
         if not 0 <= domain_id <= 232:
             raise ConfigError(f'--domain-id {domain_id}: a ROS domain is 0-232')
-        if _domain_in_use(domain_id):
+        if _domain_in_use(domain_id, 2.0):     # asked for once: watch long enough to be sure
             raise ConfigError(f'--domain-id {domain_id}: other ROS nodes run on that domain; a '
                               'rehearsal there could disturb them: leave --domain-id out')
         chosen = domain_id
