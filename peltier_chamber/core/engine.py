@@ -242,7 +242,7 @@ def _preview_params(cfg: TrialConfig, params: CascadeParams):
     from .control.preview import PreviewParams
     if isinstance(cfg.preview, PreviewParams):
         return cfg.preview
-    return PreviewParams.from_cascade(params, duty_feedforward=True)
+    return PreviewParams.default_trial(params)
 
 
 def _simulate_streamed(cfg, plant, ctrl, h, n_max, playback, progress, stop_profile_s

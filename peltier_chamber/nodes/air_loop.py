@@ -68,8 +68,7 @@ class AirLoopNode(LoopNode):
             cascade = cascade_params(cset)
             # the preview's parameters with both feedforwards (the face loop's preview): the
             # same PreviewParams the offline engine runs for preview=True
-            self._preview = PreviewParams.from_cascade(
-                replace(cascade, air=self._params), duty_feedforward=True)
+            self._preview = PreviewParams.default_trial(replace(cascade, air=self._params))
             self.outer = PreviewAirLoop(self.loop, PreviewFeedforward(self._preview,
                                                                       v['neutral_face_c']))
             self._n_ahead = self._preview.horizon_samples + 1

@@ -8,7 +8,7 @@ With ``preview`` (``docs/tracking.md``) it also awaits the player's ``reference_
 each sample, resamples it as the air_loop node does and runs the
 :class:`~peltier_chamber.core.control.preview.PreviewFaceLoop`: the same FaceLoop around the
 inverse of the face model along the feedforward face trajectory (the duty feedforward), as the
-offline engine does with ``PreviewParams(duty_feedforward=True)``. A missing, stale or
+offline engine does with ``PreviewParams.default_trial``. A missing, stale or
 non-finite preview gives zero duty and a fault flag.
 """
 from __future__ import annotations
@@ -70,8 +70,7 @@ class FaceLoopNode(LoopNode):
         self.inner = None
         if v['preview']:
             cascade = cascade_params(cset)
-            pp = PreviewParams.from_cascade(replace(cascade, face=self._params),
-                                            duty_feedforward=True)
+            pp = PreviewParams.default_trial(replace(cascade, face=self._params))
             self.inner = PreviewFaceLoop(self.loop, PreviewFeedforward(pp, v['neutral_face_c']))
             self._n_ahead = pp.horizon_samples + 1
         self.setup_gate(v)

@@ -140,6 +140,13 @@ class PreviewParams:
         kw.update(overrides)
         return cls(**kw)
 
+    @classmethod
+    def default_trial(cls, cascade: CascadeParams) -> 'PreviewParams':
+        """The preview of the default trial (``--preview``, on by default): both feedforwards,
+        the tuned windows (:meth:`from_cascade` with ``duty_feedforward=True``); the offline
+        engine and both loop nodes build it here, so they run the same one."""
+        return cls.from_cascade(cascade, duty_feedforward=True)
+
     @property
     def horizon_s(self) -> float:
         """How far ahead the reference is read: the end of the furthest slope window, centred
