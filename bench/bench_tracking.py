@@ -50,7 +50,6 @@ PARAMS = cascade_params()
 # trials start settled (pre-conditioning), as the plan's bound does (PlanParams start='settled');
 # --from-rest: the engine's default start (air at the first reference, face at ambient, zero
 # duty), whose start-up transient the bound does not contain
-PRECONDITION = True
 MODES = {'off': False,
          'preview': PreviewParams.from_cascade(PARAMS),
          'preview+duty': PreviewParams.from_cascade(PARAMS, duty_feedforward=True)}
@@ -106,12 +105,14 @@ def hold_chatter(ref, duty, half_window_s=1800, band_c=0.3):
     return float(dd[sel].std()) if sel.sum() > 10 else float('nan')
 
 
-def run(profile, plant, mode, *, controller_set='optimized', overrides=None):
+def run(profile, plant, mode, *, controller_set='optimized', overrides=None,
+        precondition=True):
     """One trial, pre-conditioned (the chamber settled on the first reference before the
-    profile clock starts: the start the bound assumes), figures over the profile part."""
+    profile clock starts: the start the bound assumes; ``precondition=False``: from rest),
+    figures over the profile part."""
     cfg = TrialConfig(profile, controller_set=controller_set, plant=plant, ambient_c=20.0,
                       seed=0, preview=MODES[mode], plant_overrides=overrides or {},
-                      precondition=PRECONDITION)
+                      precondition=precondition)
     r = simulate(cfg)
     part = r.t_s >= r.profile_start_s
     ref = r.reference_c[part]
@@ -122,7 +123,7 @@ def run(profile, plant, mode, *, controller_set='optimized', overrides=None):
                hold_chatter(ref, r.duty[part]), f'{bad}/{total}')
 
 
-def trace_table(seeds, hours_36d, plants, chilled=True):
+def trace_table(seeds, hours_36d, plants, chilled=True, precondition=True):
     models = load_models()
     print('Tracking on traces (20 degC ambient, Table 8, sensors with noise, seed 0). MAE true '
           '/ measured air (degC), ratio true MAE / bound, target 1.5 x bound + 0.02, '
@@ -139,14 +140,15 @@ def trace_table(seeds, hours_36d, plants, chilled=True):
         for plant in plants:
             for mode in MODES:
                 c0 = time.process_time()
-                row = rows[plant, mode] = run(prof, plant, mode)
+                row = rows[plant, mode] = run(prof, plant, mode, precondition=precondition)
                 print(f'{name:24s} {bound:6.3f} {target:6.3f}  {plant:8s} {mode:12s} '
                       f'{row.mae_true:6.3f} {row.mae_meas:6.3f} {row.mae_true / bound:6.2f} '
                       f'{"yes" if row.mae_true <= target else "no":>3s} {row.chatter:7.4f} '
                       f'{row.osc:>5s} {time.process_time() - c0:6.1f}', flush=True)
         if name == 'cold_chain_24h':
             for plant in plants:
-                zn = run(prof, plant, 'off', controller_set='baseline-zn')
+                zn = run(prof, plant, 'off', controller_set='baseline-zn',
+                         precondition=precondition)
                 ours = {m: rows[plant, m].mae_meas for m in ('off', 'preview+duty')}
                 print(f'{"":24s} ZN baseline {plant:8s} measured MAE {zn.mae_meas:.3f}: '
                       f'ZN / ours {zn.mae_meas / ours["off"]:.1f}x without preview, '
@@ -155,7 +157,7 @@ def trace_table(seeds, hours_36d, plants, chilled=True):
         print(f'{"":24s} ({time.process_time() - t0:.0f} s CPU for this trace)', flush=True)
 
 
-def sweep(delta, modes):
+def sweep(delta, modes, precondition=True):
     from peltier_chamber.core.plant.physical_plant import load_plant_params
     prof = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
     nominal = load_plant_params()
@@ -170,7 +172,8 @@ def sweep(delta, modes):
             variants.append((f'{c} {sign * delta:+.0%}',
                              {c: getattr(nominal, c) * (1 + sign * delta)}))
     for label, over in variants:
-        rows = {m: run(prof, 'physical', m, overrides=over) for m in modes}
+        rows = {m: run(prof, 'physical', m, overrides=over, precondition=precondition)
+                for m in modes}
         worst = max(rows[m].mae_true - rows['off'].mae_true for m in modes if m != 'off')
         print(f'{label:26s} ' + '  '.join(
             f'{rows[m].mae_true:6.3f} s{rows[m].chatter:6.4f} {rows[m].osc:>5s}' for m in modes)
@@ -191,13 +194,13 @@ def main(argv=None):
     ap.add_argument('--delta', type=float, default=0.2)
     ap.add_argument('--sweep-modes', default='off,preview,preview+duty')
     args = ap.parse_args(argv)
-    global PRECONDITION
-    PRECONDITION = not args.from_rest
     seeds = [(int(a), float(b)) for a, b in (s.split(':') for s in args.seeds.split(',') if s)]
     if not args.no_traces:
-        trace_table(seeds, args.hours_36d, args.plants.split(','), not args.no_chilled)
+        trace_table(seeds, args.hours_36d, args.plants.split(','), not args.no_chilled,
+                    precondition=not args.from_rest)
     if args.sweep:
-        sweep(args.delta, ['off'] + [m for m in args.sweep_modes.split(',') if m != 'off'])
+        sweep(args.delta, ['off'] + [m for m in args.sweep_modes.split(',') if m != 'off'],
+              precondition=not args.from_rest)
     return 0
 
 
