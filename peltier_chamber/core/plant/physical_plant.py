@@ -146,7 +146,7 @@ _MODULE_KEYS = ('v_max_v', 'i_max_a', 'dt_max_k', 't_h0_k')
 def load_plant_params(path: str | os.PathLike | None = None, dt_s: float = 1.0,
                       **overrides) -> PhysicalPlantParams:
     """``config/plant.yaml`` -> params; errors name the file and the dotted key."""
-    from ..config import config_dir, read_params_file
+    from ..config import _number, _section, config_dir, read_params_file
     path = Path(path) if path else config_dir() / 'plant.yaml'
     root = read_params_file(path).get('plant')
     if not isinstance(root, dict):
@@ -154,16 +154,11 @@ def load_plant_params(path: str | os.PathLike | None = None, dt_s: float = 1.0,
     values = {}
 
     def number(section, key):
-        sec = root.get(section)
-        if not isinstance(sec, dict):
-            raise ConfigError(f'{path}: missing key plant.{section}')
-        if key not in sec:
-            raise ConfigError(f'{path}: missing key plant.{section}.{key}')
-        v = sec[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ConfigError(f'{path}: plant.{section}.{key} = {v!r}: must be a number '
-                              f'(units: {key.rsplit("_", 1)[-1] if "_" in key else "-"})')
-        return v
+        # the one YAML number check (finite, not a bool), naming the file and the dotted key;
+        # the value as written (an int stays an int: cells)
+        sec = _section(root, section, path, 'plant.')
+        _number(sec, key, path, f'plant.{section}.')
+        return sec[key]
     for section in root:
         known = {k.split('.')[1] for k in _KEYS if k.startswith(section + '.')}
         known |= set(_MODULE_KEYS) if section == 'module' else set()

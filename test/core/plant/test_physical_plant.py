@@ -166,6 +166,12 @@ def test_bad_configuration_is_refused_with_the_key(tmp_path):
         'au_w_per_k: 1.2 ': ('au_w_per_k: "fast" ', 'plant.thermal.au_w_per_k'),
         'r_k_per_w: 0.055495': ('r_k_per_w: -0.1', 'r_sink_k_per_w'),
         'c_j_per_k: 6000.0': ('c_j_per_k: 0.0', 'c_sink_j_per_k'),
+        # not finite, or a bool: refused by the YAML reader, before the dataclass sees it
+        'c_air_j_per_k: 4217.0\n': ('c_air_j_per_k: .nan\n',
+                                   'plant.thermal.c_air_j_per_k = nan: must be a finite number'),
+        'r_k_per_w: 0.055495\n': ('r_k_per_w: .inf\n',
+                                 'plant.sink.r_k_per_w = inf: must be a finite number'),
+        'au_w_per_k: 1.2': ('au_w_per_k: true', 'plant.thermal.au_w_per_k = True: must be'),
     }
     for old, (new, key) in cases.items():
         assert old in src
