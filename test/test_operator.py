@@ -12,7 +12,7 @@ import pytest
 
 from peltier_chamber.cli import main as cli_main
 from peltier_chamber.cli.common import describe_os_error, one_line_errors
-from test.nodes.graph_helpers import REPO, stop, wait_for, write_profile
+from test.nodes.graph_helpers import REPO, spin_until, stop, wait_for, write_profile
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.parameter import Parameter  # noqa: E402
@@ -36,10 +36,6 @@ def context(ros_env):
     rclpy.init(context=ctx)
     yield ctx
     rclpy.try_shutdown(context=ctx)
-
-
-def spin_until(ex, pred, timeout_s: float, what: str) -> None:
-    wait_for(pred, timeout_s, lambda: ex.spin_once(timeout_sec=0.02), what)
 
 
 # --- peltier-chamber: one error path -------------------------------------------------------

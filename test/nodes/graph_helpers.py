@@ -64,6 +64,12 @@ def wait_for(pred, timeout_s: float, spin=None, what: str = 'condition') -> None
             time.sleep(0.02)
 
 
+def spin_until(ex, pred, timeout_s: float, what: str) -> None:
+    """Spin the executor ``ex`` until ``pred()``: for messages already on their way (the
+    timeout only catches a broken test; in lockstep no time passes meanwhile)."""
+    wait_for(pred, timeout_s, lambda: ex.spin_once(timeout_sec=0.005), what)
+
+
 def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 20.0):
     """Send ``sig`` and return ``(stdout, stderr)`` once the process has ended. One that does
     not end within ``timeout_s`` is asked for its stacks (SIGUSR1: faulthandler), killed, and

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from test.link.virtual_device import VirtualDevice
+from test.nodes.graph_helpers import spin_until
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -47,15 +48,6 @@ def graph(ros_env):
     ex = SingleThreadedExecutor(context=ctx)
     yield ctx, ex
     rclpy.try_shutdown(context=ctx)
-
-
-def spin_until(ex, pred, timeout_s, what):
-    """Spin until ``pred()``: it waits for messages already on their way (the timeout only
-    catches a broken test; device time does not pass meanwhile in lockstep)."""
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        ex.spin_once(timeout_sec=0.005)
 
 
 def advance(ex, dev, hw, ms):

@@ -100,10 +100,9 @@ class NtcAdcParams:
 class Ds18b20Params:
     resolution_c: float = 0.0625
     accuracy_c: float = 0.5
-    conversion_s: float = 0.75
 
     def __post_init__(self) -> None:
-        _check('Ds18b20Params', self, ('resolution_c', 'accuracy_c', 'conversion_s'))
+        _check('Ds18b20Params', self, ('resolution_c', 'accuracy_c'))
 
 
 SHTC3_REPEATABILITY_C = 0.1     # data sheet, 3 sigma of consecutive readings
