@@ -161,6 +161,9 @@ def run(args) -> int:
                          real_time_factor=args.real_time_factor)]
         bags = [Path(args.resume)]
         storage = plan.spec.storage
+        warning = space_warning(bags[0], plan.samples_left, storage)
+        if warning:
+            print(f'peltier-chamber run: warning: {warning}', file=sys.stderr, flush=True)
     else:
         specs = specs_from_args(args)
         bags = _bag_dirs(args, specs)

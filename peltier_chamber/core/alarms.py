@@ -34,14 +34,18 @@ Alarm kinds and their rules (every time in chamber seconds)
     The trace is infeasible ahead (an input flag from the planner, ``None`` when there is no
     plan): raised at once when set, cleared at once when reset (a plan is already a forecast:
     no hold or hysteresis is added to it).
-``recording``
-    The recorder says the trial is not being recorded whole, or soon will not be (an input
-    message: the recorder's own words; ``''`` when it records well, ``None`` when there is no
-    recorder): a write that failed (the disk filled up), messages lost before they reached the
-    bag, or the disk filling up within ``disk_warn_h`` of wall time at the rate the trial
-    writes. Raised at once (the chamber's clock is no measure of a disk), cleared at once when
-    the recorder is well again (space was freed); a new message while raised is not a new
-    alarm.
+``recording/<cause>``
+    The recorder says the trial is not being recorded whole, or soon will not be; one alarm per
+    cause (``recording_problems`` maps a cause to the recorder's own words, ``''`` when that
+    cause is fine; None: no recorder), so a second cause is a new alarm: ``write`` (a write
+    failed, e.g. the disk is full: the bag is closed, the trial runs on unrecorded), ``loss``
+    (messages lost before the bag), ``held`` (messages dropped before the first ``/clock``),
+    ``disk`` (the disk fills up before the trial has recorded the rest, within ``disk_warn_h``
+    of wall time at the rate it writes, or under 256 MiB free), ``silent`` (the alarm node's
+    own: no status from the recorder for ``stale_after_s`` of wall time). Raised at once (the
+    chamber's clock is no measure of a disk), cleared at once when the recorder says that cause
+    is fine again (``disk`` once space was freed; ``write``, ``loss`` and ``held`` stay: what is
+    missing from the bag stays missing).
 
 Examples
 --------
@@ -277,7 +281,7 @@ class AlarmMonitor:
         self._saturation = _Condition(p.saturation_hold_s, p.clear_hold_s)
         self._link = _Condition(0.0, p.clear_hold_s)
         self._infeasible = _Condition(0.0, 0.0)
-        self._recording = _Condition(0.0, 0.0)
+        self._recording: dict[str, _Condition] = {}
         self._faults: dict[str, _Condition] = {}
         self._active: dict[str, AlarmEvent] = {}
         self._t_s: float | None = None
@@ -297,10 +301,11 @@ class AlarmMonitor:
     def step(self, t_s: float, reference_c: float | None = None, air_c: float | None = None,
              duty: float | None = None, fault_flags: Mapping[str, bool] | None = None,
              link_ok: bool | None = None, infeasible_ahead: bool | None = None,
-             recording_problem: str | None = None) -> list[AlarmEvent]:
+             recording_problems: Mapping[str, str] | None = None) -> list[AlarmEvent]:
         """Evaluate every alarm at chamber time ``t_s``; an input left None is not evaluated
         this call (its timers stand still). Returns the raise / clear events, in a fixed kind
-        order (link, sensor faults by source, deviation, saturation, infeasible, recording)."""
+        order (link, sensor faults by source, deviation, saturation, infeasible, recording by
+        cause)."""
         if not (isinstance(t_s, (int, float)) and math.isfinite(t_s)):
             raise ConfigError(f'AlarmMonitor.step: t_s = {t_s!r}: must be a finite number (s)')
         if self._t_s is not None and t_s < self._t_s:
@@ -347,11 +352,13 @@ class AlarmMonitor:
                         self._infeasible.update(t_s, bool(infeasible_ahead),
                                                 not infeasible_ahead), None,
                         'the trace is infeasible ahead', 'the trace is feasible again')
-        if recording_problem is not None:
-            self._apply(out, AlarmKind.RECORDING, '', t_s,
-                        self._recording.update(t_s, bool(recording_problem),
-                                               not recording_problem), None,
-                        f'recording: {recording_problem}', 'the recorder records again')
+        for cause, problem in sorted((recording_problems or {}).items()):
+            cond = self._recording.get(cause)
+            if cond is None:
+                cond = self._recording[cause] = _Condition(0.0, 0.0)
+            self._apply(out, AlarmKind.RECORDING, cause, t_s,
+                        cond.update(t_s, bool(problem), not problem), None,
+                        f'recording: {problem}', f'recording: {cause} is fine again')
         return out
 
     def _apply(self, out, kind, source, t_s, change, value, raise_msg, clear_msg) -> None:

@@ -6,8 +6,8 @@ recorder's when given ``tap=``), the stamped samples of ``reference``, ``air_tem
 stamped, so no alignment of the unstamped ``duty`` is needed), ``/diagnostics`` (a status with a
 ``link`` value of ``lost`` / ``up``, as ``hardware_interface`` reports it) and the optional
 ``infeasible_ahead`` (std_msgs/Bool, from the reference player's plan) and the recorder's own
-status on ``/diagnostics`` (its ``recording`` value, ``ok`` / ``problem``, and its message:
-the recording alarm). Each sample, in
+status on ``/diagnostics`` (a ``recording_<cause>`` value per cause: the recording alarms;
+silence from it for ``stale_after_s`` is ``recording/silent``). Each sample, in
 chamber time, goes through
 one :class:`~peltier_chamber.core.alarms.AlarmMonitor`; when no sample has come for
 ``stale_after_s`` of wall time while the trial runs, the link counts as lost.
@@ -154,8 +154,9 @@ class AlarmNode(Node):
         self._last_sample_wall = None
         self._link_reported = None            # last link state a diagnostics status gave
         self._infeasible = None
-        self._recording = None                # the recorder's problem ('' none), None: no word
+        self._recording: dict[str, str] = {}  # the recorder's word per cause ('' fine)
         self._recorder_name = f'{ns}/recorder'
+        self._recorder_wall: float | None = None   # when its last status came
         self.complete = False
         self.tap = tap or Tap(self, 'alarm_node_tap', cli_args=kwargs.get('cli_args'))
         self._own_tap = tap is None
@@ -223,11 +224,13 @@ class AlarmNode(Node):
             if st.name.startswith(self._name):
                 continue
             if st.name == self._recorder_name:
-                said = {kv.key: kv.value for kv in st.values}.get('recording')
-                if said in ('ok', 'problem'):
-                    problem = st.message if said == 'problem' else ''
-                    if problem != self._recording:
-                        self._recording = problem
+                said = {kv.key[len('recording_'):]: kv.value for kv in st.values
+                        if kv.key.startswith('recording_')}
+                if said:
+                    self._recorder_wall = time.monotonic()
+                    said['silent'] = ''
+                    if said != self._recording:
+                        self._recording = said
                         self._step_link()       # at once: a disk does not wait for samples
                 continue
             for kv in st.values:
@@ -266,7 +269,7 @@ class AlarmNode(Node):
                 faults['face_loop'] = face_fault
             t_s = k / NS_PER_S
             self._emit(self.monitor.step(t_s, ref, air, duty, faults, self._link_ok(),
-                                         self._infeasible, self._recording))
+                                         self._infeasible, self._recording or None))
 
     def _link_ok(self) -> bool | None:
         if self._link_reported is False:
@@ -284,7 +287,19 @@ class AlarmNode(Node):
             return
         self._emit(self.monitor.step(self.monitor.t_s, link_ok=self._link_ok(),
                                      infeasible_ahead=self._infeasible,
-                                     recording_problem=self._recording))
+                                     recording_problems=self._recording or None))
+
+    def _check_recorder(self, now_wall: float) -> None:
+        """A recorder heard from once that says nothing for ``stale_after_s`` of wall time
+        while the trial runs (killed or hung: its statuses come every second) is the
+        ``recording/silent`` alarm, until it speaks again."""
+        if self._recorder_wall is None or self.complete:
+            return
+        quiet = now_wall - self._recorder_wall
+        text = (f'no status from the recorder for {quiet:.0f} s of wall time (killed or hung?)'
+                if quiet > self._stale_after_s else '')
+        if bool(text) != bool(self._recording.get('silent')):
+            self._recording = dict(self._recording, silent=text)
 
     # --- output -----------------------------------------------------------------------------
     def _emit(self, events: list[AlarmEvent]) -> None:
@@ -332,7 +347,9 @@ class AlarmNode(Node):
         return st
 
     def _tick(self) -> None:
-        """Once a second of wall time: the link-staleness check and the active alarms."""
+        """Once a second of wall time: the link- and recorder-staleness checks and the active
+        alarms."""
+        self._check_recorder(time.monotonic())
         self._step_link()
         if self.monitor.active():
             self._publish_diagnostics()

@@ -129,7 +129,9 @@ class ChamberSpec(TrialSpec):
                                          'sample_period_s': s.dt_s}
         if s.bag:
             # the graph always has a /clock (plant_sim's or the device's): wait for it
-            out['recorder'] = {'bag': s.bag, 'storage': s.storage, 'clock_wait_s': 0.0}
+            # and its length, for the disk forecast
+            out['recorder'] = {'bag': s.bag, 'storage': s.storage, 'clock_wait_s': 0.0,
+                               'trial_duration_s': float(s.duration_s)}
         if s.alarms or s.on_alarm:
             out['alarm_node'] = {'use_sim_time': True, 'on_alarm': s.on_alarm,
                                  'alarms_file': str(Path(s.bag) / 'alarms.jsonl') if s.bag
@@ -877,6 +879,10 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
         check_port(port)
     plan.record('chamber_bringup ' + ' '.join(argv))
     args.resume_plan = plan
+    from ..recording.bag import space_warning
+    warning = space_warning(args.resume, plan.samples_left, plan.spec.storage)
+    if warning:                       # the rest of the trial, on the disk as it is now
+        print(f'chamber_bringup: warning: {warning}', file=sys.stderr, flush=True)
     extra = {**plan.spec.extra, 'recorder': {'append': True}}
     if plan.hardware:
         extra['hardware_interface'] = {**extra.get('hardware_interface', {}), 'port': port}

@@ -45,6 +45,11 @@ LATCHED_RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
 # clock_wait_s = 0 the oldest beyond are dropped, and said, instead of going clockless)
 HOLD_MAX = 10000
 
+# what can be wrong with the record, each its own alarm (recording/<cause>): a write failed
+# (the bag is closed), messages lost before the bag, messages dropped before the first /clock,
+# the disk filling up
+CAUSES = ('write', 'loss', 'held', 'disk')
+
 # recorded with a latched subscription: a value published before the recorder matched is kept
 LATCHED_RECORDED = ('_complete', 'infeasible_ahead')
 
@@ -64,10 +69,13 @@ PARAMS = [
           'unstamped messages at their reception time (a graph without /clock); 0: wait for '
           'it however long it takes (the graph has a /clock: chamber_bringup and run set 0)',
           0.0, 3600.0, read_only=True),
-    Param('disk_warn_h', 24.0, 'ERROR on /diagnostics (and the recording alarm) when the '
-          'device would fill up within this many hours of wall time at the rate the trial '
-          'writes, or has less than 256 MiB free; checked every 30 s', 0.0, 1e4,
-          read_only=True),
+    Param('disk_warn_h', 24.0, 'ERROR on /diagnostics (and the recording/disk alarm) when '
+          'the device would fill up within this many hours of wall time at the rate the trial '
+          'writes, before the trial has recorded what it still will; under 256 MiB free '
+          'always; checked every 30 s; 0: the floor only', 0.0, 1e4, read_only=True),
+    Param('trial_duration_s', 0.0, 'graph time the trial records (what the disk forecast '
+          'counts on; 0: unknown, the forecast alone decides): chamber_bringup and run set '
+          'it', 0.0, 1e9, read_only=True),
     Param('drain_period_s', 0.05, 'steady time between two drains of the subscription queues, '
           's', 0.001, 1.0, read_only=True),
 ]
@@ -131,7 +139,9 @@ class Recorder(Node):
         self._recording_to = f'recording to {v["bag"]} ({v["storage"]})'
         self._problems: dict[str, str] = {}   # what is wrong with the record, by cause
         self._disk_warn_h = v['disk_warn_h']
+        self._trial_duration_s = v['trial_duration_s']
         self._first_write_wall: float | None = None
+        self._first_clock_ns: int | None = None
         self._show()
         self.create_timer(30.0, self.check_disk, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -144,14 +154,15 @@ class Recorder(Node):
         self._show()
 
     def _show(self) -> None:
-        """OK while the record is whole and safe, else ERROR with every cause (``recording``
-        = ``ok`` / ``problem``: what alarm_node's recording alarm reads)."""
-        causes = [self._problems[k] for k in ('write', 'loss', 'held', 'disk')
-                  if k in self._problems]
+        """OK while the record is whole and safe, else ERROR with every cause; one value per
+        cause, ``recording_<cause>`` = its words or ``''`` (what alarm_node's
+        ``recording/<cause>`` alarms read), and ``recording`` = ``ok`` / ``problem``."""
+        causes = [self._problems[k] for k in CAUSES if k in self._problems]
+        each = {f'recording_{k}': self._problems.get(k, '') for k in CAUSES}
         if causes:
-            self.diag.set('ERROR', '; '.join(causes), recording='problem')
+            self.diag.set('ERROR', '; '.join(causes), recording='problem', **each)
         else:
-            self.diag.set('OK', self._recording_to, recording='ok')
+            self.diag.set('OK', self._recording_to, recording='ok', **each)
 
     def check_disk(self, free: int | None = None) -> str:
         """The space left for the recording (:func:`~..recording.bag.disk_problem`; ``free``
@@ -164,8 +175,10 @@ class Recorder(Node):
         except OSError as exc:
             text = f'cannot read the free space of {self.writer.root}: {exc.strerror or exc}'
         else:
-            text = disk_problem(free, self.writer.bytes_written(),
-                                time.monotonic() - self._first_write_wall, self._disk_warn_h)
+            written = self.writer.bytes_written()
+            text = disk_problem(free, written, time.monotonic() - self._first_write_wall,
+                                self._disk_warn_h, still_to_write=self._still_to_write(written),
+                                active='disk' in self._problems)
             self.diag.values['free_mib'] = round(free / 2**20)
         if text and 'disk' not in self._problems:     # once, not at each new forecast
             self.get_logger().error(text)
@@ -173,6 +186,16 @@ class Recorder(Node):
             self.get_logger().info(f'disk space for {self.writer.root} is enough again')
         self._problem('disk', text)
         return text
+
+    def _still_to_write(self, written: int) -> int | None:
+        """Bytes the rest of the trial will record, at the bytes per graph second written so
+        far (None: the trial's length or the rate is not known yet)."""
+        span_ns = self.writer.graph_span_ns()
+        if self._trial_duration_s <= 0 or self._first_clock_ns is None or span_ns <= 0 or \
+                self._clock_ns is None:
+            return None
+        done_s = (self._clock_ns - self._first_clock_ns) / 1e9
+        return int(written / (span_ns / 1e9) * max(self._trial_duration_s - done_s, 0.0))
 
     @property
     def lost(self) -> dict[str, int]:
@@ -212,19 +235,15 @@ class Recorder(Node):
             timed.append((t_ns, topic, raw))
         if clock_ns:
             self._clock_ns = clock_ns[-1]
+            if self._first_clock_ns is None:
+                self._first_clock_ns = clock_ns[0]
             if held:
                 timed += [(clock_ns[0], topic, raw) for topic, raw, _ in held]
                 held.clear()
         elif held and self._clock_ns is None:
             if self._clock_wait_s == 0.0:
                 if len(held) > HOLD_MAX:     # keep memory flat while the graph starts
-                    n = len(held) - HOLD_MAX
-                    del held[:n]
-                    self._held_dropped += n
-                    msg = (f'{self._held_dropped} message(s) received before the first '
-                           f'/clock dropped (the oldest; at most {HOLD_MAX} are held)')
-                    self.get_logger().error(msg)
-                    self._problem('held', msg)
+                    self._drop_held(len(held) - HOLD_MAX)
             elif len(held) > HOLD_MAX or time.monotonic() - self._started > self._clock_wait_s:
                 self._clockless = True       # no /clock came: stop holding, keep memory flat
                 timed += [(rx, topic, raw) for topic, raw, rx in held]
@@ -245,6 +264,23 @@ class Recorder(Node):
             except Exception:  # noqa: BLE001 - keep what is on disk
                 pass
 
+    def _drop_held(self, n: int) -> None:
+        """Drop ``n`` held messages: the oldest ``/diagnostics`` first (they repeat every
+        second), then the oldest of the rest (latched one-time values come first, so they go
+        last); said once, then at each tenfold count."""
+        held = self._held
+        diag = [i for i, (topic, _, _) in enumerate(held) if topic == '/diagnostics'][:n]
+        gone = set(diag)
+        if len(gone) < n:
+            gone.update([i for i in range(len(held)) if i not in gone][:n - len(gone)])
+        held[:] = [m for i, m in enumerate(held) if i not in gone]
+        before, self._held_dropped = self._held_dropped, self._held_dropped + n
+        msg = (f'{self._held_dropped} message(s) received before the first /clock dropped '
+               f'(at most {HOLD_MAX} are held while the graph starts; diagnostics first)')
+        if before == 0 or len(str(self._held_dropped)) > len(str(before)):
+            self.get_logger().error(msg)
+        self._problem('held', msg)
+
     def _report_loss(self, topic: str, n: int) -> None:
         msg = f'messages lost before recording: {self.tap.lost}'
         self.get_logger().error(msg)
@@ -260,7 +296,13 @@ class Recorder(Node):
     def destroy_node(self) -> None:
         try:
             self.tap.destroy()        # what is still queued goes into the bag
-            if self._held and not self.failed:   # never saw a /clock: reception time
+            if self._held and not self.failed and self._clock_wait_s == 0.0:
+                # a chamber graph that never had a /clock (stopped while starting): no time
+                # of its own to log them at, and a wall-clock time would not belong in the bag
+                self.get_logger().warning(f'{len(self._held)} message(s) received before '
+                                          'any /clock are not recorded')
+                self._held.clear()
+            elif self._held and not self.failed:   # never saw a /clock: reception time
                 self.writer.write_batch([(rx, topic, raw) for topic, raw, rx in self._held])
                 self._held.clear()
         finally:

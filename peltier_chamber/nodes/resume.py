@@ -127,6 +127,12 @@ class ResumePlan:
     def t_s(self) -> float:
         return self.first_sample * self.spec.dt_s
 
+    @property
+    def samples_left(self) -> int:
+        """Samples the resumed trial still records (its profile from ``profile_time_s`` on):
+        what the disk must still hold."""
+        return max(int((self.spec.duration_s - self.profile_time_s) // self.spec.dt_s), 0) + 1
+
     # --- the start state of the resumed chamber: one path for every kind of chamber ----------
     def node_parameters(self, state_file: str | None = None) -> dict[str, dict]:
         """The resumed chamber's start as node parameters (in one process and one process

@@ -180,7 +180,8 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 overrides = [Parameter('bag', value=str(bags[i])),
                              Parameter('storage', value=storage),
                              Parameter('flush_interval_s', value=float(flush_interval_s)),
-                             Parameter('clock_wait_s', value=0.0)]   # plant_sim's /clock
+                             Parameter('clock_wait_s', value=0.0),   # plant_sim's /clock
+                             Parameter('trial_duration_s', value=float(s.duration_s))]
                 if plans[i]:           # a resume: new parts after the folder's last one
                     overrides.append(Parameter('append', value=True))
                 rec = Recorder(namespace=s.namespace, context=context, cli_args=cli,

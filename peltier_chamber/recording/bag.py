@@ -123,11 +123,16 @@ def space_warning(root, samples: int, storage: str, free: int | None = None) -> 
             f'{100.0 * free / need:.0f} % of the trial (free space, or choose another path)')
 
 
-def disk_problem(free: int, written: int, elapsed_s: float, warn_h: float) -> str:
+def disk_problem(free: int, written: int, elapsed_s: float, warn_h: float, *,
+                 still_to_write: int | None = None, active: bool = False) -> str:
     """What is wrong with the space left for a running recording, in words (``''``: nothing):
-    less than :data:`DISK_FLOOR_BYTES` free, or, once it has written for
+    less than :data:`DISK_FLOOR_BYTES` free; or, once it has written for
     :data:`DISK_RATE_AFTER_S`, the device filling up within ``warn_h`` hours of wall time at the
-    rate it has written so far (``written`` bytes in ``elapsed_s``).
+    rate it has written so far (``written`` bytes in ``elapsed_s``; ``warn_h`` 0: no forecast)
+    before the trial has written what it still will (``still_to_write`` bytes; None: unknown,
+    the forecast alone decides). A problem ``active`` now clears only with a margin (64 MiB
+    over the floor, 10 % over what is still to write, 25 % over ``warn_h``), so a value on the
+    edge does not raise and clear the alarm at every check.
 
     >>> disk_problem(100 * 2**20, 10**6, 100.0, 24.0)
     'only 100 MiB free on the device'
@@ -137,15 +142,25 @@ def disk_problem(free: int, written: int, elapsed_s: float, warn_h: float) -> st
     ''
     >>> disk_problem(1000 * 2**20, 36 * 10**6, 3600.0, 24.0)      # 29.1 h left
     ''
+    >>> disk_problem(1000 * 2**20, 360 * 10**6, 3600.0, 24.0, still_to_write=900 * 2**20)
+    ''
+    >>> disk_problem(1000 * 2**20, 360 * 10**6, 3600.0, 24.0, still_to_write=2000 * 2**20)[:61]
+    'the disk fills up in about 2.9 h at the rate the trial writes'
     """
-    if free < DISK_FLOOR_BYTES:
+    floor = DISK_FLOOR_BYTES + (64 * 2**20 if active else 0)
+    if free < floor:
         return f'only {free / 2**20:.0f} MiB free on the device'
-    if elapsed_s < DISK_RATE_AFTER_S or written <= 0:
+    if warn_h <= 0 or elapsed_s < DISK_RATE_AFTER_S or written <= 0:
         return ''
+    margin = 1.1 if active else 1.0
+    if still_to_write is not None and free >= margin * still_to_write:
+        return ''                     # the rest of the trial fits, however fast it writes
     hours = free / (written / elapsed_s) / 3600.0
-    if hours < warn_h:
+    if hours < warn_h * (1.25 if active else 1.0):
+        rest = '' if still_to_write is None else \
+            f'; the trial still records about {still_to_write / 2**20:.0f} MiB'
         return (f'the disk fills up in about {hours:.1f} h at the rate the trial writes '
-                f'({free / 2**20:.0f} MiB free)')
+                f'({free / 2**20:.0f} MiB free{rest})')
     return ''
 
 
@@ -203,6 +218,7 @@ class RotatingBagWriter:
         self._part_start_ns = None
         self._opened_wall = 0.0
         self.parts: list[Path] = []
+        self._closed_bytes = 0            # on disk in this writer's closed parts
         self.records: list[dict] = []         # one per part: wall-clock and graph-time span
         self.messages = 0
         self.closed = False
@@ -260,6 +276,10 @@ class RotatingBagWriter:
         if self._writer is not None:
             w, self._writer = self._writer, None
             w.close()
+            try:
+                self._closed_bytes += self._part_bytes()
+            except OSError:
+                pass
             self.records[-1]['closed_utc'] = _utc_now()
             self._write_sidecar()
 
@@ -287,14 +307,21 @@ class RotatingBagWriter:
         return sum(f.stat().st_size for f in path.iterdir() if f.is_file())
 
     def bytes_written(self) -> int:
-        """Bytes on disk of the parts this writer wrote (a resumed trial's older ones not)."""
-        total = 0
-        for path in list(self.parts):
+        """Bytes on disk of the parts this writer wrote (a resumed trial's older ones not):
+        each closed part counted once when it closed, the open one measured now."""
+        total = self._closed_bytes
+        if self._writer is not None and self.parts:
             try:
-                total += sum(f.stat().st_size for f in path.iterdir() if f.is_file())
+                total += self._part_bytes()
             except OSError:          # a part renamed or removed under us: not ours to count
                 pass
         return total
+
+    def graph_span_ns(self) -> int:
+        """Graph time from this writer's first message to its last (0 before two)."""
+        lo = [r['graph_start_ns'] for r in self.records if r['graph_start_ns'] is not None]
+        hi = [r['graph_end_ns'] for r in self.records if r['graph_end_ns'] is not None]
+        return max(hi) - min(lo) if lo and hi else 0
 
     def write(self, topic: str, t_ns: int, data) -> None:
         """Append one serialized (CDR) message at graph time ``t_ns``."""

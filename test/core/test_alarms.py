@@ -161,30 +161,33 @@ def test_infeasible_ahead_follows_the_flag():
     assert ev == [(5.0, 'infeasible_ahead', RAISE, None), (9.0, 'infeasible_ahead', CLEAR, None)]
 
 
-def test_recording_follows_the_recorders_word_with_its_message():
-    """Raised at once with the recorder's words, not raised again by a new message while
-    active, cleared at once when the recorder is well; None (no recorder) is no evidence."""
+def test_recording_follows_the_recorders_word_one_alarm_per_cause():
+    """Each cause raised at once with the recorder's words, not raised again by a new message
+    while active, cleared at once when the recorder says it is fine; a second cause while the
+    first is active is an alarm of its own; None (no recorder) is no evidence."""
     m = AlarmMonitor()
     full = 'the disk fills up in about 18.2 h at the rate the trial writes (812 MiB free)'
-    ev = m.step(0.0, recording_problem='')
-    ev += m.step(3.0, recording_problem=full)
-    ev += m.step(4.0, recording_problem='write failed: No space left on device')
-    ev += m.step(5.0, recording_problem=None)
-    assert [(e.t_s, e.alarm_id, e.action) for e in ev] == [(3.0, 'recording', RAISE)]
-    assert ev[0].message == 'recording: ' + full
-    assert m.active_ids() == ['recording']
-    ev = m.step(9.0, recording_problem='')
-    assert [(e.t_s, e.action, e.since_s, e.message) for e in ev] == [
-        (9.0, CLEAR, 3.0, 'the recorder records again')]
+    ev = m.step(0.0, recording_problems={'disk': '', 'write': ''})
+    ev += m.step(3.0, recording_problems={'disk': full, 'write': ''})
+    ev += m.step(4.0, recording_problems={'disk': 'the disk fills up in about 18.1 h', 'write': ''})
+    ev += m.step(5.0, recording_problems=None)
+    ev += m.step(6.0, recording_problems={'disk': full, 'write': 'write failed: No space left'})
+    assert [(e.t_s, e.alarm_id, e.action, e.message) for e in ev] == [
+        (3.0, 'recording/disk', RAISE, 'recording: ' + full),
+        (6.0, 'recording/write', RAISE, 'recording: write failed: No space left')]
+    assert m.active_ids() == ['recording/disk', 'recording/write']
+    ev = m.step(9.0, recording_problems={'disk': '', 'write': 'write failed: No space left'})
+    assert [(e.t_s, e.alarm_id, e.action, e.since_s, e.message) for e in ev] == [
+        (9.0, 'recording/disk', CLEAR, 3.0, 'recording: disk is fine again')]
 
 
 def test_several_alarms_at_once_in_a_fixed_order():
     p = AlarmParams(deviation_hold_s=0.0, saturation_hold_s=0.0, fault_hold_s=0.0)
     m = AlarmMonitor(p, namespace='/chamber')
     ev = m.step(0.0, 5.0, 7.0, duty=1.0, fault_flags={'air_loop': True}, link_ok=False,
-                infeasible_ahead=True, recording_problem='messages lost')
+                infeasible_ahead=True, recording_problems={'loss': 'messages lost'})
     assert [e.alarm_id for e in ev] == ['link_loss', 'sensor_fault/air_loop', 'deviation',
-                                        'saturation', 'infeasible_ahead', 'recording']
+                                        'saturation', 'infeasible_ahead', 'recording/loss']
     assert m.active_ids() == [e.alarm_id for e in ev]
     assert {e.namespace for e in ev} == {'/chamber'}
 

@@ -343,23 +343,36 @@ def test_sample_alignment_of_the_node():
         node._read([link('lost'), link('up')])
         assert [(e.alarm_id, e.action, e.t_s) for e in node.events][-1] == (
             'link_loss', 'raise', 3.0)
-        # the recorder's word (its own status only, not another chamber's): the recording
-        # alarm with its message, at once and at the last chamber time; cleared once it is ok
-        def recorder(name, said, message):
-            st = DiagnosticStatus(name=name, message=message,
-                                  values=[KeyValue(key='recording', value=said)])
+        # the recorder's word (its own status only, not another chamber's), one alarm per
+        # cause: raised with its message at once, at the last chamber time; cleared once fine
+        def recorder(name, **causes):
+            st = DiagnosticStatus(name=name, values=[
+                KeyValue(key=f'recording_{k}', value=causes.get(k, ''))
+                for k in ('write', 'loss', 'held', 'disk')])
             return ('/diagnostics', serialize_message(DiagnosticArray(status=[st])), {})
         n = len(node.events)
         full = 'the disk fills up in about 3.0 h at the rate the trial writes (900 MiB free)'
-        node._read([recorder('/other/recorder', 'problem', 'not ours'),
-                    recorder('/chamber/recorder', 'ok', 'recording to x (mcap)')])
+        node._read([recorder('/other/recorder', disk='not ours'), recorder('/chamber/recorder')])
         assert len(node.events) == n
-        node._read([recorder('/chamber/recorder', 'problem', full)])
+        node._read([recorder('/chamber/recorder', disk=full)])
         node._read(sample(4, 5.2))
-        node._read([recorder('/chamber/recorder', 'ok', 'recording to x (mcap)')])
+        node._read([recorder('/chamber/recorder')])
         assert [(e.alarm_id, e.action, e.t_s, e.message) for e in node.events[n:]] == [
-            ('recording', 'raise', 3.0, 'recording: ' + full),
-            ('recording', 'clear', 4.0, 'the recorder records again')]
+            ('recording/disk', 'raise', 3.0, 'recording: ' + full),
+            ('recording/disk', 'clear', 4.0, 'recording: disk is fine again')]
+        # a recorder that falls silent for stale_after_s (10 s) of wall time, then speaks
+        n = len(node.events)
+        heard = node._recorder_wall
+        node._check_recorder(heard + 5.0)
+        node._step_link()
+        assert len(node.events) == n
+        node._check_recorder(heard + 12.0)
+        node._step_link()
+        node._read([recorder('/chamber/recorder')])
+        assert [(e.alarm_id, e.action) for e in node.events[n:]] == [
+            ('recording/silent', 'raise'), ('recording/silent', 'clear')]
+        assert node.events[n].message == ('recording: no status from the recorder for 12 s of '
+                                          'wall time (killed or hung?)')
     finally:
         if node is not None:
             node.destroy_node()

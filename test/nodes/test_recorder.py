@@ -375,9 +375,11 @@ def test_messages_before_the_first_clock_wait_for_it_as_long_as_the_graph_says(t
 def test_the_disk_filling_up_is_an_error_before_it_is_full_and_clears_when_space_is_freed(
         tmp_path):
     """check_disk with the free space given (no disk is filled): nothing before the first
-    write; after an hour of writing 2 GiB, 10 GiB free is 5.0 h of recording, under the 24-h
-    warning: ERROR with recording = problem (the alarm node's recording alarm); 200 GiB free
-    is OK again; under 256 MiB free is an ERROR whatever the rate."""
+    write. Two clocks 100 s apart, 2 GiB written in an hour of wall time (set, not waited):
+    10 GiB free is 5.0 h of recording while the 1000-s trial still records 18 GiB (2 GiB per
+    100 s of graph time, 900 s to go): ERROR, recording_disk = the forecast (the alarm node's
+    recording/disk). The same disk with 50 s of the trial to go (1 GiB) fits: OK. Under 256 MiB
+    free is an ERROR whatever is left."""
     import rclpy
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
@@ -389,32 +391,76 @@ def test_the_disk_filling_up_is_an_error_before_it_is_full_and_clears_when_space
     rclpy.init(context=ctx)
     try:
         rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
-            Parameter('bag', value=str(tmp_path / 'bag'))])
+            Parameter('bag', value=str(tmp_path / 'bag')),
+            Parameter('trial_duration_s', value=1000.0)])
         assert rec.check_disk(free=1) == '' and rec.diag.level == 'OK'    # nothing written
         node = rclpy.create_node('pub', namespace='c', context=ctx)
         pub = node.create_publisher(Float64, 'duty', DATA_QOS)
         clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
         wait_for(lambda: pub.get_subscription_count() == 1 and
                  clock.get_subscription_count() == 1, 10.0)
-        clock.publish(Clock(clock=to_stamp(100.0)))
-        pub.publish(Float64(data=0.5))
         seen = [0]
-        wait_for(lambda: seen.__setitem__(0, seen[0] + rec.drain()) or seen[0] == 2, 10.0,
-                 what='the first messages')
+        for t in (100.0, 200.0):
+            clock.publish(Clock(clock=to_stamp(t)))
+            pub.publish(Float64(data=0.5))
+            wait_for(lambda: seen.__setitem__(0, seen[0] + rec.drain()) or seen[0] == t / 50,
+                     10.0, what=f'the messages of {t:g} s')
         rec._first_write_wall -= 3600.0                 # as if it had written for an hour
         rec.writer.bytes_written = lambda: 2 * 2**30
-        want = 'the disk fills up in about 5.0 h at the rate the trial writes (10240 MiB free)'
+        want = ('the disk fills up in about 5.0 h at the rate the trial writes (10240 MiB '
+                'free; the trial still records about 18432 MiB)')
         assert rec.check_disk(free=10 * 2**30) == want
-        assert (rec.diag.level, rec.diag.message, rec.diag.values['recording']) == (
-            'ERROR', want, 'problem')
-        assert rec.check_disk(free=200 * 2**30) == ''
-        assert (rec.diag.level, rec.diag.values['recording']) == ('OK', 'ok')
+        assert (rec.diag.level, rec.diag.message, rec.diag.values['recording_disk'],
+                rec.diag.values['recording']) == ('ERROR', want, want, 'problem')
+        rec._trial_duration_s = 150.0                   # 50 s to go: 1 GiB, it fits
+        assert rec.check_disk(free=10 * 2**30) == ''
+        assert (rec.diag.level, rec.diag.values['recording_disk']) == ('OK', '')
         assert rec.check_disk(free=100 * 2**20) == 'only 100 MiB free on the device'
         assert rec.diag.level == 'ERROR'
         rec.destroy_node()
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_messages_held_past_the_cap_drop_the_oldest_and_say_so(tmp_path, monkeypatch):
+    """clock_wait_s 0 and at most 3 held messages: five duties before the first /clock keep
+    the newest three (diagnostics would go first), which are logged at the first /clock; the
+    drop is an ERROR naming the count (recording_held)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+    from peltier_chamber.nodes import recorder as recorder_module
+    from peltier_chamber.nodes.common import DATA_QOS
+    from peltier_chamber.nodes.topics import CLOCK_QOS
+    monkeypatch.setattr(recorder_module, 'HOLD_MAX', 3)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        rec = recorder_module.Recorder(namespace='c', context=ctx, parameter_overrides=[
+            Parameter('bag', value=str(tmp_path / 'bag')), Parameter('clock_wait_s', value=0.0)])
+        node = rclpy.create_node('pub', namespace='c', context=ctx)
+        pub = node.create_publisher(Float64, 'duty', DATA_QOS)
+        clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
+        wait_for(lambda: pub.get_subscription_count() == 1 and
+                 clock.get_subscription_count() == 1, 10.0)
+        for k in range(5):
+            pub.publish(Float64(data=k / 10))
+        wait_for(lambda: rec.drain() >= 0 and rec._held_dropped >= 2 and
+                 sum(t == '/c/duty' for t, _, _ in rec._held) == 3, 10.0,
+                 what='five duties held, two dropped')
+        assert rec.diag.level == 'ERROR' and 'received before the first /clock dropped' in \
+            rec.diag.values['recording_held']
+        clock.publish(Clock(clock=to_stamp(100.0)))
+        wait_for(lambda: rec.drain() >= 0 and rec._clock_ns is not None, 10.0,
+                 what='the first /clock')
+        rec.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    got = [(t, m.data) for topic, t, m in read_messages(tmp_path / 'bag') if topic == '/c/duty']
+    assert got == [(100 * 10**9, 0.2), (100 * 10**9, 0.3), (100 * 10**9, 0.4)]
 
 
 def test_a_trial_larger_than_the_free_space_is_told_at_the_start():
