@@ -1,5 +1,6 @@
 """Recording a lockstep trial: zero loss, independent decoding, interruption, and the report."""
 import json
+from contextlib import contextmanager
 import time
 from collections import Counter
 
@@ -246,44 +247,62 @@ def test_a_message_lost_before_the_drain_is_counted_and_reported_not_silent(tmp_
     assert got == [k / 10 for k in range(5)] + [k / 10 for k in range(25, 35)]
 
 
-def test_a_write_error_mid_trial_closes_the_bag_with_an_error_and_keeps_what_was_written(
-        tmp_path):
-    import errno
+@contextmanager
+def recorder_with_publishers(tmp_path, **params):
+    """A recorder on namespace /c (its bag tmp_path/bag, ``params`` its other parameters) and
+    a node publishing its duty and /clock, matched: yields (recorder, duty(value), tick(t_s));
+    the nodes and the context end with the block (the recorder's end closes the bag)."""
     import rclpy
     from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64
+    from peltier_chamber.nodes import recorder as recorder_module
     from peltier_chamber.nodes.common import DATA_QOS
-    from peltier_chamber.nodes.recorder import Recorder
+    from peltier_chamber.nodes.topics import CLOCK_QOS
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
-        from rosgraph_msgs.msg import Clock
-        from peltier_chamber.nodes.topics import CLOCK_QOS
-        rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
-            Parameter('bag', value=str(tmp_path / 'bag'))])
+        rec = recorder_module.Recorder(namespace='c', context=ctx, parameter_overrides=[
+            Parameter('bag', value=str(tmp_path / 'bag')),
+            *[Parameter(k, value=v) for k, v in params.items()]])
         node = rclpy.create_node('pub', namespace='c', context=ctx)
         pub = node.create_publisher(Float64, 'duty', DATA_QOS)
         clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
         wait_for(lambda: pub.get_subscription_count() == 1 and
                  clock.get_subscription_count() == 1, 10.0)
-        clock.publish(Clock(clock=to_stamp(100.0)))   # the graph's time: the bag's time axis
+        yield (rec, lambda v: pub.publish(Float64(data=float(v))),
+               lambda t: clock.publish(Clock(clock=to_stamp(t))))
+        rec.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def drained(rec, n: int) -> int:
+    """Drain until ``n`` messages have come (DDS delivery, not physics); returns how many."""
+    got = [0]
+    wait_for(lambda: got.__setitem__(0, got[0] + rec.drain()) or got[0] >= n, 10.0,
+             what=f'{n} message(s) drained')
+    return got[0]
+
+
+def test_a_write_error_mid_trial_closes_the_bag_with_an_error_and_keeps_what_was_written(
+        tmp_path):
+    import errno
+    with recorder_with_publishers(tmp_path) as (rec, duty, tick):
+        tick(100.0)                                   # the graph's time: the bag's time axis
         for k in range(5):
-            pub.publish(Float64(data=k / 10))
-        assert rec.drain() == 6
+            duty(k / 10)
+        assert drained(rec, 6) == 6
 
         def disk_full(*_):
             raise OSError(errno.ENOSPC, 'No space left on device')
         rec.writer._writer.write = disk_full          # the device fills up now
         for k in range(5, 10):
-            pub.publish(Float64(data=k / 10))
-        time.sleep(0.2)                               # DDS delivery, not physics
-        rec.drain()
+            duty(k / 10)
+        wait_for(lambda: rec.drain() >= 0 and bool(rec.failed), 10.0, what='the failed write')
         assert 'No space left on device' in rec.failed
-        assert rec.diag.level == 'ERROR'
-        rec.destroy_node()
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
+        assert rec.diag.level == 'ERROR' and rec.diag.values['recording_write']
     got = [(topic, t, getattr(m, 'data', None)) for topic, t, m in read_messages(tmp_path / 'bag')]
     assert got == [('/clock', 100 * 10**9, None)] + [('/c/duty', 100 * 10**9, k / 10)
                                                      for k in range(5)]
@@ -330,38 +349,15 @@ def test_messages_before_the_first_clock_wait_for_it_as_long_as_the_graph_says(t
     graphs) they are logged at the first /clock, 100 s, however long the start took; with the
     default 10 s the recorder has given up on a clock and logs them at their reception time
     (wall clock), as for a graph without /clock."""
-    import rclpy
-    from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64
-    from peltier_chamber.nodes.common import DATA_QOS
-    from peltier_chamber.nodes.recorder import Recorder
-    from peltier_chamber.nodes.topics import CLOCK_QOS
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
     t_wall_ns = time.time_ns()
-    try:
-        rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
-            Parameter('bag', value=str(tmp_path / 'bag')),
-            Parameter('clock_wait_s', value=clock_wait_s)])
+    with recorder_with_publishers(tmp_path, clock_wait_s=clock_wait_s) as (rec, duty, tick):
         rec._started -= 3 * 3600.0
-        node = rclpy.create_node('pub', namespace='c', context=ctx)
-        pub = node.create_publisher(Float64, 'duty', DATA_QOS)
-        clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
-        wait_for(lambda: pub.get_subscription_count() == 1 and
-                 clock.get_subscription_count() == 1, 10.0)
         for k in range(5):
-            pub.publish(Float64(data=k / 10))
-        seen = [0]
-        wait_for(lambda: seen.__setitem__(0, seen[0] + rec.drain()) or seen[0] == 5, 10.0,
-                 what='the five duties')
-        clock.publish(Clock(clock=to_stamp(100.0)))
-        wait_for(lambda: rec.drain() == 1, 10.0, what='the first /clock')
+            duty(k / 10)
+        assert drained(rec, 5) == 5
+        tick(100.0)
+        assert drained(rec, 1) == 1
         assert rec.diag.level == 'OK'
-        rec.destroy_node()
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
     got = [(topic, t) for topic, t, _ in read_messages(tmp_path / 'bag')]
     assert ('/clock', 100 * 10**9) in got
     duty_t = [t for topic, t in got if topic == '/c/duty']
@@ -380,31 +376,12 @@ def test_the_disk_filling_up_is_an_error_before_it_is_full_and_clears_when_space
     100 s of graph time, 900 s to go): ERROR, recording_disk = the forecast (the alarm node's
     recording/disk). The same disk with 50 s of the trial to go (1 GiB) fits: OK. Under 256 MiB
     free is an ERROR whatever is left."""
-    import rclpy
-    from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64
-    from peltier_chamber.nodes.common import DATA_QOS
-    from peltier_chamber.nodes.recorder import Recorder
-    from peltier_chamber.nodes.topics import CLOCK_QOS
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        rec = Recorder(namespace='c', context=ctx, parameter_overrides=[
-            Parameter('bag', value=str(tmp_path / 'bag')),
-            Parameter('trial_duration_s', value=1000.0)])
+    with recorder_with_publishers(tmp_path, trial_duration_s=1000.0) as (rec, duty, tick):
         assert rec.check_disk(free=1) == '' and rec.diag.level == 'OK'    # nothing written
-        node = rclpy.create_node('pub', namespace='c', context=ctx)
-        pub = node.create_publisher(Float64, 'duty', DATA_QOS)
-        clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
-        wait_for(lambda: pub.get_subscription_count() == 1 and
-                 clock.get_subscription_count() == 1, 10.0)
-        seen = [0]
         for t in (100.0, 200.0):
-            clock.publish(Clock(clock=to_stamp(t)))
-            pub.publish(Float64(data=0.5))
-            wait_for(lambda: seen.__setitem__(0, seen[0] + rec.drain()) or seen[0] == t / 50,
-                     10.0, what=f'the messages of {t:g} s')
+            tick(t)
+            duty(0.5)
+            assert drained(rec, 2) == 2
         rec._first_write_wall -= 3600.0                 # as if it had written for an hour
         rec.writer.bytes_written = lambda: 2 * 2**30
         want = ('the disk fills up in about 5.0 h at the rate the trial writes (10240 MiB '
@@ -417,48 +394,25 @@ def test_the_disk_filling_up_is_an_error_before_it_is_full_and_clears_when_space
         assert (rec.diag.level, rec.diag.values['recording_disk']) == ('OK', '')
         assert rec.check_disk(free=100 * 2**20) == 'only 100 MiB free on the device'
         assert rec.diag.level == 'ERROR'
-        rec.destroy_node()
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_messages_held_past_the_cap_drop_the_oldest_and_say_so(tmp_path, monkeypatch):
     """clock_wait_s 0 and at most 3 held messages: five duties before the first /clock keep
     the newest three (diagnostics would go first), which are logged at the first /clock; the
     drop is an ERROR naming the count (recording_held)."""
-    import rclpy
-    from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64
     from peltier_chamber.nodes import recorder as recorder_module
-    from peltier_chamber.nodes.common import DATA_QOS
-    from peltier_chamber.nodes.topics import CLOCK_QOS
     monkeypatch.setattr(recorder_module, 'HOLD_MAX', 3)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        rec = recorder_module.Recorder(namespace='c', context=ctx, parameter_overrides=[
-            Parameter('bag', value=str(tmp_path / 'bag')), Parameter('clock_wait_s', value=0.0)])
-        node = rclpy.create_node('pub', namespace='c', context=ctx)
-        pub = node.create_publisher(Float64, 'duty', DATA_QOS)
-        clock = node.create_publisher(Clock, '/clock', CLOCK_QOS)
-        wait_for(lambda: pub.get_subscription_count() == 1 and
-                 clock.get_subscription_count() == 1, 10.0)
+    with recorder_with_publishers(tmp_path, clock_wait_s=0.0) as (rec, duty, tick):
         for k in range(5):
-            pub.publish(Float64(data=k / 10))
+            duty(k / 10)
         wait_for(lambda: rec.drain() >= 0 and rec._held_dropped >= 2 and
                  sum(t == '/c/duty' for t, _, _ in rec._held) == 3, 10.0,
                  what='five duties held, two dropped')
         assert rec.diag.level == 'ERROR' and 'received before the first /clock dropped' in \
             rec.diag.values['recording_held']
-        clock.publish(Clock(clock=to_stamp(100.0)))
+        tick(100.0)
         wait_for(lambda: rec.drain() >= 0 and rec._clock_ns is not None, 10.0,
                  what='the first /clock')
-        rec.destroy_node()
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
     got = [(t, m.data) for topic, t, m in read_messages(tmp_path / 'bag') if topic == '/c/duty']
     assert got == [(100 * 10**9, 0.2), (100 * 10**9, 0.3), (100 * 10**9, 0.4)]
 
