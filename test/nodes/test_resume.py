@@ -433,7 +433,8 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
     try:
         first_sample(host)
         # parts close on wall time (1 s here): a slow start can close several before the
-        # first samples, so go on until closed parts hold 60 samples and one is still open
+        # first samples, so go on until closed parts hold 60 samples (the kill then lands in
+        # a later part)
         while len(air) < 60 or recorded_air_samples(bag) < 60:
             sample()
         t_seen = air[-1]                         # the last sample before the host died
