@@ -148,7 +148,7 @@ def run(args) -> int:
     from dataclasses import replace
     from ..nodes.bringup import specs_from_args
     from ..nodes.trial import run_graph
-    from ..recording.bag import check_writable, space_warning
+    from ..recording.bag import check_writable, space_warning, space_warnings
     from ..core.errors import ConfigError
     if not 1.0 <= args.flush_interval_s <= 3600.0:
         raise ConfigError(f'--flush-interval-s {args.flush_interval_s:g}: the wall time between '
@@ -168,11 +168,12 @@ def run(args) -> int:
         specs = specs_from_args(args)
         bags = _bag_dirs(args, specs)
         storage = args.storage
-        for bag, spec in zip(bags, specs):
+        for bag in bags:
             check_writable(bag)            # refused before anything starts
-            warning = space_warning(bag, spec.samples, storage)
-            if warning:                    # told now, and alarmed by the recorder in time
-                print(f'peltier-chamber run: warning: {warning}', file=sys.stderr, flush=True)
+        # told now, and alarmed by the recorder in time; chambers on one disk count together
+        for warning in space_warnings([(b, s.samples, storage) for b, s in zip(bags, specs)]):
+            print(f'peltier-chamber run: warning: {warning}', file=sys.stderr, flush=True)
+        for bag, spec in zip(bags, specs):
             _write_trial_json(bag, spec, args)
     out = sys.stderr if args.json else sys.stdout
     for s in specs:

@@ -559,7 +559,7 @@ def with_recorders(specs: list[ChamberSpec], root, storage: str, made: list | No
     """chamber_bringup --bag: a recorder in each chamber; every directory is checked first
     (refused before anything starts), then each gets its trial.json. Directories this call
     creates are appended to ``made`` (removed again if the start fails)."""
-    from ..recording.bag import check_writable, space_warning
+    from ..recording.bag import check_writable, space_warnings
     dirs = bag_dirs(root, specs)
     specs = [replace(s, bag=str(d), storage=storage) for s, d in zip(specs, dirs)]
     for d in [Path(root), *dirs]:
@@ -569,11 +569,11 @@ def with_recorders(specs: list[ChamberSpec], root, storage: str, made: list | No
         if made is not None and first is not None and first not in made:
             made.append(first)
     try:
-        for s, d in zip(specs, dirs):
+        for d in dirs:
             check_writable(d)
-            warning = space_warning(d, s.samples, storage)
-            if warning:                   # told now, and alarmed by the recorder in time
-                print(f'chamber_bringup: warning: {warning}', file=sys.stderr, flush=True)
+        # told now, and alarmed by the recorder in time; chambers on one disk count together
+        for warning in space_warnings([(d, s.samples, storage) for s, d in zip(specs, dirs)]):
+            print(f'chamber_bringup: warning: {warning}', file=sys.stderr, flush=True)
         from .resume import record_start
         for s, d in zip(specs, dirs):
             command = 'chamber_bringup ' + ' '.join(sys.argv[1:])

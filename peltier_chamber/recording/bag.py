@@ -100,6 +100,13 @@ def space_needed(samples: int, storage: str) -> int | None:
     return None if per is None else int(samples * per)
 
 
+def _existing(root) -> Path:
+    probe = Path(root)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    return probe
+
+
 def space_warning(root, samples: int, storage: str, free: int | None = None) -> str:
     """A warning when the device of ``root`` has less free space than the trial will record
     (``''`` when it has enough or there is no figure for the storage).
@@ -107,20 +114,44 @@ def space_warning(root, samples: int, storage: str, free: int | None = None) -> 
     >>> space_warning('/x', 3_110_401, 'mcap', free=1024 * 2**20)[:72]
     'bag /x: the trial records about 2862 MiB (965 bytes a sample in mcap), o'
     """
-    need = space_needed(samples, storage)
-    if need is None:
-        return ''
-    if free is None:
-        probe = Path(root)
-        while not probe.exists() and probe != probe.parent:
-            probe = probe.parent
-        free = free_bytes(probe)
-    if free >= need:
-        return ''
-    return (f'bag {root}: the trial records about {need / 2**20:.0f} MiB '
-            f'({BYTES_PER_SAMPLE[storage]} bytes a sample in {storage}), only '
-            f'{free / 2**20:.0f} MiB are free on the device: the recording stops at about '
-            f'{100.0 * free / need:.0f} % of the trial (free space, or choose another path)')
+    found = space_warnings([(root, samples, storage)], free)
+    return found[0] if found else ''
+
+
+def space_warnings(trials, free: int | None = None) -> list[str]:
+    """:func:`space_warning` for several trials ``(root, samples, storage)`` at once: those
+    whose bags share a device count together (``free`` given: one device for all). Returns
+    one warning per device short of space (none when all fit).
+
+    >>> space_warnings([('/a', 1_000_000, 'mcap'), ('/b', 1_000_000, 'mcap')], 1500 * 2**20)
+    ['bags /a, /b: the 2 trials record about 1841 MiB together (965 bytes a sample in mcap), only 1500 MiB are free on their device: the recording stops at about 81 % of the trials (free space, or choose another path)']
+    """
+    groups: dict = {}
+    for root, samples, storage in trials:
+        need = space_needed(samples, storage)
+        if need is None:
+            continue
+        dev = None if free is not None else os.stat(_existing(root)).st_dev
+        groups.setdefault(dev, []).append((root, need, storage))
+    out = []
+    for dev, members in groups.items():
+        room = free if free is not None else free_bytes(_existing(members[0][0]))
+        need = sum(m[1] for m in members)
+        if room >= need:
+            continue
+        kinds = ', '.join(sorted({f'{BYTES_PER_SAMPLE[m[2]]} bytes a sample in {m[2]}'
+                                  for m in members}))
+        if len(members) == 1:
+            head = f'bag {members[0][0]}: the trial records about {need / 2**20:.0f} MiB'
+            tail, where = 'the trial', 'the device'
+        else:
+            head = (f'bags {", ".join(str(m[0]) for m in members)}: the {len(members)} trials '
+                    f'record about {need / 2**20:.0f} MiB together')
+            tail, where = 'the trials', 'their device'
+        out.append(f'{head} ({kinds}), only {room / 2**20:.0f} MiB are free on {where}: the '
+                   f'recording stops at about {100.0 * room / need:.0f} % of {tail} (free '
+                   'space, or choose another path)')
+    return out
 
 
 def disk_problem(free: int, written: int, elapsed_s: float, warn_h: float, *,

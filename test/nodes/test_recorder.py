@@ -426,3 +426,18 @@ def test_a_trial_larger_than_the_free_space_is_told_at_the_start():
                     '36 % of the trial (free space, or choose another path)')
     assert space_warning('/data/lot42', 3_110_401, 'mcap', free=3000 * 2**20) == ''
     assert space_warning('/data/lot42', 3_110_401, 'sqlite3', free=0) == ''   # no figure
+
+
+def test_chambers_on_one_disk_are_told_together(tmp_path):
+    """Two 1,000,000-sample trials in MCAP (921 MiB each) on one device with 1,500 MiB free:
+    each alone fits, both do not: one warning naming both bags."""
+    from peltier_chamber.recording.bag import space_warnings
+    a, b = tmp_path / 'a', tmp_path / 'b'
+    assert space_warnings([(a, 1_000_000, 'mcap')], free=1500 * 2**20) == []
+    assert space_warnings([(a, 1_000_000, 'mcap'), (b, 1_000_000, 'mcap')],
+                          free=1500 * 2**20) == [
+        f'bags {a}, {b}: the 2 trials record about 1841 MiB together (965 bytes a sample in '
+        'mcap), only 1500 MiB are free on their device: the recording stops at about 81 % of '
+        'the trials (free space, or choose another path)']
+    # the real device of tmp_path: both bags on it, grouped (nothing to warn here: 2 samples)
+    assert space_warnings([(a, 1, 'mcap'), (b, 1, 'mcap')]) == []
