@@ -183,14 +183,22 @@ def run(args) -> int:
           file=out, flush=True)
     if plan is not None:
         plan.record(_command())
+    import signal
+    from ..nodes.common import on_stop_signal
+    # SIGTERM (kill, timeout, systemd) as Ctrl-C: every node stops, the open part is closed
+    old_term = signal.signal(signal.SIGTERM, on_stop_signal)
     try:
         trials = run_graph(specs, processes=args.processes, bags=bags, storage=storage,
                            flush_interval_s=args.flush_interval_s, keep_series=False,
                            resume=[plan] if plan else None,
                            progress='tty' if sys.stderr.isatty() else 'lines')
     except KeyboardInterrupt:
-        print('run: interrupted, every node stopped', file=sys.stderr)
+        print('run: interrupted, every node stopped' + (
+            f'; continue it with: peltier-chamber run --resume {bags[0]}' if bags else ''),
+            file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     for tr in trials:
         if args.json:
             continue

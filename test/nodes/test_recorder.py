@@ -1,5 +1,6 @@
 """Recording a lockstep trial: zero loss, independent decoding, interruption, and the report."""
 import json
+import signal
 from contextlib import contextmanager
 import time
 from collections import Counter
@@ -13,7 +14,7 @@ from peltier_chamber.nodes.bringup import ChamberSpec
 from peltier_chamber.nodes.trial import run_graph
 from peltier_chamber.recording.bag import RotatingBagWriter, complete_parts, read_messages
 from peltier_chamber.report import load_series, write_report
-from test.nodes.graph_helpers import isolated_env, start, wait_for, write_profile
+from test.nodes.graph_helpers import isolated_env, start, stop, wait_for, write_profile
 from test.metric_checks import assert_streamed_metrics
 
 STAMPED = ('reference', 'air_temperature', 'cell_temperature', 'cell_reference')
@@ -182,6 +183,21 @@ def test_sigint_mid_rotation_closes_a_complete_bag(tmp_path):
     rec = json.loads((bag / 'trial.json').read_text())['recording']
     assert rec['closed'] and [r['part'] for r in rec['parts']] == [p.name for p in parts]
     assert all(r['closed_utc'] for r in rec['parts'])
+
+
+def test_sigterm_stops_run_like_ctrl_c_and_closes_every_part(tmp_path):
+    """kill, timeout and systemd send SIGTERM: run stops every node, closes the open part and
+    trial.json, exits 130 and says how to continue (SIGTERM was a hard kill: the open part
+    was left without its metadata.yaml)."""
+    p, bag = long_run(tmp_path, isolated_env())
+    _, err = stop(p, signal.SIGTERM, 60)
+    assert p.returncode == 130, err[-3000:]
+    assert 'Traceback' not in err
+    assert err.strip().splitlines()[-1] == ('run: interrupted, every node stopped; continue '
+                                            f'it with: peltier-chamber run --resume {bag}')
+    parts = sorted(bag.glob('part_*'))
+    assert len(parts) >= 2 and all((part / 'metadata.yaml').is_file() for part in parts)
+    assert json.loads((bag / 'trial.json').read_text())['recording']['closed']
 
 
 def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
