@@ -84,11 +84,24 @@ def _resume_plan(args):
                               '(the trial folder is the bag; one chamber)')
     refuse_plan_file_with_resume(args)
     # options given on the command line (not their defaults) must match the trial
+    given = {name: (option, value) for name, option, value, default in (
+        ('ambient_c', '--ambient', args.ambient, DEFAULT.ambient_c),
+        ('seed', '--seed', args.seed, DEFAULT.seed),
+        ('interpolation', '--interpolation', args.interpolation, DEFAULT.interpolation),
+        ('load_kg', '--load-kg', args.load_kg, DEFAULT.load_kg))
+        if value != default}
+    if args.duration_h is not None:
+        given['duration_s'] = ('--duration-h (in s)', args.duration_h * 3600.0)
+    if args.precondition:
+        given['precondition'] = ('--precondition', True)
+    for flag, value in (('--preview', True), ('--no-preview', False)):
+        if getattr(args, flag[2:].replace('-', '_')):
+            given['preview'] = (flag, value)
     plan = plan_resume(
         args.resume,
         profile=args.profile or None,
         controller_set=args.controller if args.controller != DEFAULT.controller_set else None,
-        plant=args.plant if args.plant != DEFAULT.plant else None)
+        plant=args.plant if args.plant != DEFAULT.plant else None, given=given)
     if plan.hardware:
         raise ConfigError(f'--resume {args.resume}: a hardware trial: resume it with '
                           f'chamber_bringup --resume {args.resume} (run drives a simulated '

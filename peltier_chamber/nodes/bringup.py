@@ -867,9 +867,17 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
                               '(the trial folder is the bag; one chamber)')
     refuse_plan_file_with_resume(args)
     s = specs[0]
+    # the other trial options the command gave: a resume continues the trial as it was made
+    fields_of = {'ambient': ('ambient_c', '--ambient'), 'seed': ('seed', '--seed'),
+                 'interpolation': ('interpolation', '--interpolation'),
+                 'load_kg': ('load_kg', '--load-kg'), 'precondition': ('precondition',
+                                                                       '--precondition'),
+                 'duration_h': ('duration_s', '--duration-h (in s)')}
+    also = {name: (option, getattr(s, name)) for dest, (name, option) in fields_of.items()
+            if dest in given}
     plan = plan_resume(args.resume, profile=args.profile or None,
                        controller_set=s.controller_set if 'controller' in given else None,
-                       plant=s.plant if 'plant' in given else None)
+                       plant=s.plant if 'plant' in given else None, given=also)
     port = plan.spec.port
     if plan.hardware:
         port = s.port if 'port' in given else plan.spec.port    # the device may have moved

@@ -292,7 +292,15 @@ def spec_of(info: dict, path: Path) -> ChamberSpec:
         _refuse(path, f'not a trial specification: {exc}')
 
 
-def _parts(folder: Path) -> tuple[list[Path], list[Path], int]:
+def known_unclosed(info: dict) -> set[str]:
+    """The parts an earlier resume of the trial found unclosed (trial.json's starts): the
+    part open when the trial was killed before, which the resume continued after (its samples
+    simulated again, or on hardware the gap)."""
+    return {name for st in info.get('starts', []) if isinstance(st, dict)
+            for name in st.get('unclosed_parts', []) if isinstance(name, str)}
+
+
+def _parts(folder: Path, known: set[str] = frozenset()) -> tuple[list[Path], list[Path], int]:
     parts = sorted(p for p in folder.glob('part_*') if p.is_dir())
     if not parts:
         _refuse(folder, 'no bag part (part_0000/ ...) to resume from')
@@ -300,8 +308,8 @@ def _parts(folder: Path) -> tuple[list[Path], list[Path], int]:
     for i, p in enumerate(parts):
         if (p / 'metadata.yaml').is_file():
             complete.append(p)
-        elif i == len(parts) - 1:
-            unclosed.append(p)            # the part being written when the trial stopped
+        elif i == len(parts) - 1 or p.name in known:
+            unclosed.append(p)            # open when the trial stopped (this time or before)
         else:
             _refuse(p, 'no metadata.yaml, and it is not the last part: a damaged part '
                     '(only the part open when the trial stopped may be unclosed)')
@@ -501,12 +509,14 @@ def _wall_time_of(info: dict, t_s: float) -> float:
 
 
 def plan_resume(folder, *, profile: str | None = None, controller_set: str | None = None,
-                plant: str | None = None, now_utc_s: float | None = None) -> ResumePlan:
+                plant: str | None = None, now_utc_s: float | None = None,
+                given: dict | None = None) -> ResumePlan:
     """Check a trial folder and plan its resume (see the module docstring); ``profile``,
     ``controller_set``, ``plant``: what the resuming command asked for (None: not given),
-    refused when it differs from the original. ``now_utc_s``: the wall time of the resume
-    (hardware: where the profile clock is now; default: now). Nothing in the folder is
-    changed."""
+    refused when it differs from the original; ``given``: more of the trial's fields the
+    command set, ``{field: (option, value)}`` (``{'ambient_c': ('--ambient', 25.0)}``), each
+    refused the same way. ``now_utc_s``: the wall time of the resume (hardware: where the
+    profile clock is now; default: now). Nothing in the folder is changed."""
     folder = Path(folder)
     info = read_trial_json(folder)
     path = folder / TRIAL_JSON
@@ -515,9 +525,11 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
         _refuse(path, f'plant {spec.plant!r}: not a plant this software resumes (physical, '
                 'fopdt, hardware)')
     hardware = spec.plant == 'hardware'
-    for option, given, original in (('--profile', profile, spec.profile),
-                                    ('--controller', controller_set, spec.controller_set),
-                                    ('--plant', plant, spec.plant)):
+    asked = [('--profile', profile, spec.profile),
+             ('--controller', controller_set, spec.controller_set), ('--plant', plant, spec.plant)]
+    asked += [(option, value, getattr(spec, name)) for name, (option, value)
+              in (given or {}).items()]
+    for option, given, original in asked:
         if given is not None and given != original:
             same_file = option == '--profile' and original and Path(given).is_file() and \
                 Path(original).is_file() and Path(given).resolve() == Path(original).resolve()
@@ -535,7 +547,7 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
         spec = spec.resolved()
     except PeltierChamberError as exc:
         _refuse(prof, str(exc))
-    complete, unclosed, next_part = _parts(folder)
+    complete, unclosed, next_part = _parts(folder, known_unclosed(info))
     metrics, tail, last, replay, plant_diags, player_diags = _scan(complete, spec)
     if last < 0:
         _refuse(folder, 'the complete parts hold no whole sample (air, face, reference, face '

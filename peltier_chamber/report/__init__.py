@@ -56,9 +56,14 @@ def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
     against the sample grid from the first to the last sample, the gaps' samples counted
     apart (``gap_missing_samples``)."""
     reasons = [gap_line(g) for g in gaps]
-    if scan.unclosed:
-        names = ', '.join(p.name for p in scan.unclosed)
-        reasons.append(f'killed: {len(scan.unclosed)} part(s) never closed ({names}: no '
+    # a part a resume found unclosed and continued after is not missing from the trial (its
+    # samples were simulated again; on hardware they are the resume's gap, told above)
+    from ..nodes.resume import known_unclosed
+    resumed_after = known_unclosed(scan.info)
+    lost = [p for p in scan.unclosed if p.name not in resumed_after]
+    if lost:
+        names = ', '.join(p.name for p in lost)
+        reasons.append(f'killed: {len(lost)} part(s) never closed ({names}: no '
                        'metadata.yaml), skipped')
     rec = scan.info.get('recording', {})
     if rec.get('failed'):

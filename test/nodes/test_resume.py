@@ -176,6 +176,44 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     assert_streamed_metrics(metrics, exact)
 
 
+def test_a_resumed_trial_killed_again_resumes_again_and_reports_whole(killed, tmp_path):
+    """SIGKILL, resume, SIGKILL again once the resume closed a part of its own: the first
+    kill's unclosed part is no longer the last, and the second resume takes it as the part an
+    earlier resume continued after (trial.json's starts list it), instead of refusing a
+    "damaged part"; run to the end, the report finds the trial whole (none of its samples is
+    missing: they were simulated again)."""
+    _, _, src = killed
+    bag = tmp_path / 'trial'
+    shutil.copytree(src, bag)
+    first = plan_resume(bag)
+    assert len(first.unclosed_parts) == 1
+    old = {p.name for p in bag.glob('part_*')}
+    p = start(['-m', 'peltier_chamber', 'run', '--resume', str(bag), '--flush-interval-s', '1',
+               '--real-time-factor', '2000'], isolated_env())
+    try:
+        wait_for(lambda: any((q / 'metadata.yaml').is_file() for q in bag.glob('part_*')
+                             if q.name not in old) or p.poll() is not None, 120,
+                 what='a part of the resume closed')
+        assert p.poll() is None, p.communicate()[1][-2000:]
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    second = plan_resume(bag)
+    assert first.unclosed_parts[0] in second.unclosed_parts
+    assert second.first_sample > first.first_sample
+    out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume', str(bag),
+                          '--flush-interval-s', '2'], env=isolated_env(), cwd=REPO,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    from peltier_chamber.report import write_report
+    m = write_report(bag, tmp_path / 'report', csv=False)
+    assert not m['partial'], m['partial_reasons']
+    assert m['samples'] == HOURS * 3600 + 1
+
+
 def refused(bag, match, **kw):
     before = folder_digest(bag)
     with pytest.raises(ResumeError, match=match):
@@ -279,15 +317,24 @@ def test_a_trial_killed_while_pre_conditioning_is_refused_with_the_reason(tmp_pa
     assert 'pre-conditioning' in out.stderr.strip().splitlines()[-1]
 
 
-def test_run_resume_refusal_is_one_line_with_status_2(killed, tmp_path):
+@pytest.mark.parametrize('option, line', [
+    (['--controller', 'baseline-zn'], "--controller 'baseline-zn' differs from the trial's"),
+    (['--ambient', '25'], "--ambient 25.0 differs from the trial's 20.0"),
+    (['--seed', '3'], "--seed 3 differs from the trial's 0"),
+    (['--no-preview'], "--no-preview False differs from the trial's True"),
+], ids=['controller', 'ambient', 'seed', 'preview'])
+def test_run_resume_refusal_is_one_line_with_status_2(killed, tmp_path, option, line):
+    """A resume continues the trial as it was made: an option that would change it is refused
+    (the ambient and the seed were taken and silently ignored), one line, exit 2."""
     _, _, src = killed
-    env = isolated_env()
+    before = folder_digest(src)
     out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
-                          str(src), '--controller', 'baseline-zn'], env=env, cwd=REPO,
+                          str(src), *option], env=isolated_env(), cwd=REPO,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert 'Traceback' not in out.stderr
-    assert '--controller \'baseline-zn\' differs' in out.stderr.strip().splitlines()[-1]
+    assert line in out.stderr.strip().splitlines()[-1]
+    assert folder_digest(src) == before
 
 
 @pytest.mark.parametrize('mode', [[], ['--processes']], ids=['one-process', 'processes'])
@@ -588,3 +635,17 @@ def test_a_trial_json_without_the_preview_field_resumes_with_the_pure_cascade(tm
     assert info.pop('preview') is True
     assert spec_of(info, tmp_path / 'trial.json').preview is False
     assert spec_of({**info, 'preview': True}, tmp_path / 'trial.json').preview is True
+
+
+def test_chamber_bringup_refuses_a_resume_that_would_change_the_trial(killed, capsys):
+    """chamber_bringup --resume with --ambient / --seed of another value: refused in one line
+    with the option (they were taken and silently ignored), nothing in the folder changed."""
+    from peltier_chamber.nodes import bringup
+    _, _, src = killed
+    before = folder_digest(src)
+    for option, line in ((['--ambient', '25'], "--ambient 25.0 differs from the trial's 20.0"),
+                         (['--seed', '3'], "--seed 3 differs from the trial's 0")):
+        assert bringup.main(['--resume', str(src), *option]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and line in err[0], err
+    assert folder_digest(src) == before
