@@ -186,6 +186,13 @@ def test_a_resumed_trial_killed_again_resumes_again_and_reports_whole(killed, tm
     bag = tmp_path / 'trial'
     shutil.copytree(src, bag)
     first = plan_resume(bag)
+    if not first.unclosed_parts:
+        # the fixture's kill landed between two parts: leave what a kill inside a part leaves
+        # (its directory and an empty file, no metadata.yaml)
+        part = bag / f'part_{first.next_part:04d}'
+        part.mkdir()
+        (part / f'{part.name}.mcap').write_bytes(b'')
+        first = plan_resume(bag)
     assert len(first.unclosed_parts) == 1
     old = {p.name for p in bag.glob('part_*')}
     p = start(['-m', 'peltier_chamber', 'run', '--resume', str(bag), '--flush-interval-s', '1',
