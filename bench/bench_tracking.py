@@ -52,7 +52,7 @@ PARAMS = cascade_params()
 # duty), whose start-up transient the bound does not contain
 MODES = {'off': False,
          'preview': PreviewParams.from_cascade(PARAMS),
-         'preview+duty': PreviewParams.from_cascade(PARAMS, duty_feedforward=True)}
+         'preview+duty': PreviewParams.default_trial(PARAMS)}
 
 
 @dataclass

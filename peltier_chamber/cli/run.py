@@ -74,7 +74,7 @@ def header(spec, processes: bool = False, plan=None) -> str:
 def _resume_plan(args):
     """The plan of ``--resume`` (refused with a one-line reason, nothing changed)."""
     from ..core.errors import ConfigError
-    from ..core.trial_spec import DEFAULT
+    from ..core.trial_spec import DEFAULT, kept_options_given, spec_from_args
     from ..nodes.bringup import refuse_plan_file_with_resume
     from ..nodes.resume import plan_resume
     for flag, bad in (('--bag', args.bag), ('--no-bag', args.no_bag),
@@ -84,16 +84,9 @@ def _resume_plan(args):
                               '(the trial folder is the bag; one chamber)')
     refuse_plan_file_with_resume(args)
     # options given on the command line (not their defaults) must match the trial
-    given = {name: (option, value) for name, option, value, default in (
-        ('ambient_c', '--ambient', args.ambient, DEFAULT.ambient_c),
-        ('seed', '--seed', args.seed, DEFAULT.seed),
-        ('interpolation', '--interpolation', args.interpolation, DEFAULT.interpolation),
-        ('load_kg', '--load-kg', args.load_kg, DEFAULT.load_kg))
-        if value != default}
-    if args.duration_h is not None:
-        given['duration_s'] = ('--duration-h (in s)', args.duration_h * 3600.0)
-    if args.precondition:
-        given['precondition'] = ('--precondition', True)
+    asked = spec_from_args(args)            # a value other than the default was given
+    given = kept_options_given(
+        asked, lambda field, _: getattr(asked, field) != getattr(DEFAULT, field))
     for flag, value in (('--preview', True), ('--no-preview', False)):
         if getattr(args, flag[2:].replace('-', '_')):
             given['preview'] = (flag, value)

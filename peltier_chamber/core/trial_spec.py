@@ -151,6 +151,23 @@ def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:
                     '(±0.2 °C for 10 min) before the profile clock starts')
 
 
+# the trial's fields a resume keeps as they were made, besides profile, controller and plant:
+# (field, option as a refusal names it, argparse dest of add_trial_arguments)
+KEPT_BY_A_RESUME = (('ambient_c', '--ambient', 'ambient'), ('seed', '--seed', 'seed'),
+                    ('interpolation', '--interpolation', 'interpolation'),
+                    ('load_kg', '--load-kg', 'load_kg'),
+                    ('precondition', '--precondition', 'precondition'),
+                    ('duration_s', '--duration-h (in s)', 'duration_h'))
+
+
+def kept_options_given(spec: TrialSpec, given) -> dict:
+    """``{field: (option, value)}`` of :data:`KEPT_BY_A_RESUME` that a resuming command set
+    (``given(field, dest)``), its value from ``spec`` (the command's own trial): what
+    ``plan_resume(..., given=...)`` refuses when it differs from the trial."""
+    return {field: (option, getattr(spec, field)) for field, option, dest in KEPT_BY_A_RESUME
+            if given(field, dest)}
+
+
 def spec_from_args(args, **extra) -> TrialSpec:
     """The :class:`TrialSpec` of parsed :func:`add_trial_arguments` options."""
     duration = args.duration_h

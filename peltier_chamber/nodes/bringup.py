@@ -36,7 +36,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..core.errors import ConfigError, PeltierChamberError
-from ..core.trial_spec import DEFAULT, SIM_PLANTS, TrialSpec, add_trial_arguments, spec_from_args
+from ..core.trial_spec import (DEFAULT, SIM_PLANTS, TrialSpec, add_trial_arguments,
+                               kept_options_given, spec_from_args)
 from .common import (check_declared, load_params_file, make_executor,  # noqa: F401
                      node_pattern_matches, params_for)
 
@@ -868,13 +869,7 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
     refuse_plan_file_with_resume(args)
     s = specs[0]
     # the other trial options the command gave: a resume continues the trial as it was made
-    fields_of = {'ambient': ('ambient_c', '--ambient'), 'seed': ('seed', '--seed'),
-                 'interpolation': ('interpolation', '--interpolation'),
-                 'load_kg': ('load_kg', '--load-kg'), 'precondition': ('precondition',
-                                                                       '--precondition'),
-                 'duration_h': ('duration_s', '--duration-h (in s)')}
-    also = {name: (option, getattr(s, name)) for dest, (name, option) in fields_of.items()
-            if dest in given}
+    also = kept_options_given(s, lambda _, dest: dest in given)
     plan = plan_resume(args.resume, profile=args.profile or None,
                        controller_set=s.controller_set if 'controller' in given else None,
                        plant=s.plant if 'plant' in given else None, given=also)
