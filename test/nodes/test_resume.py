@@ -30,6 +30,20 @@ def folder_digest(folder):
     return out
 
 
+def kill_when(p, ready, what: str, timeout_s: float = 120.0) -> None:
+    """SIGKILL the trial process ``p`` once ``ready()`` holds (it must still run then); a
+    process still there when this ends is killed and reaped."""
+    try:
+        wait_for(lambda: ready() or p.poll() is not None, timeout_s, what=what)
+        assert p.poll() is None, p.communicate()[1][-2000:]
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
 @pytest.fixture(scope='module')
 def killed(tmp_path_factory):
     """A 3-h trial on the physical plant, SIGKILLed after its third complete part (in the hold:
@@ -43,16 +57,8 @@ def killed(tmp_path_factory):
     env = isolated_env()
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
                '--flush-interval-s', '1', '--real-time-factor', '2000'], env)
-    try:
-        wait_for(lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3
-                 or p.poll() is not None, 120, what='three complete parts')
-        assert p.poll() is None, p.communicate()[1][-2000:]
-        p.send_signal(signal.SIGKILL)
-        p.wait(10)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    kill_when(p, lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3,
+              'three complete parts')
     # the one-process-per-node mode is not used: its children die with the parent
     return tmp, prof, bag
 
@@ -197,17 +203,8 @@ def test_a_resumed_trial_killed_again_resumes_again_and_reports_whole(killed, tm
     old = {p.name for p in bag.glob('part_*')}
     p = start(['-m', 'peltier_chamber', 'run', '--resume', str(bag), '--flush-interval-s', '1',
                '--real-time-factor', '2000'], isolated_env())
-    try:
-        wait_for(lambda: any((q / 'metadata.yaml').is_file() for q in bag.glob('part_*')
-                             if q.name not in old) or p.poll() is not None, 120,
-                 what='a part of the resume closed')
-        assert p.poll() is None, p.communicate()[1][-2000:]
-        p.send_signal(signal.SIGKILL)
-        p.wait(10)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    kill_when(p, lambda: any((q / 'metadata.yaml').is_file() for q in bag.glob('part_*')
+                             if q.name not in old), 'a part of the resume closed')
     second = plan_resume(bag)
     assert first.unclosed_parts[0] in second.unclosed_parts
     assert second.first_sample > first.first_sample
@@ -305,16 +302,8 @@ def test_a_trial_killed_while_pre_conditioning_is_refused_with_the_reason(tmp_pa
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
                '--precondition', '--flush-interval-s', '1', '--real-time-factor', '20'],
               isolated_env())
-    try:
-        wait_for(lambda: player_diagnostics_recorded(bag) or p.poll() is not None, 120,
-                 what="a closed part with the player's diagnostics")
-        assert p.poll() is None, p.communicate()[1][-2000:]
-        p.send_signal(signal.SIGKILL)
-        p.wait(10)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    kill_when(p, lambda: player_diagnostics_recorded(bag),
+              "a closed part with the player's diagnostics")
     refused(bag, 'last reported pre-conditioning: the trial stopped before its profile '
                  'started')
     out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
