@@ -107,6 +107,7 @@ def _domain_in_use(domain: int, wait_s: float = 0.5) -> bool:
     import os
     import time
     import rclpy
+    from ..nodes.common import shut_down
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     try:
@@ -119,7 +120,7 @@ def _domain_in_use(domain: int, wait_s: float = 0.5) -> bool:
             time.sleep(0.05)
         return False
     finally:
-        rclpy.try_shutdown(context=ctx)
+        shut_down(ctx)
 
 
 def isolate(domain_id: int | None) -> int:

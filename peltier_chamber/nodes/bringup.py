@@ -39,7 +39,7 @@ from ..core.errors import ConfigError, PeltierChamberError
 from ..core.trial_spec import (DEFAULT, SIM_PLANTS, TrialSpec, add_trial_arguments,
                                kept_options_given, spec_from_args)
 from .common import (check_declared, load_params_file, make_executor,  # noqa: F401
-                     node_pattern_matches, params_for)
+                     node_pattern_matches, params_for, shut_down)
 
 NODE_MODULES = {
     'reference_player': 'reference_player',
@@ -967,7 +967,7 @@ def _run(args, specs: list[ChamberSpec], made: list) -> int:
             watch.save_gap()         # again, after the recorder's last trial.json update
         if watcher is not None:
             watcher.destroy_node()
-        rclpy.try_shutdown(context=context)
+        shut_down(context)
         signal.signal(signal.SIGTERM, old_term)
         if last_word:
             print(last_word, file=sys.stderr)

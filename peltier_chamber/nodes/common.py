@@ -17,10 +17,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_c
 from rclpy.task import Future
 
 from .topics import (CLOCK_QOS, DATA_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, NS_PER_S,  # noqa: F401
                      from_stamp, to_stamp)
+
+RCLError = _rclpy_c.RCLError
 
 
 def wall_s() -> float:
@@ -349,6 +352,20 @@ def dump_stacks_on_sigusr1() -> None:
         pass
 
 
+def shut_down(context=None) -> None:
+    """``rclpy.try_shutdown`` that a Ctrl-C or SIGTERM cannot turn into a traceback.
+
+    rclpy's signal thread shuts every context down on SIGINT. When that lands between
+    ``try_shutdown``'s ``ok()`` and its ``shutdown()``, rcl refuses the second shutdown
+    ("rcl_shutdown already called"): the context is down, which is what was asked. Any other
+    refusal (the context still up) is raised."""
+    try:
+        rclpy.try_shutdown(context=context)
+    except RCLError:
+        if (context or rclpy.get_default_context()).ok():
+            raise
+
+
 def spin_node(node_factory, args=None) -> int:
     """The ``main`` of every node executable: init, spin until Ctrl-C or SIGTERM, clean up.
 
@@ -389,5 +406,5 @@ def spin_node(node_factory, args=None) -> int:
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down()
     return 0

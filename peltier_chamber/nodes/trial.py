@@ -18,7 +18,7 @@ import numpy as np
 
 from ..core.metrics import trial_metrics
 from .bringup import ChamberSpec, InProcessChamber, ProcessChamber
-from .common import make_executor
+from .common import make_executor, shut_down
 
 
 @dataclass
@@ -306,6 +306,6 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 release()
             except KeyboardInterrupt as exc:
                 interrupted = exc
-        rclpy.try_shutdown(context=context)
+        shut_down(context)
         if interrupted is not None:
             raise interrupted

@@ -105,7 +105,7 @@ def test_a_plan_file_is_read_for_its_trace_only(profile, tmp_path, capsys):
     for bad in ('720', True, float('nan')):
         refused(dict(data, infeasible=[dict(seg0, worst_error_c=bad)]),
                 r'infeasible\[0\] = .* is not a segment \(start_s, end_s, worst_error_c: '
-                'finite numbers\)')
+                r'finite numbers\)')
     seg = data['infeasible'][0]
     refused(dict(data, infeasible=[seg, seg]), r'infeasible\[1\] .* is not a finite interval '
             'after the previous segment')
