@@ -10,6 +10,15 @@ as a JSON line to ``alarms.jsonl`` and runs the user's ``--on-alarm`` command in
 
 Alarm kinds and their rules (every time in chamber seconds)
 ------------------------------------------------------------
+Start blocking (``start_block_s``)
+    A trial starts with the chamber at rest, at the room's temperature, not on its trace: the
+    pull-down (full duty, the air several degrees off) is expected, not an alarm. As process
+    controllers do ("alarm blocking" at power-up), the ``deviation`` and ``saturation`` alarms
+    are armed on the first sample at which ``|air - reference| <= deviation_c -
+    deviation_clear_band_c`` (the deviation's clear band), or ``start_block_s`` after the first
+    sample if the air never gets there (the chamber cannot reach its trace: then it is an
+    alarm, a hold later); 0: armed from the first sample. Before that they are not evaluated
+    (their timers start at the arming). The other alarms are never blocked.
 ``deviation``
     ``|air - reference| > deviation_c`` on every sample for ``deviation_hold_s``: raised on the
     first sample at which the excursion has lasted ``deviation_hold_s`` (``t - t_start >=
@@ -49,7 +58,7 @@ Alarm kinds and their rules (every time in chamber seconds)
 
 Examples
 --------
->>> p = AlarmParams(deviation_c=1.0, deviation_hold_s=3.0, clear_hold_s=2.0)
+>>> p = AlarmParams(deviation_c=1.0, deviation_hold_s=3.0, clear_hold_s=2.0, start_block_s=0)
 >>> m = AlarmMonitor(p)
 >>> [e.action for t in range(6) for e in m.step(float(t), 5.0, 6.5)]
 ['raise']
@@ -120,6 +129,11 @@ class AlarmParams:
         How long a sensor fault flag must stay set before the alarm is raised, s, >= 0.
     clear_hold_s : float
         How long a condition must stay inside its clear band before its alarm clears, s, >= 0.
+    start_block_s : float
+        Start blocking of the deviation and saturation alarms: at most this long after the
+        first sample, s, >= 0 (0: none). Armed earlier, on the first sample inside the
+        deviation's clear band. The default, 2 h, covers a pull-down from a 20 degC room to a
+        chilled trace (47 min on the default simulated chamber, 60 min on the Table 5 model).
     """
 
     deviation_c: float = 1.0
@@ -130,11 +144,13 @@ class AlarmParams:
     saturation_clear_band: float = 0.05
     fault_hold_s: float = 5.0
     clear_hold_s: float = 120.0
+    start_block_s: float = 7200.0
 
     def __post_init__(self) -> None:
         require(_finite_ge(self.deviation_c, 0.0) and self.deviation_c > 0, _OWNER,
                 'deviation_c', self.deviation_c, 'a finite number > 0 (degC)')
-        for name in ('deviation_hold_s', 'saturation_hold_s', 'fault_hold_s', 'clear_hold_s'):
+        for name in ('deviation_hold_s', 'saturation_hold_s', 'fault_hold_s', 'clear_hold_s',
+                     'start_block_s'):
             v = getattr(self, name)
             require(_finite_ge(v, 0.0), _OWNER, name, v, 'a finite number >= 0 (s)')
         require(_finite_ge(self.deviation_clear_band_c, 0.0)
@@ -285,6 +301,9 @@ class AlarmMonitor:
         self._faults: dict[str, _Condition] = {}
         self._active: dict[str, AlarmEvent] = {}
         self._t_s: float | None = None
+        self._t_first: float | None = None
+        self.armed_at_s: float | None = None    # chamber time the start blocking ended
+        self.armed_in_band: bool | None = None  # by the air reaching the band (else the limit)
 
     @property
     def t_s(self) -> float | None:
@@ -297,6 +316,35 @@ class AlarmMonitor:
 
     def active_ids(self) -> list[str]:
         return list(self._active)
+
+    def blocked(self) -> bool:
+        """The deviation and saturation alarms are still in their start blocking."""
+        return self.armed_at_s is None
+
+    def arming_note(self) -> str:
+        """One line on the start blocking, for a log: what it waits for, or how it ended."""
+        p = self.params
+        band = p.deviation_c - p.deviation_clear_band_c
+        if self.armed_at_s is None:
+            return (f'deviation and saturation alarms blocked until the air is first within '
+                    f'{band:g} degC of its reference (at most {p.start_block_s / 60:g} min): '
+                    f'the pull-down of a start from rest is no alarm')
+        if self.armed_in_band:
+            return (f'deviation and saturation alarms armed at t = {self.armed_at_s:.0f} s: '
+                    f'the air is within {band:g} degC of its reference')
+        return (f'deviation and saturation alarms armed at t = {self.armed_at_s:.0f} s: the air '
+                f'has not come within {band:g} degC of its reference in '
+                f'{p.start_block_s / 60:g} min')
+
+    def _arm(self, t_s: float, dev: float | None) -> None:
+        p = self.params
+        if self._t_first is None:
+            self._t_first = t_s
+        if dev is not None and math.isfinite(dev) \
+                and dev <= p.deviation_c - p.deviation_clear_band_c:
+            self.armed_at_s, self.armed_in_band = t_s, True
+        elif t_s - self._t_first >= p.start_block_s:
+            self.armed_at_s, self.armed_in_band = t_s, False
 
     def step(self, t_s: float, reference_c: float | None = None, air_c: float | None = None,
              duty: float | None = None, fault_flags: Mapping[str, bool] | None = None,
@@ -325,7 +373,11 @@ class AlarmMonitor:
             self._apply(out, AlarmKind.SENSOR_FAULT, source, t_s,
                         cond.update(t_s, bool(flag), not flag), None,
                         f'sensor fault reported by {source}', f'{source}: sensor fault cleared')
-        if reference_c is not None and air_c is not None:
+        if self.armed_at_s is None:
+            self._arm(float(t_s), None if reference_c is None or air_c is None
+                      else abs(air_c - reference_c))
+        armed = self.armed_at_s is not None
+        if armed and reference_c is not None and air_c is not None:
             dev = abs(air_c - reference_c)
             known = math.isfinite(dev)
             change = self._deviation.update(
@@ -337,7 +389,7 @@ class AlarmMonitor:
                         f'{p.deviation_hold_s / 60:g} min (now {dev:.2f} degC)',
                         f'air back within {p.deviation_c - p.deviation_clear_band_c:g} degC of '
                         f'the reference for {p.clear_hold_s / 60:g} min')
-        if duty is not None:
+        if armed and duty is not None:
             mag = abs(duty)
             known = math.isfinite(mag)
             change = self._saturation.update(

@@ -60,6 +60,9 @@ PARAMS = [
           read_only=True),
     Param('clear_hold_s', _D.clear_hold_s, 'an alarm clears after this long in its clear '
           'band, s', 0.0, 1e7, read_only=True),
+    Param('start_block_s', _D.start_block_s, 'deviation and saturation alarms blocked at '
+          'start until the air first reaches its reference, at most this long (chamber time), '
+          's; 0: none', 0.0, 1e7, read_only=True),
     Param('stale_after_s', 10.0, 'wall time without a sample, while the trial runs, that '
           'counts as a link loss, s', 0.1, 3600.0, read_only=True),
     Param('alarms_file', '', 'append every event here as a JSON line (alarms.jsonl); empty: '
@@ -72,7 +75,8 @@ PARAMS = [
           'on_alarm (events wait), s', 0.0, 86400.0, read_only=True),
 ]
 _ALARM_FIELDS = ('deviation_c', 'deviation_hold_s', 'deviation_clear_band_c', 'saturation_duty',
-                 'saturation_hold_s', 'saturation_clear_band', 'fault_hold_s', 'clear_hold_s')
+                 'saturation_hold_s', 'saturation_clear_band', 'fault_hold_s', 'clear_hold_s',
+                 'start_block_s')
 _MAX_PENDING = 200
 _SAMPLE_TOPICS = ('reference', 'air_temperature', 'air_loop/state', 'face_loop/state')
 
@@ -177,6 +181,9 @@ class AlarmNode(Node):
         self.create_timer(1.0, self._tick, clock=steady)
         self.diag = Diagnostics(self)
         self.diag.set('OK', 'no alarm', **{k: v[k] for k in _ALARM_FIELDS})
+        self._blocked = params.start_block_s > 0
+        if self._blocked:
+            log.info(self.monitor.arming_note())
 
     def matched(self) -> bool:
         """Every sample topic has a publisher (the chamber's nodes are discovered)."""
@@ -270,6 +277,11 @@ class AlarmNode(Node):
             t_s = k / NS_PER_S
             self._emit(self.monitor.step(t_s, ref, air, duty, faults, self._link_ok(),
                                          self._infeasible, self._recording or None))
+            if self._blocked and not self.monitor.blocked():
+                self._blocked = False
+                log = self.get_logger()
+                (log.info if self.monitor.armed_in_band else log.warning)(
+                    self.monitor.arming_note())
 
     def _link_ok(self) -> bool | None:
         if self._link_reported is False:

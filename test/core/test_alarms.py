@@ -26,7 +26,7 @@ def run(monitor, samples):
 # --- deviation ----------------------------------------------------------------------------
 
 P = AlarmParams(deviation_c=1.0, deviation_hold_s=600.0, deviation_clear_band_c=0.2,
-                clear_hold_s=120.0)
+                clear_hold_s=120.0, start_block_s=0.0)   # the rules alone (start blocking below)
 
 
 def dev_samples(air_of_t, t_end, dt=1.0, ref=5.0):
@@ -101,11 +101,71 @@ def test_deviation_below_the_reference_counts_too():
     assert ev == [(600.0, 'deviation', RAISE, 1.5)]
 
 
+# --- start blocking ---------------------------------------------------------------------
+
+def pull_down(t_end, reach_s, dt=60.0):
+    """A start from rest: air 20 degC falling linearly to the 5 degC reference at ``reach_s``
+    (then on it), full cooling duty until then; a saturated duty and a 2 degC excursion from
+    t = 10020 s to the end. One sample a minute."""
+    out = []
+    for k in range(int(t_end / dt) + 1):
+        t = k * dt
+        air = 20.0 - 15.0 * t / reach_s if t < reach_s else 5.0
+        duty = -1.0 if t < reach_s else -0.3
+        if t >= 10020:
+            air, duty = 7.0, -1.0
+        out.append((t, {'reference_c': 5.0, 'air_c': air, 'duty': duty}))
+    return out
+
+
+def test_a_pull_down_from_rest_is_blocked_and_a_later_excursion_is_not():
+    # defaults: deviation 1 degC / 10 min, saturation 20 min, band 0.8 degC, block 2 h. The air
+    # falls 15 degC in 3000 s: within 0.8 degC of 5 degC once 20 - t/200 <= 5.8, t >= 2840 s;
+    # the first sample there is 2880 s (5.6 degC; 2820 s gives 5.9). The excursion from
+    # 10020 s raises the deviation at 10620 s and the saturation at 11220 s; nothing during
+    # the pull-down
+    m = AlarmMonitor()
+    assert m.blocked()
+    ev = run(m, pull_down(12000, 3000.0))
+    assert (m.armed_at_s, m.armed_in_band) == (2880.0, True)
+    assert ev == [(10620.0, 'deviation', RAISE, 2.0), (11220.0, 'saturation', RAISE, 1.0)]
+    assert m.arming_note() == ('deviation and saturation alarms armed at t = 2880 s: the air is '
+                               'within 0.8 degC of its reference')
+    # without the blocking the same start raises both during the pull-down: deviation at
+    # 600 s (off by 17 degC from 0), saturation at 1200 s
+    ev0 = run(AlarmMonitor(AlarmParams(start_block_s=0.0)), pull_down(12000, 3000.0))
+    assert [(t, a) for t, a, _, _ in ev0][:2] == [(600.0, 'deviation'), (1200.0, 'saturation')]
+
+
+def test_a_chamber_that_never_reaches_its_trace_is_an_alarm_after_the_block():
+    # the air stays 3 degC off: armed by the limit at 1800 s (block 30 min), the deviation
+    # raised a hold (600 s) later, at 2400 s; saturated from 0: raise at 1800 + 1200 = 3000 s
+    m = AlarmMonitor(AlarmParams(start_block_s=1800.0))
+    assert 'at most 30 min' in m.arming_note()
+    samples = [(float(t), {'reference_c': 5.0, 'air_c': 8.0, 'duty': -1.0})
+               for t in range(0, 4000, 10)]
+    ev = run(m, samples)
+    assert (m.armed_at_s, m.armed_in_band) == (1800.0, False)
+    assert ev == [(2400.0, 'deviation', RAISE, 3.0), (3000.0, 'saturation', RAISE, 1.0)]
+    assert m.arming_note().endswith('has not come within 0.8 degC of its reference in 30 min')
+
+
+def test_the_blocking_keeps_the_other_alarms_and_needs_a_known_air():
+    # a NaN air never arms by the band; the link and sensor faults are not blocked
+    m = AlarmMonitor(AlarmParams(start_block_s=600.0, fault_hold_s=0.0))
+    ev = run(m, [(0.0, {'reference_c': 5.0, 'air_c': math.nan, 'link_ok': False,
+                        'fault_flags': {'air_loop': True}}),
+                 (300.0, {'reference_c': 5.0, 'air_c': math.nan}),
+                 (600.0, {'reference_c': 5.0, 'air_c': math.nan})])
+    assert [a for _, a, _, _ in ev] == ['link_loss', 'sensor_fault/air_loop']
+    assert (m.armed_at_s, m.armed_in_band) == (600.0, False)
+
+
 # --- saturation, faults, link, plan -------------------------------------------------------
 
 def test_saturation_after_its_hold_and_clear():
     p = AlarmParams(saturation_duty=0.98, saturation_hold_s=1200.0, saturation_clear_band=0.05,
-                    clear_hold_s=120.0)
+                    clear_hold_s=120.0, start_block_s=0.0)
 
     def duty(t):
         if t < 100:
@@ -120,7 +180,7 @@ def test_saturation_after_its_hold_and_clear():
 
 
 def test_a_shorter_saturation_does_not_raise():
-    p = AlarmParams(saturation_hold_s=1200.0)
+    p = AlarmParams(saturation_hold_s=1200.0, start_block_s=0.0)
     samples = [(float(t), {'duty': 1.0 if t < 1190 else 0.2}) for t in range(0, 3000, 10)]
     assert run(AlarmMonitor(p), samples) == []
 
@@ -182,7 +242,8 @@ def test_recording_follows_the_recorders_word_one_alarm_per_cause():
 
 
 def test_several_alarms_at_once_in_a_fixed_order():
-    p = AlarmParams(deviation_hold_s=0.0, saturation_hold_s=0.0, fault_hold_s=0.0)
+    p = AlarmParams(deviation_hold_s=0.0, saturation_hold_s=0.0, fault_hold_s=0.0,
+                    start_block_s=0.0)
     m = AlarmMonitor(p, namespace='/chamber')
     ev = m.step(0.0, 5.0, 7.0, duty=1.0, fault_flags={'air_loop': True}, link_ok=False,
                 infeasible_ahead=True, recording_problems={'loss': 'messages lost'})

@@ -222,6 +222,8 @@ def test_alarms_on_a_running_chamber(tmp_path):
         caught_up=lambda nodes: nodes[0].monitor.t_s == 1800.0 and nodes[0].sink.idle())
     node = nodes[0]
     assert col.count() == spec.samples == 1801
+    # the air starts on its reference (20 degC, the ambient): the start blocking ends at once
+    assert (node.monitor.armed_at_s, node.monitor.armed_in_band) == (0.0, True)
     assert all(len(r) == 4 for r in col.samples.values()) and len(col.duty) == 1801
     # 1. replay: the core monitor on the samples the graph published gives the same events
     #    (the link report is not in the samples: compare everything else)
