@@ -22,6 +22,10 @@ def add_arguments(p) -> None:
                    help='product in the chamber (slows the rates, not the floor)')
     p.add_argument('--window-min', type=float, default=30.0,
                    help='window of the rate check, minutes (default 30)')
+    p.add_argument('--face-max-c', type=float, default=None,
+                   help='face limit of the ceiling and the warming rates, degC (default 60, '
+                   'the hardware\'s face reference limit under its 65 degC interlock; inf: the '
+                   'simulated plant at full heating)')
     p.add_argument('--interpolation', choices=('linear', 'hold'), default='linear')
     p.add_argument('--strict', action='store_true', help='exit 1 when beyond the authority')
     p.add_argument('--no-bound', action='store_true',
@@ -36,19 +40,28 @@ def _h(t_s: float) -> str:
 
 def run(args) -> int:
     from ..core.errors import ConfigError
-    from ..core.plant.authority import chamber_authority, profile_beyond_authority
+    from ..core.plant.authority import (HARDWARE_FACE_MAX_C, chamber_authority,
+                                        profile_beyond_authority)
     from ..core.plant.physical_plant import load_plant_params, steady_state
     from ..core.profiles import ProfileLimits, load_profile
     limits = ProfileLimits(min_c=args.min_c, max_c=args.max_c, max_gap_s=args.max_gap_s)
     p = load_profile(args.csv, limits)
     if not (math.isfinite(args.load_kg) and args.load_kg >= 0):
         raise ConfigError(f'--load-kg {args.load_kg}: must be a finite mass >= 0')
+    face_max = HARDWARE_FACE_MAX_C if args.face_max_c is None else args.face_max_c
+    if math.isnan(face_max) or face_max <= args.ambient:
+        raise ConfigError(f'--face-max-c {face_max:g}: must be a face limit above the ambient '
+                          f'({args.ambient:g} °C)')
     params = load_plant_params(load_mass_kg=args.load_kg)
-    a = chamber_authority(params, args.ambient, window_s=args.window_min * 60.0)
+    a = chamber_authority(params, args.ambient, window_s=args.window_min * 60.0,
+                          face_max_c=face_max)
     beyond = profile_beyond_authority(p, a, interpolation=args.interpolation)
     full_cool = steady_state(params, -1.0, args.ambient).air_c
     lo_t, hi_t = float(p.temperature_c.min()), float(p.temperature_c.max())
     near = sorted({round(v, 1) for v in (lo_t, float(p.temperature_c.mean()), hi_t)})
+
+    def held(t):
+        return bool(a.lowest_c <= t <= a.highest_c)
     bound = None
     if not args.no_bound:        # the best tracking the identified chamber can do (the plan)
         from ..core.planning.planner import PlanParams, plan_profile
@@ -64,9 +77,14 @@ def run(args) -> int:
             'authority': {'ambient_c': args.ambient, 'load_kg': args.load_kg,
                           'lowest_c': a.lowest_c, 'floor_duty': a.floor_duty,
                           'full_cooling_c': full_cool, 'highest_c': a.highest_c,
+                          'ceiling_duty': a.ceiling_duty,
+                          'face_max_c': None if math.isinf(face_max) else face_max,
                           'window_min': args.window_min,
-                          'rates': [{'air_c': t, 'warming_c_per_h': float(a.rate_at(t, True)),
-                                     'cooling_c_per_h': float(a.rate_at(t, False))}
+                          'rates': [{'air_c': t, 'holdable': held(t),
+                                     'warming_c_per_h': float(a.rate_at(t, True))
+                                     if held(t) else None,
+                                     'cooling_c_per_h': float(a.rate_at(t, False))
+                                     if held(t) else None}
                                     for t in near]},
             'beyond': [{'kind': e.kind, 'start_h': e.start_s / 3600, 'end_h': e.end_s / 3600,
                         'worst_h': e.worst_s / 3600, 'worst_c': e.worst_c} for e in beyond],
@@ -77,9 +95,17 @@ def run(args) -> int:
               f'{lo_t:.2f} .. {hi_t:.2f} °C')
         print(f'chamber authority at {args.ambient:g} °C ambient (physical plant, '
               f'load {args.load_kg:g} kg):')
+        ceiling = ('full heating' if a.ceiling_duty >= 1.0 else
+                   f'duty {a.ceiling_duty:+.2f}, the face at its {face_max:g} °C limit')
         print(f'  holdable air {a.lowest_c:.2f} .. {a.highest_c:.2f} °C (the floor at duty '
-              f'{a.floor_duty:+.2f}; full cooling holds {full_cool:.2f} °C)')
+              f'{a.floor_duty:+.2f}; full cooling holds {full_cool:.2f} °C; the ceiling at '
+              f'{ceiling})')
         for t in near:
+            if not held(t):
+                edge = 'below the floor' if t < a.lowest_c else 'above the ceiling'
+                print(f'  {t:6.1f} °C is {edge}: the chamber cannot hold it at '
+                      f'{args.ambient:g} °C ambient')
+                continue
             print(f'  from a hold at {t:6.1f} °C: fastest warming '
                   f'{a.rate_at(t, True):+6.1f} °C/h, cooling {a.rate_at(t, False):+6.1f} °C/h '
                   f'(mean over {args.window_min:g} min)')
@@ -88,6 +114,9 @@ def run(args) -> int:
                   f'{bound["bound_mae"]:.3f} °C, max {bound["bound_max"]:.2f} °C, '
                   f'{bound["infeasible_segments"]} segment(s) no controller can follow '
                   '(peltier-chamber plan for the trajectories)')
+            print('  (the authority and the parts beyond it are the physical plant\'s; the bound '
+                  'is the identified FOPDT model\'s, linear in the duty and with its dead '
+                  'times: the two can differ on what a chamber can follow)')
         if not beyond:
             print('  the whole profile is within the authority')
         else:

@@ -22,6 +22,12 @@ from dataclasses import asdict, dataclass, fields
 
 from .errors import ConfigError
 
+HARDWARE_FACE_MAX_C = 60.0
+"""The face reference limit on hardware (``air_loop`` ``face_max_c``, set by ``chamber_bringup
+--plant hardware``): 5 degC under the device's 65 degC face interlock (firmware/core), which
+stops the modules; the simulated chamber's face limit is the paper's 165 degC. The ceiling of
+``check-profile`` (core/plant/authority.py) keeps it too."""
+
 SIM_PLANTS = ('physical', 'fopdt')
 INTERPOLATIONS = ('linear', 'hold')
 

@@ -36,8 +36,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..core.errors import ConfigError, PeltierChamberError
-from ..core.trial_spec import (DEFAULT, SIM_PLANTS, TrialSpec, add_trial_arguments,
-                               kept_options_given, spec_from_args)
+from ..core.trial_spec import (DEFAULT, HARDWARE_FACE_MAX_C, SIM_PLANTS, TrialSpec,
+                               add_trial_arguments, kept_options_given, spec_from_args)
 from .common import (check_declared, load_params_file, make_executor,  # noqa: F401
                      node_pattern_matches, params_for, shut_down)
 
@@ -124,7 +124,7 @@ class ChamberSpec(TrialSpec):
             out['air_loop']['lockstep'] = False
             out['face_loop']['lockstep'] = False
             # the device stops at its 65 °C face limit (what its NTCs read): ask for less
-            out['air_loop']['face_max_c'] = 60.0
+            out['air_loop']['face_max_c'] = HARDWARE_FACE_MAX_C
             del out['plant_sim']
             out['hardware_interface'] = {'port': s.port, 'autostart': True,
                                          'sample_period_s': s.dt_s}

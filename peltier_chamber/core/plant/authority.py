@@ -12,6 +12,11 @@
   optimum cooling duty, and is the air's change over ``window_s`` (30 min by default) divided
   by the window; the window includes the dead time and the face's lag, as a profile step that
   starts from a hold has to.
+  With ``face_max_c`` (the hardware's face reference limit, :data:`HARDWARE_FACE_MAX_C`: the
+  device trips at a 65 degC face) the ceiling is the equilibrium with the face at that limit,
+  not at duty +1 (a 41 degC air at 20 degC ambient, not 94 degC: the simulated plant's face goes
+  to 157 degC), and the warming rates hold the face there (full heating while the face is
+  below the limit, the ceiling's duty above it, as the inner loop would).
 * :func:`profile_beyond_authority` - the parts of a reference profile outside it: below the floor,
   above the ceiling, or changing over a window faster than the plant can from a hold at the
   reference, each as a time span with its worst excess.
@@ -27,6 +32,7 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from ..errors import require
+from ..trial_spec import HARDWARE_FACE_MAX_C  # noqa: F401 (re-exported)
 from .physical_plant import PhysicalPlant, PhysicalPlantParams, steady_state
 
 
@@ -37,12 +43,15 @@ class Authority:
     ambient_c: float
     lowest_c: float                 # the cooling floor: lowest equilibrium air
     floor_duty: float               # the cooling duty that holds it (about -0.8, not -1)
-    highest_c: float                # the heating ceiling: air at full heating (duty +1)
+    highest_c: float                # the heating ceiling: air at full heating (duty +1), or
+                                    # with the face at face_max_c
     air_c: np.ndarray               # grid of hold temperatures, lowest .. highest
     hold_duty: np.ndarray           # duty that holds each grid temperature
     warming_c_per_h: np.ndarray     # fastest mean warming over window_s from a hold there
     cooling_c_per_h: np.ndarray     # fastest mean cooling (negative) over window_s
     window_s: float
+    ceiling_duty: float = 1.0       # the duty that holds the ceiling
+    face_max_c: float = math.inf    # the face limit the ceiling and warming rates keep
 
     def rate_at(self, air_c, warming: bool):
         """Achievable rate (degC/h) from a hold at ``air_c`` (interpolated; 0 past the ends)."""
@@ -70,19 +79,27 @@ def hold_duty(params: PhysicalPlantParams, air_c: float, ambient_c: float,
 
 
 def chamber_authority(params: PhysicalPlantParams, ambient_c: float = 20.0, *,
-                      points: int = 25, window_s: float = 1800.0) -> Authority:
+                      points: int = 25, window_s: float = 1800.0,
+                      face_max_c: float = math.inf) -> Authority:
     """The authority at one ambient (module docstring); ``points`` hold temperatures from the
     floor to the ceiling, quadratically spaced (dense near the floor, where cold-chain traces
-    live and the cooling rate falls to 0); the ends have no rate towards the outside."""
+    live and the cooling rate falls to 0); the ends have no rate towards the outside.
+    ``face_max_c``: the face limit of the ceiling and the warming (inf: none, duty +1)."""
     require(math.isfinite(ambient_c) and -30.0 <= ambient_c <= 50.0, 'chamber_authority',
             'ambient_c', ambient_c, 'a finite temperature in [-30, 50] degC')
     require(isinstance(points, int) and points >= 3, 'chamber_authority', 'points', points,
             'an integer >= 3')
     require(math.isfinite(window_s) and window_s >= 60.0, 'chamber_authority', 'window_s',
             window_s, '>= 60 s')
+    require(not math.isnan(face_max_c) and face_max_c > ambient_c, 'chamber_authority',
+            'face_max_c', face_max_c, f'a face limit above the ambient ({ambient_c:g} degC)')
     dry = replace(params, condensation_m3_per_s=0.0, initial_rh=0.0)
     d_floor, floor_c = cooling_floor(dry, ambient_c)
-    hi = steady_state(dry, 1.0, ambient_c)
+    d_top = 1.0
+    if steady_state(dry, 1.0, ambient_c).cell_c > face_max_c:
+        d_top = brentq(lambda d: steady_state(dry, d, ambient_c).cell_c - face_max_c, 0.0, 1.0,
+                       xtol=1e-6)
+    hi = steady_state(dry, d_top, ambient_c)
     grid = floor_c + (hi.air_c - floor_c) * np.linspace(0.0, 1.0, points) ** 2
     duties = np.empty(points)
     up = np.zeros(points)
@@ -90,21 +107,22 @@ def chamber_authority(params: PhysicalPlantParams, ambient_c: float = 20.0, *,
     n = int(round(window_s / dry.dt_s))
     plant = PhysicalPlant(dry, ambient_c)
     for j, t in enumerate(grid):
-        d = (d_floor if j == 0 else 1.0 if j == points - 1
+        d = (d_floor if j == 0 else d_top if j == points - 1
              else hold_duty(dry, float(t), ambient_c, d_floor))
         duties[j] = d
         ss = steady_state(dry, d, ambient_c)
 
-        def change(full):
+        def change(full, limited=False):
             plant.reset(ambient_c, face_c=ss.cell_c, air_c=ss.air_c, sink_c=ss.sink_c)
             for _ in range(n):
-                plant.step(full)
+                plant.step(d_top if limited and plant.cell_c >= face_max_c else full)
             return (plant.chamber_air_c - ss.air_c) / window_s * 3600.0
         if j < points - 1:                    # nothing beyond the ceiling / below the floor
-            up[j] = change(1.0)
+            up[j] = change(1.0, limited=d_top < 1.0)
         if j > 0:
             down[j] = min(change(-1.0), change(d_floor), 0.0)
-    return Authority(ambient_c, floor_c, d_floor, hi.air_c, grid, duties, up, down, window_s)
+    return Authority(ambient_c, floor_c, d_floor, hi.air_c, grid, duties, up, down, window_s,
+                     d_top, face_max_c)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,7 @@
 """The chamber's authority: floor and ceiling from the plant's equilibria, achievable rates from a
 hold, and the parts of a profile beyond them (synthetic profiles with hand-computed excesses)."""
+import json
+
 import numpy as np
 import pytest
 
@@ -31,6 +33,27 @@ def test_floor_is_the_coldest_equilibrium_and_the_ceiling_full_heating():
     assert full5 == pytest.approx(-11.45, abs=0.01)
     assert full - full5 == pytest.approx(15.0 - 0.5414 * (34.27 - 30.36), abs=0.05)
     assert a5.lowest_c < full5
+
+
+def test_a_face_limit_caps_the_ceiling_and_the_warming():
+    # the hardware's face reference limit (60 degC, under the device's 65 degC interlock): the
+    # ceiling is the equilibrium with the face at 60 degC, not duty +1 (face 156.7 degC)
+    from peltier_chamber.core.plant.authority import HARDWARE_FACE_MAX_C
+    a = chamber_authority(P, 20.0, points=9, face_max_c=HARDWARE_FACE_MAX_C)
+    top = steady_state(P, a.ceiling_duty, 20.0)
+    assert top.cell_c == pytest.approx(60.0, abs=1e-3) and a.highest_c == top.air_c
+    assert a.highest_c == pytest.approx(41.66, abs=0.01) and 0.3 < a.ceiling_duty < 0.45
+    assert steady_state(P, 1.0, 20.0).cell_c == pytest.approx(156.75, abs=0.01)
+    # the floor and the cooling are unchanged (the rates interpolated on another grid); the
+    # warming is slower from every hold (the face held at its limit), e.g. +49.1 against
+    # +86.5 degC/h over 30 min from 3.6 degC
+    assert (a.lowest_c, a.floor_duty) == (A20.lowest_c, A20.floor_duty)
+    assert a.rate_at(3.6, False) == pytest.approx(A20.rate_at(3.6, False), abs=0.1)
+    assert a.rate_at(3.6, True) == pytest.approx(49.1, abs=0.3)
+    assert A20.rate_at(3.6, True) == pytest.approx(86.5, abs=0.5)
+    assert np.all(a.warming_c_per_h[:-1] * a.window_s / 3600 <= a.highest_c - a.air_c[:-1])
+    with pytest.raises(ConfigError, match='face_max_c'):
+        chamber_authority(P, 20.0, face_max_c=15.0)
 
 
 def test_hold_duty_holds_the_temperature():
@@ -97,9 +120,20 @@ def test_check_profile_command_reports_the_authority_and_the_excursions(tmp_path
     f.write_text('time_s,temperature_c\n0,5.0\n7200,5.0\n7260,0.0\n14400,0.0\n21600,5.0\n')
     assert main(['check-profile', str(f)]) == 0
     out = capsys.readouterr().out
-    assert 'holdable air 0.6' in out and '94.04 °C' in out
+    assert 'holdable air 0.6' in out and '41.66 °C' in out and 'its 60 °C limit' in out
+    assert "the bound is the identified FOPDT model's" in out
     assert 'below floor' in out and '2.0' in out           # from ~2.0 h (5 -> 0 in 60 s)
     assert main(['check-profile', str(f), '--strict']) == 1
     capsys.readouterr()
     assert main(['check-profile', str(f), '--ambient', '5']) == 0   # floor -11.5: holdable
     assert 'below floor' not in capsys.readouterr().out
+    assert main(['check-profile', str(f), '--face-max-c', 'inf', '--no-bound']) == 0
+    assert '94.04 °C' in capsys.readouterr().out                  # the simulated plant's
+    # 30 degC ambient: the floor is 9.5 degC, so 0 and 3 degC (the mean) are no holds to give rates from
+    assert main(['check-profile', str(f), '--ambient', '30', '--no-bound', '--json']) == 0
+    rates = json.loads(capsys.readouterr().out)['authority']['rates']
+    assert [(r['air_c'], r['holdable'], r['cooling_c_per_h']) for r in rates[:2]] == [
+        (0.0, False, None), (3.0, False, None)]
+    assert main(['check-profile', str(f), '--ambient', '30', '--no-bound']) == 0
+    assert '     0.0 °C is below the floor: the chamber cannot hold it at 30 °C ambient' \
+        in capsys.readouterr().out
