@@ -172,7 +172,7 @@ def run(args) -> int:
         if warning:
             print(f'peltier-chamber run: warning: {warning}', file=sys.stderr, flush=True)
     else:
-        specs = specs_from_args(args)
+        specs = specs_from_args(args, 'peltier-chamber run')
         bags = _bag_dirs(args, specs)
         storage = args.storage
         for bag in bags:

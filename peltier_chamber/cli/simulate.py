@@ -26,8 +26,12 @@ def run(args) -> int:
     from ..core.trial_spec import spec_from_args
     if args.batch > 1 or args.profiles or args.ambients:
         return _simulate_batch(args)
-    cfg = spec_from_args(args).engine_config()
+    spec = spec_from_args(args)
+    cfg = spec.engine_config()
     profile = cfg.profile
+    warning = spec.duration_warning(profile)
+    if warning:
+        print(f'simulate: warning: {warning}', file=sys.stderr, flush=True)
     result = simulate(cfg, progress=not args.json and sys.stderr.isatty())
     # the measured air (as a bag records it), and the plant's true air (simulation only), both
     # over the profile part (after pre-conditioning)

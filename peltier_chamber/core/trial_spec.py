@@ -94,6 +94,17 @@ class TrialSpec:
         return load_profile(self.profile_path, limits) if limits else load_profile(
             self.profile_path)
 
+    def duration_warning(self, profile) -> str | None:
+        """A line for a ``--duration-h`` longer than the profile (the trial runs on, the
+        reference held at the profile's last value); None when it is not."""
+        if self.duration_s is None or self.duration_s <= profile.duration_s + 1e-9:
+            return None
+        past = (self.duration_s - profile.duration_s) / 3600.0
+        last = float(profile.temperature_c[-1])
+        return (f'--duration-h {self.duration_s / 3600.0:g} runs {past:.2f} h past the end of '
+                f'the profile ({profile.duration_s / 3600.0:.2f} h): the reference holds its '
+                f'last value, {last:.2f} °C, for those hours')
+
     def to_json(self) -> dict:
         return asdict(self)
 

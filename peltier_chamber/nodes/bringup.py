@@ -496,7 +496,9 @@ def apply_params_files(spec: ChamberSpec, files: list[str], given: set[str],
     return out.resolved()
 
 
-def specs_from_args(args) -> list[ChamberSpec]:
+def specs_from_args(args, prog: str = 'chamber_bringup') -> list[ChamberSpec]:
+    """The chambers of parsed bringup / run options, resolved (profiles validated); a
+    ``--duration-h`` past the profile's end is a warning line on stderr, named ``prog``."""
     port = getattr(args, 'port', '')
     if args.plant == 'hardware' and not port:
         raise ConfigError('--plant hardware needs --port DEV (the ESP32\'s serial device)')
@@ -504,6 +506,9 @@ def specs_from_args(args) -> list[ChamberSpec]:
         check_port(port)
     names = args.namespace or [ChamberSpec.namespace]
     trial = spec_from_args(args)
+    warning = trial.duration_warning(trial.load_profile())
+    if warning:
+        print(f'{prog}: warning: {warning}', file=sys.stderr, flush=True)
     base = ChamberSpec(**trial.to_json(), log_level=args.log_level, port=port)
     specs = []
     for n in names:

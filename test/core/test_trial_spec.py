@@ -59,3 +59,28 @@ def test_the_params_file_states_the_same_defaults():
     assert doc['/**/air_loop']['ros__parameters']['controller_set'] == DEFAULT.controller_set
     assert doc['/**/reference_player']['ros__parameters']['interpolation'] == \
         DEFAULT.interpolation
+
+
+def test_a_duration_past_the_profile_is_said_with_the_hours_and_the_held_value(tmp_path, capsys):
+    from peltier_chamber.cli import main
+    from peltier_chamber.core.profiles import Profile
+    import numpy as np
+    prof = Profile(np.array([0.0, 3600.0, 7200.0]), np.array([5.0, 6.0, 4.25]))
+    assert TrialSpec(duration_s=7200.0).duration_warning(prof) is None    # to the end: no word
+    assert TrialSpec(duration_s=3600.0).duration_warning(prof) is None
+    assert TrialSpec().duration_warning(prof) is None
+    assert TrialSpec(duration_s=5.5 * 3600).duration_warning(prof) == (
+        '--duration-h 5.5 runs 3.50 h past the end of the profile (2.00 h): the reference '
+        'holds its last value, 4.25 °C, for those hours')
+    # the commands say it before they start: simulate here; run and chamber_bringup in
+    # specs_from_args, shared
+    f = tmp_path / 'p.csv'
+    f.write_text('time_s,temperature_c\n0,5.0\n600,5.5\n')
+    assert main(['simulate', '--profile', str(f), '--duration-h', '0.5', '--json']) == 0
+    assert ('simulate: warning: --duration-h 0.5 runs 0.33 h past the end of the profile '
+            '(0.17 h): the reference holds its last value, 5.50 °C') in capsys.readouterr().err
+    from peltier_chamber.nodes import bringup
+    args = bringup.build_parser().parse_args(['--profile', str(f), '--duration-h', '1'])
+    assert bringup.specs_from_args(args, 'peltier-chamber run')[0].duration_s == 3600.0
+    assert capsys.readouterr().err.startswith(
+        'peltier-chamber run: warning: --duration-h 1 runs 0.83 h past the end of the profile')
