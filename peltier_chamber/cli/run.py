@@ -52,8 +52,10 @@ def _write_trial_json(bag: Path, spec, args) -> None:
     from dataclasses import replace
     from ..nodes.bringup import write_trial_json
     from ..nodes.resume import record_start
-    write_trial_json(bag, replace(spec, storage=args.storage), _command(),
-                     processes=bool(args.processes))
+    # the graph's recorder and alarm node come with every recorded run (run_graph): the file
+    # says so, as chamber_bringup's does (a resume by run starts them itself again)
+    write_trial_json(bag, replace(spec, storage=args.storage, bag=str(bag), alarms=True),
+                     _command(), processes=bool(args.processes))
     record_start(bag, _command())
 
 
@@ -164,7 +166,9 @@ def run(args) -> int:
     plan = None
     if args.resume:
         plan = _resume_plan(args)
-        specs = [replace(plan.spec, log_level=args.log_level,
+        # run_graph records into the folder and runs the alarm node itself (bag, alarms of
+        # the trial.json are what it did): the chamber gets neither a second time
+        specs = [replace(plan.spec, bag='', alarms=False, log_level=args.log_level,
                          real_time_factor=args.real_time_factor)]
         bags = [Path(args.resume)]
         storage = plan.spec.storage

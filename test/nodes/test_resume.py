@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -135,6 +136,8 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     assert new_parts and new_parts[0] == f'part_{len(old_parts):04d}'
     assert all((bag / p / 'metadata.yaml').is_file() for p in new_parts)
     info = json.loads((bag / 'trial.json').read_text())
+    # run's trial.json says what it ran: recorded into its folder, with the alarm node
+    assert Path(info['bag']).name == src.name and info['alarms'] is True
     assert [s['kind'] for s in info['starts']] == ['start', 'resume']
     assert info['starts'][1]['first_sample'] == plan.first_sample
     assert info['starts'][1]['first_part'] == new_parts[0]
