@@ -185,6 +185,12 @@ class ResumePlan:
         acc.merge(run)
         return acc
 
+    def whole_trial_mae_c(self, run: StreamingMetrics) -> float:
+        """The MAE of the whole trial so far (the samples before k_r and the resumed run's):
+        what the progress line shows, without merging the histograms each time."""
+        n = self.previous.err.n + run.err.n
+        return (self.previous.sum_abs.value + run.sum_abs.value) / n if n else float('nan')
+
     def record(self, command: str) -> None:
         """Append this resume to ``trial.json``'s ``starts`` (call once the plan is accepted,
         before the graph starts)."""

@@ -56,6 +56,12 @@ def format_duration(s: float) -> str:
     return (f'{d} d ' if d else '') + f'{h:02d}:{m:02d}:{s:02d}'
 
 
+def _trial_mae_c(monitor, plan) -> float:
+    """The progress line's MAE: the whole trial's, on a resume too (not the resumed part's)."""
+    al = monitor.aligner
+    return al.mae_c if plan is None else plan.whole_trial_mae_c(al.metrics)
+
+
 class Progress:
     """The progress of ``run``: on a terminal (``mode='tty'``) one line rewritten at least once
     a second; otherwise (``mode='lines'``) one line per 10 % of the trial. Each line: percent,
@@ -256,7 +262,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                                    f'({[m.count() for m in monitors]} of {expected} samples)')
             if prog is not None:
                 prog.update(sum(firsts) + sum(m.count() for m in monitors),
-                            monitors[0].aligner.mae_c)
+                            _trial_mae_c(monitors[0], plans[0]))
         wall = time.perf_counter() - start
         if recorders:                # let the recorder take the messages still queued
             quiet_until = time.perf_counter() + 0.3
@@ -268,7 +274,8 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         for m in monitors:
             m.finish()
         if prog is not None:
-            prog.close(sum(firsts) + sum(m.count() for m in monitors), monitors[0].aligner.mae_c)
+            prog.close(sum(firsts) + sum(m.count() for m in monitors),
+                       _trial_mae_c(monitors[0], plans[0]))
         for m in monitors:
             if m.tap.lost:
                 raise RuntimeError(f'{m.get_namespace()}: messages lost on the graph: '

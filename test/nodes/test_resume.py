@@ -127,6 +127,10 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     assert progress and progress[-1].startswith('run: 100.0 %')  # a line per 10 % off a tty
     assert out.stderr.index('resuming at') < out.stderr.index(progress[0])
     metrics = json.loads(out.stdout)
+    # the progress line's MAE is the whole trial's, as the final metrics (not the resumed
+    # part's alone): 4 decimals printed
+    assert float(progress[-1].split('MAE ')[1].split()[0]) == pytest.approx(metrics['mae'],
+                                                                          abs=6e-5)
     # the old parts are untouched, the new ones come after them
     after = folder_digest(bag)
     for name, digest in before.items():
