@@ -10,7 +10,9 @@ bootstrap:
 	@tools/bootstrap.sh
 
 # The main job on the embedded default: the ROS graph plays the bundled 24-h cold-chain trace on
-# the simulated chamber as fast as it can go (about a minute), metrics in out/demo/.
+# the simulated chamber as fast as it can go (86,401 samples: about 2 min on an idle 2-core
+# machine at ~800 samples/s, more on a loaded one; the progress line gives the ETA), metrics in
+# out/demo/.
 demo: bootstrap
 	@mkdir -p out/demo
 	@$(ENV); export ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}; \
