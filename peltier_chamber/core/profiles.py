@@ -134,7 +134,7 @@ def parse_profile(text: str, source: str = '<string>',
                     'change: export them in UTC or with offsets'
                     if time_col == 'timestamp' and t0.utcoffset() is None else '')
             raise ProfileError(f'{source}:{n}: time {t} s does not increase (previous '
-                               f'{times[-1]} s){hint}')
+                               f'{times[-1]} s, line {last_line}){hint}')
         if times and t - times[-1] > limits.max_gap_s:
             raise ProfileError(f'{source}:{n}: gap of {t - times[-1]:.0f} s exceeds the limit '
                                f'{limits.max_gap_s:.0f} s')
@@ -143,6 +143,7 @@ def parse_profile(text: str, source: str = '<string>',
                                f'[{limits.min_c}, {limits.max_c}] degC')
         times.append(t)
         temps.append(temp)
+        last_line = n
     if len(times) < 2:
         raise ProfileError(f'{source}: needs at least 2 samples, found {len(times)}')
     t = np.array(times)

@@ -272,7 +272,9 @@ def _refuse(where, what: str):
 
 def read_trial_json(folder: Path) -> dict:
     if not folder.is_dir():
-        _refuse(folder, 'not a trial folder (no such directory)')
+        _refuse(folder, 'not a trial folder (a file, not a directory: give the folder that '
+                'holds trial.json and the bag parts)' if folder.exists()
+                else 'not a trial folder (no such directory)')
     path = folder / TRIAL_JSON
     if not path.is_file():
         _refuse(folder, f'not a trial folder (no {TRIAL_JSON})')

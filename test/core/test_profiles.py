@@ -35,7 +35,8 @@ def test_the_digest_is_of_the_samples_not_the_file():
     ('time_s,temp\n0,1\n', 'lacks the columns'),
     ('time_s,temperature_c\n0,4\n60,abc\n', ':3: temperature_c \'abc\' is not a number'),
     ('time_s,temperature_c\n0,4\n60,nan\n', ':3: non-finite'),
-    ('time_s,temperature_c\n0,4\n60,4\n60,5\n', ':4: time 60.0 s does not increase'),
+    ('time_s,temperature_c\n0,4\n60,4\n60,5\n', ':4: time 60.0 s does not increase '
+                                                 '(previous 60.0 s, line 3)'),
     ('time_s,temperature_c\n0,4\n99999,4\n', ':3: gap of 99999 s exceeds'),
     ('time_s,temperature_c\n0,4\n60,95\n', ':3: temperature 95.0 degC outside'),
     ('time_s,temperature_c\n0,4\n60\n', ':3: 1 cells'),
@@ -74,7 +75,8 @@ def test_logger_exports_bom_crlf_offsets_and_their_mistakes(tmp_path):
         'timestamp,temperature_c\n2024-03-01T00:00:00Z,4\n2024-03-01T00:05:00,4\n':
             ":3: timestamp '2024-03-01T00:05:00' has no UTC offset, the first one does",
         'timestamp,temperature_c\n2024-10-27T02:50:00,4\n2024-10-27T02:10:00,4\n':
-            ':3: time -2400.0 s does not increase (previous 0.0 s); local timestamps without',
+            ':3: time -2400.0 s does not increase (previous 0.0 s, line 2); local timestamps '
+            'without',
         'timestamp;temperature_c\n2024-03-01T00:00:00;4,1\n': 'semicolon-separated',
     }
     for text, fragment in cases.items():

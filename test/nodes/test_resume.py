@@ -235,6 +235,9 @@ def refused(bag, match, **kw):
 def test_refusals_name_the_file_and_change_nothing(killed, tmp_path):
     tmp, prof, src = killed
     refused(tmp_path / 'nothing', 'no such directory')
+    (tmp_path / 'a_file').write_text('x')
+    refused(tmp_path / 'a_file', r'not a trial folder \(a file, not a directory: give the '
+            'folder that holds trial.json')
     (tmp_path / 'empty').mkdir()
     refused(tmp_path / 'empty', r'not a trial folder \(no trial.json\)')
     # a newer trial.json
