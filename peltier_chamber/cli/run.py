@@ -76,7 +76,8 @@ def header(spec, processes: bool = False, plan=None) -> str:
 def _resume_plan(args):
     """The plan of ``--resume`` (refused with a one-line reason, nothing changed)."""
     from ..core.errors import ConfigError
-    from ..core.trial_spec import DEFAULT, kept_options_given, spec_from_args
+    from ..core.trial_spec import (DEFAULT, kept_options_given, preview_flags_given,
+                                   spec_from_args)
     from ..nodes.bringup import refuse_plan_file_with_resume
     from ..nodes.resume import plan_resume
     for flag, bad in (('--bag', args.bag), ('--no-bag', args.no_bag),
@@ -87,11 +88,9 @@ def _resume_plan(args):
     refuse_plan_file_with_resume(args)
     # options given on the command line (not their defaults) must match the trial
     asked = spec_from_args(args)            # a value other than the default was given
-    given = kept_options_given(
-        asked, lambda field, _: getattr(asked, field) != getattr(DEFAULT, field))
-    for flag, value in (('--preview', True), ('--no-preview', False)):
-        if getattr(args, flag[2:].replace('-', '_')):
-            given['preview'] = (flag, value)
+    given = {**kept_options_given(
+        asked, lambda field, _: getattr(asked, field) != getattr(DEFAULT, field)),
+        **preview_flags_given(args)}
     plan = plan_resume(
         args.resume,
         profile=args.profile or None,

@@ -185,6 +185,16 @@ def kept_options_given(spec: TrialSpec, given) -> dict:
             if given(field, dest)}
 
 
+def preview_flags_given(args) -> dict:
+    """``{'preview': (flag, value)}`` when the command gave ``--preview`` or ``--no-preview``
+    (store_true flags: set only when given), for ``plan_resume(..., given=...)``."""
+    out = {}
+    for flag, value in (('--preview', True), ('--no-preview', False)):
+        if getattr(args, flag[2:].replace('-', '_'), False):
+            out['preview'] = (flag, value)
+    return out
+
+
 def spec_from_args(args, **extra) -> TrialSpec:
     """The :class:`TrialSpec` of parsed :func:`add_trial_arguments` options."""
     duration = args.duration_h

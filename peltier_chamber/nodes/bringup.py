@@ -37,7 +37,8 @@ from pathlib import Path
 
 from ..core.errors import ConfigError, PeltierChamberError
 from ..core.trial_spec import (DEFAULT, HARDWARE_FACE_MAX_C, SIM_PLANTS, TrialSpec,
-                               add_trial_arguments, kept_options_given, spec_from_args)
+                               add_trial_arguments, kept_options_given, preview_flags_given,
+                               spec_from_args)
 from .common import (check_declared, load_params_file, make_executor,  # noqa: F401
                      node_pattern_matches, params_for, shut_down)
 
@@ -874,7 +875,7 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
     refuse_plan_file_with_resume(args)
     s = specs[0]
     # the other trial options the command gave: a resume continues the trial as it was made
-    also = kept_options_given(s, lambda _, dest: dest in given)
+    also = {**kept_options_given(s, lambda _, dest: dest in given), **preview_flags_given(args)}
     plan = plan_resume(args.resume, profile=args.profile or None,
                        controller_set=s.controller_set if 'controller' in given else None,
                        plant=s.plant if 'plant' in given else None, given=also)

@@ -644,13 +644,15 @@ def test_a_trial_json_without_the_preview_field_resumes_with_the_pure_cascade(tm
 
 
 def test_chamber_bringup_refuses_a_resume_that_would_change_the_trial(killed, capsys):
-    """chamber_bringup --resume with --ambient / --seed of another value: refused in one line
-    with the option (they were taken and silently ignored), nothing in the folder changed."""
+    """chamber_bringup --resume with --ambient / --seed / --no-preview of another value: refused
+    in one line with the option (they were taken and silently ignored), nothing in the folder
+    changed."""
     from peltier_chamber.nodes import bringup
     _, _, src = killed
     before = folder_digest(src)
     for option, line in ((['--ambient', '25'], "--ambient 25.0 differs from the trial's 20.0"),
-                         (['--seed', '3'], "--seed 3 differs from the trial's 0")):
+                         (['--seed', '3'], "--seed 3 differs from the trial's 0"),
+                         (['--no-preview'], "--no-preview False differs from the trial's True")):
         assert bringup.main(['--resume', str(src), *option]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and line in err[0], err
