@@ -42,7 +42,9 @@ Start blocking (``start_block_s``)
 ``infeasible_ahead``
     The trace is infeasible ahead (an input flag from the planner, ``None`` when there is no
     plan): raised at once when set, cleared at once when reset (a plan is already a forecast:
-    no hold or hysteresis is added to it).
+    no hold or hysteresis is added to it). A deviation or saturation raised while it is set
+    says so in its message: the trace asks more than the chamber can do there (expected,
+    e.g. the fast pull-down after a loading excursion), not a chamber fault.
 ``recording/<cause>``
     The recorder says the trial is not being recorded whole, or soon will not be; one alarm per
     cause (``recording_problems`` maps a cause to the recorder's own words, ``''`` when that
@@ -376,6 +378,11 @@ class AlarmMonitor:
         if self.armed_at_s is None:
             self._arm(float(t_s), None if reference_c is None or air_c is None
                       else abs(air_c - reference_c))
+        # the plan's word on this part of the trace (this sample's flag, else the last one)
+        planned = (bool(infeasible_ahead) if infeasible_ahead is not None
+                   else self._infeasible.active)
+        why = ('; the plan flags the trace infeasible here: no controller can follow it'
+               if planned else '')
         armed = self.armed_at_s is not None
         if armed and reference_c is not None and air_c is not None:
             dev = abs(air_c - reference_c)
@@ -386,7 +393,7 @@ class AlarmMonitor:
                 dev if known else None)
             self._apply(out, AlarmKind.DEVIATION, '', t_s, change, self._deviation.worst,
                         f'|air - reference| > {p.deviation_c:g} degC for '
-                        f'{p.deviation_hold_s / 60:g} min (now {dev:.2f} degC)',
+                        f'{p.deviation_hold_s / 60:g} min (now {dev:.2f} degC){why}',
                         f'air back within {p.deviation_c - p.deviation_clear_band_c:g} degC of '
                         f'the reference for {p.clear_hold_s / 60:g} min')
         if armed and duty is not None:
@@ -398,7 +405,8 @@ class AlarmMonitor:
                 mag if known else None)
             self._apply(out, AlarmKind.SATURATION, '', t_s, change, self._saturation.worst,
                         f'actuator saturated (|duty| >= {p.saturation_duty:g}) for '
-                        f'{p.saturation_hold_s / 60:g} min', 'actuator back inside its range')
+                        f'{p.saturation_hold_s / 60:g} min{why}',
+                        'actuator back inside its range')
         if infeasible_ahead is not None:
             self._apply(out, AlarmKind.INFEASIBLE_AHEAD, '', t_s,
                         self._infeasible.update(t_s, bool(infeasible_ahead),

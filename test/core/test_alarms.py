@@ -450,3 +450,26 @@ def test_plot_alarm_timeline_draws_one_bar_per_alarm(tmp_path):
     fig, ax = plt.subplots()
     assert plot_alarm_timeline(ax, []) == [] and ax.get_title() == 'alarms: none'
     plt.close(fig)
+
+
+def test_a_deviation_where_the_plan_says_infeasible_says_so():
+    # the same 1.5-degC excursion from 0 (start blocking off): raised at 600 s. With the plan's
+    # flag set (on this sample, or still active from an earlier one) the message says the
+    # trace cannot be followed there; without it, the plain message
+    p = AlarmParams(start_block_s=0.0)
+    for flag_at in (None, 0, 600):
+        m = AlarmMonitor(p)
+        ev = []
+        for t in range(0, 601):
+            flag = None if flag_at is None else (True if t == flag_at else None)
+            ev += m.step(float(t), 5.0, 6.5, infeasible_ahead=flag)
+        dev = [e for e in ev if e.alarm_id == 'deviation']
+        assert [e.t_s for e in dev] == [600.0]
+        said = dev[0].message.endswith(
+            '(now 1.50 degC); the plan flags the trace infeasible here: no controller can '
+            'follow it')
+        assert said == (flag_at is not None), (flag_at, dev[0].message)
+    m = AlarmMonitor(p)
+    for t in range(0, 601):
+        ev = m.step(float(t), 5.0, 6.5, infeasible_ahead=t < 300)   # reset at 300 s
+    assert m.active()[-1].message == '|air - reference| > 1 degC for 10 min (now 1.50 degC)'
