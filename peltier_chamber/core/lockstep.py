@@ -193,9 +193,11 @@ class LockstepPlant:
         return Outcome()
 
     def _overdue(self, waited_s: float, duty_publisher) -> bool:
+        if self._no_face:           # the face reading dropped out: the face loop, triggered by
+            return True             # it, computes no duty for this sample
         if waited_s <= self.duty_timeout_s:
             return False
-        if waited_s > self.stall_timeout_s or self._no_face or duty_publisher is None:
+        if waited_s > self.stall_timeout_s or duty_publisher is None:
             return True
         return not duty_publisher()
 

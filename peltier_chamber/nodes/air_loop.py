@@ -81,6 +81,10 @@ class AirLoopNode(LoopNode):
                        required=False, value=lambda m: m.saturated and not m.fault)
         if self.outer is not None:
             self.add_preview_input(self._n_ahead, self._params.dt_s)
+        # a face reading dropped: the face loop does not compute that sample, so its state
+        # of it (read at the next sample) never comes; this loop does not compute the sample
+        # either (plant_sim applies 0 and goes on), in whatever order the messages come
+        self.excuse_dropouts({'cell_temperature': ('inner',)}, skip=('cell_temperature',))
         self._pub = self.create_publisher(Temperature, 'cell_reference', DATA_QOS)
         ReadyAnnouncer(self, [(self._pub, 1), (self.state_pub, 0)], self.cycle_inputs)
         self._inner_seen = False

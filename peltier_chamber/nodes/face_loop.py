@@ -79,6 +79,9 @@ class FaceLoopNode(LoopNode):
         self.add_input(Temperature, 'cell_reference', 'reference', value=lambda m: m.temperature)
         if self.inner is not None:
             self.add_preview_input(self._n_ahead, self._params.dt_s)
+        # an air reading dropped: the air loop does not compute that sample, so its face
+        # reference never comes; the sample is computed with the last one (until max_age_s)
+        self.excuse_dropouts({'air_temperature': ('reference',)})
         self._pub = self.create_publisher(Float64, 'duty', DATA_QOS)
         ReadyAnnouncer(self, [(self._pub, 1), (self.state_pub, 0)], self.cycle_inputs)
         names = [p.name for p in specs if not p.read_only]

@@ -52,6 +52,7 @@ class LoopNode(Node):
         self.cycle_inputs = []                     # subscriptions every sample needs
         self._trigger: str | None = None
         self._last_t: float | None = None
+        self._skip_t = -math.inf                   # the last sample not to compute (dropout)
         self.samples = 0
         self.late_samples = 0
         self.state_pub = self.create_publisher(LoopState, '~/state', DATA_QOS)
@@ -149,6 +150,10 @@ class LoopNode(Node):
         t = self.gate.stamp(self._trigger)
         if not math.isfinite(t) or (self._last_t is not None and t <= self._last_t):
             return
+        if t <= self._skip_t + self.gate.tolerance_s:     # a sample it must not compute
+            self.gate.done()
+            self._last_t = t
+            return
         ready = self.gate.offer(t, wall_s()) or not self._lockstep
         if not ready and not force:
             return
@@ -171,6 +176,30 @@ class LoopNode(Node):
             self._try(force=True)
         if self.samples and wall_s() - self._last_input_wall > 5.0 and not self.clock_fault:
             self.diag.set('STALE', 'no input for more than 5 s of wall time')
+
+    def excuse_dropouts(self, excused: dict, skip: tuple = ()) -> None:
+        """Lockstep: ``plant_sim`` announces each reading it drops on purpose (a ``dropout``
+        fault) on ``sensor_dropout`` (std_msgs/Header: the sample's stamp, the reading's topic
+        in ``frame_id``). A loop without its trigger reading does not compute that sample, so
+        what it would have published for it never comes: ``excused`` maps a dropped topic to
+        this loop's inputs of that sample the gate then stops waiting for (taken at their
+        latest value, as after a timeout, without the wall-time wait). A dropped topic in
+        ``skip`` means this loop does not compute that sample at all (the air loop without
+        the face reading: no duty can come of it), whatever the order its messages come in."""
+        from std_msgs.msg import Header
+
+        def callback(msg):
+            t = from_stamp(msg.stamp)
+            if msg.frame_id in skip and (self._last_t is None or t > self._last_t):
+                self._skip_t = max(self._skip_t, t)
+                if self.gate.pending is not None and self.gate.pending <= t:
+                    self.gate.done()
+            names = excused.get(msg.frame_id, ())
+            for name in names:
+                self.gate.excuse(name, t)
+            if names and self.gate.pending is not None:
+                self._try()
+        self.create_subscription(Header, 'sensor_dropout', callback, DATA_QOS)
 
     def add_preview_input(self, samples: int, dt_s: float) -> None:
         """Await the player's ``reference_preview`` of each sample (the loops' feedforward):

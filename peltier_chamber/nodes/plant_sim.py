@@ -29,7 +29,9 @@ goes on forward and the loops, seeing the gap, re-initialise bumplessly (WARN on
 
 Injected faults (parameters, settable at run time): ``fault_air`` / ``fault_face`` = ``none``,
 ``nan`` (the sensor reads NaN), ``stuck`` (repeats its last reading), ``dropout`` (publishes
-nothing), ``spike`` (one reading 10 °C high); ``ambient_c`` changes the ambient temperature of the plant from the next sample.
+no reading; says so on ``sensor_dropout``, std_msgs/Header with the sample's stamp and the
+topic in ``frame_id``, so the loops do not wait for what the missing reading stops; a dropped
+face reading is applied 0 at once: no duty can come for it), ``spike`` (one reading 10 °C high); ``ambient_c`` changes the ambient temperature of the plant from the next sample.
 """
 from __future__ import annotations
 
@@ -151,6 +153,9 @@ class PlantSim(Node):
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
         self._air_pub = self.create_publisher(Temperature, 'air_temperature', DATA_QOS)
         self._cell_pub = self.create_publisher(Temperature, 'cell_temperature', DATA_QOS)
+        from std_msgs.msg import Header
+        self._dropout_pub = self.create_publisher(Header, 'sensor_dropout', DATA_QOS)
+        self._header = Header
         self._done_pub = self.create_publisher(Bool, 'trial_complete', LATCHED_QOS)
         self._done_pub.publish(Bool(data=False))
         self._duty_sub = self.create_subscription(Float64, 'duty', self._on_duty, DATA_QOS)
@@ -313,8 +318,12 @@ class PlantSim(Node):
         self._clock_pub.publish(ClockMsg(clock=stamp))
         if r.air_c is not None:
             self._air_pub.publish(temperature_msg('air_temperature', r.air_c, stamp=stamp))
+        else:                       # dropped on purpose: the loops stop waiting for it
+            self._dropout_pub.publish(self._header(stamp=stamp, frame_id='air_temperature'))
         if r.face_c is not None:
             self._cell_pub.publish(temperature_msg('cell_temperature', r.face_c, stamp=stamp))
+        else:
+            self._dropout_pub.publish(self._header(stamp=stamp, frame_id='cell_temperature'))
         if self._humidity_pub is not None:
             self._humidity_pub.publish(humidity_msg(self.sim.relative_humidity, stamp=stamp))
         if s.k % 256 == 0:

@@ -9,7 +9,9 @@ e.g. the inner loop's state). A late input is waited for as long as its node is 
 the latest values when a late input has no publisher (its node is gone), and after
 ``stall_timeout_s`` when every late input still has one (its node hangs). A slow node, or a
 loaded machine, therefore only slows the graph and never changes a result; a missing or hung
-node degrades the loop (and shows in diagnostics), it never deadlocks the graph.
+node degrades the loop (and shows in diagnostics), it never deadlocks the graph. An input
+known never to come for a sample (:meth:`SampleGate.excuse`: plant_sim announced that it dropped
+the reading its node needs) is not waited for at all.
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ class _Input:
     required: bool = True
     stamp_s: float = -math.inf
     value: object = None
+    excused_s: float = -math.inf      # the sample whose value is known never to come
 
 
 @dataclass
@@ -45,6 +48,14 @@ class SampleGate:
         inp.stamp_s = stamp_s
         inp.value = value
 
+    def excuse(self, name: str, stamp_s: float) -> None:
+        """The input's value of sample ``stamp_s`` will not come (its node has nothing to
+        compute for it: plant_sim dropped the reading it needs): the gate stops waiting for it,
+        and the sample is computed with the latest value, as after a timeout. Its stamp and
+        value are untouched (the value's age still counts)."""
+        inp = self._inputs[name]
+        inp.excused_s = max(inp.excused_s, stamp_s)
+
     def value(self, name: str):
         return self._inputs[name].value
 
@@ -54,7 +65,7 @@ class SampleGate:
     def missing(self, t_s: float) -> list[str]:
         """Required inputs not yet at sample ``t_s``."""
         return [n for n, i in self._inputs.items()
-                if i.required and i.stamp_s < t_s - i.lag_s - self.tolerance_s]
+                if i.required and max(i.stamp_s, i.excused_s) < t_s - i.lag_s - self.tolerance_s]
 
     def offer(self, t_s: float, now_wall_s: float) -> bool:
         """Sample ``t_s`` is wanted; True when it may be computed now."""

@@ -54,18 +54,20 @@ def test_a_duty_whose_node_is_gone_times_out_at_the_duty_timeout():
     assert lp.tick(2.001, gone).timed_out
 
 
-def test_a_dropped_out_face_reading_times_out_at_the_duty_timeout():
-    # no face reading: the face loop has nothing to compute, so no duty will come
+def test_a_dropped_out_face_reading_is_applied_zero_at_once():
+    # no face reading: the face loop has nothing to compute, so no duty will come: 0 on the
+    # first tick, no wall time waited (it waited duty_timeout_s, 2 s a sample, before)
     lp = plant(duty_timeout_s=2.0, stall_timeout_s=60.0)
     lp.set_fault('face', 'dropout')
     assert lp.begin(0.0).face_c is None
-    out = lp.tick(2.001, lambda: True)
+    out = lp.tick(0.0, lambda: True)
     assert out.timed_out and out.applied_duty == 0.0
     lp.set_fault('face', 'none')
     assert out.readings.face_c is None                         # sample 1 read before the change
-    out = lp.tick(4.002, lambda: True)
+    out = lp.tick(0.0, lambda: True)
     assert out.timed_out and out.readings.face_c is not None   # sample 2 has its reading
     assert lp.tick(10.0, lambda: True).applied_duty is None    # so its duty is awaited
+    assert lp.duty_timeouts == 2
 
 
 def test_bad_duties_are_clipped_or_zeroed_and_counted():

@@ -98,6 +98,10 @@ class Observer(Node):
         """The newest sample either loop computed."""
         return max([max(s) for s in self.state.values() if s] or [-1.0])
 
+    def last_air_t(self) -> float:
+        """The newest air reading plant_sim published."""
+        return self.air_seq[-1] if self.air_seq else -1.0
+
     def diag_since(self, wall, node, level):
         return [msg for w, n, lv, msg in self.diags if w >= wall and n == node and lv == level]
 
@@ -123,10 +127,12 @@ class InProcessGraph:
                 raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
             self.spin()
 
-    def samples(self, n, timeout_s=60.0):
-        """Spin until the face loop has computed ``n`` more samples; returns their first time."""
-        t0 = self.obs.last_t()
-        self.until(lambda: self.obs.last_t() >= t0 + n, timeout_s, f'{n} samples')
+    def samples(self, n, timeout_s=60.0, by_sensor=False):
+        """Spin until the loops have computed ``n`` more samples (``by_sensor``: plant_sim has
+        published ``n`` more air readings: while no loop computes); returns their first time."""
+        last = self.obs.last_air_t if by_sensor else self.obs.last_t
+        t0 = last()
+        self.until(lambda: last() >= t0 + n, timeout_s, f'{n} samples')
         return t0
 
     def set(self, node, **values):
@@ -179,18 +185,19 @@ def graph(tmp_path_factory):
         os.environ.update(saved)
 
 
-def inject(g, fault, sensor, n=20, after=40, paced=PACED):
+def inject(g, fault, sensor, n=20, after=40, paced=PACED, by_sensor=False):
     """fault_<sensor> = fault for about n samples, then none; returns (t_on, t_off, t_end,
     wall). ``paced``: real-time factor during the fault, so that it lasts longer than the 1-s
-    diagnostics period (0: as fast as the graph goes)."""
+    diagnostics period (0: as fast as the graph goes). ``by_sensor``: count the fault's
+    samples by plant_sim's air readings (no loop computes during a face dropout)."""
     wall = time.monotonic()
     key = f'fault_{sensor}'
     assert g.set('plant_sim', real_time_factor=float(paced))[0].successful
     assert g.set('plant_sim', **{key: fault})[0].successful
     t_on = g.obs.last_t()
     try:
-        g.samples(n)
-        t_off = g.obs.last_t()
+        g.samples(n, by_sensor=by_sensor)
+        t_off = g.obs.last_air_t() if by_sensor else g.obs.last_t()
     finally:
         assert g.set('plant_sim', **{key: 'none'})[0].successful
         assert g.set('plant_sim', real_time_factor=0.0)[0].successful
@@ -285,16 +292,36 @@ def test_diagnostics_publish_the_worst_status_since_the_last_publication(graph):
 def test_a_dropped_out_sensor_gives_zero_duty_and_a_fault_then_resumes(graph, sensor):
     g = graph
     topic = 'air_temperature' if sensor == 'air' else 'cell_temperature'
-    t_on, t_off, t_end, wall = inject(g, 'dropout', sensor, n=30 if sensor == 'air' else 12,
-                                      after=40)
+    # plant_sim announces each reading it drops (sensor_dropout), so nothing waits for what
+    # the missing reading stops: with every stall timeout at an hour and the plant's duty
+    # timeout at its 10-min maximum for the fault,
+    # a wait would hang the graph (g.samples' 60-s limit), and none is counted
+    late = {n: g.nodes[n].late_samples for n in ('air_loop', 'face_loop')}
+    timeouts = g.nodes['plant_sim'].duty_timeouts
+    for node in ('air_loop', 'face_loop', 'plant_sim'):
+        assert g.set(node, stall_timeout_s=3600.0)[0].successful
+    assert g.set('plant_sim', duty_timeout_s=600.0)[0].successful
+    try:
+        t_on, t_off, t_end, wall = inject(g, 'dropout', sensor,
+                                          n=30 if sensor == 'air' else 12, after=40,
+                                          by_sensor=sensor == 'face')
+    finally:
+        for node, stall in (('air_loop', 0.1), ('face_loop', 0.1), ('plant_sim', 0.5)):
+            assert g.set(node, stall_timeout_s=stall)[0].successful
+        assert g.set('plant_sim', duty_timeout_s=0.3)[0].successful
+    assert {n: g.nodes[n].late_samples for n in late} == late
     got = window(g.obs.sensor[topic], t_on, t_end)
     missing = [t for t in np.arange(t_on + 1, t_end) if t not in got]
     assert len(missing) >= 5                                   # nothing was published
     face = g.obs.state['face_loop']
+    dropped = g.nodes['plant_sim'].duty_timeouts - timeouts
     if sensor == 'face':
         # the face loop's trigger is the face sample: no computation, no duty; plant_sim
-        # applies 0 after duty_timeout_s and warns
+        # applies 0 at once for each (a duty timeout each, counted) and warns; the air loop
+        # computes none of those samples either (whatever order its messages came in)
         assert not [t for t in missing if t in face]
+        assert not [t for t in missing if t in g.obs.state['air_loop']]
+        assert dropped >= len(missing)
         assert g.obs.diag_since(wall, 'plant_sim', 'WARN')
     else:
         # the outer loop has no trigger: the face loop holds the last face reference until it
@@ -302,6 +329,7 @@ def test_a_dropped_out_sensor_gives_zero_duty_and_a_fault_then_resumes(graph, se
         stale = [t for t in missing if t in face and t > missing[0] + MAX_AGE_S]
         assert stale and all(face[t][0] and face[t][1] == 0.0 for t in stale)
         assert g.obs.diag_since(wall, 'face_loop', 'ERROR')
+        assert dropped == 0                # every dropped air sample still got its duty
     tail = sorted(window(face, t_end - 20, t_end + 1).items())
     assert tail and not any(v[0] for _, v in tail)
 

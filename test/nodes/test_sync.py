@@ -56,3 +56,29 @@ def test_a_late_input_is_awaited_while_its_node_is_there():
     assert g.offer(7.0, now_wall_s=12.0)
     g.done()
     assert not g.must_compute(99.0, 1.0, 30.0, gone)           # nothing pending
+
+
+def test_an_excused_input_is_not_waited_for_that_sample_only():
+    # plant_sim dropped the air reading of sample 5: the air loop computes no face reference
+    # for it. The face loop's gate is excused for 5 (no wall time waited), keeps the last
+    # value (stamp 4, so its age still counts), and waits again at sample 6
+    g = make_gate()
+    g.update('air', 4.0, 20.0)
+    g.update('reference', 4.0, 4.25)
+    g.update('air', 5.0, 20.1)
+    assert not g.offer(5.0, now_wall_s=0.0) and g.missing(5.0) == ['reference']
+    g.excuse('reference', 5.0)
+    assert g.offer(5.0, now_wall_s=0.0) and g.missing(5.0) == []
+    assert (g.value('reference'), g.stamp('reference')) == (4.25, 4.0)
+    g.done()
+    g.update('air', 6.0, 20.2)
+    assert not g.offer(6.0, now_wall_s=0.0) and g.missing(6.0) == ['reference']
+    # a lagged input excused for sample 5 satisfies sample 6 (the state of 5 never comes)
+    g.set_required('inner', True)
+    g.update('reference', 6.0, 4.5)
+    g.update('inner', 4.0, False)
+    assert g.missing(6.0) == ['inner']
+    g.excuse('inner', 5.0)
+    assert g.missing(6.0) == [] and g.missing(7.0) == ['reference', 'inner']
+    g.excuse('inner', 3.0)                   # an older excuse does not move it back
+    assert g.missing(6.0) == []
