@@ -32,7 +32,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.node import Node
 
-from ..recording.bag import RecordingError, RotatingBagWriter, disk_problem, free_bytes
+from ..recording.bag import (DISK_RATE_AFTER_S, RecordingError, RotatingBagWriter,
+                             disk_problem, free_bytes)
 from .common import Diagnostics, Param, declare, spin_node
 from .tap import Tap, tap_qos
 from .topics import TOPICS
@@ -141,6 +142,7 @@ class Recorder(Node):
         self._disk_warn_h = v['disk_warn_h']
         self._trial_duration_s = v['trial_duration_s']
         self._first_write_wall: float | None = None
+        self._free_first = None          # (wall, free, written) at the first disk check
         self._first_clock_ns: int | None = None
         self._show()
         self.create_timer(30.0, self.check_disk, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -175,10 +177,17 @@ class Recorder(Node):
         except OSError as exc:
             text = f'cannot read the free space of {self.writer.root}: {exc.strerror or exc}'
         else:
+            now = time.monotonic()
             written = self.writer.bytes_written()
-            text = disk_problem(free, written, time.monotonic() - self._first_write_wall,
+            if self._free_first is None:           # the device's own rate, from here on
+                self._free_first = (now, free, written)
+            t0, free0, written0 = self._free_first
+            fell = (free0 - free) - (written - written0)    # what others wrote meanwhile
+            device = ((written - written0 + max(fell, 0)) / (now - t0)
+                      if now - t0 >= DISK_RATE_AFTER_S else None)
+            text = disk_problem(free, written, now - self._first_write_wall,
                                 self._disk_warn_h, still_to_write=self._still_to_write(written),
-                                active='disk' in self._problems)
+                                active='disk' in self._problems, device_rate_b_per_s=device)
             self.diag.values['free_mib'] = round(free / 2**20)
         if text and 'disk' not in self._problems:     # once, not at each new forecast
             self.get_logger().error(text)

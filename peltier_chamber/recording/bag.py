@@ -155,15 +155,19 @@ def space_warnings(trials, free: int | None = None) -> list[str]:
 
 
 def disk_problem(free: int, written: int, elapsed_s: float, warn_h: float, *,
-                 still_to_write: int | None = None, active: bool = False) -> str:
+                 still_to_write: int | None = None, active: bool = False,
+                 device_rate_b_per_s: float | None = None) -> str:
     """What is wrong with the space left for a running recording, in words (``''``: nothing):
     less than :data:`DISK_FLOOR_BYTES` free; or, once it has written for
     :data:`DISK_RATE_AFTER_S`, the device filling up within ``warn_h`` hours of wall time at the
     rate it has written so far (``written`` bytes in ``elapsed_s``; ``warn_h`` 0: no forecast)
     before the trial has written what it still will (``still_to_write`` bytes; None: unknown,
-    the forecast alone decides). A problem ``active`` now clears only with a margin (64 MiB
-    over the floor, 10 % over what is still to write, 25 % over ``warn_h``), so a value on the
-    edge does not raise and clear the alarm at every check.
+    the forecast alone decides). ``device_rate_b_per_s``: how fast the device's free space has
+    fallen (other writers too: a second chamber's recorder, a log); when 25 % faster than the
+    trial's own writes the forecast takes it, and the rest of the trial counts as fitting only
+    if the others' share of it fits too. A problem ``active`` now clears only with a margin
+    (64 MiB over the floor, 10 % over what is still to write, 25 % over ``warn_h``), so a value
+    on the edge does not raise and clear the alarm at every check.
 
     >>> disk_problem(100 * 2**20, 10**6, 100.0, 24.0)
     'only 100 MiB free on the device'
@@ -177,6 +181,8 @@ def disk_problem(free: int, written: int, elapsed_s: float, warn_h: float, *,
     ''
     >>> disk_problem(1000 * 2**20, 360 * 10**6, 3600.0, 24.0, still_to_write=2000 * 2**20)[:61]
     'the disk fills up in about 2.9 h at the rate the trial writes'
+    >>> disk_problem(1000 * 2**20, 36 * 10**6, 3600.0, 24.0, device_rate_b_per_s=1e5)[:91]
+    'the disk fills up in about 2.9 h at the rate the device fills (10.0 x what the trial writes'
     """
     floor = DISK_FLOOR_BYTES + (64 * 2**20 if active else 0)
     if free < floor:
@@ -184,13 +190,21 @@ def disk_problem(free: int, written: int, elapsed_s: float, warn_h: float, *,
     if warn_h <= 0 or elapsed_s < DISK_RATE_AFTER_S or written <= 0:
         return ''
     margin = 1.1 if active else 1.0
-    if still_to_write is not None and free >= margin * still_to_write:
+    own = written / elapsed_s
+    rate, share = own, 1.0
+    if device_rate_b_per_s is not None and device_rate_b_per_s > 1.25 * own:   # not the
+        # part still open, which the device has and the trial's count has not yet
+        rate, share = device_rate_b_per_s, device_rate_b_per_s / own
+    if still_to_write is not None and free >= margin * still_to_write * share:
         return ''                     # the rest of the trial fits, however fast it writes
-    hours = free / (written / elapsed_s) / 3600.0
+    hours = free / rate / 3600.0
     if hours < warn_h * (1.25 if active else 1.0):
         rest = '' if still_to_write is None else \
             f'; the trial still records about {still_to_write / 2**20:.0f} MiB'
-        return (f'the disk fills up in about {hours:.1f} h at the rate the trial writes '
+        how = ('the rate the trial writes' if share == 1.0 else
+               f'the rate the device fills ({share:.1f} x what the trial writes: other '
+               'writers on it)')
+        return (f'the disk fills up in about {hours:.1f} h at {how} '
                 f'({free / 2**20:.0f} MiB free{rest})')
     return ''
 

@@ -412,6 +412,37 @@ def test_the_disk_filling_up_is_an_error_before_it_is_full_and_clears_when_space
         assert rec.diag.level == 'ERROR'
 
 
+def test_the_forecast_counts_the_other_writers_on_the_device(tmp_path):
+    """Two chambers (or a log) on one disk: each recorder's own writes are only its share of
+    how fast the device fills. The free space fell 10 GiB in the hour since the first check
+    while this trial wrote 2 GiB: the device fills at 5 x the trial's rate, 10 GiB free is
+    1.0 h; and the rest of the trial (1 GiB with 50 s to go) fits only with the others' share
+    of it (5 GiB): it does with 10 GiB free, not with 3 GiB (the device then fell 17 GiB in
+    the hour: 8.5 x, and the rest's share is 8.5 GiB)."""
+    with recorder_with_publishers(tmp_path, trial_duration_s=1000.0) as (rec, duty, tick):
+        for t in (100.0, 200.0):
+            tick(t)
+            duty(0.5)
+            assert drained(rec, 2) == 2
+        rec._first_write_wall -= 3600.0
+        rec.writer.bytes_written = lambda: 0
+        assert rec.check_disk(free=20 * 2**30) == ''          # the first check: the baseline
+        wall0, free0, _ = rec._free_first
+        rec._free_first = (wall0 - 3600.0, free0, 0)           # an hour ago
+        rec.writer.bytes_written = lambda: 2 * 2**30
+        assert rec.check_disk(free=10 * 2**30) == (
+            'the disk fills up in about 1.0 h at the rate the device fills (5.0 x what the '
+            'trial writes: other writers on it) (10240 MiB free; the trial still records '
+            'about 18432 MiB)')
+        rec._trial_duration_s = 150.0                           # 50 s to go: 1 GiB (x 5)
+        assert rec.check_disk(free=10 * 2**30) == ''
+        # 3 GiB free: 17 GiB fell in the hour (8.5 x), 0.18 h left, 8.5 GiB are the rest's
+        assert rec.check_disk(free=3 * 2**30) == (
+            'the disk fills up in about 0.2 h at the rate the device fills (8.5 x what the '
+            'trial writes: other writers on it) (3072 MiB free; the trial still records '
+            'about 1024 MiB)')
+
+
 def test_messages_held_past_the_cap_drop_the_oldest_and_say_so(tmp_path, monkeypatch):
     """clock_wait_s 0 and at most 3 held messages: five duties before the first /clock keep
     the newest three (diagnostics would go first), which are logged at the first /clock; the
