@@ -154,7 +154,7 @@ def isolate(domain_id: int | None) -> int:
 
 def run(args) -> int:
     from dataclasses import replace
-    from ..nodes.bringup import specs_from_args
+    from ..nodes.bringup import specs_from_args, warn_duration
     from ..nodes.trial import run_graph
     from ..recording.bag import check_writable, space_warning, space_warnings
     from ..core.errors import ConfigError
@@ -175,7 +175,8 @@ def run(args) -> int:
         if warning:
             print(f'peltier-chamber run: warning: {warning}', file=sys.stderr, flush=True)
     else:
-        specs = specs_from_args(args, 'peltier-chamber run')
+        specs = specs_from_args(args)
+        warn_duration(specs, 'peltier-chamber run')
         bags = _bag_dirs(args, specs)
         storage = args.storage
         for bag in bags:

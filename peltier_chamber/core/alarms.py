@@ -42,9 +42,10 @@ Start blocking (``start_block_s``)
 ``infeasible_ahead``
     The trace is infeasible ahead (an input flag from the planner, ``None`` when there is no
     plan): raised at once when set, cleared at once when reset (a plan is already a forecast:
-    no hold or hysteresis is added to it). A deviation or saturation raised while it is set
-    says so in its message: the trace asks more than the chamber can do there (expected,
-    e.g. the fast pull-down after a loading excursion), not a chamber fault.
+    no hold or hysteresis is added to it). A deviation or saturation that began while it was
+    set, and is raised while it still is, says so in its message: likely the trace asking more
+    than the chamber can do (e.g. the fast pull-down after a loading excursion), not a chamber
+    fault. One that began on a part the plan had not flagged gets the plain message.
 ``recording/<cause>``
     The recorder says the trial is not being recorded whole, or soon will not be; one alarm per
     cause (``recording_problems`` maps a cause to the recorder's own words, ``''`` when that
@@ -252,6 +253,7 @@ class _Condition:
     good_since: float | None = None
     raised_at: float = 0.0
     worst: float | None = None
+    planned_at_start: bool = False      # the plan's infeasible flag when bad_since began
 
     def update(self, t_s: float, bad: bool | None, good: bool | None,
                value: float | None = None) -> tuple[str, float] | None:
@@ -378,11 +380,18 @@ class AlarmMonitor:
         if self.armed_at_s is None:
             self._arm(float(t_s), None if reference_c is None or air_c is None
                       else abs(air_c - reference_c))
-        # the plan's word on this part of the trace (this sample's flag, else the last one)
+        # the plan's word on this part of the trace (this sample's flag, else the last one):
+        # a deviation or saturation that began while it was set, and still is, may be the
+        # trace's limit (the flag is set from infeasible_ahead_s before a segment to its end)
         planned = (bool(infeasible_ahead) if infeasible_ahead is not None
                    else self._infeasible.active)
-        why = ('; the plan flags the trace infeasible here: no controller can follow it'
-               if planned else '')
+
+        def why(cond: _Condition) -> str:
+            if cond.bad_since == t_s:
+                cond.planned_at_start = planned
+            return ('; the plan has flagged the trace infeasible since this began (a part no '
+                    'controller can follow, under way or due): likely the trace\'s limit'
+                    if planned and cond.planned_at_start else '')
         armed = self.armed_at_s is not None
         if armed and reference_c is not None and air_c is not None:
             dev = abs(air_c - reference_c)
@@ -393,7 +402,8 @@ class AlarmMonitor:
                 dev if known else None)
             self._apply(out, AlarmKind.DEVIATION, '', t_s, change, self._deviation.worst,
                         f'|air - reference| > {p.deviation_c:g} degC for '
-                        f'{p.deviation_hold_s / 60:g} min (now {dev:.2f} degC){why}',
+                        f'{p.deviation_hold_s / 60:g} min (now {dev:.2f} degC)'
+                        f'{why(self._deviation)}',
                         f'air back within {p.deviation_c - p.deviation_clear_band_c:g} degC of '
                         f'the reference for {p.clear_hold_s / 60:g} min')
         if armed and duty is not None:
@@ -405,7 +415,7 @@ class AlarmMonitor:
                 mag if known else None)
             self._apply(out, AlarmKind.SATURATION, '', t_s, change, self._saturation.worst,
                         f'actuator saturated (|duty| >= {p.saturation_duty:g}) for '
-                        f'{p.saturation_hold_s / 60:g} min{why}',
+                        f'{p.saturation_hold_s / 60:g} min{why(self._saturation)}',
                         'actuator back inside its range')
         if infeasible_ahead is not None:
             self._apply(out, AlarmKind.INFEASIBLE_AHEAD, '', t_s,

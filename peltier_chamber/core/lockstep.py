@@ -10,9 +10,9 @@ sample cycle needs beyond the physics (``docs/node_graph.md``, "Simulated time")
 * injected sensor faults (``Fault``): a sensor reading NaN, stuck at its last value, dropping out
   (no reading), or spiking (``spike_c`` added to one reading);
 * the node's wall-clock policies, with the wall time passed in (no clock is read here): the duty
-  timeout (a duty that does not arrive is replaced by 0: after ``duty_timeout_s`` when no node
-  publishes it any more, or when this sample's face reading dropped out so that the face loop
-  has nothing to compute; after ``stall_timeout_s`` while its node is there, so that a slow node
+  timeout (a duty that does not arrive is replaced by 0: at once when this sample's face
+  reading dropped out, so that the face loop has nothing to compute; after ``duty_timeout_s``
+  when no node publishes it any more; after ``stall_timeout_s`` while its node is there, so that a slow node
   or a loaded machine only slows the trial and never changes it) and pacing
   (with a real-time factor F > 0, sample k is not due before k dt / F of wall time from the
   start).

@@ -101,9 +101,10 @@ class TrialSpec:
             return None
         past = (self.duration_s - profile.duration_s) / 3600.0
         last = float(profile.temperature_c[-1])
-        return (f'--duration-h {self.duration_s / 3600.0:g} runs {past:.2f} h past the end of '
-                f'the profile ({profile.duration_s / 3600.0:.2f} h): the reference holds its '
-                f'last value, {last:.2f} °C, for those hours')
+        return (f'the trial ({self.duration_s / 3600.0:g} h: --duration-h, or a params file\'s '
+                f'plant_sim.duration_s) runs {past:.2f} h past the end of the profile '
+                f'({profile.duration_s / 3600.0:.2f} h): the reference holds its last value, '
+                f'{last:.2f} °C, for those hours')
 
     def to_json(self) -> dict:
         return asdict(self)

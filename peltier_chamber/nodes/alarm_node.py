@@ -221,7 +221,15 @@ class AlarmNode(Node):
             elif topic == self._diag_topic:
                 self._read_diagnostics(raw)
             elif topic == self._complete_topic:
-                self.complete = self.complete or deserialize_message(raw, Bool).data
+                done = deserialize_message(raw, Bool).data
+                if done and not self.complete and self._blocked and self.monitor.t_s is not None:
+                    p = self.monitor.params
+                    self.get_logger().warning(
+                        f'the trial ended at t = {self.monitor.t_s:.0f} s with the deviation and '
+                        'saturation alarms still blocked: the air never came within '
+                        f'{p.deviation_c - p.deviation_clear_band_c:g} degC of its reference '
+                        '(a trial shorter than start_block_s: see the report)')
+                self.complete = self.complete or done
             elif topic == self._infeasible_topic:
                 self._infeasible = deserialize_message(raw, Bool).data
         self._evaluate()

@@ -497,9 +497,20 @@ def apply_params_files(spec: ChamberSpec, files: list[str], given: set[str],
     return out.resolved()
 
 
-def specs_from_args(args, prog: str = 'chamber_bringup') -> list[ChamberSpec]:
-    """The chambers of parsed bringup / run options, resolved (profiles validated); a
-    ``--duration-h`` past the profile's end is a warning line on stderr, named ``prog``."""
+def warn_duration(specs: list[ChamberSpec], prog: str) -> None:
+    """A trial longer than its profile (``--duration-h``, or a params file's
+    ``plant_sim.duration_s``): one warning line on stderr per trial and profile, named ``prog``
+    (a new trial's; a resume keeps the trial's length)."""
+    said = set()
+    for s in specs:
+        warning = s.duration_warning(s.load_profile())
+        if warning and warning not in said:
+            said.add(warning)
+            print(f'{prog}: warning: {warning}', file=sys.stderr, flush=True)
+
+
+def specs_from_args(args) -> list[ChamberSpec]:
+    """The chambers of parsed bringup / run options, resolved (profiles validated)."""
     port = getattr(args, 'port', '')
     if args.plant == 'hardware' and not port:
         raise ConfigError('--plant hardware needs --port DEV (the ESP32\'s serial device)')
@@ -507,9 +518,6 @@ def specs_from_args(args, prog: str = 'chamber_bringup') -> list[ChamberSpec]:
         check_port(port)
     names = args.namespace or [ChamberSpec.namespace]
     trial = spec_from_args(args)
-    warning = trial.duration_warning(trial.load_profile())
-    if warning:
-        print(f'{prog}: warning: {warning}', file=sys.stderr, flush=True)
     base = ChamberSpec(**trial.to_json(), log_level=args.log_level, port=port)
     specs = []
     for n in names:
@@ -845,8 +853,10 @@ def main(argv=None) -> int:
         args.resume_plan = None
         if args.resume:
             specs = _resume_specs(args, ap, argv, specs)
-        elif args.bag:
-            specs = with_recorders(specs, args.bag, args.storage, made)
+        else:
+            warn_duration(specs, 'chamber_bringup')
+            if args.bag:
+                specs = with_recorders(specs, args.bag, args.storage, made)
         rc = _run(args, specs, made)
         if rc:
             remove_made(made)
@@ -892,7 +902,10 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
     warning = space_warning(args.resume, plan.samples_left, plan.spec.storage)
     if warning:                       # the rest of the trial, on the disk as it is now
         print(f'chamber_bringup: warning: {warning}', file=sys.stderr, flush=True)
-    extra = {**plan.spec.extra, 'recorder': {'append': True}}
+    # a resume continues a trial that had its start: the alarms are armed from its first
+    # sample (a restart every hour or two must not keep them blocked)
+    extra = {**plan.spec.extra, 'recorder': {'append': True},
+             'alarm_node': {**plan.spec.extra.get('alarm_node', {}), 'start_block_s': 0.0}}
     if plan.hardware:
         extra['hardware_interface'] = {**extra.get('hardware_interface', {}), 'port': port}
     return [replace(plan.spec, bag=str(args.resume), log_level=s.log_level,

@@ -150,7 +150,10 @@ class LoopNode(Node):
         t = self.gate.stamp(self._trigger)
         if not math.isfinite(t) or (self._last_t is not None and t <= self._last_t):
             return
-        if t <= self._skip_t + self.gate.tolerance_s:     # a sample it must not compute
+        if t <= self._skip_t + self.gate.tolerance_s or (
+                self._lockstep and self.gate.superseded(t)):
+            # a sample it must not compute: announced (a dropped reading), or the graph went
+            # on without one of its inputs (a later reading must not stand in for it)
             self.gate.done()
             self._last_t = t
             return
@@ -199,7 +202,9 @@ class LoopNode(Node):
                 self.gate.excuse(name, t)
             if names and self.gate.pending is not None:
                 self._try()
-        self.create_subscription(Header, 'sensor_dropout', callback, DATA_QOS)
+        sub = self.create_subscription(Header, 'sensor_dropout', callback, DATA_QOS)
+        if self._lockstep:        # matched before sample 0 (only plant_sim publishes it)
+            self.cycle_inputs.append(sub)
 
     def add_preview_input(self, samples: int, dt_s: float) -> None:
         """Await the player's ``reference_preview`` of each sample (the loops' feedforward):

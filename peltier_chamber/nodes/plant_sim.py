@@ -5,9 +5,9 @@ Lockstep: publish ``/clock`` and the sensor samples of sample k (``air_temperatu
 ``cell_temperature``, ``humidity``; stamps k * dt_s), wait for the ``duty`` of that sample, hold it for one
 sample, advance (publishing the modules' ``electrical_power`` over that sample), repeat. With ``real_time_factor`` 0 (default) the graph runs as fast as it can;
 with F > 0 sample k is not published before k * dt_s / F of wall time from the start. A duty that
-does not arrive is replaced by 0 (WARN): after ``duty_timeout_s`` of wall time when no node
-publishes ``duty`` (or the sample's face reading dropped out), after ``stall_timeout_s`` while
-the face loop is there. So a missing controller never stalls the trial, the modules never keep a
+does not arrive is replaced by 0 (WARN): at once when the sample's face reading dropped out
+(the face loop has nothing to compute), after ``duty_timeout_s`` of wall time when no node
+publishes ``duty``, after ``stall_timeout_s`` while the face loop is there. So a missing controller never stalls the trial, the modules never keep a
 stale command, and a slow controller or a loaded machine only slows the trial, never changes it.
 
 The trial starts once the graph can carry every sample (the start handshake of
@@ -69,7 +69,7 @@ PARAMS = [
           'ends duration_s after the chamber time the player publishes on profile_start',
           read_only=True),
     Param('duty_timeout_s', 2.0, 'wall time to wait for the duty of a sample before applying 0 '
-          'when no node publishes the duty (or the face reading dropped out)', 0.001, 600.0),
+          'when no node publishes the duty (a dropped face reading: 0 at once)', 0.001, 600.0),
     Param('stall_timeout_s', 60.0, 'wall time to wait for the duty of a sample before applying 0 '
           'while its node is there (a slow node or machine only slows the trial)',
           0.001, 3600.0),
@@ -162,7 +162,7 @@ class PlantSim(Node):
         self._created_wall, self._wait_note, self._late_note = wall_s(), False, False
         self._ready_waiter = ReadyWaiter(self, v['wait_ready_nodes'].split())
         self._outputs = [(self._clock_pub, 1), (self._air_pub, 1),
-                         (self._cell_pub, self._wait_cells)] + [
+                         (self._cell_pub, self._wait_cells), (self._dropout_pub, 0)] + [
             (p, 0) for p in (self._power_pub, self._humidity_pub) if p is not None]
         if from_start:
             self.create_subscription(Float64, 'profile_start', self._on_profile_start,
@@ -292,9 +292,9 @@ class PlantSim(Node):
     def _handle(self, out: Outcome) -> None:
         st = self.stepper
         if out.timed_out:
-            text = (f'no duty for sample {self.sim.k - 1} within {st.duty_timeout_s} s (no duty '
-                    f'publisher, or no face reading) or {st.stall_timeout_s} s: applied 0 '
-                    f'({st.duty_timeouts} timeouts)')
+            text = (f'no duty for sample {self.sim.k - 1}: its face reading dropped out, or none '
+                    f'within {st.duty_timeout_s} s (no duty publisher) or '
+                    f'{st.stall_timeout_s} s: applied 0 ({st.duty_timeouts} timeouts)')
             self.diag.set('WARN', text, duty_timeouts=st.duty_timeouts)
             if st.duty_timeouts == 1 or st.duty_timeouts % 1000 == 0:
                 self.get_logger().warning(text)

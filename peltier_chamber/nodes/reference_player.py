@@ -203,6 +203,10 @@ class ReferencePlayer(Node):
         if pc.enabled:
             cycle_inputs.append(self.create_subscription(
                 TOPICS['air_temperature'].msg_class, 'air_temperature', self._on_air, DATA_QOS))
+            # plant_sim's word that an air reading dropped (not in the handshake: on hardware
+            # nothing publishes it)
+            from std_msgs.msg import Header
+            self.create_subscription(Header, 'sensor_dropout', self._on_dropout, DATA_QOS)
         self._sim = self.get_parameter('use_sim_time').value
         if self._sim:
             cycle_inputs.append(self.create_subscription(ClockMsg, '/clock', self._on_clock,
@@ -231,6 +235,19 @@ class ReferencePlayer(Node):
     def _on_air(self, msg) -> None:
         ns = to_ns(msg.header.stamp)
         self._air[ns] = msg.temperature
+        if len(self._air) > 8:
+            self._air.pop(min(self._air))
+        if self._pending is not None and ns == self._prev_ns:
+            t, self._pending = self._pending, None
+            self._publish_at(t)
+
+    def _on_dropout(self, msg) -> None:
+        """An air reading plant_sim dropped: pre-conditioning judges that sample without it
+        at once (it waited for the next clock, which waited for this node's reference)."""
+        if msg.frame_id != 'air_temperature':
+            return
+        ns = to_ns(msg.stamp)
+        self._air[ns] = math.nan
         if len(self._air) > 8:
             self._air.pop(min(self._air))
         if self._pending is not None and ns == self._prev_ns:

@@ -67,6 +67,13 @@ class SampleGate:
         return [n for n, i in self._inputs.items()
                 if i.required and max(i.stamp_s, i.excused_s) < t_s - i.lag_s - self.tolerance_s]
 
+    def superseded(self, t_s: float) -> bool:
+        """A required input of the same sample (lag 0) already carries a later sample's
+        stamp: the value of sample ``t_s`` will never come (plant_sim went on without it, as
+        after a dropped face reading), and a later one must not stand in for it."""
+        return any(i.required and i.lag_s == 0 and i.stamp_s > t_s + self.tolerance_s
+                   for i in self._inputs.values())
+
     def offer(self, t_s: float, now_wall_s: float) -> bool:
         """Sample ``t_s`` is wanted; True when it may be computed now."""
         if self._pending is None or t_s > self._pending:

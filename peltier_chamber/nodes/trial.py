@@ -202,7 +202,10 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                                   parameter_overrides=[
                                       Parameter('use_sim_time', value=True),
                                       Parameter('alarms_file',
-                                                value=str(Path(bags[i]) / 'alarms.jsonl'))])
+                                                value=str(Path(bags[i]) / 'alarms.jsonl'))]
+                                  # a resume continues a trial that had its start: no blocking
+                                  + ([Parameter('start_block_s', value=0.0)]
+                                     if plans[i] else []))
                 alarms.append(alarm)
                 ex.add_node(alarm)
             # stamps carry the sample time: no /clock subscription (one callback less a sample)

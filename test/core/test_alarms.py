@@ -453,23 +453,27 @@ def test_plot_alarm_timeline_draws_one_bar_per_alarm(tmp_path):
 
 
 def test_a_deviation_where_the_plan_says_infeasible_says_so():
-    # the same 1.5-degC excursion from 0 (start blocking off): raised at 600 s. With the plan's
-    # flag set (on this sample, or still active from an earlier one) the message says the
-    # trace cannot be followed there; without it, the plain message
+    # the same 1.5-degC excursion from 0 (start blocking off): raised at 600 s. The message
+    # says the plan's word only when its flag was set when the excursion began (t = 0) and
+    # still is: set once at 0 (latched: None after), set at 0 on every sample; not when it
+    # came on only later (the excursion began on a part the plan had not flagged: it may be
+    # the chamber's fault), nor when it was reset before the raise
     p = AlarmParams(start_block_s=0.0)
-    for flag_at in (None, 0, 600):
+    note = ('(now 1.50 degC); the plan has flagged the trace infeasible since this began (a '
+            "part no controller can follow, under way or due): likely the trace's limit")
+    cases = {'never': lambda t: None, 'latched at 0': lambda t: True if t == 0 else None,
+             'every sample': lambda t: True, 'from 400 s': lambda t: t >= 400,
+             'reset at 300 s': lambda t: t < 300}
+    said = {}
+    for name, flag in cases.items():
         m = AlarmMonitor(p)
         ev = []
         for t in range(0, 601):
-            flag = None if flag_at is None else (True if t == flag_at else None)
-            ev += m.step(float(t), 5.0, 6.5, infeasible_ahead=flag)
+            ev += m.step(float(t), 5.0, 6.5, infeasible_ahead=flag(t))
         dev = [e for e in ev if e.alarm_id == 'deviation']
         assert [e.t_s for e in dev] == [600.0]
-        said = dev[0].message.endswith(
-            '(now 1.50 degC); the plan flags the trace infeasible here: no controller can '
-            'follow it')
-        assert said == (flag_at is not None), (flag_at, dev[0].message)
-    m = AlarmMonitor(p)
-    for t in range(0, 601):
-        ev = m.step(float(t), 5.0, 6.5, infeasible_ahead=t < 300)   # reset at 300 s
-    assert m.active()[-1].message == '|air - reference| > 1 degC for 10 min (now 1.50 degC)'
+        said[name] = dev[0].message.endswith(note)
+        if not said[name]:
+            assert dev[0].message == '|air - reference| > 1 degC for 10 min (now 1.50 degC)'
+    assert said == {'never': False, 'latched at 0': True, 'every sample': True,
+                    'from 400 s': False, 'reset at 300 s': False}

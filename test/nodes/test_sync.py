@@ -82,3 +82,16 @@ def test_an_excused_input_is_not_waited_for_that_sample_only():
     assert g.missing(6.0) == [] and g.missing(7.0) == ['reference', 'inner']
     g.excuse('inner', 3.0)                   # an older excuse does not move it back
     assert g.missing(6.0) == []
+
+
+def test_a_sample_whose_input_a_later_sample_overtook_is_superseded():
+    # the graph went on without the face reading of sample 5 (dropped): a face reading of 6
+    # must not stand in for it, so sample 5 is superseded (the loop skips it), 6 is not
+    g = make_gate()
+    g.update('reference', 5.0, 4.0)
+    assert not g.superseded(5.0)
+    g.update('reference', 6.0, 4.1)
+    assert g.superseded(5.0) and not g.superseded(6.0)
+    g.set_required('inner', True)
+    g.update('inner', 9.0, False)            # a lagged input ahead does not supersede
+    assert not g.superseded(6.0)
