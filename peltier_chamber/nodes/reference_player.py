@@ -233,21 +233,16 @@ class ReferencePlayer(Node):
         self._publish_at(self.get_clock().now().nanoseconds / 1e9)
 
     def _on_air(self, msg) -> None:
-        ns = to_ns(msg.header.stamp)
-        self._air[ns] = msg.temperature
-        if len(self._air) > 8:
-            self._air.pop(min(self._air))
-        if self._pending is not None and ns == self._prev_ns:
-            t, self._pending = self._pending, None
-            self._publish_at(t)
+        self._air_of(to_ns(msg.header.stamp), msg.temperature)
 
     def _on_dropout(self, msg) -> None:
         """An air reading plant_sim dropped: pre-conditioning judges that sample without it
         at once (it waited for the next clock, which waited for this node's reference)."""
-        if msg.frame_id != 'air_temperature':
-            return
-        ns = to_ns(msg.stamp)
-        self._air[ns] = math.nan
+        if msg.frame_id == 'air_temperature':
+            self._air_of(to_ns(msg.stamp), math.nan)
+
+    def _air_of(self, ns: int, air_c: float) -> None:
+        self._air[ns] = air_c
         if len(self._air) > 8:
             self._air.pop(min(self._air))
         if self._pending is not None and ns == self._prev_ns:
