@@ -549,3 +549,22 @@ def test_ctrl_c_mid_trial_prints_no_stack_trace(ros_env, tmp_path, sig):
     assert p.returncode == 0, err[-2000:]
     for bad in ('Traceback', 'FATAL', 'Error occurred at', 'KeyboardInterrupt'):
         assert bad not in err, err[-3000:]
+
+
+def test_run_ends_with_one_line_on_the_alarms(tmp_path):
+    """run's last lines: how many alarms were raised and which are still active (from
+    alarms.jsonl, a resume's earlier ones too)."""
+    from peltier_chamber.cli.run import alarm_summary
+    from peltier_chamber.core.alarms import AlarmMonitor, AlarmParams, AlarmSink
+    path = tmp_path / 'alarms.jsonl'
+    assert alarm_summary(tmp_path) == f'alarms: 0 raised, none active at the end ({path})'
+    m = AlarmMonitor(AlarmParams(start_block_s=0.0, deviation_hold_s=10.0, clear_hold_s=5.0,
+                                 fault_hold_s=0.0))
+    sink = AlarmSink(path)
+    for t in range(0, 100):       # a deviation raised at 10 s, cleared at 65 s; a fault at 80 s
+        for e in m.step(float(t), 5.0, 7.0 if t < 60 else 5.0,
+                        fault_flags={'air_loop': t >= 80}):
+            sink.emit(e)
+    sink.close()
+    assert alarm_summary(tmp_path) == ('alarms: 2 raised, 1 active at the end: '
+                                       f'sensor_fault/air_loop ({path})')

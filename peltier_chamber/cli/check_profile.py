@@ -91,8 +91,8 @@ def run(args) -> int:
             'bound': bound},
             '-')
     else:
-        print(f'{args.csv}: OK, {p.t_s.size} samples over {p.duration_s / 3600:.2f} h, '
-              f'{lo_t:.2f} .. {hi_t:.2f} °C')
+        print(f'{args.csv}: a valid profile, {p.t_s.size} samples over '
+              f'{p.duration_s / 3600:.2f} h, {lo_t:.2f} .. {hi_t:.2f} °C')
         print(f'chamber authority at {args.ambient:g} °C ambient (physical plant, '
               f'load {args.load_kg:g} kg):')
         ceiling = ('full heating' if a.ceiling_duty >= 1.0 else
@@ -128,4 +128,10 @@ def run(args) -> int:
                       f'{e.worst_c:.2f} {unit} (at {_h(e.worst_s)})')
             if len(beyond) > 20:
                 print(f'    ... and {len(beyond) - 20} more (--json lists all)')
+        verdict = ('the chamber can hold and follow the whole profile' if not beyond else
+                   f'the chamber cannot follow {len(beyond)} part(s) of this profile')
+        print(f'verdict at {args.ambient:g} °C ambient: {verdict}'
+              + (' (the plan counts what no controller can follow on the identified model: '
+                 f'{bound["infeasible_segments"]} segment(s))' if bound is not None else '')
+              + ('; --strict makes that exit 1' if beyond and not args.strict else ''))
     return 1 if (beyond and args.strict) else 0

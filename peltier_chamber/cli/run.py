@@ -59,6 +59,18 @@ def _write_trial_json(bag: Path, spec, args) -> None:
     record_start(bag, _command())
 
 
+def alarm_summary(bag) -> str:
+    """One line on the trial's alarms (``alarms.jsonl``, a resume's earlier ones too): how many
+    were raised, which are still active at the end."""
+    from ..core.alarms import alarm_intervals, read_alarms
+    events = read_alarms(Path(bag) / 'alarms.jsonl')
+    raised = sum(e.action == 'raise' for e in events)
+    active = sorted({i.alarm_id for i in alarm_intervals(events) if not i.cleared})
+    return (f'alarms: {raised} raised, ' + (f'{len(active)} active at the end: '
+            f'{", ".join(active)}' if active else 'none active at the end')
+            + f' ({Path(bag) / "alarms.jsonl"})')
+
+
 def header(spec, processes: bool = False, plan=None) -> str:
     s = spec
     line = (f'run: {s.namespace}: profile {s.profile} ({s.duration_s / 3600:.1f} h), controller '
@@ -222,6 +234,7 @@ def run(args) -> int:
             print(f'  {label:6s} {tr.metrics[key]:10.4f} {unit}')
     for bag in bags:
         print(f'  bag: {bag}', file=out)
+        print(f'  {alarm_summary(bag)}', file=out)
     metrics = trials[0].metrics if len(trials) == 1 else {
         tr.spec.namespace: tr.metrics for tr in trials}
     if args.json:

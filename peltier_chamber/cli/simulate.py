@@ -38,8 +38,9 @@ def run(args) -> int:
     if args.json:
         write_json(result.metrics, '-')
     else:
-        print(f'simulate: profile {profile.source} ({result.t_s[-1] / 3600:.1f} h), controller '
-              f'{args.controller}, plant {args.plant}, ambient {args.ambient} °C, seed {args.seed}')
+        print(f'simulate: profile {profile.source} ({profile.duration_s / 3600:.1f} h), trial '
+              f'{result.t_s[-1] / 3600:.1f} h, controller {args.controller}, plant {args.plant}, '
+              f'ambient {args.ambient} °C, seed {args.seed}')
         print(f'  {result.t_s.size} samples in {result.wall_s:.2f} s '
               f'({result.steps_per_s:,.0f} steps/s, {result.t_s[-1] / result.wall_s:,.0f}x real time)')
         for key, label, unit in METRIC_LABELS:

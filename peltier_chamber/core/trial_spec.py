@@ -94,15 +94,16 @@ class TrialSpec:
         return load_profile(self.profile_path, limits) if limits else load_profile(
             self.profile_path)
 
-    def duration_warning(self, profile) -> str | None:
+    def duration_warning(self, profile, source: str = '--duration-h') -> str | None:
         """A line for a ``--duration-h`` longer than the profile (the trial runs on, the
-        reference held at the profile's last value); None when it is not."""
+        reference held at the profile's last value); None when it is not. ``source``: where
+        the length came from, in the line."""
         if self.duration_s is None or self.duration_s <= profile.duration_s + 1e-9:
             return None
         past = (self.duration_s - profile.duration_s) / 3600.0
         last = float(profile.temperature_c[-1])
-        return (f'the trial ({self.duration_s / 3600.0:g} h: --duration-h, or a params file\'s '
-                f'plant_sim.duration_s) runs {past:.2f} h past the end of the profile '
+        return (f'the trial ({self.duration_s / 3600.0:g} h: {source}) runs {past:.2f} h '
+                f'past the end of the profile '
                 f'({profile.duration_s / 3600.0:.2f} h): the reference holds its last value, '
                 f'{last:.2f} °C, for those hours')
 

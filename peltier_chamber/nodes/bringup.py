@@ -503,7 +503,8 @@ def warn_duration(specs: list[ChamberSpec], prog: str) -> None:
     (a new trial's; a resume keeps the trial's length)."""
     said = set()
     for s in specs:
-        warning = s.duration_warning(s.load_profile())
+        warning = s.duration_warning(s.load_profile(), "--duration-h, or a params file's "
+                                     'plant_sim.duration_s')
         if warning and warning not in said:
             said.add(warning)
             print(f'{prog}: warning: {warning}', file=sys.stderr, flush=True)

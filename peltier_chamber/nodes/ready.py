@@ -59,8 +59,11 @@ class ReadyAnnouncer:
     docstring); checks every ``period_s`` of wall time until then."""
 
     def __init__(self, node, outputs, inputs=(), period_s: float = 0.02,
-                 give_up_s: float = GIVE_UP_S) -> None:
+                 give_up_s: float = GIVE_UP_S, also=None) -> None:
+        """``also``: ``(ready, what, limit_s)``, one more thing to wait for before the word
+        (``ready()`` true), at most ``limit_s`` of wall time (then a WARN naming ``what``)."""
         self._node = node
+        self._also = also
         self.outputs = list(outputs)
         self.inputs = list(inputs)
         self._pub = node.create_publisher(String, READY_TOPIC, LATCHED_QOS)
@@ -78,6 +81,14 @@ class ReadyAnnouncer:
                 self._noted = True
                 self._node.get_logger().info(f'waiting for outputs to match: {"; ".join(late)}')
             return
+        if self._also is not None:
+            ready, what, limit_s = self._also
+            if not ready():
+                if waited_s < limit_s:
+                    return
+                self._node.get_logger().warning(f'{what} not ready after {limit_s:g} s: '
+                                                'saying lockstep_ready anyway')
+            self._also = None
         if late:
             self._node.get_logger().warning(
                 f'outputs not matched after {self._give_up_s:g} s: {"; ".join(late)} (no '

@@ -50,7 +50,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -70,6 +69,8 @@ from ..core.playback import PREVIEW_STEP_S, Mode, Playback, PreconditionParams
 from ..core.profiles import INTERPOLATIONS, ProfileLimits, load_profile
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node
 from .ready import ReadyAnnouncer
+
+PLAN_WAIT_S = 120.0   # the start handshake waits this long at most for the profile's plan
 from .topics import TOPICS, from_stamp, temperature_msg, to_ns, to_stamp
 
 
@@ -178,7 +179,7 @@ class ReferencePlayer(Node):
         self._plan_ambient_c = p['plan_ambient_c']
         self._infeasible_pub = None
         self._plan = None                   # InfeasibleAhead, or why there is no plan
-        self._plan_proc = self._plan_err = self._plan_dir = self._plan_out = None
+        self._plan_proc = self._plan_err = self._plan_out = None
         self._plan_for = None               # (profile, interpolation) the child plans
         self._plan_status = 'off'
         self._infeasible_last: bool | None = None
@@ -215,9 +216,13 @@ class ReferencePlayer(Node):
             self.create_timer(p['dt_s'], self._on_timer)
         # the start handshake: the plant starts once the clock reaches this node and its
         # reference (and preview) reach the loops
-        ReadyAnnouncer(self, [(self._pub, 1)] + ([(self._preview_pub, 0)]
-                                                 if self._preview_pub is not None else []),
-                       cycle_inputs)
+        # ... and, in a lockstep trial, once the plan of the profile is made (about 1 s for
+        # 24 h, 25 s of CPU for 36 days): infeasible_ahead holds from the first sample, not
+        # from when a trial faster than real time has long passed the first segments
+        self._ready = ReadyAnnouncer(self, [(self._pub, 1)] + (
+            [(self._preview_pub, 0)] if self._preview_pub is not None else []), cycle_inputs,
+            also=(lambda: self._plan_proc is None or self._plan_proc.poll() is not None,
+                  'the plan of the profile (infeasible_ahead)', PLAN_WAIT_S))
         self._update_diag()
         if self._state_note is not None:
             self.get_logger().warning(self._state_note)
@@ -397,31 +402,29 @@ class ReferencePlayer(Node):
         path = profile.source
         self._plan_for = (profile, interpolation)
         self._plan_status = 'planning'
-        self._plan_dir = tempfile.mkdtemp(prefix='reference_player_plan-')
-        out = os.path.join(self._plan_dir, 'plan.json')
-        self._plan_err = open(os.path.join(self._plan_dir, 'stderr'), 'w+')
+        # the plan's JSON and its errors in unlinked temporary files: nothing is left behind,
+        # even when this node is killed (a directory of its own was, one per start)
+        self._plan_out = tempfile.TemporaryFile('w+')
+        self._plan_err = tempfile.TemporaryFile('w+')
         self._plan_proc = subprocess.Popen(
             [sys.executable, '-m', 'peltier_chamber', 'plan', path,
              '--ambient', repr(self._plan_ambient_c), '--interpolation', interpolation,
-             '--json', out, '--no-trajectories'], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=self._plan_err)
+             '--json', '-', '--no-trajectories'], stdin=subprocess.DEVNULL,
+            stdout=self._plan_out, stderr=self._plan_err)
         try:        # background work: the control processes of the chamber come first
             os.setpriority(os.PRIO_PROCESS, self._plan_proc.pid, 19)
         except OSError:
             pass    # it has already ended, or the system refuses: it plans at normal priority
-        self._plan_out = out
 
     def _stop_plan(self) -> None:
         proc, self._plan_proc = self._plan_proc, None
         if proc is not None and proc.poll() is None:
             proc.kill()
             proc.wait()
-        if self._plan_err is not None:
-            self._plan_err.close()
-            self._plan_err = None
-        if self._plan_dir is not None:
-            shutil.rmtree(self._plan_dir, ignore_errors=True)
-            self._plan_dir = None
+        for f in (self._plan_out, self._plan_err):
+            if f is not None:
+                f.close()
+        self._plan_out = self._plan_err = None
 
     def _collect_plan(self):
         """The finished plan: an InfeasibleAhead, or the reason there is none."""
@@ -429,8 +432,10 @@ class ReferencePlayer(Node):
         try:
             if rc == 0:
                 profile, interpolation = self._plan_for
-                return InfeasibleAhead(read_plan(self._plan_out, profile, interpolation,
-                                                 self._plan_ambient_c), self._ahead_s)
+                self._plan_out.seek(0)
+                return InfeasibleAhead(read_plan(f'peltier-chamber plan {profile.source}',
+                                                 profile, interpolation, self._plan_ambient_c,
+                                                 text=self._plan_out.read()), self._ahead_s)
             self._plan_err.seek(0)
             lines = [x for x in self._plan_err.read().splitlines() if x.strip()]
             return f'no plan: {lines[-1] if lines else f"peltier-chamber plan exit {rc}"}'

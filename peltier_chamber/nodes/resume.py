@@ -270,6 +270,10 @@ def _refuse(where, what: str):
     raise ResumeError(f'{where}: {what}')
 
 
+def _hours(duration_s):
+    return None if duration_s is None else round(duration_s / 3600.0, 6)
+
+
 def read_trial_json(folder: Path) -> dict:
     if not folder.is_dir():
         _refuse(folder, 'not a trial folder (a file, not a directory: give the folder that '
@@ -542,6 +546,8 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
             same_file = option == '--profile' and original and Path(given).is_file() and \
                 Path(original).is_file() and Path(given).resolve() == Path(original).resolve()
             if not same_file:
+                if option.startswith('--duration-h'):      # said in hours, as it was given
+                    option, given, original = '--duration-h', _hours(given), _hours(original)
                 _refuse(path, f'{option} {given!r} differs from the trial\'s {original!r}: a '
                         'resume continues the same trial')
     prof = spec.profile_path

@@ -86,7 +86,9 @@ class Progress:
         rate = run / wall if wall > 0 else 0.0
         eta = (self.total - done) / rate if rate > 0 else math.inf
         mae = f'{mae_c:.4f} °C' if math.isfinite(mae_c) else '-'
-        return (f'run: {100.0 * done / self.total:5.1f} %  t = {format_duration(done * self.dt_s)}'
+        # t: the chamber time of the newest sample (sample 0 is at t = 0)
+        t = format_duration(max(done - 1, 0) * self.dt_s)
+        return (f'run: {100.0 * done / self.total:5.1f} %  t = {t}'
                 f'  {rate:,.0f} steps/s  ETA {format_duration(eta)}  MAE {mae}')
 
     def update(self, done: int, mae_c: float) -> None:

@@ -70,17 +70,16 @@ def test_a_duration_past_the_profile_is_said_with_the_hours_and_the_held_value(t
     assert TrialSpec(duration_s=3600.0).duration_warning(prof) is None
     assert TrialSpec().duration_warning(prof) is None
     assert TrialSpec(duration_s=5.5 * 3600).duration_warning(prof) == (
-        "the trial (5.5 h: --duration-h, or a params file's plant_sim.duration_s) runs 3.50 h "
-        'past the end of the profile (2.00 h): the reference holds its last value, 4.25 °C, '
-        'for those hours')
+        'the trial (5.5 h: --duration-h) runs 3.50 h past the end of the profile (2.00 h): '
+        'the reference holds its last value, 4.25 °C, for those hours')
     # the commands say it before they start: simulate here; run and chamber_bringup on their
     # final specs (after the params files: a plant_sim.duration_s of one counts too)
     f = tmp_path / 'p.csv'
     f.write_text('time_s,temperature_c\n0,5.0\n600,5.5\n')
     assert main(['simulate', '--profile', str(f), '--duration-h', '0.5', '--json']) == 0
-    assert ('simulate: warning: the trial (0.5 h: --duration-h, or a params file\'s '
-            'plant_sim.duration_s) runs 0.33 h past the end of the profile (0.17 h): the '
-            'reference holds its last value, 5.50 °C') in capsys.readouterr().err
+    assert ('simulate: warning: the trial (0.5 h: --duration-h) runs 0.33 h past the end of '
+            'the profile (0.17 h): the reference holds its last value, 5.50 °C'
+            ) in capsys.readouterr().err
     from peltier_chamber.nodes import bringup
     args = bringup.build_parser().parse_args(['--profile', str(f), '--duration-h', '1'])
     specs = bringup.specs_from_args(args)

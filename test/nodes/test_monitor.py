@@ -124,7 +124,7 @@ def test_progress_lines_on_a_terminal_and_off_it():
     lines = out.getvalue().splitlines()
     assert [ln.split('%')[0].split()[-1] for ln in lines] == [
         f'{10.0 * i:.1f}' for i in range(1, 11)]            # one line per 10 %
-    assert 't = 08:20:00' in lines[4]                       # 500 samples of 60 s
+    assert 't = 08:19:00' in lines[4]       # 500 samples of 60 s: the newest at 499 x 60 s
     assert format_duration(2 * 86400 + 3723) == '2 d 01:02:03'
     assert 'ETA 00:00:05' in lines[4] and 'MAE -' in lines[4]
 

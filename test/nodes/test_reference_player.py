@@ -155,6 +155,47 @@ def test_a_child_that_fails_is_a_warn_and_no_flag(ctx, dip, monkeypatch):
         node.destroy_node()
 
 
+def test_the_start_handshake_waits_for_the_plan(ctx, dip, tmp_path, monkeypatch):
+    """No lockstep_ready while the planning child runs (a lockstep trial would otherwise start
+    without infeasible_ahead and pass its first segments before the plan is made); said once
+    it has ended. The child here is a stand-in that sleeps; the outputs' own wait is set to 0
+    (no subscriber in this test)."""
+    sleeper = tmp_path / 'sleeper'
+    sleeper.write_text('#!/bin/sh\nsleep 60\n')
+    sleeper.chmod(0o755)
+    monkeypatch.setattr(sys, 'executable', str(sleeper))
+    node = make_player(ctx, dip)
+    try:
+        said = node._ready._pub = Recorder()
+        node._ready._give_up_s = 0.0
+        node._ready._check()
+        assert said.values == [] and node._plan_proc.poll() is None
+        node._plan_proc.kill()
+        node._plan_proc.wait()
+        node._ready._check()
+        assert said.values == ['reference_player']
+    finally:
+        node.destroy_node()
+
+
+def test_the_plan_leaves_no_file_behind(ctx, dip):
+    """The plan's JSON and stderr are unlinked temporary files (no name on disk while the
+    child writes them), so a player killed mid-plan leaves nothing; the directory of its own
+    that each start made before is gone too."""
+    import glob
+    import os
+    import tempfile
+    before = set(glob.glob(f'{tempfile.gettempdir()}/reference_player_plan-*'))
+    node = make_player(ctx, dip)
+    try:
+        assert [os.fstat(f.fileno()).st_nlink for f in (node._plan_out, node._plan_err)] == [0, 0]
+        assert node._plan_proc.wait(timeout=300) == 0
+        assert feed(node, TIMES[:2])[0] is True          # the plan read from that file
+    finally:
+        node.destroy_node()
+    assert set(glob.glob(f'{tempfile.gettempdir()}/reference_player_plan-*')) == before
+
+
 # --- restart from the state file ---------------------------------------------------------------
 RAMP = 'time_s,temperature_c\n0,0\n1000,10\n'          # 0.01 degC per second of profile time
 

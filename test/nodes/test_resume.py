@@ -328,7 +328,8 @@ def test_a_trial_killed_while_pre_conditioning_is_refused_with_the_reason(tmp_pa
     (['--ambient', '25'], "--ambient 25.0 differs from the trial's 20.0"),
     (['--seed', '3'], "--seed 3 differs from the trial's 0"),
     (['--no-preview'], "--no-preview False differs from the trial's True"),
-], ids=['controller', 'ambient', 'seed', 'preview'])
+    (['--duration-h', '30'], "--duration-h 30.0 differs from the trial's 3.0"),   # in hours
+], ids=['controller', 'ambient', 'seed', 'preview', 'duration'])
 def test_run_resume_refusal_is_one_line_with_status_2(killed, tmp_path, option, line):
     """A resume continues the trial as it was made: an option that would change it is refused
     (the ambient and the seed were taken and silently ignored), one line, exit 2."""

@@ -489,17 +489,22 @@ def plan_profile(profile, models: Mapping[str, FopdtModel] | None = None,
 
 
 def read_plan(path, profile=None, interpolation: str | None = None,
-              ambient_c: float | None = None) -> tuple[InfeasibleSegment, ...]:
+              ambient_c: float | None = None, text: str | None = None
+              ) -> tuple[InfeasibleSegment, ...]:
     """The infeasible segments of a plan written by ``peltier-chamber plan --json FILE``
     (:meth:`Plan.to_dict`), checked against what it is used for: the
     :class:`~peltier_chamber.core.profiles.Profile` (its ``sha256``), the interpolation and the
     ambient, each when given. Refused with the file and the field (:class:`PlanError`): a
     missing or unreadable file, a field missing or of the wrong type, or a plan made for
-    another trace, interpolation or ambient."""
+    another trace, interpolation or ambient. ``text``: the plan's JSON itself (``path`` then
+    only names it in the messages)."""
     import json
     try:
-        with open(path) as f:
-            d = json.load(f)
+        if text is not None:
+            d = json.loads(text)
+        else:
+            with open(path) as f:
+                d = json.load(f)
     except OSError as exc:
         raise PlanError(f'plan {path}: cannot be read ({exc.strerror or exc})') from None
     except ValueError as exc:

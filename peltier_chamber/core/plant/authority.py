@@ -138,7 +138,9 @@ class Excursion:
     worst_c: float
 
 
-def _spans(t, excess, kind, step_s):
+def _spans(t, excess, kind, step_s, end_s=math.inf):
+    """The runs of ``excess > 0`` on the grid ``t``, each to the next grid time (at most
+    ``end_s``, the profile's end)."""
     out = []
     bad = excess > 0
     if not bad.any():
@@ -146,8 +148,8 @@ def _spans(t, excess, kind, step_s):
     edges = np.flatnonzero(np.diff(np.r_[False, bad, False].astype(np.int8)))
     for a, b in zip(edges[::2], edges[1::2]):
         k = a + int(np.argmax(excess[a:b]))
-        out.append(Excursion(kind, float(t[a]), float(t[b - 1] + step_s), float(t[k]),
-                             float(excess[k])))
+        out.append(Excursion(kind, float(t[a]), float(min(t[b - 1] + step_s, end_s)),
+                             float(t[k]), float(excess[k])))
     return out
 
 
@@ -167,7 +169,8 @@ def profile_beyond_authority(profile, authority: Authority, *, step_s: float = 6
             'tolerance_c', tolerance_c, '>= 0')
 
     def spans(excess, kind, times):
-        return [e for e in _spans(times, excess, kind, step_s) if e.worst_c > tolerance_c]
+        return [e for e in _spans(times, excess, kind, step_s, profile.duration_s)
+                if e.worst_c > tolerance_c]
     found = spans(authority.lowest_c - ref, 'below floor', t)
     found += spans(ref - authority.highest_c, 'above ceiling', t)
     w = authority.window_s

@@ -102,6 +102,13 @@ def test_a_profile_beyond_the_floor_and_the_cooling_rate_is_flagged_with_times()
     assert all(e.start_s < 8.5 * 3600 for e in ex)
 
 
+def test_a_span_ends_with_the_profile_at_the_latest():
+    # 0 degC (below the 0.62-degC floor) for the whole hour: one span, 0 .. 3600 s, not to
+    # the next grid time after the last sample (3660 s)
+    ex = profile_beyond_authority(Profile(np.array([0.0, 3600.0]), np.array([0.0, 0.0])), A20)
+    assert [(e.kind, e.start_s, e.end_s) for e in ex] == [('below floor', 0.0, 3600.0)]
+
+
 def test_a_profile_within_authority_has_no_excursion():
     t = np.array([0.0, 6 * 3600, 12 * 3600])
     assert profile_beyond_authority(Profile(t, np.array([5.0, 3.0, 8.0])), A20) == []
@@ -122,11 +129,17 @@ def test_check_profile_command_reports_the_authority_and_the_excursions(tmp_path
     out = capsys.readouterr().out
     assert 'holdable air 0.6' in out and '41.66 °C' in out and 'its 60 °C limit' in out
     assert "the bound is the identified FOPDT model's" in out
+    assert out.startswith(f'{f}: a valid profile, 5 samples over 6.00 h')
+    assert ('verdict at 20 °C ambient: the chamber cannot follow 2 part(s) of this profile (the '
+            'plan counts') in out and out.rstrip().endswith('--strict makes that exit 1')
     assert 'below floor' in out and '2.0' in out           # from ~2.0 h (5 -> 0 in 60 s)
     assert main(['check-profile', str(f), '--strict']) == 1
     capsys.readouterr()
     assert main(['check-profile', str(f), '--ambient', '5']) == 0   # floor -11.5: holdable
-    assert 'below floor' not in capsys.readouterr().out
+    out5 = capsys.readouterr().out
+    assert 'below floor' not in out5
+    assert ('verdict at 5 °C ambient: the chamber can hold and follow the whole profile'
+            in out5)
     assert main(['check-profile', str(f), '--face-max-c', 'inf', '--no-bound']) == 0
     assert '94.04 °C' in capsys.readouterr().out                  # the simulated plant's
     # 30 degC ambient: the floor is 9.5 degC, so 0 and 3 degC (the mean) are no holds to give rates from
