@@ -26,6 +26,8 @@ def run(args) -> int:
     m = write_report(args.bag, args.out, namespace=args.namespace, jobs=args.jobs,
                      csv=not args.no_csv)
     state = 'PARTIAL: ' + '; '.join(m['partial_reasons']) if m['partial'] else 'complete'
+    if m['resumes']:
+        state += f', resumed {len(m["resumes"])} time(s)'
     print(f'report: {args.out}/index.html ({m["samples"]:,} samples, {m["duration_h"]:.2f} h, '
           f'{state}): MAE {m["mae"]:.4f} °C, RMSE {m["rmse"]:.4f} °C, R² {m["r2"]:.4f}')
     return 0

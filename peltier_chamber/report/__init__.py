@@ -84,7 +84,11 @@ def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
     expected = max(expected - in_gaps, 0)
     missing = {name: max(0, expected - scan.count(name)) for name in COLUMNS + ('duty',)
                if scan.count(name) or name in NEEDED}
-    return {'partial': bool(reasons), 'partial_reasons': reasons,
+    # every resume of the trial (trial.json's starts): where it continued, and when
+    resumes = [{'first_sample': e.get('first_sample'), 'wall_time_utc': e.get('wall_time_utc')}
+               for e in (scan.info.get('starts') or []) if isinstance(e, dict)
+               and e.get('kind') == 'resume']
+    return {'partial': bool(reasons), 'partial_reasons': reasons, 'resumes': resumes,
             'expected_samples': expected, 'missing_samples': missing,
             'gaps': [dict(g) for g in gaps], 'gap_missing_samples': in_gaps,
             'parts': len(scan.parts), 'unclosed_parts': [p.name for p in scan.unclosed]}

@@ -49,6 +49,11 @@ def write_page(out, bag, scan, m: dict, title: str, figs, notes, *, csv: bool = 
                   '</p>')
     else:
         status = '<p>Complete trial: it reported its end, every part was closed.</p>'
+    if m.get('resumes'):
+        status += ('<p>Resumed ' + ', '.join(
+            f'at sample {r["first_sample"]:,} ({esc(str(r["wall_time_utc"] or "time unknown"))})'
+            if isinstance(r['first_sample'], int) else 'once (sample unknown)'
+            for r in m['resumes']) + ' (trial.json starts; docs/resume.md).</p>')
     miss = ', '.join(f'{esc(k)} {v:,}' for k, v in m['missing_samples'].items() if v)
     status += (f'<p>Samples missing against the {m["expected_samples"]:,}-sample grid: '
                f'{miss}.</p>' if miss else '<p>No topic is missing a sample.</p>')

@@ -223,6 +223,11 @@ def test_a_resumed_trial_killed_again_resumes_again_and_reports_whole(killed, tm
     m = write_report(bag, tmp_path / 'report', csv=False)
     assert not m['partial'], m['partial_reasons']
     assert m['samples'] == HOURS * 3600 + 1
+    # the report tells the two resumes, where each continued
+    assert [r['first_sample'] for r in m['resumes']] == [first.first_sample,
+                                                         second.first_sample]
+    page = (tmp_path / 'report' / 'index.html').read_text()
+    assert f'Resumed at sample {first.first_sample:,} (' in page
 
 
 def refused(bag, match, **kw):
