@@ -215,8 +215,14 @@ def run(args) -> int:
                            flush_interval_s=args.flush_interval_s, keep_series=False,
                            resume=[plan] if plan else None,
                            progress='tty' if sys.stderr.isatty() else 'lines')
-    except KeyboardInterrupt:
-        print('run: interrupted, every node stopped' + (
+    except KeyboardInterrupt as exc:
+        where = ''
+        if getattr(exc, 'trial_position', None):
+            from ..nodes.trial import format_duration
+            done, total, dt_s = exc.trial_position
+            where = (f' at t = {format_duration(max(done - 1, 0) * dt_s)} '
+                     f'({100.0 * done / max(total, 1):.1f} % of the trial)')
+        print(f'run: interrupted{where}, every node stopped' + (
             f'; continue it with: peltier-chamber run --resume {bags[0]}' if bags else ''),
             file=sys.stderr)
         return 130

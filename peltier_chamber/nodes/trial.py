@@ -306,6 +306,11 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
             out.append(GraphTrial(s, series, metrics, wall, al.aligned, streamed,
                                   al.decimated(), k0, al.incomplete, al.late, acc))
         return out
+    except KeyboardInterrupt as exc:
+        # where the trial stood, for run's "interrupted" line: (samples done, of, dt)
+        exc.trial_position = (sum(firsts) + sum(m.count() for m in monitors), sum(totals),
+                              specs[0].dt_s)
+        raise
     finally:
         # every node is released even when Ctrl-C lands in one of the destroys (a recorder
         # closing its bag re-raises a KeyboardInterrupt that waited for its writer)

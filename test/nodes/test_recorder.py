@@ -1,5 +1,6 @@
 """Recording a lockstep trial: zero loss, independent decoding, interruption, and the report."""
 import json
+import re
 import signal
 from contextlib import contextmanager
 import time
@@ -193,8 +194,11 @@ def test_sigterm_stops_run_like_ctrl_c_and_closes_every_part(tmp_path):
     _, err = stop(p, signal.SIGTERM, 60)
     assert p.returncode == 130, err[-3000:]
     assert 'Traceback' not in err
-    assert err.strip().splitlines()[-1] == ('run: interrupted, every node stopped; continue '
-                                            f'it with: peltier-chamber run --resume {bag}')
+    last = err.strip().splitlines()[-1]
+    # where it stood (the newest sample's time, the share of the trial), how to continue
+    assert re.fullmatch(r'run: interrupted at t = \d\d:\d\d:\d\d \(\d+\.\d % of the trial\), '
+                        r'every node stopped; continue it with: peltier-chamber run --resume '
+                        + re.escape(str(bag)), last), last
     parts = sorted(bag.glob('part_*'))
     assert len(parts) >= 2 and all((part / 'metadata.yaml').is_file() for part in parts)
     assert json.loads((bag / 'trial.json').read_text())['recording']['closed']
