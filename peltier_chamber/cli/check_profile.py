@@ -128,10 +128,15 @@ def run(args) -> int:
                       f'{e.worst_c:.2f} {unit} (at {_h(e.worst_s)})')
             if len(beyond) > 20:
                 print(f'    ... and {len(beyond) - 20} more (--json lists all)')
-        verdict = ('the chamber can hold and follow the whole profile' if not beyond else
-                   f'the chamber cannot follow {len(beyond)} part(s) of this profile')
+        segs = bound['infeasible_segments'] if bound is not None else 0
+        if beyond:
+            verdict = f'the chamber cannot follow {len(beyond)} part(s) of this profile'
+        elif segs:
+            verdict = 'within the chamber\'s authority, but not to the letter'
+        else:
+            verdict = 'the chamber can hold and follow the whole profile'
         print(f'verdict at {args.ambient:g} °C ambient: {verdict}'
-              + (' (the plan counts what no controller can follow on the identified model: '
-                 f'{bound["infeasible_segments"]} segment(s))' if bound is not None else '')
+              + (f' (the plan finds {segs} segment(s) no controller can follow on the '
+                 'identified model)' if segs else '')
               + ('; --strict makes that exit 1' if beyond and not args.strict else ''))
     return 1 if (beyond and args.strict) else 0

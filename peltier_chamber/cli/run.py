@@ -63,7 +63,11 @@ def alarm_summary(bag) -> str:
     """One line on the trial's alarms (``alarms.jsonl``, a resume's earlier ones too): how many
     were raised, which are still active at the end."""
     from ..core.alarms import alarm_intervals, read_alarms
-    events = read_alarms(Path(bag) / 'alarms.jsonl')
+    from ..core.errors import PeltierChamberError
+    try:
+        events = read_alarms(Path(bag) / 'alarms.jsonl')
+    except (OSError, PeltierChamberError) as exc:     # the trial is done: say it, go on
+        return f'alarms: {Path(bag) / "alarms.jsonl"} cannot be read ({exc})'
     raised = sum(e.action == 'raise' for e in events)
     active = sorted({i.alarm_id for i in alarm_intervals(events) if not i.cleared})
     return (f'alarms: {raised} raised, ' + (f'{len(active)} active at the end: '
@@ -217,11 +221,12 @@ def run(args) -> int:
                            progress='tty' if sys.stderr.isatty() else 'lines')
     except KeyboardInterrupt as exc:
         where = ''
-        if getattr(exc, 'trial_position', None):
+        done, total, dt_s = getattr(exc, 'trial_position', None) or (0, 1, 1.0)
+        if done > 0:
             from ..nodes.trial import format_duration
-            done, total, dt_s = exc.trial_position
-            where = (f' at t = {format_duration(max(done - 1, 0) * dt_s)} '
-                     f'({100.0 * done / max(total, 1):.1f} % of the trial)')
+            where = (f' at t = {format_duration((done - 1) * dt_s)} '
+                     f'({100.0 * done / max(total, 1):.1f} % of the trial'
+                     + (f', chamber {specs[0].namespace}' if len(specs) > 1 else '') + ')')
         print(f'run: interrupted{where}, every node stopped' + (
             f'; continue it with: peltier-chamber run --resume {bags[0]}' if bags else ''),
             file=sys.stderr)

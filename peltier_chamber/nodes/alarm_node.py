@@ -334,8 +334,8 @@ class AlarmNode(Node):
                 log.error(f'ALARM {e.alarm_id} at t = {e.t_s:.0f} s: {e.message}')
             else:
                 self._cleared.append(e)
-                # at the level of the raise's line (run shows warnings and up): a raise seen
-                # without its clear reads as a chamber still in alarm
+                # at WARN, so that run (warnings and up) shows it: a raise seen without its
+                # clear reads as a chamber still in alarm
                 log.warning(f'alarm {e.alarm_id} cleared at t = {e.t_s:.0f} s: {e.message}')
         self._publish_diagnostics()
 

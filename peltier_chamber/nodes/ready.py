@@ -85,6 +85,10 @@ class ReadyAnnouncer:
             ready, what, limit_s = self._also
             if not ready():
                 if waited_s < limit_s:
+                    if waited_s > 5.0 and not self._noted:
+                        self._noted = True
+                        self._node.get_logger().info(f'waiting for {what} before the start '
+                                                     f'(at most {limit_s:g} s)')
                     return
                 self._node.get_logger().warning(f'{what} not ready after {limit_s:g} s: '
                                                 'saying lockstep_ready anyway')

@@ -69,9 +69,9 @@ from ..core.playback import PREVIEW_STEP_S, Mode, Playback, PreconditionParams
 from ..core.profiles import INTERPOLATIONS, ProfileLimits, load_profile
 from .common import CLOCK_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, Param, declare, spin_node
 from .ready import ReadyAnnouncer
+from .topics import TOPICS, from_stamp, temperature_msg, to_ns, to_stamp
 
 PLAN_WAIT_S = 120.0   # the start handshake waits this long at most for the profile's plan
-from .topics import TOPICS, from_stamp, temperature_msg, to_ns, to_stamp
 
 
 def default_profile_path() -> str:

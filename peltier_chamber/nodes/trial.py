@@ -307,9 +307,9 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                                   al.decimated(), k0, al.incomplete, al.late, acc))
         return out
     except KeyboardInterrupt as exc:
-        # where the trial stood, for run's "interrupted" line: (samples done, of, dt)
-        exc.trial_position = (sum(firsts) + sum(m.count() for m in monitors), sum(totals),
-                              specs[0].dt_s)
+        # where the (first) trial stood, for run's "interrupted" line: (samples done, of, dt)
+        if monitors:
+            exc.trial_position = (firsts[0] + monitors[0].count(), totals[0], specs[0].dt_s)
         raise
     finally:
         # every node is released even when Ctrl-C lands in one of the destroys (a recorder
@@ -324,5 +324,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
             except KeyboardInterrupt as exc:
                 interrupted = exc
         shut_down(context)
+        if interrupted is not None and sys.exc_info()[1] is not None:
+            interrupted.trial_position = getattr(sys.exc_info()[1], 'trial_position', None)
         if interrupted is not None:
             raise interrupted

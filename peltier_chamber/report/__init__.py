@@ -85,9 +85,14 @@ def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
     missing = {name: max(0, expected - scan.count(name)) for name in COLUMNS + ('duty',)
                if scan.count(name) or name in NEEDED}
     # every resume of the trial (trial.json's starts): where it continued, and when
-    resumes = [{'first_sample': e.get('first_sample'), 'wall_time_utc': e.get('wall_time_utc')}
-               for e in (scan.info.get('starts') or []) if isinstance(e, dict)
-               and e.get('kind') == 'resume']
+    # (a resume stopped before its graph ran left an entry the next one repeats: by first part,
+    # the last)
+    by_part = {}
+    for e in scan.info.get('starts') or []:
+        if isinstance(e, dict) and e.get('kind') == 'resume':
+            by_part[e.get('first_part')] = {'first_sample': e.get('first_sample'),
+                                            'wall_time_utc': e.get('wall_time_utc')}
+    resumes = list(by_part.values())
     return {'partial': bool(reasons), 'partial_reasons': reasons, 'resumes': resumes,
             'expected_samples': expected, 'missing_samples': missing,
             'gaps': [dict(g) for g in gaps], 'gap_missing_samples': in_gaps,

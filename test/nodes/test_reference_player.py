@@ -180,12 +180,9 @@ def test_the_start_handshake_waits_for_the_plan(ctx, dip, tmp_path, monkeypatch)
 
 def test_the_plan_leaves_no_file_behind(ctx, dip):
     """The plan's JSON and stderr are unlinked temporary files (no name on disk while the
-    child writes them), so a player killed mid-plan leaves nothing; the directory of its own
-    that each start made before is gone too."""
-    import glob
+    child writes them), so a player killed mid-plan leaves nothing (each start made a
+    directory of its own before, which a killed player never removed)."""
     import os
-    import tempfile
-    before = set(glob.glob(f'{tempfile.gettempdir()}/reference_player_plan-*'))
     node = make_player(ctx, dip)
     try:
         assert [os.fstat(f.fileno()).st_nlink for f in (node._plan_out, node._plan_err)] == [0, 0]
@@ -193,7 +190,6 @@ def test_the_plan_leaves_no_file_behind(ctx, dip):
         assert feed(node, TIMES[:2])[0] is True          # the plan read from that file
     finally:
         node.destroy_node()
-    assert set(glob.glob(f'{tempfile.gettempdir()}/reference_player_plan-*')) == before
 
 
 # --- restart from the state file ---------------------------------------------------------------

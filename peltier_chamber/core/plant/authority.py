@@ -163,7 +163,8 @@ def profile_beyond_authority(profile, authority: Authority, *, step_s: float = 6
     the reference, so a ramp starts from the hold)."""
     require(math.isfinite(step_s) and step_s > 0, 'profile_beyond_authority', 'step_s', step_s,
             '> 0')
-    t = np.arange(0.0, profile.duration_s + step_s / 2, step_s)
+    # the grid ends on the profile's end (a step past it would start a span after the end)
+    t = np.append(np.arange(0.0, profile.duration_s - step_s / 2, step_s), profile.duration_s)
     ref = np.asarray(profile.at(t, interpolation), dtype=float)
     require(math.isfinite(tolerance_c) and tolerance_c >= 0, 'profile_beyond_authority',
             'tolerance_c', tolerance_c, '>= 0')

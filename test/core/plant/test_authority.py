@@ -107,6 +107,12 @@ def test_a_span_ends_with_the_profile_at_the_latest():
     # the next grid time after the last sample (3660 s)
     ex = profile_beyond_authority(Profile(np.array([0.0, 3600.0]), np.array([0.0, 0.0])), A20)
     assert [(e.kind, e.start_s, e.end_s) for e in ex] == [('below floor', 0.0, 3600.0)]
+    # a profile whose end is off the 60-s grid (3650 s), below the floor only at its end:
+    # the grid's last point is the end, so the span is 3650 .. 3650, not 3660 .. 3650
+    ex = profile_beyond_authority(Profile(np.array([0.0, 3600.0, 3650.0]),
+                                          np.array([5.0, 5.0, 0.0])), A20)
+    below = [e for e in ex if e.kind == 'below floor']
+    assert [(e.start_s, e.end_s, e.worst_s) for e in below] == [(3650.0, 3650.0, 3650.0)]
 
 
 def test_a_profile_within_authority_has_no_excursion():
@@ -131,7 +137,7 @@ def test_check_profile_command_reports_the_authority_and_the_excursions(tmp_path
     assert "the bound is the identified FOPDT model's" in out
     assert out.startswith(f'{f}: a valid profile, 5 samples over 6.00 h')
     assert ('verdict at 20 °C ambient: the chamber cannot follow 2 part(s) of this profile (the '
-            'plan counts') in out and out.rstrip().endswith('--strict makes that exit 1')
+            'plan finds 1 segment(s)') in out and out.rstrip().endswith('--strict makes that exit 1')
     assert 'below floor' in out and '2.0' in out           # from ~2.0 h (5 -> 0 in 60 s)
     assert main(['check-profile', str(f), '--strict']) == 1
     capsys.readouterr()
@@ -139,7 +145,16 @@ def test_check_profile_command_reports_the_authority_and_the_excursions(tmp_path
     out5 = capsys.readouterr().out
     assert 'below floor' not in out5
     assert ('verdict at 5 °C ambient: the chamber can hold and follow the whole profile'
-            in out5)
+            in out5) or ("verdict at 5 °C ambient: within the chamber's authority, but not to "
+                         'the letter (the plan finds ') in out5
+    # the bundled trace at 5 degC: nothing beyond the physical plant's authority, but the
+    # plan finds segments on the identified model: the verdict says both, in that order
+    from peltier_chamber.core.config import config_dir
+    assert main(['check-profile', str(config_dir() / 'profiles' / 'cold_chain_24h.csv'),
+                 '--ambient', '5']) == 0
+    last = capsys.readouterr().out.rstrip().splitlines()[-1]
+    assert last.startswith("verdict at 5 °C ambient: within the chamber's authority, but not "
+                           'to the letter (the plan finds ') and 'segment(s) no controller' in last
     assert main(['check-profile', str(f), '--face-max-c', 'inf', '--no-bound']) == 0
     assert '94.04 °C' in capsys.readouterr().out                  # the simulated plant's
     # 30 degC ambient: the floor is 9.5 degC, so 0 and 3 degC (the mean) are no holds to give rates from
