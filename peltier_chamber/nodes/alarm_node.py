@@ -31,8 +31,8 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Bool, String
 
-from ..core.alarms import (AlarmEvent, AlarmMonitor, AlarmParams, AlarmSink, OnAlarmCommand,
-                           RAISE)
+from ..core.alarms import (CLEAR, RAISE, AlarmEvent, AlarmMonitor, AlarmParams, AlarmSink,
+                           OnAlarmCommand)
 from ..core.errors import ConfigError
 from .common import Diagnostics, Param, declare, spin_node
 from .tap import Tap, tap_qos
@@ -147,6 +147,10 @@ class AlarmNode(Node):
         self.sink = sink or AlarmSink(v['alarms_file'] or None, command,
                                       log=lambda line: log.error(line))
         self.events: list[AlarmEvent] = []
+        # alarms the file still has open (a resume, or this node restarted): this node starts
+        # with none active, so it closes them at its first sample and evaluates them afresh
+        # (one that still holds is raised again after its hold)
+        self._left_open = self._open_in(v['alarms_file'])
         self._stale_after_s = v['stale_after_s']
         self._name = f'{ns}/{self.get_name()}'
         self._pub = self.create_publisher(String, ALARMS_TOPIC, ALARMS_QOS)
@@ -184,6 +188,30 @@ class AlarmNode(Node):
         self._blocked = params.start_block_s > 0
         if self._blocked:
             log.info(self.monitor.arming_note())
+
+    @staticmethod
+    def _open_in(path: str) -> list[AlarmEvent]:
+        if not path:
+            return []
+        from ..core.alarms import read_alarms
+        try:
+            events = read_alarms(path)
+        except (OSError, ConfigError):
+            return []
+        open_: dict[str, AlarmEvent] = {}
+        for e in events:
+            if e.action == RAISE:
+                open_[e.alarm_id] = e
+            else:
+                open_.pop(e.alarm_id, None)
+        return list(open_.values())
+
+    def _close_left_open(self, t_s: float) -> None:
+        left, self._left_open = self._left_open, []
+        self._emit([AlarmEvent(kind=e.kind, action=CLEAR, t_s=max(t_s, e.t_s), since_s=e.t_s,
+                               message=f'{e.alarm_id}: closed at the (re)start of the alarm '
+                               'node (a resume); evaluated again from this sample',
+                               source=e.source, namespace=e.namespace) for e in left])
 
     def matched(self) -> bool:
         """Every sample topic has a publisher (the chamber's nodes are discovered)."""
@@ -283,6 +311,8 @@ class AlarmNode(Node):
             if face_fault is not None:
                 faults['face_loop'] = face_fault
             t_s = k / NS_PER_S
+            if self._left_open:
+                self._close_left_open(t_s)
             self._emit(self.monitor.step(t_s, ref, air, duty, faults, self._link_ok(),
                                          self._infeasible, self._recording or None))
             if self._blocked and not self.monitor.blocked():

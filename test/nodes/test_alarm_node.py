@@ -273,6 +273,43 @@ def test_alarms_on_a_running_chamber(tmp_path):
     assert math.isfinite(dev.value) and dev.value > 5.0   # ~6 degC just after the step
 
 
+def test_alarms_left_open_by_an_earlier_node_are_closed_at_the_first_sample(tmp_path):
+    """A resume (or a restarted alarm node) starts with no alarm active: the ones its
+    alarms.jsonl still has open are closed at its first sample, with the reason, so run's line
+    and the report's timeline do not show them active for ever; a cleared one is left alone."""
+    from peltier_chamber.core.alarms import AlarmEvent, AlarmKind, AlarmSink, read_alarms
+    path = tmp_path / 'alarms.jsonl'
+    sink = AlarmSink(path)
+    for kind, action, t, source in ((AlarmKind.DEVIATION, 'raise', 700.0, ''),
+                                    (AlarmKind.SENSOR_FAULT, 'raise', 710.0, 'air_loop'),
+                                    (AlarmKind.SENSOR_FAULT, 'clear', 800.0, 'air_loop')):
+        sink.emit(AlarmEvent(kind=kind, action=action, t_s=t, since_s=t - 5, message='m',
+                             source=source, namespace='/chamber'))
+    sink.close()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = None
+    try:
+        node = AlarmNode(namespace='/chamber', context=ctx, parameter_overrides=[
+            Parameter('alarms_file', value=str(path))])
+
+        def msg(topic, v, cls=Temperature, **kw):
+            m = cls(**({'temperature': v} if cls is Temperature else kw))
+            m.header.stamp.sec = 900
+            return (f'/chamber/{topic}', serialize_message(m), {})
+        node._read([msg('reference', 5.0), msg('air_temperature', 5.1),
+                    msg('air_loop/state', 0, LoopState, output=1.0),
+                    msg('face_loop/state', 0, LoopState, output=-0.2)])
+        closed = [(e.alarm_id, e.action, e.t_s, e.since_s) for e in node.events]
+        assert closed == [('deviation', 'clear', 900.0, 700.0)]
+        assert node.events[0].message.startswith('deviation: closed at the (re)start')
+        assert [e.action for e in read_alarms(path)][-1] == 'clear'
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_bad_alarm_parameter_is_refused():
     from rclpy.exceptions import InvalidParameterValueException
     from peltier_chamber.core.errors import ConfigError
