@@ -568,3 +568,18 @@ def test_run_ends_with_one_line_on_the_alarms(tmp_path):
     sink.close()
     assert alarm_summary(tmp_path) == ('alarms: 2 raised, 1 active at the end: '
                                        f'sensor_fault/air_loop ({path})')
+
+
+def test_a_recorded_chamber_starts_once_its_recorder_reads_every_topic(tmp_path):
+    """chamber_bringup --bag: plant_sim's first sample waits for the recorder's word on
+    lockstep_ready too (said once each per-sample topic's subscription has matched its
+    publisher), so a publisher the recorder discovered late costs no sample of the bag."""
+    from peltier_chamber.nodes.recorder import CYCLE_TOPICS
+    prof = write_profile(tmp_path / 'p.csv', [(0, 10), (600, 11)])
+    spec = bringup.ChamberSpec(profile=prof, bag=str(tmp_path / 'bag')).resolved()
+    assert spec.parameters()['plant_sim']['wait_ready_nodes'].split() == [
+        'reference_player', 'air_loop', 'face_loop', 'recorder']
+    assert 'wait_ready_nodes' not in bringup.ChamberSpec(profile=prof).resolved().parameters()[
+        'plant_sim']
+    assert set(CYCLE_TOPICS) == {'/clock', 'reference', 'air_temperature', 'cell_temperature',
+                                 'cell_reference', 'duty', 'air_loop/state', 'face_loop/state'}

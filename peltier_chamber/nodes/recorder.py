@@ -38,6 +38,11 @@ from .common import Diagnostics, Param, declare, spin_node
 from .tap import Tap, tap_qos
 from .topics import TOPICS
 
+# the topics with a message every sample in every chamber (simulated or hardware), which the
+# recorder's start handshake waits for
+CYCLE_TOPICS = ('/clock', 'reference', 'air_temperature', 'cell_temperature', 'cell_reference',
+                'duty', 'air_loop/state', 'face_loop/state')
+
 LATCHED_RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                                 history=HistoryPolicy.KEEP_LAST, depth=10,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -137,6 +142,14 @@ class Recorder(Node):
                          LATCHED_RECORD_QOS if rel.endswith(LATCHED_RECORDED) else record_qos,
                          first=clock, sequenced=rel != '/diagnostics')
         self.tap.consume(self._write)
+        # the start handshake (nodes/ready.py): a chamber_bringup chamber's plant_sim waits for
+        # this word, said once every per-sample topic's subscription has matched its
+        # publisher, so the bag has the first samples of every topic (a reference publisher
+        # discovered late left the first 565 references of a resume unrecorded)
+        from .ready import ReadyAnnouncer
+        cycle = [self.tap.add(f'{ns}/{rel}' if not rel.startswith('/') else rel,
+                              TOPICS[rel].msg_class, None) for rel in CYCLE_TOPICS]
+        ReadyAnnouncer(self, [], cycle)
         self._recording_to = f'recording to {v["bag"]} ({v["storage"]})'
         self._problems: dict[str, str] = {}   # what is wrong with the record, by cause
         self._disk_warn_h = v['disk_warn_h']
