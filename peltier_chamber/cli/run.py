@@ -62,14 +62,14 @@ def _write_trial_json(bag: Path, spec, args) -> None:
 def alarm_summary(bag) -> str:
     """One line on the trial's alarms (``alarms.jsonl``, a resume's earlier ones too): how many
     were raised, which are still active at the end."""
-    from ..core.alarms import alarm_intervals, read_alarms
+    from ..core.alarms import open_alarms, read_alarms
     from ..core.errors import PeltierChamberError
     try:
         events = read_alarms(Path(bag) / 'alarms.jsonl')
     except (OSError, PeltierChamberError) as exc:     # the trial is done: say it, go on
         return f'alarms: {Path(bag) / "alarms.jsonl"} cannot be read ({exc})'
     raised = sum(e.action == 'raise' for e in events)
-    active = sorted({i.alarm_id for i in alarm_intervals(events) if not i.cleared})
+    active = sorted(e.alarm_id for e in open_alarms(events))
     return (f'alarms: {raised} raised, ' + (f'{len(active)} active at the end: '
             f'{", ".join(active)}' if active else 'none active at the end')
             + f' ({Path(bag) / "alarms.jsonl"})')

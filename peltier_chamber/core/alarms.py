@@ -624,6 +624,17 @@ class AlarmInterval:
     cleared: bool
 
 
+def open_alarms(events: Iterable[AlarmEvent]) -> list[AlarmEvent]:
+    """The raise of each alarm that ``events`` (in file order) leave open, in raise order."""
+    open_: dict[str, AlarmEvent] = {}
+    for e in events:
+        if e.action == RAISE:
+            open_[e.alarm_id] = e
+        else:
+            open_.pop(e.alarm_id, None)
+    return list(open_.values())
+
+
 def alarm_intervals(events: Iterable[AlarmEvent], end_s: float | None = None
                     ) -> list[AlarmInterval]:
     """Pair raises and clears per alarm; an alarm still active ends at ``end_s`` (default:

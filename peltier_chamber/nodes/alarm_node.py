@@ -193,18 +193,11 @@ class AlarmNode(Node):
     def _open_in(path: str) -> list[AlarmEvent]:
         if not path:
             return []
-        from ..core.alarms import read_alarms
+        from ..core.alarms import open_alarms, read_alarms
         try:
-            events = read_alarms(path)
+            return open_alarms(read_alarms(path))
         except (OSError, ConfigError):
             return []
-        open_: dict[str, AlarmEvent] = {}
-        for e in events:
-            if e.action == RAISE:
-                open_[e.alarm_id] = e
-            else:
-                open_.pop(e.alarm_id, None)
-        return list(open_.values())
 
     def _close_left_open(self, t_s: float) -> None:
         left, self._left_open = self._left_open, []
