@@ -150,3 +150,28 @@ def test_duty_feedforward_over_the_graph_equals_the_offline_engine(tmp_path):
     for topic, field in SERIES.items():
         got, want = trial.series[topic], getattr(eng, field)
         assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
+
+
+def test_the_measured_look_ahead_over_the_graph_equals_the_offline_engine(tmp_path):
+    """The default preview measures the face loop's delay as it runs and, once it has an hour
+    of evidence, reads the feedforward that far ahead on quiet parts of the trace: a 4.5-h
+    chilled ripple on the physical chamber, where the estimate engages (the samples differ
+    from the model's look-ahead after it, measured: 2.5 h in), gives the engine's samples
+    over the graph."""
+    t = np.arange(0.0, 4.5 * 3600 + 1, 60.0)
+    v = np.round(4 + 0.4 * np.sin(2 * np.pi * t / 1620), 1)
+    prof = write_profile(tmp_path / 'p.csv', list(zip(t, v)))
+    trial = run_graph([ChamberSpec(profile=prof, plant='physical', preview=True)],
+                      timeout_s=400)[0]
+    eng = simulate(TrialConfig(load_profile(prof), plant='physical', preview=True))
+    assert trial.samples == eng.t_s.size
+    for topic, field in SERIES.items():
+        got, want = trial.series[topic], getattr(eng, field)
+        assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
+    from dataclasses import replace
+    from peltier_chamber.core.config import cascade_params
+    from peltier_chamber.core.control.preview import PreviewParams
+    model = replace(PreviewParams.default_trial(cascade_params()), measured_lookahead=False)
+    plain = simulate(TrialConfig(load_profile(prof), plant='physical', preview=model))
+    differ = np.flatnonzero(plain.face_reference_c != eng.face_reference_c)
+    assert differ.size and differ[0] > 3600, differ[:1]

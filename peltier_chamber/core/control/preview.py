@@ -48,6 +48,7 @@ import numpy as np
 from ..errors import require
 from ..fopdt import FopdtModel, zoh_coefficients
 from .cascade import AirLoop, CascadeParams, DutyFeedforward, FaceLoop, LoopTuning
+from .face_delay import FaceDelayEstimator, FaceDelayParams
 
 
 def face_loop_lag_s(tuning: LoopTuning, model: FopdtModel) -> float:
@@ -93,6 +94,20 @@ class PreviewParams:
     # duty feedforward is ramped in from zero over this time, so the duty restarts from the
     # zero the modules had, in steps of at most duty_max / feedforward_ramp_s (0: at once)
     feedforward_ramp_s: float = 60.0
+    # the look-ahead of the face reference scheduled by the reference's swing and the face
+    # loop's measured delay (docs/tracking.md, "The measured look-ahead"): the lags above
+    # while the reference ahead swings by more than swing_k and for swing_hold_s after (then
+    # a ramp of swing_ramp_s), elsewhere the lags scaled by the measured delay of the face
+    # loop over the model's (FaceDelayEstimator, never above 1, never below the face dead
+    # times); False: the lags always
+    measured_lookahead: bool = False
+    swing_k: float = 2.0
+    swing_hold_s: float = 900.0
+    swing_ramp_s: float = 300.0
+    # after a saturation or a limit the face loop is left out of the fit this long (its
+    # integrator recovers from the anti-windup: not the linear loop)
+    delay_settle_s: float = 600.0
+    face_delay: FaceDelayParams = FaceDelayParams()
 
     def __post_init__(self) -> None:
         o = 'PreviewParams'
@@ -100,8 +115,17 @@ class PreviewParams:
                 o, 'anticipation', self.anticipation, 'in [0, 1]')
         require(isinstance(self.duty_feedforward, bool), o, 'duty_feedforward',
                 self.duty_feedforward, 'true or false')
+        require(isinstance(self.measured_lookahead, bool), o, 'measured_lookahead',
+                self.measured_lookahead, 'true or false')
+        require(isinstance(self.face_delay, FaceDelayParams), o, 'face_delay',
+                self.face_delay, 'a FaceDelayParams')
+        require(self.face_delay.dt_s == self.dt_s, o, 'face_delay.dt_s', self.face_delay.dt_s,
+                f'the preview\'s sample time ({self.dt_s} s)')
+        require(isinstance(self.swing_k, (int, float)) and math.isfinite(self.swing_k)
+                and self.swing_k > 0, o, 'swing_k', self.swing_k, 'a finite number > 0 K')
         for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s', 'duty_smoothing_s',
-                     'duty_reference_smoothing_s', 'feedforward_ramp_s'):
+                     'duty_reference_smoothing_s', 'feedforward_ramp_s', 'swing_hold_s',
+                     'swing_ramp_s', 'delay_settle_s'):
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, o, name, v,
                     'a finite number >= 0 s')
@@ -129,7 +153,8 @@ class PreviewParams:
                   cooling_model=f.cooling_model,
                   heating_lag_s=face_loop_lag_s(f.heating, f.heating_model),
                   cooling_lag_s=face_loop_lag_s(f.cooling, f.cooling_model), dt_s=a.dt_s,
-                  face_min_c=a.face_min_c, face_max_c=a.face_max_c, duty_max=f.duty_max)
+                  face_min_c=a.face_min_c, face_max_c=a.face_max_c, duty_max=f.duty_max,
+                  face_delay=FaceDelayParams(dt_s=a.dt_s))
         if overrides.get('duty_feedforward'):
             # both feedforwards (the default preview): the windows and the heating look-ahead
             # tuned on the physical plant (docs/tracking.md, "Tuned windows"): a heat pulse
@@ -143,9 +168,10 @@ class PreviewParams:
     @classmethod
     def default_trial(cls, cascade: CascadeParams) -> 'PreviewParams':
         """The preview of the default trial (``--preview``, on by default): both feedforwards,
-        the tuned windows (:meth:`from_cascade` with ``duty_feedforward=True``); the offline
-        engine and both loop nodes build it here, so they run the same one."""
-        return cls.from_cascade(cascade, duty_feedforward=True)
+        the tuned windows (:meth:`from_cascade` with ``duty_feedforward=True``) and the
+        measured look-ahead (``measured_lookahead``); the offline engine and both loop nodes
+        build it here, so they run the same one."""
+        return cls.from_cascade(cascade, duty_feedforward=True, measured_lookahead=True)
 
     @property
     def horizon_s(self) -> float:
@@ -188,6 +214,11 @@ class PreviewFeedforward:
         self._x = 0.0                               # nominal air - ambient
         self._t = None
         self._need_init = True
+        # the measured look-ahead (PreviewParams.measured_lookahead): the last sample whose
+        # reference ahead swung by more than swing_k, and the scale of the far look-ahead
+        self._swing_t = -math.inf
+        self.schedule_weight = 1.0      # 1: the lags, 0: the far look-ahead
+        self.far_scale = 1.0            # set by the air loop from the measured delay
         self.set_ambient(ambient_c)
 
     def set_ambient(self, ambient_c: float) -> None:
@@ -223,6 +254,33 @@ class PreviewFeedforward:
         f = self._amb + (rc + g.tau_s * (rb - ra) / (b - a) - self._amb) / g.gain
         return min(max(f, self._lo), self._hi)
 
+    def lookahead_s(self, t_s: float, ahead: np.ndarray) -> tuple[float, float]:
+        """(heating, cooling) look-ahead of the face reference for this sample: the lags, or
+        with ``measured_lookahead`` the schedule (see :class:`PreviewParams`): weight w = 1
+        from a swing of the reference ahead above ``swing_k`` until ``swing_hold_s`` after
+        it, then down to 0 over ``swing_ramp_s``; lag_b = w lag_b + (1 - w) far_b, far_b =
+        max(far_scale lag_b, L_Db)."""
+        p = self.params
+        if not p.measured_lookahead:
+            return p.heating_lag_s, p.cooling_lag_s
+        if float(ahead.max() - ahead.min()) > p.swing_k:
+            self._swing_t = t_s
+        since = t_s - self._swing_t - p.swing_hold_s
+        if since <= 0.0:
+            w = 1.0
+        elif p.swing_ramp_s > 0.0:
+            w = min(max(1.0 - since / p.swing_ramp_s, 0.0), 1.0)
+        else:
+            w = 0.0
+        self.schedule_weight = w
+        scale = self.far_scale
+        if w == 1.0 or scale >= 1.0:
+            return p.heating_lag_s, p.cooling_lag_s
+        far_h = max(scale * p.heating_lag_s, p.heating_model.dead_time_s)
+        far_c = max(scale * p.cooling_lag_s, p.cooling_model.dead_time_s)
+        return (w * p.heating_lag_s + (1.0 - w) * far_h,
+                w * p.cooling_lag_s + (1.0 - w) * far_c)
+
     def step(self, t_s: float, reference_ahead, air_c: float = math.nan,
              face_c: float = math.nan) -> PreviewSample:
         """This sample's feedforward. ``reference_ahead[i]`` is r(t_s + i dt_s), i = 0 ..
@@ -242,9 +300,10 @@ class PreviewFeedforward:
             ahead = np.concatenate((ahead, np.full(need - ahead.size, ahead[-1])))
         amb = self._amb
         face_nom = self._face(ahead, 0.0)
-        ff = self._face(ahead, p.heating_lag_s)
+        lag_h, lag_c = self.lookahead_s(t_s, ahead)
+        ff = self._face(ahead, lag_h)
         if ff < amb:
-            ff = self._face(ahead, p.cooling_lag_s)
+            ff = self._face(ahead, lag_c)
         if p.anticipation != 1.0:
             static = min(max(amb + (ahead[0] - amb) / p.air_model.gain, self._lo), self._hi)
             ff = static + p.anticipation * (ff - static)
@@ -276,6 +335,11 @@ class PreviewAirLoop:
         self._output = math.nan
         self._fault = ''
         self.last: PreviewSample | None = None
+        # the face loop's measured delay (PreviewParams.measured_lookahead)
+        self.delay: FaceDelayEstimator | None = None
+        if preview is not None and preview.params.measured_lookahead:
+            self.delay = FaceDelayEstimator(preview.params.face_delay)
+            self._settle_until = -math.inf
 
     @property
     def output(self) -> float:
@@ -307,6 +371,7 @@ class PreviewAirLoop:
             self._fault = 'reference preview is not finite'
             self.air.step(t_s, math.nan, air_c, face_c=face_c, air_stamp_s=air_stamp_s)
             self._output = math.nan
+            self._measure_delay(t_s, math.nan, face_c, True, pv)
             return math.nan
         self._fault = ''
         y0 = pv.air_nominal_c
@@ -316,11 +381,39 @@ class PreviewAirLoop:
         if not math.isfinite(u):
             self.preview.reset()
             self._output = math.nan
+            self._measure_delay(t_s, math.nan, face_c, True, pv)
             return math.nan
         p = self.air.params
         out = min(max(u + pv.face_ff_c, p.face_min_c), p.face_max_c)
         self._output = out
+        self._measure_delay(t_s, out, face_c, bool(inner_saturated), pv)
         return out
+
+    @property
+    def measured_delay_s(self) -> float | None:
+        """The face loop's measured mean delay (s), None before there is enough data or
+        without ``measured_lookahead``."""
+        return None if self.delay is None else self.delay.estimate_s
+
+    def _measure_delay(self, t_s: float, out: float, face_c: float, saturated: bool,
+                       pv: PreviewSample) -> None:
+        """Feed the face loop's delay estimate with this sample and set the far look-ahead.
+        A sample is used on a quiet part of the trace (the schedule at its far look-ahead),
+        in cooling (the face reference below neutral), with the face loop neither saturated
+        nor at a limit, nor within ``delay_settle_s`` after either."""
+        if self.delay is None:
+            return
+        ff = self.preview
+        p = ff.params
+        a = self.air.params
+        off_linear = (saturated or not math.isfinite(out) or out <= a.face_min_c
+                      or out >= a.face_max_c or pv.face_ff_c <= ff._lo or pv.face_ff_c >= ff._hi)
+        if off_linear:
+            self._settle_until = t_s + p.delay_settle_s
+        usable = (not off_linear and t_s >= self._settle_until and ff.schedule_weight == 0.0
+                  and out < ff._amb)
+        est = self.delay.step(out, face_c, usable)
+        ff.far_scale = 1.0 if est is None else min(est / p.cooling_lag_s, 1.0)
 
 
 def _padded(reference_ahead, need: int) -> np.ndarray | None:

@@ -32,10 +32,11 @@ IDEAL = dict(air_sensor=SensorParams(), face_sensor=SensorParams())
 
 
 def run(ref, *, preview, plant='fopdt', plant_models=None, ideal=True, seed=0, target=None,
-        duty_ff=False):
+        duty_ff=False, pp=None, loops=None):
     """One trial of the cascade on ``ref`` (1-s samples); returns (true air, duty).
     ``target``: what the preview inverts and the feedback tracks (default ``ref``; the plan's
-    air for the recommended wiring)."""
+    air for the recommended wiring). ``pp``: the preview's params (default PREVIEW, or
+    DUTY_FF with ``duty_ff``); ``loops``: a dict that receives the outer and inner loop."""
     sim = ChamberSim(plant, dt_s=1.0, ambient_c=20.0, seed=seed, initial_air_c=float(ref[0]),
                      **(IDEAL if ideal else {}))
     if plant_models is not None:        # the identified plant with other constants
@@ -43,7 +44,7 @@ def run(ref, *, preview, plant='fopdt', plant_models=None, ideal=True, seed=0, t
         sim.plant.reset(20.0, face_c=20.0, air_c=float(ref[0]))
     face = FaceLoop(PARAMS.face)
     face.set_neutral(20.0)
-    pp = DUTY_FF if duty_ff else PREVIEW
+    pp = pp or (DUTY_FF if duty_ff else PREVIEW)
     outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(pp) if preview else None)
     inner = PreviewFaceLoop(face, PreviewFeedforward(pp) if duty_ff else None)
     h = pp.horizon_samples + 1
@@ -58,6 +59,8 @@ def run(ref, *, preview, plant='fopdt', plant_models=None, ideal=True, seed=0, t
         d = inner.step(float(k), pad[k:k + h], f, s.face_c)
         air[k], duty[k] = s.air_true_c, d
         sim.apply(d)
+    if loops is not None:
+        loops.update(outer=outer, inner=inner)
     return air, duty
 
 
@@ -421,3 +424,90 @@ def test_face_preview_off_is_the_bare_face_loop_bit_for_bit():
         assert da == db
         sim_a.apply(da)
         sim_b.apply(db)
+
+
+# --- the measured look-ahead (PreviewParams.measured_lookahead) --------------------------
+
+DEFAULT_TRIAL = PreviewParams.default_trial(PARAMS)
+
+
+def test_the_default_trial_measures_the_look_ahead():
+    assert DEFAULT_TRIAL.measured_lookahead and DEFAULT_TRIAL.duty_feedforward
+    assert not PREVIEW.measured_lookahead and not DUTY_FF.measured_lookahead
+
+
+def test_measured_lookahead_schedule_by_hand():
+    """A swing of the reference ahead above 2 K holds the model's look-ahead (cooling 242.35 s,
+    heating 1.386 x 216.6 = 300 s) until 900 s after it, then ramps over 300 s to the far
+    look-ahead: the lags times the measured scale, never below the face dead times
+    (cooling 60 s, heating 49.8 s)."""
+    ff = PreviewFeedforward(DEFAULT_TRIAL)
+    lag_h, lag_c = DEFAULT_TRIAL.heating_lag_s, DEFAULT_TRIAL.cooling_lag_s
+    assert lag_h == pytest.approx(300.0, abs=0.05) and lag_c == pytest.approx(242.35, abs=0.01)
+    n = DEFAULT_TRIAL.horizon_samples + 1
+    swing = np.linspace(4.0, 6.5, n)          # 2.5 K ahead
+    flat = np.full(n, 4.0)
+    ff.far_scale = 0.25
+    assert ff.lookahead_s(0.0, swing) == (lag_h, lag_c)
+    assert ff.schedule_weight == 1.0
+    assert ff.lookahead_s(900.0, flat) == (lag_h, lag_c)
+    far_h, far_c = max(0.25 * lag_h, 49.8), max(0.25 * lag_c, 60.0)      # 75 s, 60.6 s
+    got = ff.lookahead_s(1050.0, flat)
+    assert ff.schedule_weight == pytest.approx(0.5)
+    assert got == pytest.approx((0.5 * lag_h + 0.5 * far_h, 0.5 * lag_c + 0.5 * far_c))
+    assert ff.lookahead_s(1200.0, flat) == pytest.approx((0.25 * lag_h, 0.25 * lag_c))
+    ff.far_scale = 0.1                        # below the dead times: the dead times
+    assert ff.lookahead_s(1300.0, flat) == pytest.approx((49.8, 60.0))
+    ff.far_scale = 1.0                        # no estimate, or not faster than the model
+    assert ff.lookahead_s(1400.0, flat) == (lag_h, lag_c)
+    assert ff.lookahead_s(1500.0, swing) == (lag_h, lag_c)
+    plain = PreviewFeedforward(DUTY_FF)
+    assert plain.lookahead_s(1600.0, flat) == (DUTY_FF.heating_lag_s, DUTY_FF.cooling_lag_s)
+
+
+def test_until_there_is_an_estimate_the_default_trial_is_the_model_look_ahead_bit_for_bit():
+    """The first 40 min of the trace (the estimate needs an hour of usable samples): the
+    default trial gives the samples of the same preview with measured_lookahead off."""
+    ref = trace(19.0, 40 / 60)
+    loops = {}
+    air_m, duty_m = run(ref, preview=True, duty_ff=True, pp=DEFAULT_TRIAL, ideal=False,
+                        loops=loops)
+    assert loops['outer'].measured_delay_s is None
+    air_p, duty_p = run(ref, preview=True, duty_ff=True,
+                        pp=replace(DEFAULT_TRIAL, measured_lookahead=False), ideal=False)
+    assert np.array_equal(air_m, air_p) and np.array_equal(duty_m, duty_p)
+
+
+def chilled_ripple(hours):
+    """A chilled room's compressor ripple (27 min, +-0.4 degC on a 6-h swing of +-0.3 degC
+    around 4 degC), logged at 60 s and 0.1 degC, at 1-s samples."""
+    t = np.arange(0.0, hours * 3600 + 60, 60.0)
+    v = np.round(4 + 0.4 * np.sin(2 * np.pi * t / 1620) + 0.3 * np.sin(2 * np.pi * t / 21600), 1)
+    return np.interp(np.arange(hours * 3600 + 1.0), t, v)
+
+
+def test_the_measured_look_ahead_follows_the_chamber_not_the_model():
+    """On a chilled ripple (8 h from rest, sensors with noise): the physical chamber's face
+    loop closes about four times faster than the model says (fitted 54 s against 242 s), and
+    the estimate says so (below 150 s), which shortens the look-ahead on the quiet trace and
+    cuts the error by more than a quarter (12 h, measured: 0.221 -> 0.102 degC); on the
+    model itself (the fopdt plant) the estimate stays at or above the model's lag (or there
+    is none), and the figures stay within 3 % of the model's look-ahead."""
+    ref = chilled_ripple(8.0)
+    model = replace(DEFAULT_TRIAL, measured_lookahead=False)
+    out = {}
+    for plant in ('physical', 'fopdt'):
+        loops = {}
+        air_m, _ = run(ref, preview=True, duty_ff=True, pp=DEFAULT_TRIAL, plant=plant,
+                       ideal=False, loops=loops)
+        air_p, _ = run(ref, preview=True, duty_ff=True, pp=model, plant=plant, ideal=False)
+        part = slice(2 * 3600, None)            # after the pull-down from 20 degC
+        out[plant] = (loops['outer'].measured_delay_s,
+                      np.abs(air_m - ref)[part].mean(), np.abs(air_p - ref)[part].mean())
+    print('measured delay, MAE measured look-ahead, MAE model look-ahead:', out)
+    est, mae_m, mae_p = out['physical']
+    assert est is not None and est < 150.0
+    assert mae_m < 0.75 * mae_p
+    est, mae_m, mae_p = out['fopdt']
+    assert est is None or est >= 0.95 * DEFAULT_TRIAL.cooling_lag_s
+    assert mae_m <= 1.03 * mae_p

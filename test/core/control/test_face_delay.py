@@ -1,0 +1,128 @@
+"""The face loop's measured delay (core/control/face_delay.py): the online fit of a
+first-order lag with a dead time from the face reference sent and the face read."""
+import math
+
+import numpy as np
+import pytest
+
+from peltier_chamber.core.control.face_delay import FaceDelayEstimator, FaceDelayParams
+from peltier_chamber.core.errors import ConfigError
+
+
+def fopdt_response(u, tau_s, delay_s, y0=0.0):
+    """The exact ZOH response at 1 s of e^(-L s)/(tau s + 1) to u (u held before its start)."""
+    a = math.exp(-1.0 / tau_s)
+    y = np.empty_like(u)
+    x = y0
+    for k in range(u.size):
+        y[k] = x
+        x = a * x + (1.0 - a) * u[max(k - int(delay_s), 0)]
+    return y
+
+
+def ripple(n, seed=0):
+    """A face reference with content at several periods: a 27-min sine, a 9-min one and
+    random 5-min steps, around -8 degC."""
+    t = np.arange(n, dtype=float)
+    steps = np.repeat(np.random.default_rng(seed).normal(0.0, 0.8, n // 300 + 1), 300)[:n]
+    return -8.0 + 2.0 * np.sin(2 * np.pi * t / 1620) + 0.7 * np.sin(2 * np.pi * t / 540) + steps
+
+
+def feed(est, u, y, usable=True):
+    out = None
+    for k in range(u.size):
+        out = est.step(float(u[k]), float(y[k]), usable)
+    return out
+
+
+def test_it_finds_the_candidate_of_the_loop_it_watches():
+    """A loop that is exactly one candidate (tau 60 s, L 20 s) is found: its prediction error
+    is 0, every other candidate's is not, so the estimate is 60 + 20 = 80 s from its first
+    value on (the smoothing filters a constant)."""
+    u = ripple(4 * 3600)
+    y = fopdt_response(u, 60.0, 20.0, y0=u[0])
+    est = FaceDelayEstimator()
+    assert feed(est, u, y) == 80.0
+
+
+def test_sensor_noise_does_not_pull_it_to_a_short_lag():
+    """With 0.05 degC of white noise on the face (twice the face sensor's), the H-step
+    predictor still picks the loop's neighbourhood: within one grid step of 245 s (tau 200,
+    L 45) and of 80 s; a one-step fit would prefer the shortest lag."""
+    rng = np.random.default_rng(1)
+    for tau, delay, lo, hi in ((200.0, 45.0, 200.0, 290.0), (60.0, 20.0, 60.0, 100.0)):
+        u = ripple(6 * 3600, seed=2)
+        y = fopdt_response(u, tau, delay, y0=u[0]) + rng.normal(0.0, 0.05, u.size)
+        est = FaceDelayEstimator()
+        got = feed(est, u, y)
+        assert lo <= got <= hi, (tau, delay, got)
+
+
+def test_no_estimate_before_an_hour_of_usable_samples():
+    """The first prediction needs a window (H 120 s + the longest dead time 100 s + 1 sample)
+    of usable samples; then 3600 scored samples reach the evidence of an hour
+    ((1 - e^(-3600/10800)) / (1 - e^(-1/10800)) in weight). Unusable samples do not count.
+    (Every sample is scored with min_spread_c 0.)"""
+    p = FaceDelayParams(min_spread_c=0.0)
+    window = 120 + 100 + 1
+    u = ripple(window + 3700)
+    y = fopdt_response(u, 60.0, 20.0, y0=u[0])
+    est = FaceDelayEstimator(p)
+    feed(est, u[:500], y[:500], usable=False)
+    assert est.estimate_s is None and est.evidence_s == 0.0
+    est = FaceDelayEstimator(p)
+    f = math.exp(-1 / 10800)
+    assert feed(est, u[:window + 3599], y[:window + 3599]) is None     # 3599 scored
+    assert est.evidence_s == pytest.approx((1 - f ** 3599) / (1 - f), rel=1e-9)
+    assert feed(est, u[window + 3599:window + 3601], y[window + 3599:window + 3601]) == 80.0
+
+
+def test_it_freezes_while_samples_are_unusable_and_restarts_its_data_on_nan():
+    u = ripple(3 * 3600)
+    y = fopdt_response(u, 60.0, 20.0, y0=u[0])
+    est = FaceDelayEstimator()
+    assert feed(est, u, y) == 80.0
+    weight = est.evidence_s
+    # another loop, but every sample unusable (saturated): nothing changes
+    y2 = fopdt_response(u, 320.0, 80.0, y0=u[0])
+    assert feed(est, u, y2, usable=False) == 80.0
+    assert est.evidence_s == weight
+    # a NaN restarts the data: the next window of samples is not scored
+    est.step(math.nan, -8.0, True)
+    feed(est, u[:221], y[:221])
+    assert est.evidence_s == weight
+    est.step(float(u[221]), float(y[221]), True)
+    assert est.evidence_s > weight
+
+
+def test_it_follows_a_loop_that_changes():
+    """After 3 h of a fast loop (80 s), 6 h of a slow one (tau 200 s, L 45 s): the estimate
+    rises without overshoot as the score's 3-h memory forgets the first loop, and ends within
+    one step of the grid's mean delays below 245 s (230 s, tau 200 + L 30)."""
+    u = ripple(9 * 3600, seed=3)
+    fast = fopdt_response(u[:3 * 3600], 60.0, 20.0, y0=u[0])
+    est = FaceDelayEstimator()
+    assert feed(est, u[:3 * 3600], fast) == 80.0
+    slow = fopdt_response(u, 200.0, 45.0, y0=u[0])[3 * 3600:]
+    got = [est.step(float(a), float(b), True) for a, b in zip(u[3 * 3600:], slow)]
+    assert np.all(np.diff(got) >= 0.0) and max(got) <= 245.0
+    assert 228.0 <= got[-1] <= 245.0
+
+
+def test_bad_parameters_are_refused_by_name():
+    with pytest.raises(ConfigError, match='horizon_s'):
+        FaceDelayParams(horizon_s=0.0)
+    with pytest.raises(ConfigError, match='min_evidence_s'):
+        FaceDelayParams(min_evidence_s=20000.0)
+    with pytest.raises(ConfigError, match='taus_s'):
+        FaceDelayParams(taus_s=(10.0, -1.0))
+
+
+def test_a_hold_is_not_evidence():
+    """A face reference that does not move (a hold) with sensor noise on the face: every
+    candidate predicts the same face, no sample is scored, and there is no estimate after
+    6 h (the noise alone would pick a candidate at random)."""
+    u = np.full(6 * 3600, -8.0)
+    y = u + np.random.default_rng(4).normal(0.0, 0.05, u.size)
+    est = FaceDelayEstimator()
+    assert feed(est, u, y) is None and est.evidence_s == 0.0
