@@ -12,6 +12,12 @@ step becomes a finite pulse instead of an impulse), clamped to the face the cham
 its reference with a lag, so the face reference sent now is f* looked ahead by that lag: the
 mean delay of the inner closed loop (:func:`face_loop_lag_s`).
 
+With ``measured_lookahead`` (the default trial) that look-ahead is scheduled: the model's lag
+near swings of the reference ahead (warm events, defrosts), and on quiet parts the lag scaled
+by the face loop's *measured* mean delay over the model's
+(:class:`~.face_delay.FaceDelayEstimator`, fed by :class:`PreviewAirLoop`), which on a chamber
+whose face is faster than its model stops the feedforward leading every compressor ripple.
+
 Feedback around the nominal trajectory
 --------------------------------------
 Added to the outer loop's output as it is, the feedforward would be a disturbance to C_T's
