@@ -11,6 +11,7 @@ import time
 import pytest
 
 from peltier_chamber.cli import main as cli_main
+from peltier_chamber.core.errors import ConfigError
 from peltier_chamber.cli.common import describe_os_error, one_line_errors
 from test.nodes.graph_helpers import REPO, spin_until, stop, wait_for, write_profile
 
@@ -358,6 +359,29 @@ def test_params_file_applies_to_every_node_and_options_win(context, tmp_path):
         chamber.destroy()
 
 
+def test_precondition_in_a_params_file_is_the_trials(tmp_path):
+    """reference_player's precondition in a params file pre-conditions the trial (the player's
+    mode, plant_sim's end a profile's length after the start, trial.json's field), as
+    --precondition does; before, only the player held the reference and plant_sim ended the
+    trial before its profile started. A string is refused by name (bool('false') is True)."""
+    prof = write_profile(tmp_path / 'p.csv', [(0, 10), (3600, 12)])
+    ap = bringup.build_parser()
+    argv = ['--profile', prof]
+    base = bringup.specs_from_args(ap.parse_args(argv))[0]
+    assert base.precondition is False
+    f = tmp_path / 'pc.yaml'
+    f.write_text('/**/reference_player:\n  ros__parameters:\n    precondition: true\n')
+    spec = bringup.apply_params_files(base, [str(f)], bringup.given_options(ap, argv), [])
+    assert spec.precondition is True
+    params = spec.parameters()
+    assert params['reference_player']['precondition'] is True
+    assert params['plant_sim']['duration_from_profile_start'] is True
+    f.write_text('/**/reference_player:\n  ros__parameters:\n    precondition: "false"\n')
+    with pytest.raises(ConfigError, match=r"reference_player.precondition = 'false': must be "
+                                          r"true or false"):
+        bringup.apply_params_files(base, [str(f)], bringup.given_options(ap, argv), [])
+
+
 def test_the_bundled_chamber_params_file_is_accepted_by_every_node(context):
     from peltier_chamber.core.config import config_dir
     f = str(config_dir() / 'chamber.yaml')
@@ -415,6 +439,33 @@ def test_watch_rates_on_a_terminal_and_off_it():
             w.t_s['/chamber'] = 10.0 * i
             w.update()
         assert len(w.lines) == expected, (rtf, w.lines)
+
+
+def test_watch_counts_a_pre_conditioned_trial_by_its_profile():
+    """A pre-conditioned chamber's line: 0 % and "pre-conditioning" while the player holds the
+    first reference (the chamber's clock runs, the profile's does not), then the profile's
+    time against the profile's duration (it said 100 % and a negative ETA once the chamber
+    time passed the duration)."""
+    import io
+
+    class Node:
+        def create_subscription(self, *a):
+            pass
+
+        def create_timer(self, *a, **k):
+            pass
+    spec = bringup.ChamberSpec(duration_s=1000.0, initial_air_c=10.0, precondition=True)
+    now = [0.0]
+    w = bringup.ChamberWatch(Node(), [spec], stream=io.StringIO(), clock=lambda: now[0])
+    w.t_s['/chamber'] = 1500.0                 # chamber time: pre-conditioning for 1500 s
+    line = w.line(spec)
+    assert '  0.0 %  t = 00:00:00 of 00:16:40' in line and 'pre-conditioning' in line
+    w._on_player(spec, {'profile_time_s': '250.0', 'mode': 'profile'})
+    w.t_s['/chamber'] = 1750.0
+    line = w.line(spec)
+    assert ' 25.0 %  t = 00:04:10 of 00:16:40' in line and 'pre-conditioning' not in line
+    plain = bringup.replace(spec, precondition=False)     # chamber time, as before
+    assert ' 100.0 %' in w.line(plain) or '100.0 %' in w.line(plain)
 
 
 # --- loops: isolation and controller_set -----------------------------------------------------

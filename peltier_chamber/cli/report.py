@@ -28,6 +28,9 @@ def run(args) -> int:
     state = 'PARTIAL: ' + '; '.join(m['partial_reasons']) if m['partial'] else 'complete'
     if m['resumes']:
         state += f', resumed {len(m["resumes"])} time(s)'
+    if m.get('precondition'):
+        state += (f', after {m["precondition"]["duration_s"] / 3600:.2f} h of '
+                  'pre-conditioning (not in the metrics)')
     print(f'report: {args.out}/index.html ({m["samples"]:,} samples, {m["duration_h"]:.2f} h, '
           f'{state}): MAE {m["mae"]:.4f} °C, RMSE {m["rmse"]:.4f} °C, R² {m["r2"]:.4f}')
     return 0

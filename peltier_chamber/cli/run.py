@@ -240,7 +240,10 @@ def run(args) -> int:
         print(f'run: {s.namespace}: {tr.samples} samples in {tr.wall_s:.2f} s '
               f'({tr.steps_per_s:,.0f} steps/s, {tr.samples * s.dt_s / tr.wall_s:,.0f}x real '
               'time)' + (f'; metrics over the whole trial ({tr.metrics["samples"]} samples)'
-                         if plan else ''))
+                         if plan else '')
+              + (f'; the first {tr.metrics["precondition"]["samples"]} pre-conditioning '
+                 f'({tr.metrics["precondition"]["duration_s"] / 3600:.2f} h), not in the '
+                 'metrics' if tr.metrics.get('precondition') else ''))
         for key, label, unit in METRIC_LABELS:
             print(f'  {label:6s} {tr.metrics[key]:10.4f} {unit}')
     for bag in bags:

@@ -418,6 +418,13 @@ def given_options(ap: argparse.ArgumentParser, argv: list[str]) -> set[str]:
     return given
 
 
+def strict_bool(value) -> bool:
+    """A params file's true / false (YAML booleans; bool('false') would be True)."""
+    if isinstance(value, bool):
+        return value
+    raise ValueError(value)
+
+
 # (node, parameter) of a params file that is a field of the trial: (field, option, dest, to field)
 TRIAL_PARAMS = {
     ('reference_player', 'profile'): ('profile', '--profile', 'profile', str),
@@ -431,6 +438,8 @@ TRIAL_PARAMS = {
     ('plant_sim', 'load_mass_kg'): ('load_kg', '--load-kg', 'load_kg', float),
     ('plant_sim', 'duration_s'): ('duration_s', '--duration-h', 'duration_h', float),
     ('plant_sim', 'initial_air_c'): ('initial_air_c', None, None, float),
+    ('reference_player', 'precondition'): ('precondition', '--precondition', 'precondition',
+                                           strict_bool),
 }
 LOOPS = ('air_loop', 'face_loop')
 
@@ -476,8 +485,9 @@ def apply_params_files(spec: ChamberSpec, files: list[str], given: set[str],
                     name == 'initial_air_c' and math.isnan(value))   # the node's "not set"
                 fields_[name] = None if unset else value
             except (TypeError, ValueError):
+                what = 'true or false' if conv is strict_bool else conv.__name__
                 raise ConfigError(f'params file: {node}.{key} = {value!r}: must be '
-                                  f'{conv.__name__}') from None
+                                  f'{what}') from None
     sets = {extra[n].get('controller_set') for n in LOOPS if n in extra}
     if 'controller' not in given and len(sets) == 1 and None not in sets:
         fields_['controller_set'] = sets.pop()       # both loops: the trial's set
@@ -786,23 +796,36 @@ class ChamberWatch:
                 self.complete[s.namespace] = True
         return all(self.complete.values())
 
+    def _trial_t(self, s: ChamberSpec) -> float:
+        """Where the trial is: the chamber's time, or for a pre-conditioned chamber its
+        profile's time (0 while it pre-conditions: the duration is the profile's)."""
+        if s.precondition and s.plant != 'hardware':
+            pt = self.profile_time_s[s.namespace]
+            if self.complete[s.namespace]:
+                return s.duration_s
+            return max(pt, 0.0) if math.isfinite(pt) else 0.0
+        return self.t_s[s.namespace]
+
     def line(self, s: ChamberSpec) -> str:
         from .trial import format_duration
         ns = s.namespace
-        t, total = self.t_s[ns], max(s.duration_s, 1e-9)
+        t, total = self._trial_t(s), max(s.duration_s, 1e-9)
         k0, w0 = self._first.get(ns, (0, self.start))
         wall = self.clock() - w0
         rate = (self.samples[ns] - k0) / wall if wall > 0 else 0.0
         sim_rate = rate * s.dt_s
         eta = (total - t) / sim_rate if sim_rate > 0 else math.inf
         state = 'complete' if self.complete[ns] else f'ETA {format_duration(eta)}'
+        if (s.precondition and not self.complete[ns]
+                and not math.isfinite(self.profile_time_s[ns])):
+            state = 'pre-conditioning (the profile starts once the air has settled)'
         return (f'{ns}: {min(100.0, 100.0 * t / total):5.1f} %  t = {format_duration(t)} of '
                 f'{format_duration(total)}  {rate:,.0f} samples/s  {state}')
 
     def update(self, final: bool = False) -> None:
         now = self.clock()
         due = now - self._last_line >= self.period_s
-        deciles = {s.namespace: int(10 * self.t_s[s.namespace] / max(s.duration_s, 1e-9))
+        deciles = {s.namespace: int(10 * self._trial_t(s) / max(s.duration_s, 1e-9))
                    for s in self.specs}
         new_decile = any(deciles[n] > self._decile[n] for n in deciles)
         if final and not self.tty and not new_decile and self.lines and all(

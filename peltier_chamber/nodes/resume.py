@@ -122,6 +122,7 @@ class ResumePlan:
     chamber_time_s: float = math.nan   # the profile clock reads profile_time_s at this time
     wall_time_s: float = math.nan      # hardware: UTC time of chamber_time_s (reboot fallback)
     hardware: bool = False
+    precondition_samples: int = 0      # a pre-conditioned trial: its samples before the profile
 
     @property
     def t_s(self) -> float:
@@ -410,7 +411,8 @@ def _scan(parts: list[Path], spec: ChamberSpec):
     from ..recording.bag import make_typestore
     ns = spec.namespace.rstrip('/')
     state_topic = f'{ns}/face_loop/state'
-    topics = {f'{ns}/{n}' for n in STAMPED} | {state_topic, '/diagnostics'}
+    start_topic = f'{ns}/profile_start'
+    topics = {f'{ns}/{n}' for n in STAMPED} | {state_topic, start_topic, '/diagnostics'}
     dt = spec.dt_s
     store = make_typestore()
     pending: dict[int, list] = {}
@@ -421,6 +423,9 @@ def _scan(parts: list[Path], spec: ChamberSpec):
     replay = _Replay(spec) if spec.plant != 'hardware' else None   # the device was the plant
     plant_diags, player_diags = [], []
     index = {f'{ns}/{n}': i for i, n in enumerate(STAMPED)}
+    # a pre-conditioned trial: the chamber time its profile started (the player's latched
+    # profile_start); the samples before it are the pre-conditioning, not in the metrics
+    scored = _ProfilePart(spec.precondition)
     for part in parts:                       # each part opens on its own
         try:
             with AnyReader([part], default_typestore=store):
@@ -435,6 +440,9 @@ def _scan(parts: list[Path], spec: ChamberSpec):
                 for conn, t_ns, raw in reader.messages(connections=conns):
                     msg = reader.deserialize(raw, conn.msgtype)
                     topic = conn.topic
+                    if topic == start_topic:
+                        scored.set_start(float(msg.data))
+                        continue
                     if topic == '/diagnostics':
                         for st in msg.status:
                             if st.name == f'{ns}/plant_sim':
@@ -457,7 +465,7 @@ def _scan(parts: list[Path], spec: ChamberSpec):
                         t_k = msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9
                         tail.append((k, row[0], row[1], t_k))
                         if len(tail) > 64:            # held back: k_r may fall among them
-                            metrics.add(*tail.popleft()[1:3])
+                            scored.add(metrics, tail.popleft())
                         last_aligned = max(last_aligned, k)
                     if len(pending) > 8192:          # a topic that dropped out: bounded
                         for old in sorted(pending)[:4096]:
@@ -467,7 +475,29 @@ def _scan(parts: list[Path], spec: ChamberSpec):
         except Exception as exc:  # noqa: BLE001 - any reader failure is a damaged part
             _refuse(parts[0].parent, f'damaged part (the parts do not read to their end: '
                     f'{type(exc).__name__}: {exc})')
-    return metrics, tail, min(last_aligned, last_duty), replay, plant_diags, player_diags
+    return (metrics, tail, min(last_aligned, last_duty), replay, plant_diags, player_diags,
+            scored)
+
+
+class _ProfilePart:
+    """Which aligned samples a resume's whole-trial metrics take: every one, or for a
+    pre-conditioned trial those from the profile's start on (the others are counted)."""
+
+    def __init__(self, precondition: bool) -> None:
+        self.precondition = precondition
+        self.start_s: float | None = None
+        self.pre_samples = 0
+
+    def set_start(self, t_s: float) -> None:
+        if self.start_s is None and math.isfinite(t_s):
+            self.start_s = t_s
+
+    def add(self, metrics: StreamingMetrics, sample) -> None:
+        """``sample``: (k, reference, air, t_s), as the scan holds it."""
+        if self.precondition and (self.start_s is None or sample[3] < self.start_s):
+            self.pre_samples += 1
+        else:
+            metrics.add(sample[1], sample[2])
 
 
 def _profile_offset(player_diags, folder: Path, dt: float) -> float:
@@ -562,23 +592,29 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
     except PeltierChamberError as exc:
         _refuse(prof, str(exc))
     complete, unclosed, next_part = _parts(folder, known_unclosed(info))
-    metrics, tail, last, replay, plant_diags, player_diags = _scan(complete, spec)
+    metrics, tail, last, replay, plant_diags, player_diags, scored = _scan(complete, spec)
     if last < 0:
         _refuse(folder, 'the complete parts hold no whole sample (air, face, reference, face '
                 'reference, duty) to resume from')
     k_r = last + 1
     dt = spec.dt_s
-    offset = _profile_offset(player_diags, folder, dt)
+    # the profile started at the recorded profile_start (a pre-conditioned trial), else where
+    # the player's last diagnostics place its clock
+    offset = (scored.start_s if scored.start_s is not None
+              else _profile_offset(player_diags, folder, dt))
     if hardware:
         plan = _plan_hardware(folder, spec, info, complete, tail, last, offset, now_utc_s)
     else:
-        if k_r >= spec.samples:
+        # the profile's samples done (a pre-conditioned trial's chamber samples less its
+        # pre-conditioning)
+        if k_r - int(round(offset / dt)) >= spec.samples:
             _refuse(folder, f'nothing to resume: the trial is complete ({spec.samples} '
                     'samples)')
         plan = _plan_simulated(folder, spec, k_r, replay, plant_diags, offset)
-    for k, ref, air_c, _ in tail:            # the last aligned samples, before k_r only
-        if k < plan.first_sample:
-            metrics.add(ref, air_c)
+    for sample in tail:                      # the last aligned samples, before k_r only
+        if sample[0] < plan.first_sample:
+            scored.add(metrics, sample)
+    plan.precondition_samples = scored.pre_samples
     plan.next_part = next_part
     plan.complete_parts = [p.name for p in complete]
     plan.unclosed_parts = [p.name for p in unclosed]

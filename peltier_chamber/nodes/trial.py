@@ -76,6 +76,7 @@ class Progress:
         self.clock = clock
         self.period_s = period_s
         self.start = clock()
+        self._created = self.start
         self._last = -math.inf
         self._decile = int(10 * first / self.total)
         self.lines = 0
@@ -91,8 +92,27 @@ class Progress:
         return (f'run: {100.0 * done / self.total:5.1f} %  t = {t}'
                 f'  {rate:,.0f} steps/s  ETA {format_duration(eta)}  MAE {mae}')
 
-    def update(self, done: int, mae_c: float) -> None:
+    def restart_at(self, first: int) -> None:
+        """Count the rate, the ETA and the 10-% lines from ``first`` samples done, now (a
+        pre-conditioned trial: from its profile's first sample in this run)."""
+        self.first = first
+        self.start = self.clock()
+        self._decile = int(10 * first / self.total)
+
+    def update(self, done: int, mae_c: float, preconditioning: bool = False) -> None:
+        """``preconditioning``: a chamber has not started its profile (the tty line says so;
+        the 10-% lines count the profile only)."""
         now = self.clock()
+        if preconditioning:
+            if self.mode == 'tty' and now - self._last >= self.period_s:
+                self._last = now
+                self.stream.write('\r' + f'run: pre-conditioning (holding the first '
+                                  f'reference until the air settles), '
+                                  f'{format_duration(now - self._created)} of wall time'
+                                  + '\x1b[K')
+                self.stream.flush()
+                self.lines += 1
+            return
         if self.mode == 'tty':
             if now - self._last >= self.period_s:
                 self._last = now
@@ -139,6 +159,26 @@ def _samples(monitor, spec, n: int) -> int:
     return n + int(round(start / 1e9 / spec.dt_s))
 
 
+def _profile_done(monitor, spec, k0: int, dt_s: float) -> int | None:
+    """Samples of the profile done (the progress, the interrupted line): the chamber's
+    samples, less the pre-conditioning once the player has said where the profile starts;
+    None while a pre-conditioned chamber has not started its profile."""
+    done = k0 + monitor.count()
+    if not spec.precondition:
+        return done
+    start = monitor.aligner.profile_start_ns
+    if start is None:
+        return None
+    return max(done - int(round(start / 1e9 / dt_s)), 0)
+
+
+def _progress_of(monitors, specs, firsts, dts) -> tuple[int, bool]:
+    """(profile samples done over every chamber, whether one is still pre-conditioning).
+    ``dts``: each spec's sample time (``ChamberSpec.dt_s`` reads the config files)."""
+    done = [_profile_done(m, s, k0, dt) for m, s, k0, dt in zip(monitors, specs, firsts, dts)]
+    return sum(d or 0 for d in done), any(d is None for d in done)
+
+
 def _check(chambers) -> None:
     bad = [f for c in chambers for f in c.failed()]
     if bad:
@@ -173,6 +213,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
     specs = [s.resolved() for s in specs]
     plans = list(resume) if resume else [None] * len(specs)
     firsts = [p.first_sample if p else 0 for p in plans]
+    dts = [s.dt_s for s in specs]
     totals = [s.samples for s in specs]
     expected = [n - k0 for n, k0 in zip(totals, firsts)]
     context = rclpy.Context()
@@ -243,6 +284,8 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         else:
             mode = _progress_mode(progress)
             prog = Progress(mode, sum(totals), specs[0].dt_s, sum(firsts)) if mode else None
+            started = False             # the profile's first sample of this run is known
+            precond = any(sp.precondition for sp in specs)
         if on_started is not None:
             on_started(chambers)
         while True:
@@ -266,8 +309,15 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 raise TimeoutError(f'trial did not finish within {timeout_s} s of wall time '
                                    f'({[m.count() for m in monitors]} of {expected} samples)')
             if prog is not None:
-                prog.update(sum(firsts) + sum(m.count() for m in monitors),
-                            _trial_mae_c(monitors[0], plans[0]))
+                done, pre = _progress_of(monitors, specs, firsts, dts)
+                if not isinstance(prog, Progress):
+                    prog.update(done, _trial_mae_c(monitors[0], plans[0]))
+                    continue
+                if precond and (pre or not started):
+                    # the profile's first sample of this run: the rate counts from there
+                    prog.restart_at(done)
+                    started = not pre
+                prog.update(done, _trial_mae_c(monitors[0], plans[0]), preconditioning=pre)
         wall = time.perf_counter() - start
         if recorders:                # let the recorder take the messages still queued
             quiet_until = time.perf_counter() + 0.3
@@ -279,7 +329,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         for m in monitors:
             m.finish()
         if prog is not None:
-            prog.close(sum(firsts) + sum(m.count() for m in monitors),
+            prog.close(_progress_of(monitors, specs, firsts, dts)[0],
                        _trial_mae_c(monitors[0], plans[0]))
         for m in monitors:
             if m.tap.lost:
@@ -301,15 +351,18 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 metrics = trial_metrics(series['air_temperature'][part],
                                         series['reference'][part])
             if al.profile_start_ns is not None and s.precondition:
+                # a resume: the pre-conditioning was in the trial's earlier parts
                 metrics['precondition'] = {'duration_s': al.profile_start_ns / 1e9,
-                                           'samples': al.precondition_samples}
+                                           'samples': al.precondition_samples + (
+                                               plan.precondition_samples if plan else 0)}
             out.append(GraphTrial(s, series, metrics, wall, al.aligned, streamed,
                                   al.decimated(), k0, al.incomplete, al.late, acc))
         return out
     except KeyboardInterrupt as exc:
         # where the (first) trial stood, for run's "interrupted" line: (samples done, of, dt)
         if monitors:
-            exc.trial_position = (firsts[0] + monitors[0].count(), totals[0], specs[0].dt_s)
+            exc.trial_position = (_profile_done(monitors[0], specs[0], firsts[0], dts[0]) or 0,
+                                  totals[0], specs[0].dt_s)
         raise
     finally:
         # every node is released even when Ctrl-C lands in one of the destroys (a recorder

@@ -49,12 +49,13 @@ def prepare_out(out) -> Path:
 
 
 def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
-                       sample_time_s: float, gaps=()) -> dict:
+                       sample_time_s: float, gaps=(), profile_start_s=None) -> dict:
     """Whether the recorded trial is whole, and if not why: the parts that were never closed,
     a trial that did not reach its end, a recorder that stopped on an error, a gap of a resume
     (:mod:`.gaps`: one line each, start, end, length); and the samples each topic is missing
     against the sample grid from the first to the last sample, the gaps' samples counted
-    apart (``gap_missing_samples``)."""
+    apart (``gap_missing_samples``). ``profile_start_s``: a pre-conditioned trial's profile
+    start (the planned duration is the profile part's)."""
     reasons = [gap_line(g) for g in gaps]
     # a part a resume found unclosed and continued after is not missing from the trial (its
     # samples were simulated again; on hardware they are the resume's gap, told above)
@@ -73,7 +74,9 @@ def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
     ended = flags.get('trial_complete') or flags.get('profile_complete')
     if not ended:
         if planned_s:
-            reasons.append(f'interrupted: {span_s / 3600:.2f} h of the planned '
+            done_s = (last_ns / 1e9 - profile_start_s if profile_start_s is not None and rows
+                      else span_s)
+            reasons.append(f'interrupted: {done_s / 3600:.2f} h of the planned '
                            f'{planned_s / 3600:.2f} h recorded, the trial never reported '
                            'its end (trial_complete / profile_complete)')
         else:
@@ -99,6 +102,24 @@ def trial_completeness(scan: BagScan, flags: dict, rows: int, first_ns, last_ns,
             'parts': len(scan.parts), 'unclosed_parts': [p.name for p in scan.unclosed]}
 
 
+def profile_start_s(scan: BagScan) -> float | None:
+    """A pre-conditioned trial (``trial.json`` ``precondition``): the chamber time its profile
+    started, from the reference player's latched ``profile_start`` in the bag (the first one:
+    a resume publishes the same again); None for a trial without pre-conditioning, and for one
+    whose profile never started."""
+    if not scan.info.get('precondition'):
+        return None
+    for part in scan.parts:
+        events = read_events(scan, part, names=('profile_start',))
+        try:
+            for _t_ns, _name, value in events:
+                if math.isfinite(value):
+                    return float(value)
+        finally:
+            events.close()
+    return None
+
+
 def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     """The trial's accumulator and the ``metrics.json`` dictionary."""
     # the record's bins start at the first air sample (not at the parts' first message: a bag
@@ -108,11 +129,16 @@ def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     first = next(events, None)
     events.close()
     gaps = trial_gaps(scan)
-    plan = Plan(first[0] / 1e9 if first else scan.start_ns / 1e9, 1.0, cuts=cut_times(gaps))
+    start_s = profile_start_s(scan)
+    plan = Plan(first[0] / 1e9 if first else scan.start_ns / 1e9, 1.0, cuts=cut_times(gaps),
+                profile_start_s=-math.inf if start_s is None else start_s)
     acc, power, n_power, flags, incomplete = summarise_bag(scan, plan, jobs=jobs,
                                                            csv_dir=csv_dir)
     if acc.rows < 2:
         raise DataError(f'bag {scan.root}: fewer than 2 samples with both reference and air')
+    if acc.track.samples < 2:
+        raise DataError(f'bag {scan.root}: the trial was pre-conditioning and its profile '
+                        'never started (no profile_start): no profile samples to score')
     m = acc.track.result()
     idx = acc.index.indices()
     m.update(idx)
@@ -120,12 +146,17 @@ def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     m['sample_time_s'] = h
     m['cumulative_abs_duty_h'] = acc.abs_duty.value * h / 3600.0
     m['duration_h'] = (acc.last_ns - acc.first_ns) / 3.6e12
+    if start_s is not None:             # the profile part's; the pre-conditioning apart
+        m['duration_h'] = (acc.last_ns / 1e9 - start_s) / 3600.0
+        m['precondition'] = {'duration_s': start_s - acc.first_ns / 1e9,
+                             'samples': acc.pre_rows}
     if n_power:                                   # simulation: the plant's electrical power
         m['electrical_energy_wh'] = power.value * h / 3600.0
     m['regression_air_on_reference'] = acc.track.regression()
     m['regression_face_on_air'] = acc.face_fit.result()
     m['medae_resolution_c'] = acc.track.hist.bin_c / 2
-    m.update(trial_completeness(scan, flags, acc.rows, acc.first_ns, acc.last_ns, h, gaps))
+    m.update(trial_completeness(scan, flags, acc.rows, acc.first_ns, acc.last_ns, h, gaps,
+                                profile_start_s=start_s))
     m['incomplete_sample_times'] = incomplete
     return acc, plan, m
 

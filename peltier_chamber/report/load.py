@@ -131,7 +131,9 @@ def scan_bag(bag, namespace: str | None = None) -> BagScan:
         raise DataError(f'bag {root}: holds several chambers {spaces}: name one')
     else:
         ns = spaces[0] if spaces else info.get('namespace', '/chamber').rstrip('/')
-    topics = {n: (n if n.startswith('/') else f'{ns}/{n}') for n in READ}
+    # profile_start (a pre-conditioned trial: the chamber time its profile began) is read on
+    # its own (report.compute), not aligned into rows
+    topics = {n: (n if n.startswith('/') else f'{ns}/{n}') for n in READ + ('profile_start',)}
     missing = [n for n in NEEDED if topics[n] not in found]
     if missing:
         raise DataError(f'bag {root}: no messages on the topic(s) {list(missing)} (needed: '

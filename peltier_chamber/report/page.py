@@ -54,6 +54,11 @@ def write_page(out, bag, scan, m: dict, title: str, figs, notes, *, csv: bool = 
             f'at sample {r["first_sample"]:,} ({esc(str(r["wall_time_utc"] or "time unknown"))})'
             if isinstance(r['first_sample'], int) else 'once (sample unknown)'
             for r in m['resumes']) + ' (trial.json starts; docs/resume.md).</p>')
+    pc = m.get('precondition')
+    if pc:
+        status += (f'<p>Pre-conditioned for {pc["duration_s"] / 3600:.2f} h '
+                   f'({pc["samples"]:,} samples) before the profile started: shown in the '
+                   'figures, not in the metrics (docs/node_graph.md, "Pre-conditioning").</p>')
     miss = ', '.join(f'{esc(k)} {v:,}' for k, v in m['missing_samples'].items() if v)
     status += (f'<p>Samples missing against the {m["expected_samples"]:,}-sample grid: '
                f'{miss}.</p>' if miss else '<p>No topic is missing a sample.</p>')

@@ -32,6 +32,9 @@ class Plan:
     max_bins: int = 4000
     zoom_half_s: float = 3600.0
     cuts: tuple = ()            # (end_s, removed_s) of each gap (:func:`.gaps.cut_times`)
+    # a pre-conditioned trial: the metrics cover rows from this time on (the profile part);
+    # the record, the transients and the CSV keep every row
+    profile_start_s: float = -math.inf
 
     def index_time(self, t_s: np.ndarray) -> np.ndarray:
         """The time axis of the time-integral indices: each gap's length (less one sample
@@ -117,6 +120,8 @@ class TrialAccumulator:
         self.first_ns = None
         self.last_ns = None
         self.csv = csv
+        self.n_rows = 0                                 # every row (the metrics: the profile's)
+        self.pre_rows = 0                               # rows before the profile's start
 
     def add(self, t_ns: np.ndarray, v: np.ndarray) -> None:
         """A chunk of rows: times (ns) and the ``(n, 5)`` values of :class:`Aligner`."""
@@ -124,12 +129,17 @@ class TrialAccumulator:
             return
         t_s = t_ns / 1e9
         ref, air, face, fref, duty = v.T
-        self.track.add(ref, air)
-        self.index.add(ref, air, self.plan.index_time(t_s), 100.0 * duty)   # TV in % duty
-        self.face_fit.add(air, face)
         self.record.add(t_s, {'reference': ref, 'air': air, 'face': face,
                               'face_reference': fref, 'duty': duty, 'error': air - ref})
         self.transients.add(t_s, ref)
+        self.n_rows += t_s.size
+        if t_s[0] < self.plan.profile_start_s:          # pre-conditioning: not in the metrics
+            keep = t_s >= self.plan.profile_start_s
+            self.pre_rows += int(t_s.size - keep.sum())
+            t_s, ref, air, face, duty = t_s[keep], ref[keep], air[keep], face[keep], duty[keep]
+        self.track.add(ref, air)
+        self.index.add(ref, air, self.plan.index_time(t_s), 100.0 * duty)   # TV in % duty
+        self.face_fit.add(air, face)
         self.abs_duty.add(np.nansum(np.abs(duty)))
         self.present += np.isfinite(v).sum(axis=0)
         gaps = np.diff(t_ns, prepend=self.last_ns if self.last_ns is not None else t_ns[0])
@@ -138,7 +148,7 @@ class TrialAccumulator:
             self.first_ns = int(t_ns[0])
         self.last_ns = int(t_ns[-1])
         if self.csv is not None:
-            np.savetxt(self.csv, np.column_stack([t_s, v]), delimiter=',', fmt='%.9g')
+            np.savetxt(self.csv, np.column_stack([t_ns / 1e9, v]), delimiter=',', fmt='%.9g')
 
     def _count_spacing(self, gaps) -> None:
         vals, counts = np.unique(gaps, return_counts=True)
@@ -157,6 +167,8 @@ class TrialAccumulator:
         self.record.merge(other.record)
         self.transients.merge(other.transients)
         self.abs_duty.merge(other.abs_duty)
+        self.n_rows += other.n_rows
+        self.pre_rows += other.pre_rows
         self.present += other.present
         self.spacing.update(other.spacing)
         if self.last_ns is not None:
@@ -167,7 +179,8 @@ class TrialAccumulator:
 
     @property
     def rows(self) -> int:
-        return self.track.samples
+        """Every row, the pre-conditioning's included (the metrics count the profile's)."""
+        return self.n_rows
 
     def sample_time_s(self) -> float:
         """The median spacing of consecutive rows (the trial's sample time)."""

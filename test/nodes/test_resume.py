@@ -663,3 +663,58 @@ def test_chamber_bringup_refuses_a_resume_that_would_change_the_trial(killed, ca
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and line in err[0], err
     assert folder_digest(src) == before
+
+
+def profile_start_recorded(bag) -> bool:
+    """A closed part holds the player's profile_start and a later part is closed too (the
+    profile has samples in the complete parts)."""
+    from peltier_chamber.recording.bag import read_messages
+    parts = sorted(p for p in bag.glob('part_*') if (p / 'metadata.yaml').is_file())
+    for i, part in enumerate(parts):
+        try:
+            if any(True for _ in read_messages(part, topics=['/chamber/profile_start'])):
+                return len(parts) >= i + 3
+        except Exception:  # noqa: BLE001 - its metadata.yaml is being written: next time
+            return False
+    return False
+
+
+def test_a_pre_conditioned_trial_killed_in_its_profile_resumes_and_scores_the_profile(
+        tmp_path):
+    """run --precondition, SIGKILLed once its profile has started: the resume places the
+    profile clock at the recorded profile_start (before: refused as complete when the chamber
+    samples outnumbered the profile's, or as pre-conditioning), and the whole-trial metrics
+    cover the profile part only, the pre-conditioning counted apart: the samples of the
+    profile, the pre-conditioning's duration as the uninterrupted trial's (the engine's)."""
+    # a long hold where the kill lands (about 600 samples into the profile), a step after
+    prof = write_profile(tmp_path / 'p.csv', [(0, 8.0), (3000, 8.0), (3001, 12.0),
+                                              (3600, 12.0)])
+    bag = tmp_path / 'trial'
+    p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
+               '--precondition', '--flush-interval-s', '1', '--real-time-factor', '300'],
+              isolated_env())      # 300x: the 1-h profile takes 12 s, the kill lands in it
+    kill_when(p, lambda: profile_start_recorded(bag), 'the profile started in a closed part')
+    eng = simulate(TrialConfig(load_profile(prof), precondition=True))
+    start_k = int(round(eng.profile_start_s))
+    plan = plan_resume(bag)
+    assert plan.first_sample > start_k                      # killed in the profile part
+    assert plan.profile_time_s == pytest.approx(plan.first_sample - start_k)
+    assert plan.precondition_samples == start_k             # samples 0 .. start - 1
+    out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume', str(bag),
+                          '--json', '--flush-interval-s', '2'], env=isolated_env(), cwd=REPO,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    metrics = json.loads(out.stdout)
+    assert metrics['samples'] == 3601 == eng.metrics['samples']
+    assert metrics['precondition'] == {'duration_s': eng.profile_start_s, 'samples': start_k}
+    # (the MAE is not the engine's: the loops restart from rest at the resume; it is the
+    # MAE of the bag's own profile samples, the report's below)
+    progress = [ln for ln in out.stderr.splitlines() if ln.startswith('run: ') and '%' in ln]
+    assert progress[-1].startswith('run: 100.0 %  t = 01:00:00')
+    # the report of the bag scores the same part, the pre-conditioning apart
+    from peltier_chamber.report import write_report
+    m = write_report(bag, tmp_path / 'report', csv=False)
+    assert m['samples'] == 3601 and not m['partial'], m['partial_reasons']
+    assert m['mae'] == pytest.approx(metrics['mae'], abs=1e-9)
+    assert m['precondition']['duration_s'] == pytest.approx(eng.profile_start_s)
+    assert 'Pre-conditioned for' in (tmp_path / 'report' / 'index.html').read_text()
