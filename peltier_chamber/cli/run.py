@@ -81,8 +81,11 @@ def header(spec, processes: bool = False, plan=None) -> str:
             f'{s.controller_set}, plant {s.plant}, ambient {s.ambient_c} °C, seed {s.seed}'
             f'{", one process per node" if processes else ""}')
     if plan is not None:
+        where = ('pre-conditioning again: the profile had not started'
+                 if plan.preconditioning else
+                 f'profile time {plan.profile_time_s / 3600:.2f} h')
         line += (f'\n  resuming at sample {plan.first_sample} (t = {plan.t_s / 3600:.2f} h, '
-                 f'profile time {plan.profile_time_s / 3600:.2f} h) from '
+                 f'{where}) from '
                  f'{plan.complete_parts[-1]}; new parts from part_{plan.next_part:04d}'
                  + (f'; unclosed part left as it is: {", ".join(plan.unclosed_parts)}'
                     if plan.unclosed_parts else ''))

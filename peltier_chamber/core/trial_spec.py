@@ -40,7 +40,8 @@ class TrialSpec:
     profile's), initial air (None: the first reference), product load (kg), real-time factor
     (0: as fast as possible), preview feedforward on/off (on: the feedforward of the known
     trace in both loops, ``docs/tracking.md``; off: the paper's pure cascade), and
-    pre-conditioning on/off."""
+    pre-conditioning on/off (on: the chamber settles on the first reference before the
+    profile clock starts, ``docs/node_graph.md``; off: the profile starts at once)."""
 
     profile: str = ''
     controller_set: str = 'optimized'
@@ -137,8 +138,9 @@ class TrialSpec:
 DEFAULT = TrialSpec()
 
 # what a trial.json without the field ran with: the preview became a field (and the default,
-# 21 Dec 2026) after trials without it had been recorded with the pure cascade
-ABSENT_BEFORE = {'preview': False}
+# 21 Dec 2026) after trials without it had been recorded with the pure cascade; likewise
+# pre-conditioning (the default since 24 Dec 2026)
+ABSENT_BEFORE = {'preview': False, 'precondition': False}
 
 
 def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:
@@ -167,7 +169,9 @@ def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:
                     help="the paper's pure cascade, without the feedforward")
     ap.add_argument('--precondition', action='store_true',
                     help='bring the chamber to the first reference and hold it until settled '
-                    '(±0.2 °C for 10 min) before the profile clock starts')
+                    '(±0.2 °C for 10 min) before the profile clock starts (the default)')
+    ap.add_argument('--no-precondition', action='store_true',
+                    help='start the profile clock at once, from the chamber as it is')
 
 
 # the trial's fields a resume keeps as they were made, besides profile, controller and plant:
@@ -175,7 +179,6 @@ def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:
 KEPT_BY_A_RESUME = (('ambient_c', '--ambient', 'ambient'), ('seed', '--seed', 'seed'),
                     ('interpolation', '--interpolation', 'interpolation'),
                     ('load_kg', '--load-kg', 'load_kg'),
-                    ('precondition', '--precondition', 'precondition'),
                     ('duration_s', '--duration-h (in s)', 'duration_h'))
 
 
@@ -188,12 +191,17 @@ def kept_options_given(spec: TrialSpec, given) -> dict:
 
 
 def preview_flags_given(args) -> dict:
-    """``{'preview': (flag, value)}`` when the command gave ``--preview`` or ``--no-preview``
-    (store_true flags: set only when given), for ``plan_resume(..., given=...)``."""
+    """``{'preview': (flag, value), 'precondition': (flag, value)}`` for the on / off flag
+    pairs the command gave (``--preview`` / ``--no-preview``, ``--precondition`` /
+    ``--no-precondition``: store_true flags, set only when given), for
+    ``plan_resume(..., given=...)``."""
     out = {}
-    for flag, value in (('--preview', True), ('--no-preview', False)):
+    for field, flag, value in (('preview', '--preview', True),
+                               ('preview', '--no-preview', False),
+                               ('precondition', '--precondition', True),
+                               ('precondition', '--no-precondition', False)):
         if getattr(args, flag[2:].replace('-', '_'), False):
-            out['preview'] = (flag, value)
+            out[field] = (flag, value)
     return out
 
 
@@ -206,6 +214,8 @@ def spec_from_args(args, **extra) -> TrialSpec:
                      ambient_c=args.ambient, seed=args.seed, interpolation=args.interpolation,
                      duration_s=duration * 3600.0 if duration is not None else None,
                      load_kg=args.load_kg, preview=not args.no_preview,
-                     precondition=args.precondition,
+                     precondition=(False if getattr(args, 'no_precondition', False) else
+                                   True if getattr(args, 'precondition', False) else
+                                   DEFAULT.precondition),
                      real_time_factor=getattr(args, 'real_time_factor', DEFAULT.real_time_factor),
                      **extra)

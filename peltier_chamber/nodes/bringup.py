@@ -930,9 +930,11 @@ def _resume_specs(args, ap, argv, specs: list[ChamberSpec]) -> list[ChamberSpec]
     if warning:                       # the rest of the trial, on the disk as it is now
         print(f'chamber_bringup: warning: {warning}', file=sys.stderr, flush=True)
     # a resume continues a trial that had its start: the alarms are armed from its first
-    # sample (a restart every hour or two must not keep them blocked)
-    extra = {**plan.spec.extra, 'recorder': {'append': True},
-             'alarm_node': {**plan.spec.extra.get('alarm_node', {}), 'start_block_s': 0.0}}
+    # sample (a restart every hour or two must not keep them blocked); one that pre-conditions
+    # again keeps the start's blocking
+    extra = {**plan.spec.extra, 'recorder': {'append': True}}
+    if not plan.preconditioning:
+        extra['alarm_node'] = {**plan.spec.extra.get('alarm_node', {}), 'start_block_s': 0.0}
     if plan.hardware:
         extra['hardware_interface'] = {**extra.get('hardware_interface', {}), 'port': port}
     return [replace(plan.spec, bag=str(args.resume), log_level=s.log_level,

@@ -129,9 +129,19 @@ class ResumePlan:
         return self.first_sample * self.spec.dt_s
 
     @property
+    def preconditioning(self) -> bool:
+        """The trial stopped while it pre-conditioned (its profile had not started): the
+        resume pre-conditions again from the chamber's state, then plays the whole profile
+        (``profile_time_s`` NaN: the player's fresh start)."""
+        return math.isnan(self.profile_time_s)
+
+    @property
     def samples_left(self) -> int:
-        """Samples the resumed trial still records (its profile from ``profile_time_s`` on):
-        what the disk must still hold."""
+        """Samples the resumed trial still records (its profile from ``profile_time_s`` on;
+        all of it after a pre-conditioning, which adds its own): what the disk must still
+        hold."""
+        if self.preconditioning:
+            return self.spec.samples
         return max(int((self.spec.duration_s - self.profile_time_s) // self.spec.dt_s), 0) + 1
 
     # --- the start state of the resumed chamber: one path for every kind of chamber ----------
@@ -203,7 +213,8 @@ class ResumePlan:
         entry = {
             'kind': 'resume', 'wall_time_utc': utc_now(), 'command': command,
             'first_sample': self.first_sample, 't_s': self.t_s,
-            'profile_time_s': self.profile_time_s, 'first_part': f'part_{self.next_part:04d}',
+            'profile_time_s': _json_number(self.profile_time_s),
+            'first_part': f'part_{self.next_part:04d}',
             'complete_parts': self.complete_parts, 'unclosed_parts': self.unclosed_parts}
         if self.hardware:
             # the device was the plant: the profile clock continues from the last whole
@@ -489,7 +500,9 @@ class _ProfilePart:
         self.pre_samples = 0
 
     def set_start(self, t_s: float) -> None:
-        if self.start_s is None and math.isfinite(t_s):
+        # the player publishes profile_start in every trial: it splits only a pre-conditioned
+        # one (and the first is the start: a resume publishes it again)
+        if self.precondition and self.start_s is None and math.isfinite(t_s):
             self.start_s = t_s
 
     def add(self, metrics: StreamingMetrics, sample) -> None:
@@ -500,18 +513,18 @@ class _ProfilePart:
             metrics.add(sample[1], sample[2])
 
 
-def _profile_offset(player_diags, folder: Path, dt: float) -> float:
+def _profile_offset(player_diags, folder: Path, dt: float) -> float | None:
     """Chamber time of profile time 0 of the original trial's profile clock (holds included),
     from the reference player's last diagnostics (``sample_t_s`` - ``profile_time_s``: the
-    clock at its last update); refused when the player was paused or in a manual hold."""
+    clock at its last update); None when the player was pre-conditioning (the profile had not
+    started); refused when the player was paused or in a manual hold."""
     for v in reversed(player_diags):
         try:
             pt, t_d, mode = float(v['profile_time_s']), v['_t_s'], v.get('mode', 'profile')
         except (KeyError, ValueError):
             continue
         if mode == 'precondition':
-            _refuse(folder, 'the reference player last reported pre-conditioning: the trial '
-                    'stopped before its profile started (or just after): start it again')
+            return None
         if mode not in ('profile', 'complete'):
             _refuse(folder, f'the reference player was in mode {mode!r} (a pause or a manual '
                     'hold): a resume continues the profile clock of an uninterrupted '
@@ -598,16 +611,23 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
                 'reference, duty) to resume from')
     k_r = last + 1
     dt = spec.dt_s
-    # the profile started at the recorded profile_start (a pre-conditioned trial), else where
-    # the player's last diagnostics place its clock
-    offset = (scored.start_s if scored.start_s is not None
-              else _profile_offset(player_diags, folder, dt))
+    # where the player's last diagnostics place the profile clock (holds and pauses included);
+    # a pre-conditioned trial whose player last said pre-conditioning but whose profile_start
+    # is recorded started its profile just then
+    offset = _profile_offset(player_diags, folder, dt)
+    if offset is None:
+        offset = scored.start_s
+    if offset is None and hardware:
+        _refuse(folder, 'the reference player last reported pre-conditioning: the trial '
+                'stopped before its profile started: start it again (a simulated trial '
+                'pre-conditions again on --resume; the hardware resume places the profile '
+                'clock by the device\'s time, which a profile that never started lacks)')
     if hardware:
         plan = _plan_hardware(folder, spec, info, complete, tail, last, offset, now_utc_s)
     else:
         # the profile's samples done (a pre-conditioned trial's chamber samples less its
         # pre-conditioning)
-        if k_r - int(round(offset / dt)) >= spec.samples:
+        if offset is not None and k_r - int(round(offset / dt)) >= spec.samples:
             _refuse(folder, f'nothing to resume: the trial is complete ({spec.samples} '
                     'samples)')
         plan = _plan_simulated(folder, spec, k_r, replay, plant_diags, offset)
@@ -624,7 +644,7 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
 
 
 def _plan_simulated(folder: Path, spec: ChamberSpec, k_r: int, replay: '_Replay',
-                    plant_diags: list, offset: float) -> ResumePlan:
+                    plant_diags: list, offset: float | None) -> ResumePlan:
     """The plant at k_r: replayed from its initial state on every recorded duty, checked
     against plant_sim's true-state reports (every 256 samples on /diagnostics)."""
     reports = []
@@ -664,7 +684,8 @@ def _plan_simulated(folder: Path, spec: ChamberSpec, k_r: int, replay: '_Replay'
             plant.step(safe_duty(duties[k]))
     t_r = k_r * spec.dt_s
     return ResumePlan(folder, replace(spec, bag=''), k_r, k_d, float(plant.air_c),
-                      float(plant.face_c), plant, source, deviation, max(t_r - offset, 0.0),
+                      float(plant.face_c), plant, source, deviation,
+                      math.nan if offset is None else max(t_r - offset, 0.0),
                       0, [], [], missing_duties=replay.missing, chamber_time_s=t_r)
 
 

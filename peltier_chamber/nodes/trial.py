@@ -246,9 +246,10 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                                       Parameter('use_sim_time', value=True),
                                       Parameter('alarms_file',
                                                 value=str(Path(bags[i]) / 'alarms.jsonl'))]
-                                  # a resume continues a trial that had its start: no blocking
+                                  # a resume continues a trial that had its start: no
+                                  # blocking (unless it pre-conditions again)
                                   + ([Parameter('start_block_s', value=0.0)]
-                                     if plans[i] else []))
+                                     if plans[i] and not plans[i].preconditioning else []))
                 alarms.append(alarm)
                 ex.add_node(alarm)
             # stamps carry the sample time: no /clock subscription (one callback less a sample)

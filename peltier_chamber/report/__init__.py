@@ -130,6 +130,9 @@ def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     events.close()
     gaps = trial_gaps(scan)
     start_s = profile_start_s(scan)
+    if scan.info.get('precondition') and start_s is None:
+        raise DataError(f'bag {scan.root}: the trial was pre-conditioning and its profile '
+                        'never started (no profile_start): no profile samples to score')
     plan = Plan(first[0] / 1e9 if first else scan.start_ns / 1e9, 1.0, cuts=cut_times(gaps),
                 profile_start_s=-math.inf if start_s is None else start_s)
     acc, power, n_power, flags, incomplete = summarise_bag(scan, plan, jobs=jobs,
@@ -137,8 +140,8 @@ def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     if acc.rows < 2:
         raise DataError(f'bag {scan.root}: fewer than 2 samples with both reference and air')
     if acc.track.samples < 2:
-        raise DataError(f'bag {scan.root}: the trial was pre-conditioning and its profile '
-                        'never started (no profile_start): no profile samples to score')
+        raise DataError(f'bag {scan.root}: fewer than 2 samples of the profile part (after '
+                        'the pre-conditioning)')
     m = acc.track.result()
     idx = acc.index.indices()
     m.update(idx)

@@ -206,6 +206,8 @@ def read_events(scan: BagScan, part: PartInfo, names=READ, start_ns=None, stop_n
     r = _open_reader(part.path)
     try:
         conns = [c for c in r.connections if c.topic in wanted]
+        if not conns:               # none of them in this part (rosbags would read all)
+            return
         kind = {c.id: (wanted[c.topic], _decoder(store, c.msgtype)) for c in conns}
         kw = {}
         if start_ns is not None:

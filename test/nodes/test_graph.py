@@ -22,6 +22,7 @@ pytestmark = pytest.mark.usefixtures('ros_env')       # each test in its own ROS
 
 def assert_equal_to_engine(trial, profile_path, **cfg):
     cfg.setdefault('preview', TrialSpec().preview)      # the trial's default, as ChamberSpec's
+    cfg.setdefault('precondition', TrialSpec().precondition)
     eng = simulate(TrialConfig(load_profile(profile_path), **cfg))
     assert trial.samples == eng.t_s.size
     np.testing.assert_array_equal(trial.series['t_s'], eng.t_s)
@@ -30,7 +31,12 @@ def assert_equal_to_engine(trial, profile_path, **cfg):
         assert got.shape == want.shape, topic
         assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
     measured = {k: v for k, v in eng.metrics.items() if k != 'true_air'}   # the graph's run
-    assert trial.metrics == pytest.approx(measured, abs=1e-12, nan_ok=True)  # has the measured
+    got = dict(trial.metrics)
+    pc, pc_eng = got.pop('precondition', None), measured.pop('precondition', None)
+    assert trial.metrics == pytest.approx(measured, abs=1e-12, nan_ok=True) if pc is None \
+        else got == pytest.approx(measured, abs=1e-12, nan_ok=True)       # has the measured
+    if pc_eng is not None:          # the pre-conditioning apart, in both
+        assert pc == {k: pc_eng[k] for k in ('duration_s', 'samples')}
     return eng
 
 

@@ -307,11 +307,13 @@ def player_diagnostics_recorded(bag) -> bool:
     return False
 
 
-def test_a_trial_killed_while_pre_conditioning_is_refused_with_the_reason(tmp_path):
+def test_a_trial_killed_while_pre_conditioning_pre_conditions_again_on_resume(tmp_path):
     """run --precondition, killed before the chamber settled on the first reference (at 20x
     real time the settling takes at least 10 min of chamber time, 30 s of wall time; the kill
     comes once a closed part holds the player's diagnostics, about 2 s): the profile never
-    started, so --resume refuses it, names the reason and changes nothing."""
+    started, so the resume pre-conditions again from the chamber's state (it was refused:
+    "start it again") and then plays the whole profile; the whole-trial metrics are the
+    profile's, the pre-conditioning (both attempts) counted apart, as in the report."""
     prof = write_profile(tmp_path / 'p.csv', [(0, 4.0), (3600, 4.0), (7200, 8.0)])
     bag = tmp_path / 'trial'
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
@@ -319,13 +321,29 @@ def test_a_trial_killed_while_pre_conditioning_is_refused_with_the_reason(tmp_pa
               isolated_env())
     kill_when(p, lambda: player_diagnostics_recorded(bag),
               "a closed part with the player's diagnostics")
-    refused(bag, 'last reported pre-conditioning: the trial stopped before its profile '
-                 'started')
+    # its report has no profile to score: refused in one line
+    from peltier_chamber.core.errors import DataError
+    from peltier_chamber.report import write_report
+    with pytest.raises(DataError, match='its profile never started'):
+        write_report(bag, tmp_path / 'early', csv=False)
+    plan = plan_resume(bag)
+    assert plan.preconditioning and plan.samples_left == 7201
+    assert plan.first_sample > 0 and plan.precondition_samples == plan.first_sample
     out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
-                          str(bag)], env=isolated_env(), cwd=REPO, capture_output=True,
-                         text=True, timeout=120)
-    assert out.returncode == 2 and 'Traceback' not in out.stderr
-    assert 'pre-conditioning' in out.stderr.strip().splitlines()[-1]
+                          str(bag), '--json', '--flush-interval-s', '2'], env=isolated_env(),
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert 'pre-conditioning again: the profile had not started' in out.stderr
+    metrics = json.loads(out.stdout)
+    assert metrics['samples'] == 7201
+    pc = metrics['precondition']
+    assert pc['duration_s'] > plan.t_s + 600.0      # settled for 10 min after the resume
+    assert pc['samples'] == int(round(pc['duration_s']))      # samples 0 .. start - 1
+    info = json.loads((bag / 'trial.json').read_text())
+    assert info['starts'][-1]['profile_time_s'] is None       # JSON, not NaN
+    m = write_report(bag, tmp_path / 'report', csv=False)
+    assert m['samples'] == 7201 and m['mae'] == pytest.approx(metrics['mae'], abs=1e-9)
+    assert m['precondition']['duration_s'] == pytest.approx(pc['duration_s'])
 
 
 @pytest.mark.parametrize('option, line', [

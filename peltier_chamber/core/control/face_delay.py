@@ -98,8 +98,9 @@ class FaceDelayEstimator:
         self._L = np.array([int(round(d / h)) for d in p.delays_s])         # (D,)
         self._window = self._H + int(self._L.max()) + 1
         self._nbuf = self._window + 1
+        # the dead times as the samples make them (rounded to whole samples)
         self._mean_delay = (np.asarray(p.taus_s, dtype=float)[None, :]
-                            + np.asarray(p.delays_s, dtype=float)[:, None])  # (D, T)
+                            + (self._L * h).astype(float)[:, None])          # (D, T)
         self._forget = math.exp(-h / p.memory_s)
         self._min_weight = (1.0 - math.exp(-p.min_evidence_s / p.memory_s)) / (1.0 - self._forget)
         self._smooth = 1.0 - math.exp(-h / p.smoothing_s)

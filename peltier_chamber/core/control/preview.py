@@ -125,8 +125,11 @@ class PreviewParams:
                 self.measured_lookahead, 'true or false')
         require(isinstance(self.face_delay, FaceDelayParams), o, 'face_delay',
                 self.face_delay, 'a FaceDelayParams')
-        require(self.face_delay.dt_s == self.dt_s, o, 'face_delay.dt_s', self.face_delay.dt_s,
-                f'the preview\'s sample time ({self.dt_s} s)')
+        if self.measured_lookahead:
+            require(self.face_delay.dt_s == self.dt_s, o, 'face_delay.dt_s',
+                    self.face_delay.dt_s, f'the preview\'s sample time ({self.dt_s} s)')
+            require(self.cooling_lag_s > 0, o, 'cooling_lag_s', self.cooling_lag_s,
+                    '> 0 s with measured_lookahead (the measured delay is scaled by it)')
         require(isinstance(self.swing_k, (int, float)) and math.isfinite(self.swing_k)
                 and self.swing_k > 0, o, 'swing_k', self.swing_k, 'a finite number > 0 K')
         for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s', 'duty_smoothing_s',
@@ -346,6 +349,7 @@ class PreviewAirLoop:
         if preview is not None and preview.params.measured_lookahead:
             self.delay = FaceDelayEstimator(preview.params.face_delay)
             self._settle_until = -math.inf
+            self._delay_t = None
 
     @property
     def output(self) -> float:
@@ -412,6 +416,12 @@ class PreviewAirLoop:
         ff = self.preview
         p = ff.params
         a = self.air.params
+        if self._delay_t is not None and t_s - self._delay_t > 2.0 * p.dt_s:
+            # a gap (a lost link): the samples either side are not one window, and the loops
+            # restart from it
+            self.delay.reset()
+            self._settle_until = t_s + p.delay_settle_s
+        self._delay_t = t_s
         off_linear = (saturated or not math.isfinite(out) or out <= a.face_min_c
                       or out >= a.face_max_c or pv.face_ff_c <= ff._lo or pv.face_ff_c >= ff._hi)
         if off_linear:

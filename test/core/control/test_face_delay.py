@@ -126,3 +126,22 @@ def test_a_hold_is_not_evidence():
     y = u + np.random.default_rng(4).normal(0.0, 0.05, u.size)
     est = FaceDelayEstimator()
     assert feed(est, u, y) is None and est.evidence_s == 0.0
+
+
+def test_a_longer_sample_time_rounds_the_dead_times_and_says_so():
+    """At 15-s samples the dead times are whole samples (20 s -> 15 s with round-half-even
+    of 1.33); a loop of tau 60 s and one sample of dead time is that candidate, and the
+    estimate is its 60 + 15 s, not the nominal 80 s."""
+    p = FaceDelayParams(dt_s=15.0, horizon_s=120.0, min_evidence_s=3600.0, min_spread_c=0.0)
+    est = FaceDelayEstimator(p)
+    n = 6 * 240                                  # 6 h of 15-s samples
+    t = np.arange(n) * 15.0
+    u = -8.0 + 2.0 * np.sin(2 * np.pi * t / 1620) + 0.7 * np.sin(2 * np.pi * t / 540)
+    a = math.exp(-15.0 / 60.0)
+    y = np.empty(n)
+    x = u[0]
+    for k in range(n):
+        y[k] = x
+        x = a * x + (1 - a) * u[max(k - 1, 0)]
+    got = feed(est, u, y)
+    assert got == pytest.approx(75.0, abs=1e-9)

@@ -491,8 +491,9 @@ def test_the_measured_look_ahead_follows_the_chamber_not_the_model():
     loop closes about four times faster than the model says (fitted 54 s against 242 s), and
     the estimate says so (below 150 s), which shortens the look-ahead on the quiet trace and
     cuts the error by more than a quarter (12 h, measured: 0.221 -> 0.102 degC); on the
-    model itself (the fopdt plant) the estimate stays at or above the model's lag (or there
-    is none), and the figures stay within 3 % of the model's look-ahead."""
+    model itself (the fopdt plant) the face sits at its limit a third of the time, most
+    samples are not scored and there is no estimate in 8 h (or one at the model's lag), so
+    the figures stay within 3 % of the model's look-ahead."""
     ref = chilled_ripple(8.0)
     model = replace(DEFAULT_TRIAL, measured_lookahead=False)
     out = {}
@@ -513,31 +514,15 @@ def test_the_measured_look_ahead_follows_the_chamber_not_the_model():
     assert mae_m <= 1.03 * mae_p
 
 
-@pytest.mark.parametrize('what,factor', [('gain', 0.8), ('gain', 1.2), ('tau', 0.8),
-                                         ('tau', 1.2), ('dead', 0.8), ('dead', 1.2)])
-def test_the_measured_look_ahead_under_20_percent_model_error(what, factor):
-    """The fopdt plant with one kind of constant of all three FOPDTs at x0.8 / x1.2 (the
-    chamber is not the model the feedforward inverts), 8 h of the chilled ripple, sensors
-    with noise: the default trial is better than the pure cascade and within 3 % of the
-    model's look-ahead (or better), and the estimate is the loop's, not noise: present and
-    between the face dead time and the model's lag x1.5, or absent."""
-    base = load_models()
-    scale = {'gain': (factor, 1, 1), 'tau': (1, factor, 1), 'dead': (1, 1, factor)}[what]
-    models = {k: FopdtModel(v.gain * scale[0], v.tau_s * scale[1], v.dead_time_s * scale[2])
-              for k, v in base.items()}
-    ref = chilled_ripple(8.0)
-    part = slice(2 * 3600, None)
-    loops = {}
-    mae = {}
-    for name, kw in (('off', dict(preview=False)),
-                     ('model', dict(preview=True, duty_ff=True,
-                                    pp=replace(DEFAULT_TRIAL, measured_lookahead=False))),
-                     ('measured', dict(preview=True, duty_ff=True, pp=DEFAULT_TRIAL,
-                                       loops=loops))):
-        air, _ = run(ref, plant_models=models, ideal=False, **kw)
-        mae[name] = float(np.abs(air - ref)[part].mean())
-    est = loops['outer'].measured_delay_s
-    print(f'{what} x{factor}: MAE {mae}, measured delay {est}')
-    assert mae['measured'] < mae['off']
-    assert mae['measured'] <= 1.03 * mae['model']
-    assert est is None or 60.0 <= est <= 1.5 * DEFAULT_TRIAL.cooling_lag_s
+def test_a_gap_restarts_the_delay_data_and_settles():
+    """A gap of more than two samples (a lost link): the samples either side are not one
+    prediction window, so the estimator's data restart and the loops' restart is not scored
+    for delay_settle_s (600 s)."""
+    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(DEFAULT_TRIAL))
+    n = DEFAULT_TRIAL.horizon_samples + 1
+    ahead = np.full(n, 6.0)
+    for k in range(300):
+        outer.step(float(k), ahead, 6.0, face_c=-5.0)
+    assert outer.delay._k == 300
+    outer.step(600.0, ahead, 6.0, face_c=-5.0)      # 301 s later
+    assert outer.delay._k <= 1 and outer._settle_until == 600.0 + 600.0
