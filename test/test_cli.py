@@ -22,7 +22,7 @@ def test_tune_json_shape(capsys):
 def test_simulate_json_metrics(tmp_path, capsys):
     prof = tmp_path / 'p.csv'
     prof.write_text('time_s,temperature_c\n0,20\n1800,25\n3600,25\n')
-    assert main(['simulate', '--profile', str(prof), '--json',
+    assert main(['simulate', '--profile', str(prof), '--json', '--no-precondition',
                  '--metrics-json', str(tmp_path / 'm.json')]) == 0
     out = json.loads(capsys.readouterr().out)
     assert list(out) == TRACKING + ['samples', 'invalid_samples', 'true_air']
@@ -120,7 +120,7 @@ def test_simulate_batch_gives_each_scenarios_own_metrics(capsys):
     assert [(r['ambient_c'], r['seed']) for r in rows] == [(18.0, 4), (18.0, 5), (22.0, 4),
                                                             (22.0, 5)]
     assert main(['simulate', '--plant', 'fopdt', '--duration-h', '0.5', '--seed', '5',
-                 '--ambient', '22', '--json', '--no-preview']) == 0
+                 '--ambient', '22', '--json', '--no-preview', '--no-precondition']) == 0
     single = json.loads(capsys.readouterr().out)
     del single['true_air']                     # a batch records the measured air only
     # a batch starts from rest and runs the pure cascade (said when asked otherwise)

@@ -363,12 +363,28 @@ def test_precondition_in_a_params_file_is_the_trials(tmp_path):
     """reference_player's precondition in a params file pre-conditions the trial (the player's
     mode, plant_sim's end a profile's length after the start, trial.json's field), as
     --precondition does; before, only the player held the reference and plant_sim ended the
-    trial before its profile started. A string is refused by name (bool('false') is True)."""
+    trial before its profile started; false turns the default off, as --no-precondition.
+    A string is refused by name (bool('false') is True)."""
     prof = write_profile(tmp_path / 'p.csv', [(0, 10), (3600, 12)])
     ap = bringup.build_parser()
     argv = ['--profile', prof]
+    default = bringup.specs_from_args(ap.parse_args(argv))[0]
+    assert default.precondition is True                     # the default trial
+    f = tmp_path / 'off.yaml'
+    f.write_text('/**/reference_player:\n  ros__parameters:\n    precondition: false\n')
+    spec = bringup.apply_params_files(default, [str(f)], bringup.given_options(ap, argv), [])
+    assert spec.precondition is False
+    assert spec.parameters()['plant_sim']['duration_from_profile_start'] is False
+    argv = ['--profile', prof, '--no-precondition']
     base = bringup.specs_from_args(ap.parse_args(argv))[0]
     assert base.precondition is False
+    f.write_text('/**/reference_player:\n  ros__parameters:\n    precondition: true\n')
+    notes = []                                             # the command line wins
+    assert bringup.apply_params_files(base, [str(f)], bringup.given_options(ap, argv),
+                                      notes).precondition is False
+    assert notes == ['--precondition on the command line wins over '
+                     'reference_player.precondition = True of the params file']
+    argv = ['--profile', prof]
     f = tmp_path / 'pc.yaml'
     f.write_text('/**/reference_player:\n  ros__parameters:\n    precondition: true\n')
     spec = bringup.apply_params_files(base, [str(f)], bringup.given_options(ap, argv), [])
@@ -402,7 +418,8 @@ def test_bringup_ends_when_the_trial_is_complete_with_progress(ros_env, tmp_path
     f = tmp_path / 'c.yaml'
     f.write_text('/**/plant_sim:\n  ros__parameters:\n    seed: 3\n')
     p = subprocess.run([sys.executable, '-m', 'peltier_chamber.nodes.bringup_main', '--profile',
-                        prof, '--duration-h', '0.25', '--ros-args', '--params-file', str(f)],
+                        prof, '--duration-h', '0.25', '--no-precondition', '--ros-args',
+                        '--params-file', str(f)],
                        env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr[-2000:]
     assert 'trial complete: 901 samples' in p.stderr
@@ -429,7 +446,7 @@ def test_watch_rates_on_a_terminal_and_off_it():
     class Tty(io.StringIO):
         def isatty(self):
             return True
-    spec = bringup.ChamberSpec(duration_s=1000.0, initial_air_c=10.0)
+    spec = bringup.ChamberSpec(duration_s=1000.0, initial_air_c=10.0, precondition=False)
     now = [0.0]
     for stream, rtf, expected in ((Tty(), 0.0, 10), (Tty(), 60.0, 1), (io.StringIO(), 0.0, 4)):
         w = bringup.ChamberWatch(Node(), [bringup.replace(spec, real_time_factor=rtf)],

@@ -225,7 +225,9 @@ def run(args) -> int:
     except KeyboardInterrupt as exc:
         where = ''
         done, total, dt_s = getattr(exc, 'trial_position', None) or (0, 1, 1.0)
-        if done > 0:
+        if done is None:
+            where = ' while pre-conditioning (the profile had not started)'
+        elif done > 0:
             from ..nodes.trial import format_duration
             where = (f' at t = {format_duration((done - 1) * dt_s)} '
                      f'({100.0 * done / max(total, 1):.1f} % of the trial'

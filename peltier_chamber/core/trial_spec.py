@@ -54,7 +54,7 @@ class TrialSpec:
     load_kg: float = 0.0
     real_time_factor: float = 0.0
     preview: bool = True
-    precondition: bool = False
+    precondition: bool = True
 
     def __post_init__(self) -> None:
         def bad(option, value, allowed):

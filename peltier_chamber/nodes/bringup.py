@@ -475,7 +475,7 @@ def apply_params_files(spec: ChamberSpec, files: list[str], given: set[str],
                 extra[node][key] = value
                 continue
             name, option, dest, conv = trial
-            if dest in given:
+            if dest in given or f'no_{dest}' in given:     # --precondition / --no-precondition
                 notes.append(f'{option} on the command line wins over {node}.{key} = '
                              f'{value!r} of the params file')
                 continue

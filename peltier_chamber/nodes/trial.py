@@ -362,7 +362,8 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
     except KeyboardInterrupt as exc:
         # where the (first) trial stood, for run's "interrupted" line: (samples done, of, dt)
         if monitors:
-            exc.trial_position = (_profile_done(monitors[0], specs[0], firsts[0], dts[0]) or 0,
+            # (None: still pre-conditioning)
+            exc.trial_position = (_profile_done(monitors[0], specs[0], firsts[0], dts[0]),
                                   totals[0], specs[0].dt_s)
         raise
     finally:

@@ -49,6 +49,15 @@ def test_a_trial_json_from_before_the_preview_field_resumes_the_pure_cascade():
     assert TrialSpec.from_json(DEFAULT.to_json()) == DEFAULT
 
 
+def test_a_trial_json_without_the_precondition_field_was_not_pre_conditioned():
+    # pre-conditioning is on by default since 24 Dec 2026; a trial.json without the field
+    # (every trial recorded before it was a field) started its profile at once
+    assert DEFAULT.precondition
+    old = {k: v for k, v in DEFAULT.to_json().items() if k != 'precondition'}
+    assert TrialSpec.from_json(old).precondition is False
+    assert TrialSpec.from_json({**old, 'precondition': True}).precondition is True
+
+
 def test_the_params_file_states_the_same_defaults():
     """config/chamber.yaml is a ROS params file users start from: its trial values are the
     TrialSpec's."""

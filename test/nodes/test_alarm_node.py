@@ -217,7 +217,7 @@ def test_alarms_on_a_running_chamber(tmp_path):
     col, nodes, spec = run_chamber(
         # (the player's plan off: this test's replay has no infeasible_ahead input; that flag
         # is checked against the plan in test_recorder)
-        ChamberSpec(profile=prof, preview=False,
+        ChamberSpec(profile=prof, preview=False, precondition=False,
                     extra={'reference_player': {'infeasible_ahead_s': 0.0}}), make, during=during,
         caught_up=lambda nodes: nodes[0].monitor.t_s == 1800.0 and nodes[0].sink.idle())
     node = nodes[0]

@@ -86,7 +86,9 @@ def test_two_namespaced_chambers_do_not_see_each_other(tmp_path):
 
 def test_a_dead_air_sensor_gives_zero_duty_and_faults(tmp_path):
     prof = write_profile(tmp_path / 'p.csv', [(0, 10), (120, 10)])
-    spec = ChamberSpec(profile=prof, extra={'plant_sim': {'fault_air': 'nan'}})
+    # no pre-conditioning: a dead sensor would hold the first reference for its 12 h
+    spec = ChamberSpec(profile=prof, precondition=False,
+                       extra={'plant_sim': {'fault_air': 'nan'}})
     trial = run_graph([spec], timeout_s=60)[0]
     assert trial.samples == 121
     assert np.all(np.isnan(trial.series['air_temperature']))
@@ -127,7 +129,7 @@ def test_preview_over_the_graph_equals_the_offline_engine(tmp_path):
     engine's preview trial sample for sample; the preview leads a ramp that the pure cascade
     follows late."""
     prof = write_profile(tmp_path / 'p.csv', [(0, 10), (3000, 10), (4200, 16), (4800, 16)])
-    spec = ChamberSpec(profile=prof, plant='fopdt', preview=True)
+    spec = ChamberSpec(profile=prof, plant='fopdt', preview=True, precondition=False)
     trial = run_graph([spec], timeout_s=240)[0]
     eng = simulate(TrialConfig(load_profile(prof), plant='fopdt', preview=True))
     assert trial.samples == eng.t_s.size
@@ -147,7 +149,7 @@ def test_duty_feedforward_over_the_graph_equals_the_offline_engine(tmp_path):
     from peltier_chamber.core.config import cascade_params
     from peltier_chamber.core.control.preview import PreviewParams
     prof = write_profile(tmp_path / 'p.csv', [(0, 10), (3000, 10), (4200, 16), (4800, 16)])
-    spec = ChamberSpec(profile=prof, plant='fopdt', preview=True, extra={
+    spec = ChamberSpec(profile=prof, plant='fopdt', preview=True, precondition=False, extra={
         'face_loop': {'preview': True}})
     trial = run_graph([spec], timeout_s=240)[0]
     pp = PreviewParams.from_cascade(cascade_params(), duty_feedforward=True)
@@ -167,7 +169,8 @@ def test_the_measured_look_ahead_over_the_graph_equals_the_offline_engine(tmp_pa
     t = np.arange(0.0, 4.5 * 3600 + 1, 60.0)
     v = np.round(4 + 0.4 * np.sin(2 * np.pi * t / 1620), 1)
     prof = write_profile(tmp_path / 'p.csv', list(zip(t, v)))
-    trial = run_graph([ChamberSpec(profile=prof, plant='physical', preview=True)],
+    trial = run_graph([ChamberSpec(profile=prof, plant='physical', preview=True,
+                                   precondition=False)],
                       timeout_s=400)[0]
     eng = simulate(TrialConfig(load_profile(prof), plant='physical', preview=True))
     assert trial.samples == eng.t_s.size

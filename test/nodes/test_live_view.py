@@ -200,7 +200,7 @@ def test_live_view_serves_the_graph_and_survives_bad_clients(tmp_path):
             state['clients'].append(late)
 
     wall0 = time.monotonic()
-    col, nodes, spec = run_chamber(ChamberSpec(profile=prof), make, during=during,
+    col, nodes, spec = run_chamber(ChamberSpec(profile=prof, precondition=False), make, during=during,
                                    settle_s=1.5)
     wall_s = time.monotonic() - wall0
     good, late = state['clients']

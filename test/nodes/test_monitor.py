@@ -168,7 +168,7 @@ class Tracker:
 
 def test_run_metrics_equal_the_array_metrics_and_progress_is_live(tmp_path):
     prof = write_profile(tmp_path / 'p.csv', [(0, 15), (600, 15), (601, 8), (3600, 8)])
-    spec = ChamberSpec(profile=prof)
+    spec = ChamberSpec(profile=prof, precondition=False)
     tracker = Tracker()
     kept = run_graph([spec], keep_series=True, timeout_s=240, progress=tracker)[0]
     s = kept.series

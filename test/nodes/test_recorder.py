@@ -32,7 +32,7 @@ def test_a_long_lockstep_trial_loses_nothing_and_reports_the_same_metrics(tmp_pa
     # the first 8 h of the default trial (the bundled 24-h trace): 28,801 samples of every topic
     bag = tmp_path / 'bag'
     plan_file = write_default_plan(tmp_path / 'plan.json')
-    trial = run_graph([ChamberSpec(duration_s=8 * 3600.0, extra={
+    trial = run_graph([ChamberSpec(duration_s=8 * 3600.0, precondition=False, extra={
         'reference_player': {'plan_file': str(plan_file)}})], bags=[bag], timeout_s=600)[0]
     n = trial.samples
     assert n == 8 * 3600 + 1
@@ -126,7 +126,7 @@ def long_run(tmp_path, env):
     prof = write_profile(tmp_path / 'p.csv', [(h * 3600, 5) for h in range(0, 7 * 24, 6)])
     bag = tmp_path / 'bag'
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
-               '--flush-interval-s', '1', '--plant', 'fopdt'], env)
+               '--flush-interval-s', '1', '--plant', 'fopdt', '--no-precondition'], env)
     wait_for(lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 2 or p.poll() is not None,
              90, what='two flushed bag parts')
     assert p.poll() is None, p.communicate()[1][-2000:]
@@ -169,7 +169,7 @@ def test_sigint_mid_rotation_closes_a_complete_bag(tmp_path):
     prof = write_profile(tmp_path / 'p.csv', [(h * 3600, 5) for h in range(0, 7 * 24, 6)])
     bag = tmp_path / 'bag'
     p = start(['-c', SIGINT_MID_ROTATION, 'run', '--profile', prof, '--bag', str(bag),
-               '--flush-interval-s', '1', '--plant', 'fopdt'], env)
+               '--flush-interval-s', '1', '--plant', 'fopdt', '--no-precondition'], env)
     out, err = p.communicate(timeout=180)
     assert p.returncode == 130, err[-3000:]
     # the signal lands between closing part 1 and opening part 2; the run's Ctrl-C handler
@@ -336,7 +336,7 @@ def test_every_part_is_on_the_graph_clock_and_the_parts_tile_the_trial(tmp_path)
     clock, so each part's metadata.yaml gives its real start and duration."""
     import yaml
     bag = tmp_path / 'bag'
-    spec = ChamberSpec(plant='fopdt', duration_s=7200.0)
+    spec = ChamberSpec(plant='fopdt', duration_s=7200.0, precondition=False)
     trial = run_graph([spec], bags=[bag], flush_interval_s=1.0, timeout_s=300)[0]
     assert trial.samples == 7201
     parts = complete_parts(bag)

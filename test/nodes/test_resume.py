@@ -57,7 +57,8 @@ def killed(tmp_path_factory):
     bag = tmp / 'trial'
     env = isolated_env()
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
-               '--flush-interval-s', '1', '--real-time-factor', '2000'], env)
+               '--no-precondition', '--flush-interval-s', '1', '--real-time-factor', '2000'],
+              env)
     kill_when(p, lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3,
               'three complete parts')
     # the one-process-per-node mode is not used: its children die with the parent
@@ -505,7 +506,8 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
 
     cmd = ['-m', 'peltier_chamber.nodes.bringup_main', '--log-level', 'warn']
     host = start(cmd + ['--plant', 'hardware', '--port', str(link), '--profile', prof,
-                        '--bag', str(bag), '--params-file', str(params)], ros_env)
+                        '--no-precondition', '--bag', str(bag), '--params-file',
+                        str(params)], ros_env)
     resumed = None
     try:
         first_sample(host)
