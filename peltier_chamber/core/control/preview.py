@@ -446,9 +446,10 @@ def _padded(reference_ahead, need: int) -> np.ndarray | None:
 class PreviewFaceLoop:
     """The inner loop with a duty feedforward: a :class:`FaceLoop` run around the nominal face.
 
-    The air loop's feedforward asks for the face f*(t + L_b) (:class:`PreviewFeedforward`, the
-    look-ahead ``heating_lag_s`` / ``cooling_lag_s`` = the face dead times L_Dh, L_Dc). This
-    class inverts the face model of each branch b along the same trajectory (Table 5, G_Db =
+    The air loop's feedforward asks for the face f* looked ahead (:class:`PreviewFeedforward`;
+    with ``measured_lookahead`` its look-ahead is scheduled, this class's stays
+    ``heating_lag_s`` / ``cooling_lag_s``, written L_b below). This class inverts the face
+    model of each branch b along the same trajectory (Table 5, G_Db =
     Omega_b e^(-L_b s)/(tau_b s + 1))::
 
         d_b = clip( (f*(t + L_b) - T_amb + tau_b * fdot_b) / Omega_b,  branch's duty range )
