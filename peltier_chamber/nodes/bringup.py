@@ -24,6 +24,7 @@ chamber, is refused naming the key, the node and the file.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import math
 import os
@@ -90,8 +91,10 @@ class ChamberSpec(TrialSpec):
             else self.initial_air_c
         return replace(self, profile=str(path), duration_s=duration, initial_air_c=air0)
 
-    @property
+    @functools.cached_property
     def dt_s(self) -> float:
+        """The controller set's sample time (read from the config files once per spec: the
+        trial runner asks for it every turn)."""
         from ..core.config import cascade_params
         return cascade_params(self.controller_set).air.dt_s
 

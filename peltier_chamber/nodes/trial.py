@@ -150,32 +150,31 @@ def _spin(ex, context, timeout_s: float = 0.05, monitor=None) -> None:
         raise KeyboardInterrupt from None
 
 
+def _pre_samples(monitor, spec) -> int | None:
+    """The chamber's samples before its profile: 0 without pre-conditioning, None while it
+    pre-conditions (the player has not said where the profile starts)."""
+    if not spec.precondition:
+        return 0
+    start = monitor.aligner.profile_start_ns
+    return None if start is None else int(round(start / 1e9 / spec.dt_s))
+
+
 def _samples(monitor, spec, n: int) -> int:
     """Samples the chamber runs: ``n``, plus the pre-conditioning once the player has said
     where the profile starts."""
-    start = monitor.aligner.profile_start_ns
-    if not spec.precondition or start is None:
-        return n
-    return n + int(round(start / 1e9 / spec.dt_s))
+    return n + (_pre_samples(monitor, spec) or 0)
 
 
-def _profile_done(monitor, spec, k0: int, dt_s: float) -> int | None:
+def _profile_done(monitor, spec, k0: int) -> int | None:
     """Samples of the profile done (the progress, the interrupted line): the chamber's
-    samples, less the pre-conditioning once the player has said where the profile starts;
-    None while a pre-conditioned chamber has not started its profile."""
-    done = k0 + monitor.count()
-    if not spec.precondition:
-        return done
-    start = monitor.aligner.profile_start_ns
-    if start is None:
-        return None
-    return max(done - int(round(start / 1e9 / dt_s)), 0)
+    samples less the pre-conditioning; None while a chamber pre-conditions."""
+    pre = _pre_samples(monitor, spec)
+    return None if pre is None else max(k0 + monitor.count() - pre, 0)
 
 
-def _progress_of(monitors, specs, firsts, dts) -> tuple[int, bool]:
-    """(profile samples done over every chamber, whether one is still pre-conditioning).
-    ``dts``: each spec's sample time (``ChamberSpec.dt_s`` reads the config files)."""
-    done = [_profile_done(m, s, k0, dt) for m, s, k0, dt in zip(monitors, specs, firsts, dts)]
+def _progress_of(monitors, specs, firsts) -> tuple[int, bool]:
+    """(profile samples done over every chamber, whether one is still pre-conditioning)."""
+    done = [_profile_done(m, s, k0) for m, s, k0 in zip(monitors, specs, firsts)]
     return sum(d or 0 for d in done), any(d is None for d in done)
 
 
@@ -213,7 +212,6 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
     specs = [s.resolved() for s in specs]
     plans = list(resume) if resume else [None] * len(specs)
     firsts = [p.first_sample if p else 0 for p in plans]
-    dts = [s.dt_s for s in specs]
     totals = [s.samples for s in specs]
     expected = [n - k0 for n, k0 in zip(totals, firsts)]
     context = rclpy.Context()
@@ -310,7 +308,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 raise TimeoutError(f'trial did not finish within {timeout_s} s of wall time '
                                    f'({[m.count() for m in monitors]} of {expected} samples)')
             if prog is not None:
-                done, pre = _progress_of(monitors, specs, firsts, dts)
+                done, pre = _progress_of(monitors, specs, firsts)
                 if not isinstance(prog, Progress):
                     prog.update(done, _trial_mae_c(monitors[0], plans[0]))
                     continue
@@ -330,7 +328,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         for m in monitors:
             m.finish()
         if prog is not None:
-            prog.close(_progress_of(monitors, specs, firsts, dts)[0],
+            prog.close(_progress_of(monitors, specs, firsts)[0],
                        _trial_mae_c(monitors[0], plans[0]))
         for m in monitors:
             if m.tap.lost:
@@ -363,7 +361,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
         # where the (first) trial stood, for run's "interrupted" line: (samples done, of, dt)
         if monitors:
             # (None: still pre-conditioning)
-            exc.trial_position = (_profile_done(monitors[0], specs[0], firsts[0], dts[0]),
+            exc.trial_position = (_profile_done(monitors[0], specs[0], firsts[0]),
                                   totals[0], specs[0].dt_s)
         raise
     finally:
