@@ -15,7 +15,7 @@
   ros__parameters:
     controller_set: optimized
     neutral_face_c: 20.0           # the ambient: face temperature at zero duty
-    min_dwell_s: 600.0
+    min_dwell_s: 300.0
 /**/reference_player:
   ros__parameters:
     interpolation: linear

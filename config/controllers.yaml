@@ -10,8 +10,8 @@
       face_max_c: 165.0
       duty_max: 1.0
       hysteresis_c: 0.5          # section 2.5: heating/cooling hysteresis band (full width)
-      min_dwell_s: 600.0         # shortest time between two polarity changes: each reversal
-                                 # thermally cycles the TEC modules; 10 min < 0.4 tau_air
+      min_dwell_s: 300.0         # shortest time between two polarity changes: each reversal
+                                 # thermally cycles the TEC modules; 5 min < 0.2 tau_air
       switch_filter_s: 30.0      # low-pass of the switching signal (face_ref - neutral)
       neutral_face_c: 20.0       # face temperature at zero duty (ambient)
       max_measurement_age_s: 5.0 # older measurements are stale: zero duty and a fault flag

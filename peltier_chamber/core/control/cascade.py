@@ -203,7 +203,7 @@ class FaceLoopParams:
     dt_s: float = 1.0
     duty_max: float = 1.0
     hysteresis_c: float = 0.5
-    min_dwell_s: float = 600.0
+    min_dwell_s: float = 300.0
     switch_filter_s: float = 30.0
     neutral_face_c: float = 20.0
     max_age_s: float = 5.0

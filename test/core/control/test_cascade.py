@@ -67,7 +67,11 @@ def test_branch_switch_is_bumpless():
         assert jump <= law_step + 1e-9
 
 
-def test_noise_at_the_switching_point_changes_branch_at_most_every_10_minutes():
+def test_noise_at_the_switching_point_changes_branch_at_most_once_a_dwell():
+    """A hold at the neutral face with sensor noise: the branch changes no sooner than
+    min_dwell_s (5 min) after the last change, and the hysteresis on the filtered signal, not
+    the dwell, keeps the rate to at most 6 an hour (72 in this day with either dwell, 5 or
+    10 min: the reversals the modules see do not depend on it)."""
     switches = []
     last = {'branch': None}
 
@@ -79,9 +83,11 @@ def test_noise_at_the_switching_point_changes_branch_at_most_every_10_minutes():
         last['branch'] = ctrl.face.branch
 
     closed_loop(lambda k: 20.0, 24 * 3600, face_noise=0.25, air_noise=0.1, on_sample=watch)
+    dwell = cascade_params('optimized').face.min_dwell_s
+    assert dwell == 300.0
     gaps = np.diff(switches)
-    assert len(switches) <= 24 * 6
-    assert len(gaps) == 0 or gaps.min() >= 600
+    assert 0 < len(switches) <= 24 * 6
+    assert gaps.min() >= dwell
 
 
 def test_retuning_any_gain_mid_hold_is_bumpless():
