@@ -2,7 +2,7 @@
 
 For each trace (the bundled 24-h trace, the first ``--hours-36d`` hours of the bundled 36-day
 trace, three 12-h chilled-room traces without warm events (``chilled_room_traces``; off with
-``--no-chilled``), and seeded traces of ``generate_cold_chain``: compressor cycling, defrosts, door
+``--no-chilled``), with ``--beyond`` five more shapes (``beyond_traces``), and seeded traces of ``generate_cold_chain``: compressor cycling, defrosts, door
 openings, a loading excursion), on the fopdt and the physical plant at 20 degC ambient, Table 8
 gains, sensors with noise (seed 0), pre-conditioned (the profile starts with the chamber settled
 on its first reference, the start of the bound; ``--from-rest`` for the engine's default start),
@@ -78,7 +78,26 @@ def chilled_room_traces(hours=12.0):
     return [(k, Profile(t, np.round(v, 1), k)) for k, v in shapes.items()]
 
 
-def traces(seeds, hours_36d, chilled=True):
+def beyond_traces(hours=12.0):
+    """Five 12-h shapes outside the bench's cold chain (docs/tracking.md, "Traces beyond the
+    bench"): a ripple in heating at 25 degC, a ripple across the 20 degC ambient, a diurnal
+    swing 12-28 degC, a slow drift around 14 degC (seed 3), a 2 degC reefer with a +6-K
+    defrost of 30 min every 6 h."""
+    t = np.arange(0.0, hours * 3600 + 1, 60.0)
+    rng = np.random.default_rng(3)
+    shapes = {
+        'ripple at 25 C': 25 + 0.5 * np.sin(2 * np.pi * t / 1800) + 0.3 * np.sin(
+            2 * np.pi * t / 21600),
+        'ripple across ambient': 20 + 0.6 * np.sin(2 * np.pi * t / 1500),
+        'diurnal 12-28 C': 20 + 8 * np.sin(2 * np.pi * t / 43200),
+        'drift around 14 C': 14 + np.cumsum(rng.normal(0, 0.03, t.size)),
+        'reefer with defrost': 2 + np.where((t % 21600) < 1800,
+                                            6 * np.sin(np.pi * (t % 21600) / 1800), 0)
+        + 0.3 * np.sin(2 * np.pi * t / 1200)}
+    return [(k, Profile(t, np.round(v, 1), k)) for k, v in shapes.items()]
+
+
+def traces(seeds, hours_36d, chilled=True, beyond=False):
     base = config_dir() / 'profiles'
     out = [('cold_chain_24h', load_profile(base / 'cold_chain_24h.csv'))]
     if hours_36d > 0:
@@ -88,6 +107,8 @@ def traces(seeds, hours_36d, chilled=True):
                     Profile(full.t_s[keep], full.temperature_c[keep], 'cold_chain_36d')))
     if chilled:
         out += chilled_room_traces()
+    if beyond:
+        out += beyond_traces()
     for seed, hours in seeds:
         t, v, _ = generate_cold_chain(hours, seed=seed)
         out.append((f'seed {seed}, {hours:g} h', Profile(np.asarray(t, float),
@@ -123,7 +144,7 @@ def run(profile, plant, mode, *, controller_set='optimized', overrides=None,
                hold_chatter(ref, r.duty[part]), f'{bad}/{total}')
 
 
-def trace_table(seeds, hours_36d, plants, chilled=True, precondition=True):
+def trace_table(seeds, hours_36d, plants, chilled=True, precondition=True, beyond=False):
     models = load_models()
     print('Tracking on traces (20 degC ambient, Table 8, sensors with noise, seed 0). MAE true '
           '/ measured air (degC), ratio true MAE / bound, target 1.5 x bound + 0.02, '
@@ -131,7 +152,7 @@ def trace_table(seeds, hours_36d, plants, chilled=True, precondition=True):
     print(f'{"trace":24s} {"bound":>6s} {"target":>6s}  {"plant":8s} {"mode":12s} '
           f'{"true":>6s} {"meas":>6s} {"ratio":>6s} {"ok":>3s} {"chatter":>7s} {"osc":>5s} '
           f'{"s/run":>6s}')
-    for name, prof in traces(seeds, hours_36d, chilled):
+    for name, prof in traces(seeds, hours_36d, chilled, beyond):
         t0 = time.process_time()
         plan = plan_profile(prof, models, PlanParams())
         bound = plan.bound_mae_c
@@ -191,13 +212,15 @@ def main(argv=None):
                     help='no pre-conditioning (the start-up transient counts)')
     ap.add_argument('--no-traces', action='store_true')
     ap.add_argument('--no-chilled', action='store_true', help='no chilled-room traces')
+    ap.add_argument('--beyond', action='store_true',
+                    help='five more shapes: heating, across the ambient, diurnal, drift, defrost')
     ap.add_argument('--delta', type=float, default=0.2)
     ap.add_argument('--sweep-modes', default='off,preview,preview+duty')
     args = ap.parse_args(argv)
     seeds = [(int(a), float(b)) for a, b in (s.split(':') for s in args.seeds.split(',') if s)]
     if not args.no_traces:
         trace_table(seeds, args.hours_36d, args.plants.split(','), not args.no_chilled,
-                    precondition=not args.from_rest)
+                    precondition=not args.from_rest, beyond=args.beyond)
     if args.sweep:
         sweep(args.delta, ['off'] + [m for m in args.sweep_modes.split(',') if m != 'off'],
               precondition=not args.from_rest)
