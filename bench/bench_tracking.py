@@ -2,8 +2,9 @@
 
 For each trace (the bundled 24-h trace, the first ``--hours-36d`` hours of the bundled 36-day
 trace, three 12-h chilled-room traces without warm events (``chilled_room_traces``; off with
-``--no-chilled``), with ``--beyond`` five more shapes (``beyond_traces``), and seeded traces of ``generate_cold_chain``: compressor cycling, defrosts, door
-openings, a loading excursion), on the fopdt and the physical plant at 20 degC ambient, Table 8
+``--no-chilled``), with ``--beyond`` six more shapes (``beyond_traces``), and seeded traces
+of ``generate_cold_chain``: compressor cycling, defrosts, door openings, a loading
+excursion), on the fopdt and the physical plant at 20 degC ambient, Table 8
 gains, sensors with noise (seed 0), pre-conditioned (the profile starts with the chamber settled
 on its first reference, the start of the bound; ``--from-rest`` for the engine's default start),
 figures over the profile part, through the offline engine (``simulate``, the same samples as the
@@ -79,10 +80,11 @@ def chilled_room_traces(hours=12.0):
 
 
 def beyond_traces(hours=12.0):
-    """Five 12-h shapes outside the bench's cold chain (docs/tracking.md, "Traces beyond the
+    """Six 12-h shapes outside the bench's cold chain (docs/tracking.md, "Traces beyond the
     bench"): a ripple in heating at 25 degC, a ripple across the 20 degC ambient, a diurnal
     swing 12-28 degC, a slow drift around 14 degC (seed 3), a 2 degC reefer with a +6-K
-    defrost of 30 min every 6 h."""
+    defrost of 30 min every 6 h, a 3 degC dairy room (27-min ripple) with a +4-K door opening
+    of 10 min every 4 h."""
     t = np.arange(0.0, hours * 3600 + 1, 60.0)
     rng = np.random.default_rng(3)
     shapes = {
@@ -93,7 +95,9 @@ def beyond_traces(hours=12.0):
         'drift around 14 C': 14 + np.cumsum(rng.normal(0, 0.03, t.size)),
         'reefer with defrost': 2 + np.where((t % 21600) < 1800,
                                             6 * np.sin(np.pi * (t % 21600) / 1800), 0)
-        + 0.3 * np.sin(2 * np.pi * t / 1200)}
+        + 0.3 * np.sin(2 * np.pi * t / 1200),
+        'dairy room with doors': 3 + 0.4 * np.sin(2 * np.pi * t / 1620) + np.where(
+            (t % 14400) < 600, 4 * np.sin(np.pi * (t % 14400) / 600), 0)}
     return [(k, Profile(t, np.round(v, 1), k)) for k, v in shapes.items()]
 
 
@@ -213,7 +217,8 @@ def main(argv=None):
     ap.add_argument('--no-traces', action='store_true')
     ap.add_argument('--no-chilled', action='store_true', help='no chilled-room traces')
     ap.add_argument('--beyond', action='store_true',
-                    help='five more shapes: heating, across the ambient, diurnal, drift, defrost')
+                    help='six more shapes: heating, across the ambient, diurnal, drift, '
+                    'defrost, doors')
     ap.add_argument('--delta', type=float, default=0.2)
     ap.add_argument('--sweep-modes', default='off,preview,preview+duty')
     args = ap.parse_args(argv)

@@ -115,12 +115,14 @@ class AirLoopNode(LoopNode):
         self._pub.publish(temperature_msg('cell_reference', out, t_s))
         snap = self.loop.state
         self.publish_state(t_s, snap)
+        extra = {}
         if self.outer is not None and self.outer.delay is not None:
             d = self.outer.measured_delay_s     # the face loop's, for the look-ahead
-            self.report(t_s, snap, face_reference_c=out,
-                        face_loop_delay_s='model' if d is None else round(d, 1))
-        else:
-            self.report(t_s, snap, face_reference_c=out)
+            extra['face_loop_delay_s'] = 'model' if d is None else round(d, 1)
+        if self.outer is not None and self.outer.preview.params.recoverable:
+            # how far the recoverable reference lowered this sample's (0: not lowered)
+            extra['reference_lowered_c'] = round(self.outer.lowered_c, 3)
+        self.report(t_s, snap, face_reference_c=out, **extra)
         # from the next sample on, await the inner loop's state of this one if it is on the graph
         if not self._inner_seen:
             self._inner_seen = (self.gate.stamp('inner') > float('-inf')

@@ -160,14 +160,29 @@ def test_duty_feedforward_over_the_graph_equals_the_offline_engine(tmp_path):
         assert np.nanmax(np.abs(got - want)) <= 1e-9, topic
 
 
+def test_a_door_opening_lowered_to_the_recoverable_reference_over_the_graph(tmp_path):
+    """A +4-K door opening of 10 min at 3 degC, which full cooling could not bring back in
+    time: both loop nodes lower the reference ahead they receive to the recoverable one (each
+    from the player's reference_preview), and the graph gives the engine's samples; the air
+    stays below 4 degC (with the reference as it is it peaks near 6 degC, test_preview)."""
+    t = np.arange(0.0, 2 * 3600 + 1, 60.0)
+    door = (t >= 3600) & (t < 4200)
+    v = np.round(3.0 + np.where(door, 4 * np.sin(np.pi * (t - 3600) / 600), 0), 1)
+    prof = write_profile(tmp_path / 'p.csv', list(zip(t, v)))
+    trial = run_graph([ChamberSpec(profile=prof, plant='physical')], timeout_s=400)[0]
+    eng = assert_equal_to_engine(trial, prof, plant='physical')
+    part = eng.t_s >= eng.profile_start_s
+    assert eng.reference_c[part].max() > 6.9 and eng.air_measured_c[part].max() < 4.0
+
+
 def test_the_measured_look_ahead_over_the_graph_equals_the_offline_engine(tmp_path):
     """The default preview measures the face loop's delay as it runs and, once it has an hour
     of evidence, reads the feedforward that far ahead on quiet parts of the trace: a 4.5-h
-    chilled ripple on the physical chamber, where the estimate engages (the samples differ
-    from the model's look-ahead after it, measured: 2.5 h in), gives the engine's samples
-    over the graph."""
+    chilled ripple around 6 degC on the physical chamber, where the estimate engages (the
+    samples differ from the model's look-ahead after it, measured: 3.5 h in), gives the
+    engine's samples over the graph."""
     t = np.arange(0.0, 4.5 * 3600 + 1, 60.0)
-    v = np.round(4 + 0.4 * np.sin(2 * np.pi * t / 1620), 1)
+    v = np.round(6 + 0.4 * np.sin(2 * np.pi * t / 1620), 1)
     prof = write_profile(tmp_path / 'p.csv', list(zip(t, v)))
     trial = run_graph([ChamberSpec(profile=prof, plant='physical', preview=True,
                                    precondition=False)],

@@ -114,6 +114,10 @@ class PreviewParams:
     # integrator recovers from the anti-windup: not the linear loop)
     delay_settle_s: float = 600.0
     face_delay: FaceDelayParams = FaceDelayParams()
+    # both loops follow the *recoverable* reference ahead (PreviewFeedforward.recoverable):
+    # the reference lowered where full cooling could not bring the air back down to it in
+    # time (a warm event at the chamber's cooling floor); elsewhere the reference as it is
+    recoverable: bool = False
 
     def __post_init__(self) -> None:
         o = 'PreviewParams'
@@ -123,6 +127,8 @@ class PreviewParams:
                 self.duty_feedforward, 'true or false')
         require(isinstance(self.measured_lookahead, bool), o, 'measured_lookahead',
                 self.measured_lookahead, 'true or false')
+        require(isinstance(self.recoverable, bool), o, 'recoverable', self.recoverable,
+                'true or false')
         require(isinstance(self.face_delay, FaceDelayParams), o, 'face_delay',
                 self.face_delay, 'a FaceDelayParams')
         if self.measured_lookahead:
@@ -177,10 +183,12 @@ class PreviewParams:
     @classmethod
     def default_trial(cls, cascade: CascadeParams) -> 'PreviewParams':
         """The preview of the default trial (``--preview``, on by default): both feedforwards,
-        the tuned windows (:meth:`from_cascade` with ``duty_feedforward=True``) and the
-        measured look-ahead (``measured_lookahead``); the offline engine and both loop nodes
-        build it here, so they run the same one."""
-        return cls.from_cascade(cascade, duty_feedforward=True, measured_lookahead=True)
+        the tuned windows (:meth:`from_cascade` with ``duty_feedforward=True``), the
+        measured look-ahead (``measured_lookahead``) and the recoverable reference
+        (``recoverable``); the offline engine and both loop nodes build it here, so they run
+        the same one."""
+        return cls.from_cascade(cascade, duty_feedforward=True, measured_lookahead=True,
+                                recoverable=True)
 
     @property
     def horizon_s(self) -> float:
@@ -228,6 +236,7 @@ class PreviewFeedforward:
         self._swing_t = -math.inf
         self.schedule_weight = 1.0      # 1: the lags, 0: the far look-ahead
         self.far_scale = 1.0            # set by the air loop from the measured delay
+        self._growth = None             # e^(t / tau_T) over the reference ahead (recoverable)
         self.set_ambient(ambient_c)
 
     def set_ambient(self, ambient_c: float) -> None:
@@ -241,6 +250,31 @@ class PreviewFeedforward:
     def reset(self) -> None:
         """Restart the nominal trajectory from the next sample's measurements."""
         self._need_init = True
+
+    def recoverable(self, ahead: np.ndarray) -> np.ndarray:
+        """The reference ahead lowered to what full cooling can still bring back down to it:
+        backwards from the end, ``E[i] = min(r[i], A + (max(E[i+1], A) - A) e^(h / tau_T))``,
+        with A the air that holds at the coldest reachable face, A = T_amb + Gamma (face_lo -
+        T_amb), and G_T's time constant. That is the fastest pull-down the model allows (no
+        dead time, the face at its limit at once), so the reference is lowered only where no
+        controller on the model could come back in time; a reference below A is left as it is
+        (nothing reaches it) and does not lower what comes before it. With z = (max(r, A) - A)
+        e^(t / tau_T) the recursion is a reverse running minimum. The same array where nothing
+        is lowered, and where it is not finite (the loops fault on it as before)."""
+        if not self.params.recoverable or ahead.size < 2 or not np.all(np.isfinite(ahead)):
+            return ahead
+        g = self.params.air_model
+        floor = self._amb + g.gain * (self._lo - self._amb)
+        growth = self._growth
+        if growth is None or growth.size != ahead.size:
+            growth = self._growth = np.exp((self.params.dt_s / g.tau_s)
+                                           * np.arange(ahead.size))
+        w = (np.maximum(ahead, floor) - floor) * growth
+        z = np.minimum.accumulate(w[::-1])[::-1]
+        lowered = z < w
+        if not lowered.any():
+            return ahead
+        return np.where(lowered, floor + z / growth, ahead)
 
     def _face(self, ahead: np.ndarray, offset_s: float) -> float:
         """f*(t + offset_s): the model-inverse face, clamped to the reachable face."""
@@ -344,6 +378,8 @@ class PreviewAirLoop:
         self._output = math.nan
         self._fault = ''
         self.last: PreviewSample | None = None
+        # how far the recoverable reference lowered this sample's reference (K; 0: not)
+        self.lowered_c = 0.0
         # the face loop's measured delay (PreviewParams.measured_lookahead)
         self.delay: FaceDelayEstimator | None = None
         if preview is not None and preview.params.measured_lookahead:
@@ -375,6 +411,13 @@ class PreviewAirLoop:
         if self.preview is None:
             return self.air.step(t_s, r, air_c, face_c=face_c,
                                  inner_saturated=inner_saturated, air_stamp_s=air_stamp_s)
+        if self.preview.params.recoverable:
+            # the feedback tracks the recoverable reference too (lowered by as much)
+            raw = np.asarray(reference_ahead, dtype=float).ravel()
+            reference_ahead = self.preview.recoverable(raw)
+            self.lowered_c = float(raw[0] - reference_ahead[0]) if raw.size else 0.0
+            if self.lowered_c > 0.0:
+                r -= self.lowered_c
         pv = self.preview.step(t_s, reference_ahead, air_c, face_c)
         self.last = pv
         if not math.isfinite(pv.face_ff_c):
@@ -559,6 +602,8 @@ class PreviewFaceLoop:
         gap = self._t is not None and t_s - self._t > 2.0 * p.dt_s
         self._t = t_s
         ahead = _padded(reference_ahead, p.horizon_samples + 1)
+        if ahead is not None:
+            ahead = self.preview.recoverable(ahead)
         if ahead is None:
             self._fault = 'reference preview is not finite'
             self._x = None

@@ -526,3 +526,65 @@ def test_a_gap_restarts_the_delay_data_and_settles():
     assert outer.delay._k == 300
     outer.step(600.0, ahead, 6.0, face_c=-5.0)      # 301 s later
     assert outer.delay._k <= 1 and outer._settle_until == 600.0 + 600.0
+
+
+def test_the_recoverable_reference_by_hand():
+    """A 4-K step up for 300 s at 3 degC: backwards from its end, the reference is lowered to
+    what full cooling brings back to 3 degC in time, E = A + (3 - A) e^(x / tau_T) at x s
+    before the step down, A = 20 + 0.5441 (-14.67 - 20) = 1.136 degC (the air at the coldest
+    reachable face); a flat reference and one below A are the very same array."""
+    ff = PreviewFeedforward(DEFAULT_TRIAL, ambient_c=20.0)
+    floor = 20.0 + GAMMA * (20.0 - 34.67 - 20.0)
+    assert DEFAULT_TRIAL.recoverable and not DUTY_FF.recoverable
+    r = np.full(901, 3.0)
+    r[300:600] = 7.0
+    e = ff.recoverable(r)
+    for x in (1, 100, 300):
+        assert e[600 - x] == pytest.approx(floor + (3.0 - floor) * math.exp(x / TAU_T), abs=1e-9)
+    assert e[600 - 300] == pytest.approx(3.3815, abs=1e-4)      # instead of 7 degC
+    assert np.array_equal(e[:300], r[:300]) and np.array_equal(e[600:], r[600:])
+    flat = np.full(901, 3.0)
+    assert ff.recoverable(flat) is flat
+    cold = np.full(901, 0.5)                  # below what the chamber reaches: left alone
+    cold[100:200] = 0.9
+    assert ff.recoverable(cold) is cold
+    assert PreviewFeedforward(DUTY_FF).recoverable(r) is r
+
+
+def test_a_door_opening_at_the_cooling_floor_is_not_followed():
+    """A +4-K door opening of 10 min at 3 degC (20 degC ambient, pre-conditioned, sensors with
+    noise): full cooling needs about 40 min to bring the air back from 7 degC, so following
+    the opening costs more than it gains. With the recoverable reference (the default trial)
+    the air stays below 4 degC and the MAE over the 3 h is less than half (measured: fopdt
+    0.913 -> 0.189, physical 0.419 -> 0.156 degC); before the opening is in the reference
+    ahead the samples are the same bit for bit, and the air loop says by how much it lowered
+    the reference."""
+    from peltier_chamber.core.engine import TrialConfig, simulate
+    from peltier_chamber.core.profiles import Profile
+    t = np.arange(0.0, 3 * 3600 + 1, 60.0)
+    door = (t >= 3600) & (t < 4200)
+    prof = Profile(t, np.round(3.0 + np.where(door, 4 * np.sin(np.pi * (t - 3600) / 600), 0), 1),
+                   'door at the floor')
+    for plant in ('fopdt', 'physical'):
+        out = {}
+        for rec in (True, False):
+            pp = replace(DEFAULT_TRIAL, recoverable=rec)
+            r = simulate(TrialConfig(prof, plant=plant, ambient_c=20.0, seed=0, preview=pp,
+                                     precondition=True))
+            part = r.t_s >= r.profile_start_s
+            out[rec] = (r.t_s[part] - r.profile_start_s, r.air_true_c[part],
+                        r.reference_c[part], r.duty[part])
+        (tt, air, ref, duty), (_, air0, _, duty0) = out[True], out[False]
+        mae, mae0 = np.abs(air - ref).mean(), np.abs(air0 - ref).mean()
+        print(plant, 'MAE recoverable / as it is:', mae, mae0, 'peak', air.max(), air0.max())
+        assert mae < 0.5 * mae0
+        assert air.max() < 4.0 and air0.max() > 5.5
+        early = tt < 3600 - DEFAULT_TRIAL.horizon_s - 60.0
+        assert np.array_equal(duty[early], duty0[early])
+    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(DEFAULT_TRIAL))
+    ahead = np.full(DEFAULT_TRIAL.horizon_samples + 1, 3.0)
+    ahead[:600] = 7.0                          # at 7 degC now, back at 3 degC in 600 s
+    outer.step(0.0, ahead, 7.0, face_c=-14.0)
+    floor = 20.0 + GAMMA * (-34.67)
+    assert outer.lowered_c == pytest.approx(7.0 - floor - (3.0 - floor) * math.exp(600 / TAU_T),
+                                            abs=1e-9)
