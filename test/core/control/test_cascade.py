@@ -85,9 +85,8 @@ def test_noise_at_the_switching_point_changes_branch_at_most_once_a_dwell():
     closed_loop(lambda k: 20.0, 24 * 3600, face_noise=0.25, air_noise=0.1, on_sample=watch)
     dwell = cascade_params('optimized').face.min_dwell_s
     assert dwell == 300.0
-    gaps = np.diff(switches)
-    assert 0 < len(switches) <= 24 * 6
-    assert gaps.min() >= dwell
+    assert 2 <= len(switches) <= 24 * 6
+    assert np.diff(switches).min() >= dwell
 
 
 def test_retuning_any_gain_mid_hold_is_bumpless():

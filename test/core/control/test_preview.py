@@ -548,6 +548,13 @@ def test_the_recoverable_reference_by_hand():
     cold = np.full(901, 0.5)                  # below what the chamber reaches: left alone
     cold[100:200] = 0.9
     assert ff.recoverable(cold) is cold
+    # a sample below A ahead: it is kept, and what comes before it is lowered to A (the air
+    # only approaches A, so the best for that sample is full cooling before it)
+    dip = np.full(901, 3.0)
+    dip[800:] = 0.5
+    e = ff.recoverable(dip)
+    assert np.array_equal(e[800:], dip[800:])
+    assert e[:800] == pytest.approx(np.full(800, floor), abs=1e-9)
     assert PreviewFeedforward(DUTY_FF).recoverable(r) is r
 
 
@@ -584,7 +591,17 @@ def test_a_door_opening_at_the_cooling_floor_is_not_followed():
     outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(DEFAULT_TRIAL))
     ahead = np.full(DEFAULT_TRIAL.horizon_samples + 1, 3.0)
     ahead[:600] = 7.0                          # at 7 degC now, back at 3 degC in 600 s
-    outer.step(0.0, ahead, 7.0, face_c=-14.0)
+    out = outer.step(0.0, ahead, 7.0, face_c=-14.0)
     floor = 20.0 + GAMMA * (-34.67)
     assert outer.lowered_c == pytest.approx(7.0 - floor - (3.0 - floor) * math.exp(600 / TAU_T),
                                             abs=1e-9)
+    # the feedback tracks the lowered reference: the same as a loop without the envelope
+    # given the lowered reference ahead and the lowered reference
+    twin = PreviewAirLoop(AirLoop(PARAMS.air),
+                          PreviewFeedforward(replace(DEFAULT_TRIAL, recoverable=False)))
+    low = outer.preview.recoverable(ahead)
+    assert twin.step(0.0, low, 7.0, face_c=-14.0, reference_c=float(low[0])) == out
+    assert twin.step(1.0, low, 7.0, face_c=-14.0, reference_c=7.0) != \
+        outer.step(1.0, ahead, 7.0, face_c=-14.0)
+    outer.step(2.0, np.full(3, math.nan), 7.0, face_c=-14.0)      # a bad preview
+    assert outer.lowered_c == 0.0 and outer.fault == 'reference preview is not finite'
