@@ -457,8 +457,8 @@ class PreviewAirLoop:
                        pv: PreviewSample) -> None:
         """Feed the face loop's delay estimate with this sample and set the far look-ahead.
         A sample is used on a quiet part of the trace (the schedule at its far look-ahead),
-        in cooling (the face reference below neutral), with the face loop neither saturated
-        nor at a limit, nor within ``delay_settle_s`` after either."""
+        in either branch, with the face loop neither saturated nor at a limit, nor within
+        ``delay_settle_s`` after either."""
         if self.delay is None:
             return
         ff = self.preview
@@ -474,8 +474,7 @@ class PreviewAirLoop:
                       or out >= a.face_max_c or pv.face_ff_c <= ff._lo or pv.face_ff_c >= ff._hi)
         if off_linear:
             self._settle_until = t_s + p.delay_settle_s
-        usable = (not off_linear and t_s >= self._settle_until and ff.schedule_weight == 0.0
-                  and out < ff._amb)
+        usable = not off_linear and t_s >= self._settle_until and ff.schedule_weight == 0.0
         est = self.delay.step(out, face_c, usable)
         ff.far_scale = 1.0 if est is None else min(est / p.cooling_lag_s, 1.0)
 

@@ -605,3 +605,29 @@ def test_a_door_opening_at_the_cooling_floor_is_not_followed():
         outer.step(1.0, ahead, 7.0, face_c=-14.0)
     outer.step(2.0, np.full(3, math.nan), 7.0, face_c=-14.0)      # a bad preview
     assert outer.lowered_c == 0.0 and outer.fault == 'reference preview is not finite'
+
+
+def test_the_measured_look_ahead_measures_the_heating_loop_too():
+    """A ripple in heating (+-0.5 K every 30 min at 25 degC in a 20 degC lab, 8 h,
+    pre-conditioned, sensors with noise): on the model (the fopdt plant) the face loop with
+    the duty feedforward closes faster than the model's heating lag (300 s with the tuned
+    factor), and the estimate, scored in either branch, says so: the last 4 h are followed
+    with MAE 0.048 degC against 0.317 with the model's look-ahead (measured); the physical
+    chamber's heating loop is as slow as the lag, and its figures stay the same."""
+    from peltier_chamber.core.engine import TrialConfig, simulate
+    from peltier_chamber.core.profiles import Profile
+    t = np.arange(0.0, 8 * 3600 + 1, 60.0)
+    prof = Profile(t, np.round(25 + 0.5 * np.sin(2 * np.pi * t / 1800), 1), 'warm ripple')
+    out = {}
+    for plant in ('fopdt', 'physical'):
+        for measured in (True, False):
+            r = simulate(TrialConfig(prof, plant=plant, ambient_c=20.0, seed=0,
+                                     preview=replace(DEFAULT_TRIAL,
+                                                     measured_lookahead=measured),
+                                     precondition=True))
+            part = r.t_s >= r.profile_start_s
+            late = r.t_s[part] - r.profile_start_s >= 4 * 3600
+            out[plant, measured] = np.abs(r.air_true_c[part] - r.reference_c[part])[late].mean()
+    print(out)
+    assert out['fopdt', True] < 0.25 * out['fopdt', False]
+    assert out['physical', True] <= 1.02 * out['physical', False]
