@@ -165,7 +165,9 @@ def graph(tmp_path_factory):
                          + [(h * 3600, 10) for h in range(1, 25)])
     # its own namespace and clock topic: a chamber of another test on the same domain is
     # neither seen nor disturbed
-    spec = ChamberSpec(profile=prof, namespace='/fault_chamber',
+    # the profile starts at once: its clock is the graph's (pre-conditioning would start it
+    # when the chamber settles, which the faults injected before a test move)
+    spec = ChamberSpec(profile=prof, precondition=False, namespace='/fault_chamber',
                        clock_topic='/fault_chamber/clock', extra={
         # short waits for a silent peer, so that a fault's degraded samples come quickly
         'plant_sim': {'duty_timeout_s': 0.3, 'stall_timeout_s': 0.5},
@@ -504,7 +506,8 @@ def test_a_malformed_profile_is_refused_and_the_trial_plays_on(graph):
     assert not res.success
     g.samples(20)
     ref = window(g.obs.sensor['reference'], t0, g.obs.last_t())
-    assert len(ref) >= 20 and set(ref.values()) == {10.0}         # the trace plays on
+    assert len(ref) >= 20                                          # the trace plays on
+    assert ref == {t: 15.0 if t <= 600 else 10.0 for t in ref}
 
 
 # --- node kills, one process per node ------------------------------------------------------------
