@@ -574,8 +574,9 @@ def procs(tmp_path_factory):
     os.environ.update({k: v for k, v in env.items() if k.startswith('ROS_')})
     tmp = tmp_path_factory.mktemp('kills')
     prof = write_profile(tmp / 'p.csv', [(h * 3600, 12) for h in range(25)])
-    spec = ChamberSpec(profile=prof, bag=str(tmp / 'bag'), log_level='warn',
-                       namespace='/kill_chamber', clock_topic='/kill_chamber/clock', extra={
+    spec = ChamberSpec(profile=prof, precondition=False, bag=str(tmp / 'bag'),
+                       log_level='warn', namespace='/kill_chamber',
+                       clock_topic='/kill_chamber/clock', extra={
         # a SIGKILLed node's publisher stays discovered for a while (its lease): short waits
         # for a silent peer, so that the degraded samples come before the lease ends
         'plant_sim': {'duty_timeout_s': 0.5, 'stall_timeout_s': 1.0, 'real_time_factor': 100.0},

@@ -250,12 +250,15 @@ def test_a_message_lost_before_the_drain_is_counted_and_reported_not_silent(tmp_
         node = rclpy.create_node('pub', namespace='c', context=ctx)
         pub = node.create_publisher(Float64, 'duty', DATA_QOS)
         wait_for(lambda: pub.get_subscription_count() == 1, 10.0)
+        from rclpy.duration import Duration
         for k in range(5):
             pub.publish(Float64(data=k / 10))
+        # delivery is asynchronous (DDS, reliable): wait until the recorder's reader has it
+        assert pub.wait_for_all_acked(Duration(seconds=10))
         assert rec.drain() == 5 and rec.lost == {}
         for k in range(5, 35):                 # 30 more into a 10-deep queue, no drain between
             pub.publish(Float64(data=k / 10))
-        time.sleep(0.2)                        # delivery is asynchronous (no physics here)
+        assert pub.wait_for_all_acked(Duration(seconds=10))
         assert rec.drain() == 10
         assert rec.lost == {'/c/duty': 20}
         assert rec.diag.level == 'ERROR'

@@ -148,7 +148,9 @@ def test_a_restarted_plant_continues_its_clock(tmp_path, graph):
     ctx, ex = graph
     prof = write_profile(tmp_path / 'p.csv', [(0, 12), (600, 12), (601, 8)]
                          + [(h * 3600, 8) for h in range(1, 25)])
-    spec = ChamberSpec(profile=prof, log_level='warn', namespace='/restart_chamber',
+    # the profile starts at once (its step at 601 s is what the kill follows)
+    spec = ChamberSpec(profile=prof, precondition=False, log_level='warn',
+                       namespace='/restart_chamber',
                        clock_topic='/restart_chamber/clock', extra={
         'plant_sim': {'duty_timeout_s': 0.5, 'real_time_factor': PACE},
         'air_loop': {'sync_timeout_s': 0.2}, 'face_loop': {'sync_timeout_s': 0.2}}).resolved()

@@ -47,9 +47,9 @@ def kill_when(p, ready, what: str, timeout_s: float = 120.0) -> None:
 
 @pytest.fixture(scope='module')
 def killed(tmp_path_factory):
-    """A 3-h trial on the physical plant, SIGKILLed after its third complete part (in the hold:
-    at 2000x, 1-s parts: about sample 6,000; at the 650 samples/s of a loaded machine about
-    2,000)."""
+    """A 3-h trial on the physical plant, SIGKILLed once its complete parts (at least three)
+    hold 4,000 samples: in the hold (601-9000 s), at 2000x with 1-s parts about sample
+    4,000-6,000 on any machine."""
     tmp = tmp_path_factory.mktemp('resume')
     # a step early, a long hold (where the kill lands), a step late (after the resume)
     prof = write_profile(tmp / 'p.csv', [(0, 12), (600, 12), (601, 6), (9000, 6),
@@ -59,8 +59,11 @@ def killed(tmp_path_factory):
     p = start(['-m', 'peltier_chamber', 'run', '--profile', prof, '--bag', str(bag),
                '--no-precondition', '--flush-interval-s', '1', '--real-time-factor', '2000'],
               env)
-    kill_when(p, lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3,
-              'three complete parts')
+    # killed by a sample count, not by parts alone: a part holds 1 s of wall time, so three of
+    # them are 2,000-6,000 samples by the machine's speed, and before 2,000 the resume would
+    # land in the first step's transient, not in the hold
+    kill_when(p, lambda: len(list(bag.glob('part_*/metadata.yaml'))) >= 3
+              and recorded_air_samples(bag) >= 4000, 'three complete parts, 4,000 samples')
     # the one-process-per-node mode is not used: its children die with the parent
     return tmp, prof, bag
 
@@ -135,7 +138,9 @@ def test_a_killed_trial_resumes_in_its_folder(killed, tmp_path):
     # the old parts are untouched, the new ones come after them
     after = folder_digest(bag)
     for name, digest in before.items():
-        if name not in ('trial.json', 'alarms.jsonl'):   # both carry on: every start, every alarm
+        # trial.json and alarms.jsonl carry on (every start, every alarm); a trial.json.tmp is
+        # the kill landing between the sidecar's write and its rename: the resume removes it
+        if name not in ('trial.json', 'alarms.jsonl') and not name.endswith('.tmp'):
             assert after[name] == digest, name
     new_parts = sorted(p.name for p in bag.glob('part_*') if p.name not in old_parts)
     assert new_parts and new_parts[0] == f'part_{len(old_parts):04d}'
