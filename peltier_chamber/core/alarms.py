@@ -18,7 +18,11 @@ Start blocking (``start_block_s``)
     deviation_clear_band_c`` (the deviation's clear band), or ``start_block_s`` after the first
     sample if the air never gets there (the chamber cannot reach its trace: then it is an
     alarm, a hold later); 0: armed from the first sample. Before that they are not evaluated
-    (their timers start at the arming). The other alarms are never blocked.
+    (their timers start at the arming). A pre-conditioned trial (``preconditioning`` true on
+    the samples before its profile starts) blocks them the same way for as long as it
+    pre-conditions: bringing the chamber onto the first reference is the pull-down, and the
+    arming rule (and ``start_block_s``) begins at the profile's first sample. The other alarms
+    are never blocked.
 ``deviation``
     ``|air - reference| > deviation_c`` on every sample for ``deviation_hold_s``: raised on the
     first sample at which the excursion has lasted ``deviation_hold_s`` (``t - t_start >=
@@ -353,11 +357,14 @@ class AlarmMonitor:
     def step(self, t_s: float, reference_c: float | None = None, air_c: float | None = None,
              duty: float | None = None, fault_flags: Mapping[str, bool] | None = None,
              link_ok: bool | None = None, infeasible_ahead: bool | None = None,
-             recording_problems: Mapping[str, str] | None = None) -> list[AlarmEvent]:
+             recording_problems: Mapping[str, str] | None = None,
+             preconditioning: bool = False) -> list[AlarmEvent]:
         """Evaluate every alarm at chamber time ``t_s``; an input left None is not evaluated
-        this call (its timers stand still). Returns the raise / clear events, in a fixed kind
-        order (link, sensor faults by source, deviation, saturation, infeasible, recording by
-        cause)."""
+        this call (its timers stand still). ``preconditioning``: this sample is before the
+        profile of a pre-conditioned trial started (the deviation and saturation alarms are
+        neither armed nor evaluated: see the start blocking). Returns the raise / clear events,
+        in a fixed kind order (link, sensor faults by source, deviation, saturation,
+        infeasible, recording by cause)."""
         if not (isinstance(t_s, (int, float)) and math.isfinite(t_s)):
             raise ConfigError(f'AlarmMonitor.step: t_s = {t_s!r}: must be a finite number (s)')
         if self._t_s is not None and t_s < self._t_s:
@@ -377,7 +384,7 @@ class AlarmMonitor:
             self._apply(out, AlarmKind.SENSOR_FAULT, source, t_s,
                         cond.update(t_s, bool(flag), not flag), None,
                         f'sensor fault reported by {source}', f'{source}: sensor fault cleared')
-        if self.armed_at_s is None:
+        if self.armed_at_s is None and not preconditioning:
             self._arm(float(t_s), None if reference_c is None or air_c is None
                       else abs(air_c - reference_c))
         # the plan's word on this part of the trace (this sample's flag, else the last one):
@@ -392,7 +399,7 @@ class AlarmMonitor:
             return ('; the plan has flagged the trace infeasible since this began (a part no '
                     'controller can follow, under way or due): likely the trace\'s limit'
                     if planned and cond.planned_at_start else '')
-        armed = self.armed_at_s is not None
+        armed = self.armed_at_s is not None and not preconditioning
         if armed and reference_c is not None and air_c is not None:
             dev = abs(air_c - reference_c)
             known = math.isfinite(dev)

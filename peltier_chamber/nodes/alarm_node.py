@@ -5,7 +5,9 @@ recorder's when given ``tap=``), the stamped samples of ``reference``, ``air_tem
 ``air_loop/state`` and ``face_loop/state`` (whose ``output`` is the duty applied at that sample,
 stamped, so no alignment of the unstamped ``duty`` is needed), ``/diagnostics`` (a status with a
 ``link`` value of ``lost`` / ``up``, as ``hardware_interface`` reports it) and the optional
-``infeasible_ahead`` (std_msgs/Bool, from the reference player's plan) and the recorder's own
+``infeasible_ahead`` (std_msgs/Bool, from the reference player's plan), with ``precondition``
+the player's latched ``profile_start`` (the samples before it are the pre-conditioning: no
+deviation or saturation alarm) and the recorder's own
 status on ``/diagnostics`` (a ``recording_<cause>`` value per cause: the recording alarms;
 silence from it for ``stale_after_s`` is ``recording/silent``). Each sample, in
 chamber time, goes through
@@ -29,7 +31,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
-from std_msgs.msg import Bool, String
+from std_msgs.msg import Bool, Float64, String
 
 from ..core.alarms import (CLEAR, RAISE, AlarmEvent, AlarmMonitor, AlarmParams, AlarmSink,
                            OnAlarmCommand)
@@ -63,6 +65,9 @@ PARAMS = [
     Param('start_block_s', _D.start_block_s, 'deviation and saturation alarms blocked at '
           'start until the air first reaches its reference, at most this long (chamber time), '
           's; 0: none', 0.0, 1e7, read_only=True),
+    Param('precondition', False, 'the trial pre-conditions: deviation and saturation alarms '
+          'blocked before its profile starts (the reference player\'s profile_start)',
+          read_only=True),
     Param('stale_after_s', 10.0, 'wall time without a sample, while the trial runs, that '
           'counts as a link loss, s', 0.1, 3600.0, read_only=True),
     Param('alarms_file', '', 'append every event here as a JSON line (alarms.jsonl); empty: '
@@ -175,11 +180,16 @@ class AlarmNode(Node):
         self.tap.add('/diagnostics', DiagnosticArray, tap_qos(), sequenced=False)
         self.tap.add(f'{ns}/trial_complete', Bool, LATCHED_QOS)
         self.tap.add(f'{ns}/{INFEASIBLE_TOPIC}', Bool, LATCHED_QOS)
+        # a pre-conditioned trial: the chamber time its profile started (None: not yet)
+        self._precondition = bool(v['precondition'])
+        self._profile_start_s: float | None = None
+        self.tap.add(f'{ns}/profile_start', Float64, LATCHED_QOS)
         self._topics = {f'{ns}/reference': 0, f'{ns}/air_temperature': 1,
                         f'{ns}/air_loop/state': 2, f'{ns}/face_loop/state': 3}
         self._diag_topic = '/diagnostics'
         self._complete_topic = f'{ns}/trial_complete'
         self._infeasible_topic = f'{ns}/{INFEASIBLE_TOPIC}'
+        self._start_topic = f'{ns}/profile_start'
         self.tap.consume(self._read)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._tick, clock=steady)
@@ -253,6 +263,8 @@ class AlarmNode(Node):
                 self.complete = self.complete or done
             elif topic == self._infeasible_topic:
                 self._infeasible = deserialize_message(raw, Bool).data
+            elif topic == self._start_topic:
+                self._profile_start_s = deserialize_message(raw, Float64).data
         self._evaluate()
 
     def _read_diagnostics(self, raw: bytes) -> None:
@@ -306,8 +318,13 @@ class AlarmNode(Node):
             t_s = k / NS_PER_S
             if self._left_open:
                 self._close_left_open(t_s)
+            # before its profile starts a pre-conditioned trial is a pull-down: no deviation
+            # or saturation alarm (until profile_start is seen, every sample counts as before)
+            pre = self._precondition and (self._profile_start_s is None
+                                          or t_s < self._profile_start_s)
             self._emit(self.monitor.step(t_s, ref, air, duty, faults, self._link_ok(),
-                                         self._infeasible, self._recording or None))
+                                         self._infeasible, self._recording or None,
+                                         preconditioning=pre))
             if self._blocked and not self.monitor.blocked():
                 self._blocked = False
                 log = self.get_logger()

@@ -142,6 +142,7 @@ class ChamberSpec(TrialSpec):
                                                         'recorder')
         if s.alarms or s.on_alarm:
             out['alarm_node'] = {'use_sim_time': True, 'on_alarm': s.on_alarm,
+                                 'precondition': bool(s.precondition),
                                  'alarms_file': str(Path(s.bag) / 'alarms.jsonl') if s.bag
                                  else ''}
         for node, values in s.extra.items():
@@ -515,15 +516,18 @@ def apply_params_files(spec: ChamberSpec, files: list[str], given: set[str],
 
 def warn_duration(specs: list[ChamberSpec], prog: str) -> None:
     """A trial longer than its profile (``--duration-h``, or a params file's
-    ``plant_sim.duration_s``): one warning line on stderr per trial and profile, named ``prog``
-    (a new trial's; a resume keeps the trial's length)."""
+    ``plant_sim.duration_s``), a profile beyond the chamber's authority: one warning line on
+    stderr per trial and profile, named ``prog`` (a new trial's; a resume keeps the trial's
+    length)."""
     said = set()
     for s in specs:
-        warning = s.duration_warning(s.load_profile(), "--duration-h, or a params file's "
-                                     'plant_sim.duration_s')
-        if warning and warning not in said:
-            said.add(warning)
-            print(f'{prog}: warning: {warning}', file=sys.stderr, flush=True)
+        profile = s.load_profile()
+        for warning in (s.duration_warning(profile, "--duration-h, or a params file's "
+                                           'plant_sim.duration_s'),
+                        s.authority_warning(profile)):
+            if warning and warning not in said:
+                said.add(warning)
+                print(f'{prog}: warning: {warning}', file=sys.stderr, flush=True)
 
 
 def specs_from_args(args) -> list[ChamberSpec]:

@@ -242,6 +242,7 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                 alarm = AlarmNode(namespace=s.namespace, context=context, cli_args=cli, tap=tap,
                                   parameter_overrides=[
                                       Parameter('use_sim_time', value=True),
+                                      Parameter('precondition', value=bool(s.precondition)),
                                       Parameter('alarms_file',
                                                 value=str(Path(bags[i]) / 'alarms.jsonl'))]
                                   # a resume continues a trial that had its start: no

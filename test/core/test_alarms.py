@@ -137,6 +137,33 @@ def test_a_pull_down_from_rest_is_blocked_and_a_later_excursion_is_not():
     assert [(t, a) for t, a, _, _ in ev0][:2] == [(600.0, 'deviation'), (1200.0, 'saturation')]
 
 
+def test_pre_conditioning_blocks_the_deviation_and_saturation_alarms():
+    # a start with the air on the first reference and the face at ambient: the air drifts
+    # 3.4 degC off from 600 s to 2400 s at full duty, the profile starts at 3600 s settled, an
+    # excursion from 10020 s. Pre-conditioning blocks both alarms even with start_block_s = 0
+    # (a resume); they arm on the profile's first sample (in band) and the excursion raises
+    # the deviation a hold later (10620 s) and the saturation at 10020 + 1200 = 11220 s
+    def samples(flag):
+        out = []
+        for k in range(12000 // 60 + 1):
+            t = k * 60.0
+            air = 8.4 if 600 <= t < 2400 else 5.0
+            duty = -1.0 if t < 2400 else -0.3
+            if t >= 10020:
+                air, duty = 7.0, -1.0
+            out.append((t, {'reference_c': 5.0, 'air_c': air, 'duty': duty,
+                            'preconditioning': flag and t < 3600}))
+        return out
+    for block in (7200.0, 0.0):
+        m = AlarmMonitor(AlarmParams(start_block_s=block))
+        ev = run(m, samples(True))
+        assert (m.armed_at_s, m.armed_in_band) == (3600.0, True)
+        assert ev == [(10620.0, 'deviation', RAISE, 2.0), (11220.0, 'saturation', RAISE, 1.0)]
+    # the same samples unflagged, unblocked: the drift raises both (600 + 600 s; 0 + 1200 s)
+    ev0 = run(AlarmMonitor(AlarmParams(start_block_s=0.0)), samples(False))
+    assert [(t, a) for t, a, _, _ in ev0][:2] == [(1200.0, 'deviation'), (1200.0, 'saturation')]
+
+
 def test_a_chamber_that_never_reaches_its_trace_is_an_alarm_after_the_block():
     # the air stays 3 degC off: armed by the limit at 1800 s (block 30 min), the deviation
     # raised a hold (600 s) later, at 2400 s; saturated from 0: raise at 1800 + 1200 = 3000 s

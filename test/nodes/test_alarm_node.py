@@ -16,10 +16,11 @@ from sensor_msgs.msg import Temperature
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from peltier_chamber.core.alarms import AlarmEvent, AlarmMonitor, read_alarms
+from peltier_chamber.core.alarms import AlarmEvent, AlarmMonitor, AlarmParams, read_alarms
 from peltier_chamber.nodes.alarm_node import (ALARMS_QOS, AlarmNode, alarm_params_from,
                                               read_loop_state, read_temperature)
 from peltier_chamber.nodes.bringup import ChamberSpec, InProcessChamber
+from peltier_chamber.nodes.trial import run_graph
 from peltier_chamber.nodes.common import make_executor
 from peltier_chamber.nodes.tap import tap_qos
 from peltier_chamber.nodes.topics import DIAGNOSTICS_QOS, LATCHED_QOS, to_ns
@@ -271,6 +272,30 @@ def test_alarms_on_a_running_chamber(tmp_path):
     assert ('/chamber/alarm_node/sensor_fault/air_loop', DiagnosticStatus.ERROR) in names
     assert ('/chamber/alarm_node/sensor_fault/air_loop', DiagnosticStatus.OK) in names
     assert math.isfinite(dev.value) and dev.value > 5.0   # ~6 degC just after the step
+
+
+def test_a_pre_conditioned_start_raises_no_deviation_or_saturation_alarm(tmp_path):
+    # a 4 degC trace recorded as `run` does (run_graph with a bag: its recorder and alarm node),
+    # pre-conditioned (the default): the air starts on the first reference with the face at
+    # ambient and drifts 3.4 degC off, at full duty, before it settles. The alarm node
+    # (defaults: 1 degC for 10 min, saturation 20 min) blocks both alarms until the player's
+    # profile_start, then arms at once (settled); the core monitor on the same samples without
+    # the pre-conditioning flag raises both during the pull-down (as run did before)
+    prof = write_profile(tmp_path / 'p.csv', [(0, 4.0), (600, 4.0)])
+    bag = tmp_path / 'trial'
+    trial = run_graph([ChamberSpec(profile=prof, precondition=True)], bags=[bag],
+                      timeout_s=300)[0]
+    start = trial.metrics['precondition']['duration_s']
+    assert start > 600.0
+    events = read_alarms(bag / 'alarms.jsonl')
+    assert not [e for e in events if e.alarm_id in ('deviation', 'saturation')], events
+    s = trial.series
+    mon = AlarmMonitor(AlarmParams(start_block_s=0.0), namespace='/chamber')
+    raised = []
+    for t, ref, air, duty in zip(s['t_s'], s['reference'], s['air_temperature'], s['duty']):
+        raised += [e.alarm_id for e in mon.step(float(t), float(ref), float(air), float(duty))
+                   if e.action == 'raise' and e.t_s < start]
+    assert raised == ['deviation', 'saturation'], raised
 
 
 def test_alarms_left_open_by_an_earlier_node_are_closed_at_the_first_sample(tmp_path):
