@@ -14,9 +14,14 @@ HELP = 'validate a profile CSV and check it against the chamber\'s authority'
 
 def add_arguments(p) -> None:
     p.add_argument('csv')
-    p.add_argument('--min-c', type=float, default=-10.0)
-    p.add_argument('--max-c', type=float, default=60.0)
-    p.add_argument('--max-gap-s', type=float, default=6 * 3600.0)
+    p.add_argument('--min-c', type=float, default=-10.0,
+                   help='lowest temperature a line may hold, degC (default -10: the range run '
+                   'and simulate accept)')
+    p.add_argument('--max-c', type=float, default=60.0,
+                   help='highest temperature a line may hold, degC (default 60)')
+    p.add_argument('--max-gap-s', type=float, default=6 * 3600.0,
+                   help='longest time between two lines, s (default 6 h: a longer one is '
+                   'refused as a logger that stopped)')
     p.add_argument('--ambient', type=float, default=20.0, help='room temperature, degC')
     p.add_argument('--load-kg', type=float, default=0.0,
                    help='product in the chamber (slows the rates, not the floor)')

@@ -29,18 +29,20 @@ def run(args) -> int:
     spec = spec_from_args(args)
     cfg = spec.engine_config()
     profile = cfg.profile
-    warning = spec.duration_warning(profile)
-    if warning:
-        print(f'simulate: warning: {warning}', file=sys.stderr, flush=True)
+    for warning in (spec.duration_warning(profile), spec.authority_warning(profile)):
+        if warning:
+            print(f'simulate: warning: {warning}', file=sys.stderr, flush=True)
     result = simulate(cfg, progress=not args.json and sys.stderr.isatty())
     # the measured air (as a bag records it), and the plant's true air (simulation only), both
     # over the profile part (after pre-conditioning)
     if args.json:
         write_json(result.metrics, '-')
     else:
+        pre = (f' ({result.profile_start_s / 3600:.2f} h pre-conditioning, not in the '
+               'metrics)' if result.profile_start_s > 0 else '')
         print(f'simulate: profile {profile.source} ({profile.duration_s / 3600:.1f} h), trial '
-              f'{result.t_s[-1] / 3600:.1f} h, controller {args.controller}, plant {args.plant}, '
-              f'ambient {args.ambient} °C, seed {args.seed}')
+              f'{result.t_s[-1] / 3600:.1f} h{pre}, controller {args.controller}, plant '
+              f'{args.plant}, ambient {args.ambient} °C, seed {args.seed}')
         print(f'  {result.t_s.size} samples in {result.wall_s:.2f} s '
               f'({result.steps_per_s:,.0f} steps/s, {result.t_s[-1] / result.wall_s:,.0f}x real time)')
         for key, label, unit in METRIC_LABELS:
@@ -79,9 +81,10 @@ def _simulate_batch(args) -> int:
             ('precondition', args.precondition, 'starts every scenario from rest '
              '(pre-conditioning would start their profiles at different samples')):
         if getattr(base, name):
-            if asked:
-                print(f'simulate: a batch {what}: simulate them one by one for it)',
-                      file=sys.stderr)
+            # said whether asked for or a default: a batch's figures are not the single
+            # trial's (the default preview and pre-conditioning are off in it)
+            print(f'simulate: a batch {what}: simulate them one by one for it)',
+                  file=sys.stderr)
             base = replace(base, **{name: False})
     cfgs = [replace(base, profile=p, ambient_c=a, seed=sd) for p, a, sd in combos]
     result = simulate_batch(cfgs, progress=not args.json and sys.stderr.isatty())

@@ -99,7 +99,10 @@ def parse_profile(text: str, source: str = '<string>',
             continue
         cells = [c.strip() for c in line.split(',')]
         if len(cells) != len(header):
-            raise ProfileError(f'{source}:{n}: {len(cells)} cells, the header has {len(header)}')
+            what = (f'no {", ".join(header[len(cells):])}' if len(cells) < len(header) else
+                    f'{len(cells) - len(header)} more than its columns')
+            raise ProfileError(f'{source}:{n}: {len(cells)} cells, the header has '
+                               f'{len(header)} ({", ".join(header)}): {what}')
         if time_col == 'time_s':
             try:
                 t = float(cells[ti])
@@ -123,8 +126,12 @@ def parse_profile(text: str, source: str = '<string>',
             temp = float(cells[ci])
         except ValueError:
             raise ProfileError(f'{source}:{n}: temperature_c {cells[ci]!r} is not a number') from None
-        if not math.isfinite(t) or not math.isfinite(temp):
-            raise ProfileError(f'{source}:{n}: non-finite value ({cells[ti]}, {cells[ci]})')
+        if not math.isfinite(t):
+            raise ProfileError(f'{source}:{n}: {time_col} {cells[ti]!r} is not a finite number')
+        if not math.isfinite(temp):
+            raise ProfileError(f'{source}:{n}: temperature_c {cells[ci]!r} is not a finite '
+                               'number (a missing reading? the trace needs a value on every '
+                               'line: leave the line out instead)')
         if not times and t < 0:
             raise ProfileError(f'{source}:{n}: the first time_s is {cells[ti]} s: times are '
                                'seconds from the start of the trace, >= 0 (shift the column '
@@ -136,11 +143,15 @@ def parse_profile(text: str, source: str = '<string>',
             raise ProfileError(f'{source}:{n}: time {t} s does not increase (previous '
                                f'{times[-1]} s, line {last_line}){hint}')
         if times and t - times[-1] > limits.max_gap_s:
-            raise ProfileError(f'{source}:{n}: gap of {t - times[-1]:.0f} s exceeds the limit '
-                               f'{limits.max_gap_s:.0f} s')
+            raise ProfileError(f'{source}:{n}: gap of {t - times[-1]:.0f} s since line '
+                               f'{last_line} exceeds the limit {limits.max_gap_s:.0f} s (the '
+                               'logger stopped? --max-gap-s of check-profile checks another '
+                               'limit)')
         if not limits.min_c <= temp <= limits.max_c:
-            raise ProfileError(f'{source}:{n}: temperature {temp} degC outside the chamber range '
-                               f'[{limits.min_c}, {limits.max_c}] degC')
+            raise ProfileError(f'{source}:{n}: temperature_c {temp} degC outside the chamber '
+                               f'range [{limits.min_c}, {limits.max_c}] degC (the air cannot be '
+                               'taken there; check-profile --min-c/--max-c checks another '
+                               'range)')
         times.append(t)
         temps.append(temp)
         last_line = n
@@ -155,8 +166,9 @@ def load_profile(path: str | Path, limits: ProfileLimits = ProfileLimits()) -> P
     try:
         text = path.read_text(encoding='utf-8-sig')   # spreadsheet exports start with a BOM
     except UnicodeDecodeError as exc:
-        raise ProfileError(f'{path}: not UTF-8 text (byte {exc.start}): save the CSV as '
-                           'UTF-8') from exc
+        line = exc.object[:exc.start].count(b'\n') + 1
+        raise ProfileError(f'{path}:{line}: not UTF-8 text (byte {exc.start}, '
+                           f'0x{exc.object[exc.start]:02x}): save the CSV as UTF-8') from exc
     except OSError as exc:
         raise ProfileError(f'{path}: cannot read: {exc.strerror}') from exc
     return parse_profile(text, str(path), limits)

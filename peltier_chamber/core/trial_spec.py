@@ -108,6 +108,37 @@ class TrialSpec:
                 f'({profile.duration_s / 3600.0:.2f} h): the reference holds its last value, '
                 f'{last:.2f} °C, for those hours')
 
+    def authority_warning(self, profile) -> str | None:
+        """A line for a profile that goes beyond what the chamber can hold at this trial's
+        ambient (below the floor: the lowest air any duty holds; above the ceiling); None when
+        it does not. The physical plant's authority (with the trial's load) for ``physical``
+        and ``hardware``, the identified model's (Table 5: the air at the coldest / hottest
+        reachable face) for ``fopdt``."""
+        lo_t, hi_t = float(profile.temperature_c.min()), float(profile.temperature_c.max())
+        if self.plant == 'fopdt':
+            from .config import cascade_params, load_models
+            m, c = load_models(), cascade_params()
+            g, amb = m['G_T'].gain, float(self.ambient_c)
+            floor = amb + g * (max(c.air.face_min_c, amb - m['G_Dc'].gain) - amb)
+            ceiling = amb + g * (min(c.air.face_max_c, amb + m['G_Dh'].gain) - amb)
+        else:
+            from .plant.authority import chamber_authority
+            from .plant.physical_plant import load_plant_params
+            a = chamber_authority(load_plant_params(load_mass_kg=self.load_kg),
+                                  float(self.ambient_c), points=3, window_s=60.0)
+            floor, ceiling = a.lowest_c, a.highest_c
+        said = []
+        if lo_t < floor:
+            said.append(f'down to {lo_t:.2f} °C, below the lowest air the chamber holds '
+                        f'({floor:.2f} °C)')
+        if hi_t > ceiling:
+            said.append(f'up to {hi_t:.2f} °C, above the highest ({ceiling:.2f} °C)')
+        if not said:
+            return None
+        return (f'the profile goes {" and ".join(said)} at {self.ambient_c:g} °C ambient '
+                f'({self.plant} plant): the air cannot follow it there, and the metrics count '
+                'that error (check-profile says where and by how much)')
+
     def to_json(self) -> dict:
         return asdict(self)
 

@@ -231,6 +231,8 @@ def _alarms(out: Path, scan: BagScan, m: dict, rec: dict, figs: list, notes: lis
     rows = max(len({iv.alarm_id for iv in intervals}), 1)
     fig, ax = plt.subplots(figsize=(11, 0.6 + 0.45 * rows))
     plot_alarm_timeline(ax, events, end_s=end_s)
+    if len(rec['t_s']):          # the whole trial, as tracking.png (not the alarms' span)
+        ax.set_xlim(float(rec['t_s'][0]) / 3600.0, end_s / 3600.0)
     ax.set(title='Alarms of the trial (raise to clear; hatched: still active at the end)')
     fig.tight_layout()
     fig.savefig(out / 'alarms.png', dpi=110)

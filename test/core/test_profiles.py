@@ -34,12 +34,16 @@ def test_the_digest_is_of_the_samples_not_the_file():
 @pytest.mark.parametrize('text,fragment', [
     ('time_s,temp\n0,1\n', 'lacks the columns'),
     ('time_s,temperature_c\n0,4\n60,abc\n', ':3: temperature_c \'abc\' is not a number'),
-    ('time_s,temperature_c\n0,4\n60,nan\n', ':3: non-finite'),
+    ('time_s,temperature_c\n0,4\n60,nan\n', ":3: temperature_c 'nan' is not a finite number"),
+    ('time_s,temperature_c\n0,4\ninf,5\n', ":3: time_s 'inf' is not a finite number"),
     ('time_s,temperature_c\n0,4\n60,4\n60,5\n', ':4: time 60.0 s does not increase '
                                                  '(previous 60.0 s, line 3)'),
-    ('time_s,temperature_c\n0,4\n99999,4\n', ':3: gap of 99999 s exceeds'),
-    ('time_s,temperature_c\n0,4\n60,95\n', ':3: temperature 95.0 degC outside'),
-    ('time_s,temperature_c\n0,4\n60\n', ':3: 1 cells'),
+    ('time_s,temperature_c\n0,4\n99999,4\n', ':3: gap of 99999 s since line 2 exceeds'),
+    ('time_s,temperature_c\n0,4\n60,95\n', ':3: temperature_c 95.0 degC outside'),
+    ('time_s,temperature_c\n0,4\n60\n', ':3: 1 cells, the header has 2 (time_s, '
+                                         'temperature_c): no temperature_c'),
+    ('time_s,temperature_c\n0,4\n60,4,1\n', ':3: 3 cells, the header has 2 (time_s, '
+                                           'temperature_c): 1 more than its columns'),
     ('time_s,temperature_c\n0,4\n', 'at least 2 samples'),
 ])
 def test_bad_input_is_refused_with_line_and_reason(text, fragment):
@@ -84,7 +88,7 @@ def test_logger_exports_bom_crlf_offsets_and_their_mistakes(tmp_path):
         with pytest.raises(ProfileError, match=re.escape(fragment)):
             load_profile(f)
     f.write_bytes(b'time_s,temperature_c\n0,4.1\n300,4\xb0C\n')
-    with pytest.raises(ProfileError, match='not UTF-8 text'):
+    with pytest.raises(ProfileError, match=re.escape(':3: not UTF-8 text (byte 32, 0xb0)')):
         load_profile(f)
 
 

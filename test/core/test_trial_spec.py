@@ -105,3 +105,26 @@ def test_a_duration_past_the_profile_is_said_with_the_hours_and_the_held_value(t
     bringup.warn_duration([spec], 'chamber_bringup')
     assert capsys.readouterr().err.startswith(
         'chamber_bringup: warning: the trial (0.5 h: ')
+
+
+def test_a_profile_beyond_the_chamber_is_said_before_the_trial():
+    import numpy as np
+    from peltier_chamber.core.plant.authority import chamber_authority
+    from peltier_chamber.core.plant.physical_plant import load_plant_params
+    from peltier_chamber.core.profiles import Profile
+    t = np.array([0.0, 600.0, 1200.0])
+    within = Profile(t, np.array([4.0, 8.0, 4.0]), 'within')
+    frozen = Profile(t, np.array([4.0, -5.0, 4.0]), 'frozen')
+    hot = Profile(t, np.array([20.0, 120.0, 20.0]), 'hot')
+    assert TrialSpec().authority_warning(within) is None
+    assert TrialSpec(plant='fopdt').authority_warning(within) is None
+    # the physical plant's floor: the lowest air any duty holds (0.62 degC at 20 degC)
+    lowest = chamber_authority(load_plant_params(), 20.0).lowest_c
+    assert f'({lowest:.2f} °C)' in TrialSpec().authority_warning(frozen) and lowest < 1.0
+    # Table 5: 20 + 0.5441 (20 - 34.67 - 20) = 1.136 degC, 20 + 0.5441 * 144.93 = 98.86 degC
+    line = TrialSpec(plant='fopdt').authority_warning(frozen)
+    assert line.startswith('the profile goes down to -5.00 °C, below the lowest air the '
+                           'chamber holds (1.14 °C) at 20 °C ambient (fopdt plant)')
+    assert 'above the highest (98.86 °C)' in TrialSpec(plant='fopdt').authority_warning(hot)
+    # in a warmer lab the floor rises: 8 degC is beyond it at 35 degC
+    assert 'below the lowest air' in TrialSpec(ambient_c=35.0).authority_warning(within)

@@ -121,10 +121,21 @@ class InfeasibleSegment:
     start_s: float
     end_s: float
     worst_error_c: float       # air - reference at the worst grid point (+: too warm)
+    # the way the optimum pushes the chamber there: 'cooling' or 'heating' (the sign of its mean
+    # duty over the SEGMENT_LIMIT_STEPS up to the worst point); '': read from the error's sign
+    limit: str = ''
 
     @property
     def shortfall(self) -> str:
-        return 'cannot cool enough' if self.worst_error_c > 0 else 'cannot heat enough'
+        """What the chamber lacks here: cooling when the optimum cools (too warm, or held below
+        the reference ahead of a fall full cooling cannot follow later), heating when it heats
+        (too cold, or held above ahead of a rise)."""
+        limit = self.limit or ('cooling' if self.worst_error_c > 0 else 'heating')
+        if limit == 'cooling':
+            return ('cannot cool enough' if self.worst_error_c > 0 else
+                    'cannot cool enough (held below the reference ahead of a fall)')
+        return ('cannot heat enough' if self.worst_error_c <= 0 else
+                'cannot heat enough (held above the reference ahead of a rise)')
 
     def to_dict(self) -> dict:
         return {'start_s': self.start_s, 'end_s': self.end_s,
@@ -132,8 +143,10 @@ class InfeasibleSegment:
 
     @classmethod
     def from_dict(cls, d: dict) -> 'InfeasibleSegment':
-        """The segment of :meth:`to_dict` (``shortfall`` follows from the error's sign)."""
-        return cls(float(d['start_s']), float(d['end_s']), float(d['worst_error_c']))
+        """The segment of :meth:`to_dict` (its limit read back from ``shortfall``)."""
+        said = str(d.get('shortfall', ''))
+        limit = 'cooling' if 'cool' in said else 'heating' if 'heat' in said else ''
+        return cls(float(d['start_s']), float(d['end_s']), float(d['worst_error_c']), limit)
 
 
 class InfeasibleAhead:
@@ -347,7 +360,14 @@ def default_models() -> dict[str, FopdtModel]:
     return load_models()
 
 
-def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float) -> tuple:
+SEGMENT_LIMIT_STEPS = 10       # grid steps up to a segment's worst point that say its limit
+
+
+def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float,
+              duty: np.ndarray | None = None) -> tuple:
+    """The runs of |err| > threshold; ``duty`` (the plan's signed duty per grid point): each
+    segment's limit is the sign of its mean over the SEGMENT_LIMIT_STEPS up to the worst point
+    (the optimum cooling hard while below the reference is cooling ahead of a fall)."""
     bad = np.abs(err) > threshold
     if not bad.any():
         return ()
@@ -356,7 +376,11 @@ def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float) -> tuple:
     out = []
     for a, b in zip(starts, ends):
         w = a + int(np.argmax(np.abs(err[a:b + 1])))
-        out.append(InfeasibleSegment(float(t_s[a]), float(t_s[b]), float(err[w])))
+        limit = ''
+        if duty is not None:
+            push = float(np.mean(duty[max(w - SEGMENT_LIMIT_STEPS, 0):w + 1]))
+            limit = 'cooling' if push < 0 else 'heating' if push > 0 else ''
+        out.append(InfeasibleSegment(float(t_s[a]), float(t_s[b]), float(err[w]), limit))
     return tuple(out)
 
 
@@ -474,7 +498,7 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
     d_h = np.append(u_all[:, 0], u_all[-1, 0]).clip(0.0, params.duty_max)
     d_c = np.append(u_all[:, 1], u_all[-1, 1]).clip(0.0, params.duty_max)
     return Plan(t_s, ref, air, face, d_h, d_c, params, windows, solve_s,
-                _segments(t_s, air - ref, params.threshold_c))
+                _segments(t_s, air - ref, params.threshold_c, d_h - d_c))
 
 
 def plan_profile(profile, models: Mapping[str, FopdtModel] | None = None,

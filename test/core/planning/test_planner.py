@@ -114,6 +114,28 @@ def test_dip_below_the_floor_is_one_segment_and_the_duty_saturates():
     assert plan.duty_cool.max() == pytest.approx(1.0, abs=1e-9)
 
 
+def test_a_warm_event_held_below_is_a_cooling_shortfall():
+    # 4 degC, a +8 K door event (10-min linear rise, 10-min fall) at 2 h: the optimum keeps
+    # cooling through it (the fall could not be followed from the top), so the air is below
+    # the reference at the top, yet what the chamber lacks there is cooling, not heating
+    t = grid(4)
+    ref = np.interp(t, [0, 7200, 7800, 8400, 14400], [4.0, 4.0, 12.0, 4.0, 4.0])
+    plan = plan_reference(t, ref, MODELS, PlanParams())
+    below = [s for s in plan.infeasible if s.worst_error_c < 0]
+    assert below and all(s.limit == 'cooling' for s in below)
+    assert below[0].shortfall == 'cannot cool enough (held below the reference ahead of a fall)'
+    top = below[0]
+    k = int(np.argmin(plan.error_c))
+    assert plan.error_c[k] == top.worst_error_c and top.start_s <= t[k] <= top.end_s
+    assert np.mean(plan.duty[max(k - 10, 0):k + 1]) < 0          # the rule: cooling there
+    # the segment's dict names the limit, and reads back as the same segment
+    assert InfeasibleSegment.from_dict(top.to_dict()) == top
+    # the sign alone (no duty: a segment built by hand) says heating for a negative error
+    assert InfeasibleSegment(0.0, 60.0, -1.0).shortfall == 'cannot heat enough'
+    assert InfeasibleSegment(0.0, 60.0, 1.0, 'heating').shortfall == (
+        'cannot heat enough (held above the reference ahead of a rise)')
+
+
 def test_infeasible_ahead_by_hand():
     # two segments, [100, 200] and [500, 600] s, looked at 60 s ahead: true from 40 s before
     # a segment to its end (inclusive), false between and after
