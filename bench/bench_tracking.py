@@ -2,7 +2,7 @@
 
 For each trace (the bundled 24-h trace, the first ``--hours-36d`` hours of the bundled 36-day
 trace, three 12-h chilled-room traces without warm events (``chilled_room_traces``; off with
-``--no-chilled``), with ``--beyond`` six more shapes (``beyond_traces``), and seeded traces
+``--no-chilled``), with ``--beyond`` seven more shapes (``beyond_traces``), and seeded traces
 of ``generate_cold_chain``: compressor cycling, defrosts, door openings, a loading
 excursion), on the fopdt and the physical plant at 20 degC ambient, Table 8
 gains, sensors with noise (seed 0), pre-conditioned (the profile starts with the chamber settled
@@ -80,11 +80,11 @@ def chilled_room_traces(hours=12.0):
 
 
 def beyond_traces(hours=12.0):
-    """Six 12-h shapes outside the bench's cold chain (docs/tracking.md, "Traces beyond the
+    """Seven 12-h shapes outside the bench's cold chain (docs/tracking.md, "Traces beyond the
     bench"): a ripple in heating at 25 degC, a ripple across the 20 degC ambient, a diurnal
     swing 12-28 degC, a slow drift around 14 degC (seed 3), a 2 degC reefer with a +6-K
     defrost of 30 min every 6 h, a 3 degC dairy room (27-min ripple) with a +4-K door opening
-    of 10 min every 4 h."""
+    of 10 min every 4 h, 2-h steps between 2 and 30.9 degC (a parcel-lane test profile)."""
     t = np.arange(0.0, hours * 3600 + 1, 60.0)
     rng = np.random.default_rng(3)
     shapes = {
@@ -97,7 +97,11 @@ def beyond_traces(hours=12.0):
                                             6 * np.sin(np.pi * (t % 21600) / 1800), 0)
         + 0.3 * np.sin(2 * np.pi * t / 1200),
         'dairy room with doors': 3 + 0.4 * np.sin(2 * np.pi * t / 1620) + np.where(
-            (t % 14400) < 600, 4 * np.sin(np.pi * (t % 14400) / 600), 0)}
+            (t % 14400) < 600, 4 * np.sin(np.pi * (t % 14400) / 600), 0),
+        # a parcel-lane test profile (ISTA 7E-like): 2-h levels between 2 and 30.9 degC, each
+        # change a one-minute step
+        'steps 2-31 C (ISTA-like)': np.array([10.0, 25.0, 18.0, 30.9, 22.0, 2.0])[
+            np.minimum((t // 7200).astype(int), 5)]}
     return [(k, Profile(t, np.round(v, 1), k)) for k, v in shapes.items()]
 
 
@@ -217,8 +221,8 @@ def main(argv=None):
     ap.add_argument('--no-traces', action='store_true')
     ap.add_argument('--no-chilled', action='store_true', help='no chilled-room traces')
     ap.add_argument('--beyond', action='store_true',
-                    help='six more shapes: heating, across the ambient, diurnal, drift, '
-                    'defrost, doors')
+                    help='seven more shapes: heating, across the ambient, diurnal, drift, '
+                    'defrost, doors, 2-h steps')
     ap.add_argument('--delta', type=float, default=0.2)
     ap.add_argument('--sweep-modes', default='off,preview,preview+duty')
     args = ap.parse_args(argv)
