@@ -166,9 +166,12 @@ def load_profile(path: str | Path, limits: ProfileLimits = ProfileLimits()) -> P
     try:
         text = path.read_text(encoding='utf-8-sig')   # spreadsheet exports start with a BOM
     except UnicodeDecodeError as exc:
-        line = exc.object[:exc.start].count(b'\n') + 1
-        raise ProfileError(f'{path}:{line}: not UTF-8 text (byte {exc.start}, '
-                           f'0x{exc.object[exc.start]:02x}): save the CSV as UTF-8') from exc
+        # utf-8-sig decodes after a BOM: count the offset in the file's own bytes
+        raw = path.read_bytes()
+        at = exc.start + (3 if raw[:3] == b'\xef\xbb\xbf' else 0)
+        line = raw[:at].count(b'\n') + 1
+        raise ProfileError(f'{path}:{line}: not UTF-8 text (byte {at}, 0x{raw[at]:02x}): '
+                           'save the CSV as UTF-8') from exc
     except OSError as exc:
         raise ProfileError(f'{path}: cannot read: {exc.strerror}') from exc
     return parse_profile(text, str(path), limits)

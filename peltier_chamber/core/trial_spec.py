@@ -23,6 +23,12 @@ from dataclasses import asdict, dataclass, fields
 from .errors import ConfigError
 
 HARDWARE_FACE_MAX_C = 60.0
+
+
+def cascade_face_max_c() -> float:
+    """The air loop's face limit of the configured cascade (Table 5: 165 degC)."""
+    from .config import cascade_params
+    return cascade_params().air.face_max_c
 """The face reference limit on hardware (``air_loop`` ``face_max_c``, set by ``chamber_bringup
 --plant hardware``): 5 degC under the device's 65 degC face interlock (firmware/core), which
 stops the modules; the simulated chamber's face limit is the paper's 165 degC. The ceiling of
@@ -124,8 +130,14 @@ class TrialSpec:
         else:
             from .plant.authority import chamber_authority
             from .plant.physical_plant import load_plant_params
+            if not -30.0 <= self.ambient_c <= 50.0:      # beyond the authority's model
+                return None
+            # the face limit the air loop keeps: the device's on hardware, Table 5's else
+            face_max = (HARDWARE_FACE_MAX_C if self.plant == 'hardware'
+                        else cascade_face_max_c())
             a = chamber_authority(load_plant_params(load_mass_kg=self.load_kg),
-                                  float(self.ambient_c), points=3, window_s=60.0)
+                                  float(self.ambient_c), points=3, window_s=60.0,
+                                  face_max_c=face_max)
             floor, ceiling = a.lowest_c, a.highest_c
         said = []
         if lo_t < floor:

@@ -263,7 +263,9 @@ class AlarmNode(Node):
                 self.complete = self.complete or done
             elif topic == self._infeasible_topic:
                 self._infeasible = deserialize_message(raw, Bool).data
-            elif topic == self._start_topic:
+            elif topic == self._start_topic and self._profile_start_s is None:
+                # the first one counts, as for the trial's monitor (a player restarted without
+                # its state pre-conditions again: the profile had started)
                 self._profile_start_s = deserialize_message(raw, Float64).data
         self._evaluate()
 

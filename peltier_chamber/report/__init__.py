@@ -152,7 +152,8 @@ def compute(scan: BagScan, *, jobs: int = 1, csv_dir=None):
     if start_s is not None:             # the profile part's; the pre-conditioning apart
         m['duration_h'] = (acc.last_ns / 1e9 - start_s) / 3600.0
         m['precondition'] = {'duration_s': start_s - acc.first_ns / 1e9,
-                             'samples': acc.pre_rows}
+                             'samples': acc.pre_rows,
+                             'profile_start_s': start_s}   # chamber time (a device's uptime)
     if n_power:                                   # simulation: the plant's electrical power
         m['electrical_energy_wh'] = power.value * h / 3600.0
     m['regression_air_on_reference'] = acc.track.regression()

@@ -89,17 +89,21 @@ def draw_all(out, rec: dict, zooms: list, transients: list, m: dict, title: str,
     fig, ax = plt.subplots(figsize=(11, 4))
     _band(ax, t_h, rec, 'reference', 'k', 'reference', 1.0)
     _band(ax, t_h, rec, 'air', 'tab:blue', 'chamber air (measured)')
-    start_h = (m.get('precondition') or {}).get('duration_s', 0.0) / 3600.0
-    if start_h > 0:              # a pre-conditioned trial: the metrics are the profile's
-        ax.axvspan(float(t_h[0]) if t_h.size else 0.0, start_h, color='0.85', lw=0,
+    pc = m.get('precondition') or {}
+    # a pre-conditioned trial: the metrics are the profile's (chamber time: a device's clock
+    # need not start at 0)
+    start_h = pc['profile_start_s'] / 3600.0 if pc.get('duration_s', 0) > 0 else 0.0
+    if start_h > 0 and t_h.size:
+        ax.axvspan(float(t_h[0]), start_h, color='0.85', lw=0,
                    label='pre-conditioning (not in the metrics)')
         ax.axvline(start_h, color='k', ls=':', lw=0.8)
     ax.set(xlabel='chamber time (h)', ylabel='temperature (°C)',
            title=f'Reference and chamber air: {title}')
     ax.legend(loc='best')
     ax.grid(alpha=0.3)
-    where = (f'; the profile starts at {start_h:.2f} h, after the pre-conditioning (grey)'
-             if start_h > 0 else '')
+    where = (f'; the profile starts at {start_h:.2f} h of chamber time, after '
+             f'{pc["duration_s"] / 3600:.2f} h of pre-conditioning (grey)' if start_h > 0
+             else '')
     save(fig, 'tracking.png', f'Reference and chamber air over the whole trial ({per_bin}'
          f'{where})')
 

@@ -128,3 +128,12 @@ def test_a_profile_beyond_the_chamber_is_said_before_the_trial():
     assert 'above the highest (98.86 °C)' in TrialSpec(plant='fopdt').authority_warning(hot)
     # in a warmer lab the floor rises: 8 degC is beyond it at 35 degC
     assert 'below the lowest air' in TrialSpec(ambient_c=35.0).authority_warning(within)
+    # on hardware the air loop keeps the face at 60 degC: a lower ceiling than the model's
+    warm = Profile(t, np.array([20.0, 50.0, 20.0]), 'warm')
+    ceiling = chamber_authority(load_plant_params(), 20.0, face_max_c=60.0).highest_c
+    assert ceiling < 50.0 < chamber_authority(load_plant_params(), 20.0).highest_c
+    assert TrialSpec().authority_warning(warm) is None
+    assert f'above the highest ({ceiling:.2f} °C)' in TrialSpec(
+        plant='hardware').authority_warning(warm)
+    # an ambient the authority does not model (it accepts -30..50 degC): no line, no error
+    assert TrialSpec(ambient_c=55.0).authority_warning(frozen) is None

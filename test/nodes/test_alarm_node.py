@@ -280,15 +280,20 @@ def test_a_pre_conditioned_start_raises_no_deviation_or_saturation_alarm(tmp_pat
     # ambient and drifts 3.4 degC off, at full duty, before it settles. The alarm node
     # (defaults: 1 degC for 10 min, saturation 20 min) blocks both alarms until the player's
     # profile_start, then arms at once (settled); the core monitor on the same samples without
-    # the pre-conditioning flag raises both during the pull-down (as run did before)
-    prof = write_profile(tmp_path / 'p.csv', [(0, 4.0), (600, 4.0)])
+    # the pre-conditioning flag raises both during the pull-down (as run did before). The
+    # profile then asks for -5 degC, below the chamber's floor: the node raises the deviation
+    # a hold (10 min) after that step (it evaluated the profile's samples)
+    prof = write_profile(tmp_path / 'p.csv', [(0, 4.0), (600, 4.0), (601, -5.0), (1500, -5.0)])
     bag = tmp_path / 'trial'
     trial = run_graph([ChamberSpec(profile=prof, precondition=True)], bags=[bag],
                       timeout_s=300)[0]
     start = trial.metrics['precondition']['duration_s']
     assert start > 600.0
     events = read_alarms(bag / 'alarms.jsonl')
-    assert not [e for e in events if e.alarm_id in ('deviation', 'saturation')], events
+    assert not [e for e in events if e.alarm_id in ('deviation', 'saturation')
+                and e.t_s < start], events
+    dev = [e for e in events if e.alarm_id == 'deviation' and e.action == 'raise']
+    assert dev and dev[0].t_s >= start + 601.0 + 600.0, events
     s = trial.series
     mon = AlarmMonitor(AlarmParams(start_block_s=0.0), namespace='/chamber')
     raised = []

@@ -122,16 +122,21 @@ class InfeasibleSegment:
     end_s: float
     worst_error_c: float       # air - reference at the worst grid point (+: too warm)
     # the way the optimum pushes the chamber there: 'cooling' or 'heating' (the sign of its mean
-    # duty over the SEGMENT_LIMIT_STEPS up to the worst point); '': read from the error's sign
+    # duty over the SEGMENT_LIMIT_S up to the worst point); '' (no duty known): read from the
+    # error's sign
     limit: str = ''
+
+    def __post_init__(self) -> None:
+        if not self.limit:
+            object.__setattr__(self, 'limit',
+                               'cooling' if self.worst_error_c > 0 else 'heating')
 
     @property
     def shortfall(self) -> str:
         """What the chamber lacks here: cooling when the optimum cools (too warm, or held below
         the reference ahead of a fall full cooling cannot follow later), heating when it heats
         (too cold, or held above ahead of a rise)."""
-        limit = self.limit or ('cooling' if self.worst_error_c > 0 else 'heating')
-        if limit == 'cooling':
+        if self.limit == 'cooling':
             return ('cannot cool enough' if self.worst_error_c > 0 else
                     'cannot cool enough (held below the reference ahead of a fall)')
         return ('cannot heat enough' if self.worst_error_c <= 0 else
@@ -360,13 +365,13 @@ def default_models() -> dict[str, FopdtModel]:
     return load_models()
 
 
-SEGMENT_LIMIT_STEPS = 10       # grid steps up to a segment's worst point that say its limit
+SEGMENT_LIMIT_S = 600.0        # the time up to a segment's worst point that says its limit
 
 
 def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float,
               duty: np.ndarray | None = None) -> tuple:
     """The runs of |err| > threshold; ``duty`` (the plan's signed duty per grid point): each
-    segment's limit is the sign of its mean over the SEGMENT_LIMIT_STEPS up to the worst point
+    segment's limit is the sign of its mean over the SEGMENT_LIMIT_S up to the worst point
     (the optimum cooling hard while below the reference is cooling ahead of a fall)."""
     bad = np.abs(err) > threshold
     if not bad.any():
@@ -374,11 +379,12 @@ def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float,
     edges = np.diff(np.concatenate(([0], bad.astype(np.int8), [0])))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     out = []
+    steps = max(int(round(SEGMENT_LIMIT_S / (t_s[1] - t_s[0]))), 1) if t_s.size > 1 else 1
     for a, b in zip(starts, ends):
         w = a + int(np.argmax(np.abs(err[a:b + 1])))
         limit = ''
         if duty is not None:
-            push = float(np.mean(duty[max(w - SEGMENT_LIMIT_STEPS, 0):w + 1]))
+            push = float(np.mean(duty[max(w - steps, 0):w + 1]))
             limit = 'cooling' if push < 0 else 'heating' if push > 0 else ''
         out.append(InfeasibleSegment(float(t_s[a]), float(t_s[b]), float(err[w]), limit))
     return tuple(out)
