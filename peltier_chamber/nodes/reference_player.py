@@ -263,7 +263,12 @@ class ReferencePlayer(Node):
                 self._advance(pending, math.nan)                # that sample without it
             if self._prev_ns is not None:
                 air = self._air.get(self._prev_ns, None)
-                if air is None:
+                if air is None and t_s - self._prev_ns / 1e9 > 1.5 * self._dt_s:
+                    # the clock jumped ahead (plant_sim restarted G samples on): the air of
+                    # the sample before the gap will not come; waiting for it stalled the
+                    # graph (the loops, missing this reference, waited stall_timeout_s)
+                    air = math.nan
+                elif air is None:
                     self._pending = t_s
                     return
         self._advance(t_s, air)

@@ -329,3 +329,28 @@ def test_a_state_file_of_another_trial_or_torn_starts_afresh(ctx, tmp_path):
             c._notice[0], c._notice[0]
         assert play(c, [700, 710]) == [0.0, 0.1]
         c.destroy_node()
+
+
+def test_pre_conditioning_does_not_wait_for_the_air_of_a_sample_before_a_gap(ctx, tmp_path):
+    # pre-conditioning judges sample k - 1's air when it publishes sample k, and waits for that
+    # air when it is late; a clock that jumps ahead (plant_sim restarted 7 samples on) means
+    # the air before the gap never comes: the reference of the new sample is published at once
+    # (it waited, and the loops, missing it, stalled for their stall_timeout_s)
+    from test.nodes.graph_helpers import write_profile
+    prof = write_profile(tmp_path / 'p.csv', [(0, 4.0), (3600, 4.0)])
+    node = make_player(ctx, prof, precondition=True, infeasible_ahead_s=0.0)
+    node._pub = References()
+    node._start_pub = Recorder()
+    try:
+        for t in range(5):
+            node._on_clock(Clock(clock=Time(sec=t)))
+            node._air_of(t * 10**9, 9.0)
+        node._on_clock(Clock(clock=Time(sec=5)))       # its air never comes: the plant died
+        assert len(node._pub.values) == 6
+        node._on_clock(Clock(clock=Time(sec=6)))       # one sample on: wait for air(5)
+        assert len(node._pub.values) == 6
+        node._on_clock(Clock(clock=Time(sec=13)))      # the restarted plant, 7 samples on
+        assert len(node._pub.values) == 8 and node._pub.values[-1] == 4.0
+        assert node.playback.mode.value == 'precondition'   # still settling, not started
+    finally:
+        node.destroy_node()
