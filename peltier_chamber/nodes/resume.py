@@ -617,11 +617,6 @@ def plan_resume(folder, *, profile: str | None = None, controller_set: str | Non
     offset = _profile_offset(player_diags, folder, dt)
     if offset is None:
         offset = scored.start_s
-    if offset is None and hardware:
-        _refuse(folder, 'the reference player last reported pre-conditioning: the trial '
-                'stopped before its profile started: start it again (a simulated trial '
-                'pre-conditions again on --resume; the hardware resume places the profile '
-                'clock by the device\'s time, which a profile that never started lacks)')
     if hardware:
         plan = _plan_hardware(folder, spec, info, complete, tail, last, offset, now_utc_s)
     else:
@@ -690,21 +685,29 @@ def _plan_simulated(folder: Path, spec: ChamberSpec, k_r: int, replay: '_Replay'
 
 
 def _plan_hardware(folder: Path, spec: ChamberSpec, info: dict, complete: list, tail,
-                   last: int, offset: float, now_utc_s: float | None) -> ResumePlan:
+                   last: int, offset: float | None, now_utc_s: float | None) -> ResumePlan:
     """Hardware: the device is the plant (it restarts from the zero duty its watchdog applied
     while the host was down); the profile clock continues at the planned wall-clock position,
-    from the last whole sample in the complete parts: profile time there + the time since."""
+    from the last whole sample in the complete parts: profile time there + the time since.
+    ``offset`` None (it stopped while pre-conditioning): it pre-conditions again."""
     # the last sample whose stamped topics are all recorded (its duty need not be: nothing
     # is replayed on hardware)
     if not tail:
         _refuse(folder, 'the complete parts hold no whole sample to resume from')
     last, t_last = max((k, t) for k, _, _, t in tail)
+    wall = _wall_time_of(info, t_last)
+    if offset is None:
+        # stopped while it pre-conditioned (its profile had not started): the chamber is
+        # brought to the first reference again from where it is now, then the whole profile
+        # plays (profile time NaN: the player's fresh start), as a simulated resume does
+        return ResumePlan(folder, replace(spec, bag=''), last + 1, last, math.nan, math.nan,
+                          None, 'device', math.nan, math.nan, 0, [], [],
+                          chamber_time_s=t_last, wall_time_s=wall, hardware=True)
     pt_last = t_last - offset
     duration = float(spec.duration_s)
     if pt_last >= duration:
         _refuse(folder, f'nothing to resume: the trial is complete (profile time '
                 f'{pt_last / 3600:.2f} h of {duration / 3600:.2f} h)')
-    wall = _wall_time_of(info, t_last)
     now = time.time() if now_utc_s is None else now_utc_s
     if math.isfinite(wall) and pt_last + (now - wall) >= duration:
         _refuse(folder, f'nothing to resume: the trace ended while the host was down (profile '

@@ -3,6 +3,7 @@ with SIGKILL mid-way is continued in its folder; parts, sample continuity, plant
 metrics are checked; every refusal leaves the folder unchanged."""
 import hashlib
 import json
+import math
 import shutil
 import signal
 import subprocess
@@ -335,6 +336,20 @@ def test_a_trial_killed_while_pre_conditioning_pre_conditions_again_on_resume(tm
     plan = plan_resume(bag)
     assert plan.preconditioning and plan.samples_left == 7201
     assert plan.first_sample > 0 and plan.precondition_samples == plan.first_sample
+    # the same folder as a hardware trial's (it was refused: "start it again"): the device is
+    # the plant, nothing is replayed, and the player starts afresh (pre-conditioning again)
+    hw = tmp_path / 'hardware'
+    shutil.copytree(bag, hw)
+    info = json.loads((hw / 'trial.json').read_text())
+    (hw / 'trial.json').write_text(json.dumps({**info, 'plant': 'hardware',
+                                               'port': '/dev/ttyUSB0'}))
+    hp = plan_resume(hw)
+    assert hp.hardware and hp.preconditioning and hp.samples_left == 7201
+    assert hp.first_sample == plan.first_sample and hp.state_source == 'device'
+    assert hp.precondition_samples == plan.precondition_samples
+    start_params = hp.node_parameters()['reference_player']
+    assert math.isnan(start_params['start_profile_time_s'])
+    assert start_params['start_chamber_time_s'] == plan.first_sample - 1
     out = subprocess.run([sys.executable, '-m', 'peltier_chamber', 'run', '--resume',
                           str(bag), '--json', '--flush-interval-s', '2'], env=isolated_env(),
                          cwd=REPO, capture_output=True, text=True, timeout=300)
