@@ -373,12 +373,15 @@ class AlarmNode(Node):
             self._pub.publish(String(data=e.to_json()))
             self.sink.emit(e)
             if e.action == RAISE:
-                log.error(f'ALARM {e.alarm_id} at t = {e.t_s:.0f} s: {e.message}')
+                # chamber time (run's progress lines count the profile's: a pre-conditioned
+                # trial's differ by the pre-conditioning)
+                log.error(f'ALARM {e.alarm_id} at chamber time t = {e.t_s:.0f} s: {e.message}')
             else:
                 self._cleared.append(e)
                 # at WARN, so that run (warnings and up) shows it: a raise seen without its
                 # clear reads as a chamber still in alarm
-                log.warning(f'alarm {e.alarm_id} cleared at t = {e.t_s:.0f} s: {e.message}')
+                log.warning(f'alarm {e.alarm_id} cleared at chamber time t = {e.t_s:.0f} s: '
+                            f'{e.message}')
         self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
