@@ -138,8 +138,8 @@ class ChamberSpec(TrialSpec):
             out['recorder'] = {'bag': s.bag, 'storage': s.storage, 'clock_wait_s': 0.0,
                                'trial_duration_s': float(s.duration_s)}
             if 'plant_sim' in out:      # the first sample once the recorder reads every topic
-                out['plant_sim']['wait_ready_nodes'] = ('reference_player air_loop face_loop '
-                                                        'recorder')
+                out['plant_sim']['wait_ready_nodes'] = ' '.join(n for n in out
+                                                                if n != 'plant_sim')
         if s.alarms or s.on_alarm:
             out['alarm_node'] = {'use_sim_time': True, 'on_alarm': s.on_alarm,
                                  'precondition': bool(s.precondition),
