@@ -599,7 +599,13 @@ def test_a_hardware_trial_resumes_at_the_wall_clock_position(tmp_path, ros_env):
     rows, duties = series['t_s'], series['duty']
     recorded = ~np.isnan(duties)
     duty_before = float(duties[recorded & (rows <= plan.chamber_time_s)][-1])
-    first_duties = duties[recorded & (rows >= t1)][:3]
+    after = duties[recorded & (rows >= t1)]
+    # a leading copy of the killed host's last duty, bit for bit, is that host's writer still
+    # discovered (its lease) and its last sample delivered from FastDDS's shared memory to the
+    # new recorder (once in CI, 25 Dec 2026): not a command of the resumed loops
+    stale = int(np.argmax(after != duty_before)) if after.size else 0
+    assert stale <= 1, after[:5]
+    first_duties = after[stale:stale + 3]
     assert first_duties.size == 3
     assert abs(duty_before) > 0.05 and abs(first_duties[0]) < 0.05
     assert all(abs(d) < 0.5 for d in first_duties)
