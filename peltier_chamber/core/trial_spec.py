@@ -23,12 +23,6 @@ from dataclasses import asdict, dataclass, fields
 from .errors import ConfigError
 
 HARDWARE_FACE_MAX_C = 60.0
-
-
-def cascade_face_max_c() -> float:
-    """The air loop's face limit of the configured cascade (Table 5: 165 degC)."""
-    from .config import cascade_params
-    return cascade_params().air.face_max_c
 """The face reference limit on hardware (``air_loop`` ``face_max_c``, set by ``chamber_bringup
 --plant hardware``): 5 degC under the device's 65 degC face interlock (firmware/core), which
 stops the modules; the simulated chamber's face limit is the paper's 165 degC. The ceiling of
@@ -120,13 +114,14 @@ class TrialSpec:
         it does not. The physical plant's authority (with the trial's load) for ``physical``
         and ``hardware``, the identified model's (Table 5: the air at the coldest / hottest
         reachable face) for ``fopdt``."""
+        from .config import cascade_params
         lo_t, hi_t = float(profile.temperature_c.min()), float(profile.temperature_c.max())
+        cascade = cascade_params()
         if self.plant == 'fopdt':
-            from .config import cascade_params, load_models
-            m, c = load_models(), cascade_params()
-            g, amb = m['G_T'].gain, float(self.ambient_c)
-            floor = amb + g * (max(c.air.face_min_c, amb - m['G_Dc'].gain) - amb)
-            ceiling = amb + g * (min(c.air.face_max_c, amb + m['G_Dh'].gain) - amb)
+            # the recoverable reference's floor, and its ceiling (core/control/preview.py)
+            from .control.preview import PreviewFeedforward, PreviewParams
+            floor, ceiling = PreviewFeedforward(PreviewParams.from_cascade(cascade),
+                                                float(self.ambient_c)).air_range_c
         else:
             from .plant.authority import chamber_authority
             from .plant.physical_plant import load_plant_params
@@ -134,7 +129,7 @@ class TrialSpec:
                 return None
             # the face limit the air loop keeps: the device's on hardware, Table 5's else
             face_max = (HARDWARE_FACE_MAX_C if self.plant == 'hardware'
-                        else cascade_face_max_c())
+                        else cascade.air.face_max_c)
             a = chamber_authority(load_plant_params(load_mass_kg=self.load_kg),
                                   float(self.ambient_c), points=3, window_s=60.0,
                                   face_max_c=face_max)

@@ -251,6 +251,13 @@ class PreviewFeedforward:
         """Restart the nominal trajectory from the next sample's measurements."""
         self._need_init = True
 
+    @property
+    def air_range_c(self) -> tuple[float, float]:
+        """(floor, ceiling): the air that holds at the coldest and at the hottest reachable
+        face, T_amb + Gamma (face - T_amb) (G_T's static gain)."""
+        amb, g = self._amb, self.params.air_model.gain
+        return amb + g * (self._lo - amb), amb + g * (self._hi - amb)
+
     def recoverable(self, ahead: np.ndarray) -> np.ndarray:
         """The reference ahead lowered to what full cooling can still bring back down to it:
         backwards from the end, ``E[i] = min(r[i], A + (max(E[i+1], A) - A) e^(h / tau_T))``,
@@ -268,7 +275,7 @@ class PreviewFeedforward:
         if not self.params.recoverable or ahead.size < 2 or not np.all(np.isfinite(ahead)):
             return ahead
         g = self.params.air_model
-        floor = self._amb + g.gain * (self._lo - self._amb)
+        floor = self.air_range_c[0]
         growth = self._growth
         if growth is None or growth.size != ahead.size:
             growth = self._growth = np.exp((self.params.dt_s / g.tau_s)
