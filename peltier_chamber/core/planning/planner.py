@@ -144,14 +144,14 @@ class InfeasibleSegment:
 
     def to_dict(self) -> dict:
         return {'start_s': self.start_s, 'end_s': self.end_s,
-                'worst_error_c': self.worst_error_c, 'shortfall': self.shortfall}
+                'worst_error_c': self.worst_error_c, 'limit': self.limit,
+                'shortfall': self.shortfall}
 
     @classmethod
     def from_dict(cls, d: dict) -> 'InfeasibleSegment':
-        """The segment of :meth:`to_dict` (its limit read back from ``shortfall``)."""
-        said = str(d.get('shortfall', ''))
-        limit = 'cooling' if 'cool' in said else 'heating' if 'heat' in said else ''
-        return cls(float(d['start_s']), float(d['end_s']), float(d['worst_error_c']), limit)
+        """The segment of :meth:`to_dict` (a file without ``limit``: the error's sign)."""
+        return cls(float(d['start_s']), float(d['end_s']), float(d['worst_error_c']),
+                   str(d.get('limit', '')))
 
 
 class InfeasibleAhead:
@@ -368,8 +368,7 @@ def default_models() -> dict[str, FopdtModel]:
 SEGMENT_LIMIT_S = 600.0        # the time up to a segment's worst point that says its limit
 
 
-def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float,
-              duty: np.ndarray | None = None) -> tuple:
+def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, duty: np.ndarray) -> tuple:
     """The runs of |err| > threshold; ``duty`` (the plan's signed duty per grid point): each
     segment's limit is the sign of its mean over the SEGMENT_LIMIT_S up to the worst point
     (the optimum cooling hard while below the reference is cooling ahead of a fall)."""
@@ -382,10 +381,8 @@ def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float,
     steps = max(int(round(SEGMENT_LIMIT_S / (t_s[1] - t_s[0]))), 1) if t_s.size > 1 else 1
     for a, b in zip(starts, ends):
         w = a + int(np.argmax(np.abs(err[a:b + 1])))
-        limit = ''
-        if duty is not None:
-            push = float(np.mean(duty[max(w - steps, 0):w + 1]))
-            limit = 'cooling' if push < 0 else 'heating' if push > 0 else ''
+        push = float(np.mean(duty[max(w - steps, 0):w + 1]))
+        limit = 'cooling' if push < 0 else 'heating' if push > 0 else ''
         out.append(InfeasibleSegment(float(t_s[a]), float(t_s[b]), float(err[w]), limit))
     return tuple(out)
 
