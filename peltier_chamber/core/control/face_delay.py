@@ -31,7 +31,12 @@ was).
 The estimate is tau + L of the best candidate (the mean delay, the quantity the look-ahead
 uses), once ``min_evidence_s`` of scored samples are in the memory, smoothed by a first-order
 filter of ``smoothing_s``. Until then, and after :meth:`reset`, it is None: the caller keeps
-the model's lag.
+the model's lag. With the model's lag given (``prior_s``) it comes earlier where the data
+clearly disagree with the model: after ``early_evidence_s`` of scored samples, if the best
+candidate is shorter than the prior and every candidate within 15 % of the prior scores at
+more than ``early_contrast`` times the best (a likelihood ratio; the early fits are noisy, and
+on the model itself the best is then within 1.1-1.2 of the prior's, docs/tracking.md, "The
+measured look-ahead").
 
 References
 ----------
@@ -65,6 +70,9 @@ class FaceDelayParams:
     # candidates differ only by the noise of the face they start from, and the sample would
     # only add that noise to every score
     min_spread_c: float = 0.3
+    # the early estimate (with a prior): evidence and the prior's score over the best's
+    early_evidence_s: float = 1200.0
+    early_contrast: float = 1.5
     dt_s: float = 1.0
 
     def __post_init__(self) -> None:
@@ -76,7 +84,8 @@ class FaceDelayParams:
         require(len(self.delays_s) > 0
                 and all(math.isfinite(d) and d >= 0 for d in self.delays_s), o, 'delays_s',
                 self.delays_s, 'finite numbers >= 0 s')
-        for name in ('horizon_s', 'memory_s', 'min_evidence_s', 'smoothing_s'):
+        for name in ('horizon_s', 'memory_s', 'min_evidence_s', 'smoothing_s',
+                     'early_evidence_s'):
             v = getattr(self, name)
             require(math.isfinite(v) and v >= self.dt_s, o, name, v,
                     f'a finite number of at least one sample ({self.dt_s} s)')
@@ -84,13 +93,22 @@ class FaceDelayParams:
                 'min_spread_c', self.min_spread_c, 'a finite number >= 0 K')
         require(self.min_evidence_s < self.memory_s, o, 'min_evidence_s',
                 self.min_evidence_s, f'below memory_s ({self.memory_s} s)')
+        require(self.early_evidence_s <= self.min_evidence_s, o, 'early_evidence_s',
+                self.early_evidence_s, f'at most min_evidence_s ({self.min_evidence_s} s)')
+        require(math.isfinite(self.early_contrast) and self.early_contrast >= 1, o,
+                'early_contrast', self.early_contrast, 'a finite number >= 1')
 
 
 class FaceDelayEstimator:
-    """Per sample: :meth:`step` with the face reference sent and the face read."""
+    """Per sample: :meth:`step` with the face reference sent and the face read. ``prior_s``:
+    the delay the caller keeps until there is an estimate (the model's lag), which allows the
+    early estimate; None: none before ``min_evidence_s``."""
 
-    def __init__(self, params: FaceDelayParams = FaceDelayParams()) -> None:
+    def __init__(self, params: FaceDelayParams = FaceDelayParams(),
+                 prior_s: float | None = None) -> None:
         self.params = p = params
+        require(prior_s is None or (math.isfinite(prior_s) and prior_s > 0),
+                'FaceDelayEstimator', 'prior_s', prior_s, 'None or a finite number > 0 s')
         h = p.dt_s
         self._a = np.exp(-h / np.asarray(p.taus_s, dtype=float))            # (T,)
         self._H = max(int(round(p.horizon_s / h)), 1)
@@ -102,7 +120,12 @@ class FaceDelayEstimator:
         self._mean_delay = (np.asarray(p.taus_s, dtype=float)[None, :]
                             + (self._L * h).astype(float)[:, None])          # (D, T)
         self._forget = math.exp(-h / p.memory_s)
-        self._min_weight = (1.0 - math.exp(-p.min_evidence_s / p.memory_s)) / (1.0 - self._forget)
+        self._min_weight = self._weight_of(p.min_evidence_s)
+        self._early_weight = self._weight_of(p.early_evidence_s)
+        self._prior = prior_s
+        # the candidates within 15 % of the prior (none: no early estimate)
+        self._near_prior = (np.zeros(self._mean_delay.shape, dtype=bool) if prior_s is None
+                            else np.abs(self._mean_delay - prior_s) <= 0.15 * prior_s)
         self._smooth = 1.0 - math.exp(-h / p.smoothing_s)
         self.reset(keep_score=False)
 
@@ -119,6 +142,11 @@ class FaceDelayEstimator:
             self._cost = np.zeros((len(p.delays_s), len(p.taus_s)))
             self._weight = 0.0
             self._estimate = None
+
+    def _weight_of(self, evidence_s: float) -> float:
+        """The score's weight after evidence_s of scored samples."""
+        p = self.params
+        return (1.0 - math.exp(-evidence_s / p.memory_s)) / (1.0 - self._forget)
 
     @property
     def estimate_s(self) -> float | None:
@@ -160,8 +188,21 @@ class FaceDelayEstimator:
         self._v = a * self._v + (1.0 - a) * face_ref_c
         self._vbuf[k % nb] = self._v
         self._k = k + 1
-        if self._weight >= self._min_weight:
-            best = float(self._mean_delay.flat[int(np.argmin(self._cost))])
+        if self._weight >= self._early_weight:
+            i = int(np.argmin(self._cost))
+            best = float(self._mean_delay.flat[i])
             est = self._estimate
-            self._estimate = best if est is None else est + self._smooth * (best - est)
+            if est is not None:
+                self._estimate = est + self._smooth * (best - est)
+            elif self._weight >= self._min_weight or self._early(i, best):
+                self._estimate = best
         return self._estimate
+
+    def _early(self, i: int, best: float) -> bool:
+        """The early estimate's test: the best candidate shorter than the prior, and the
+        prior's neighbourhood scoring at least early_contrast times it."""
+        near = self._near_prior
+        if self._prior is None or best >= self._prior or near.flat[i] or not near.any():
+            return False
+        c = self._cost
+        return bool(c[near].min() > self.params.early_contrast * c.flat[i])

@@ -394,7 +394,9 @@ class PreviewAirLoop:
         # the face loop's measured delay (PreviewParams.measured_lookahead)
         self.delay: FaceDelayEstimator | None = None
         if preview is not None and preview.params.measured_lookahead:
-            self.delay = FaceDelayEstimator(preview.params.face_delay)
+            # the model's lag it scales (far_scale) is the prior of its early estimate
+            self.delay = FaceDelayEstimator(preview.params.face_delay,
+                                            prior_s=preview.params.cooling_lag_s)
             self._settle_until = -math.inf
             self._delay_t = None
 

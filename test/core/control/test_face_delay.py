@@ -77,6 +77,42 @@ def test_no_estimate_before_an_hour_of_usable_samples():
     assert feed(est, u[window + 3599:window + 3601], y[window + 3599:window + 3601]) == 80.0
 
 
+def test_with_the_models_lag_a_clear_disagreement_is_estimated_after_twenty_minutes():
+    """With a prior (the model's lag, 242.35 s for Table 8's cooling loop) the estimate comes
+    after 1200 scored samples instead of 3600 when the data clearly disagree with it: a loop
+    that is one candidate (tau 60 s, L 20 s) predicts its face exactly, so its score is 0 and
+    every candidate within 15 % of the prior scores more than 1.5 times it."""
+    p = FaceDelayParams(min_spread_c=0.0)
+    assert (p.early_evidence_s, p.early_contrast) == (1200.0, 1.5)
+    window = 120 + 100 + 1
+    u = ripple(window + 1300)
+    y = fopdt_response(u, 60.0, 20.0, y0=u[0])
+    est = FaceDelayEstimator(p, prior_s=242.35)
+    assert feed(est, u[:window + 1199], y[:window + 1199]) is None     # 1199 scored
+    assert feed(est, u[window + 1199:window + 1201], y[window + 1199:window + 1201]) == 80.0
+    # without a prior the same data give no estimate before an hour of scored samples
+    plain = FaceDelayEstimator(p)
+    assert feed(plain, u, y) is None
+
+
+def test_no_early_estimate_where_the_data_agree_with_the_model_or_say_slower():
+    """The early estimate needs the best candidate shorter than the prior *and* outside its
+    15 % neighbourhood's score by 1.5: a loop of 220 s (tau 160 s, L 60 s) against a prior of
+    242.35 s is within it (the neighbourhood holds the exact candidate), and a loop of 245 s
+    against a prior of 100 s is slower (the look-ahead is never lengthened early: the first
+    fits after a start are the noisiest). Both get their estimate at the hour, as without a
+    prior."""
+    p = FaceDelayParams(min_spread_c=0.0)
+    window = 120 + 100 + 1
+    u = ripple(window + 3700, seed=4)
+    for tau, delay, prior in ((160.0, 60.0, 242.35), (200.0, 45.0, 100.0)):
+        y = fopdt_response(u, tau, delay, y0=u[0])
+        est = FaceDelayEstimator(p, prior_s=prior)
+        assert feed(est, u[:window + 3599], y[:window + 3599]) is None, (tau, delay)
+        assert feed(est, u[window + 3599:window + 3601],
+                    y[window + 3599:window + 3601]) == tau + delay
+
+
 def test_it_freezes_while_samples_are_unusable_and_restarts_its_data_on_nan():
     u = ripple(3 * 3600)
     y = fopdt_response(u, 60.0, 20.0, y0=u[0])
@@ -114,6 +150,12 @@ def test_bad_parameters_are_refused_by_name():
         FaceDelayParams(horizon_s=0.0)
     with pytest.raises(ConfigError, match='min_evidence_s'):
         FaceDelayParams(min_evidence_s=20000.0)
+    with pytest.raises(ConfigError, match='early_evidence_s'):
+        FaceDelayParams(early_evidence_s=4000.0)
+    with pytest.raises(ConfigError, match='early_contrast'):
+        FaceDelayParams(early_contrast=0.9)
+    with pytest.raises(ConfigError, match='prior_s'):
+        FaceDelayEstimator(prior_s=math.nan)
     with pytest.raises(ConfigError, match='taus_s'):
         FaceDelayParams(taus_s=(10.0, -1.0))
 
