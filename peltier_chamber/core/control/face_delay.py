@@ -142,6 +142,7 @@ class FaceDelayEstimator:
             self._cost = np.zeros((len(p.delays_s), len(p.taus_s)))
             self._weight = 0.0
             self._estimate = None
+            self._tau = None
 
     def _weight_of(self, evidence_s: float) -> float:
         """The score's weight after evidence_s of scored samples."""
@@ -152,6 +153,13 @@ class FaceDelayEstimator:
     def estimate_s(self) -> float | None:
         """The face loop's mean delay, face reference -> face (s), or None (not enough data)."""
         return self._estimate
+
+    @property
+    def tau_s(self) -> float | None:
+        """The time constant of the loop's fit (s), smoothed as :attr:`estimate_s` is, or None
+        while there is no estimate: the best candidate's tau (its attenuation, |G(i w)| =
+        1 / sqrt(1 + (w tau)^2), is what the feedforward's amplitude compensation inverts)."""
+        return self._tau
 
     @property
     def evidence_s(self) -> float:
@@ -191,11 +199,13 @@ class FaceDelayEstimator:
         if self._weight >= self._early_weight:
             i = int(np.argmin(self._cost))
             best = float(self._mean_delay.flat[i])
+            tau = float(self.params.taus_s[i % len(self.params.taus_s)])
             est = self._estimate
             if est is not None:
                 self._estimate = est + self._smooth * (best - est)
+                self._tau += self._smooth * (tau - self._tau)
             elif self._weight >= self._min_weight or self._early(i, best):
-                self._estimate = best
+                self._estimate, self._tau = best, tau
         return self._estimate
 
     def _early(self, i: int, best: float) -> bool:

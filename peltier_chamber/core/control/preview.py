@@ -118,6 +118,16 @@ class PreviewParams:
     # the reference lowered where full cooling could not bring the air back down to it in
     # time (a warm event at the chamber's cooling floor); elsewhere the reference as it is
     recoverable: bool = False
+    # with measured_lookahead (without it there is no measured loop, and it does nothing), on
+    # the quiet parts of the heating branch the face reference's feedforward also inverts
+    # the face loop's measured attenuation (zero phase, from the preview):
+    # f*(t + lag) - (tau^2 / 2) f*''(t + lag), tau the fitted loop's time constant
+    # (FaceDelayEstimator.tau_s), f*'' the second difference at +-curvature_spacing_s of f*
+    # with its reference slope over curvature_smoothing_s (docs/tracking.md, "The measured
+    # amplitude")
+    amplitude_compensation: bool = False
+    curvature_spacing_s: float = 300.0
+    curvature_smoothing_s: float = 600.0
 
     def __post_init__(self) -> None:
         o = 'PreviewParams'
@@ -129,6 +139,8 @@ class PreviewParams:
                 self.measured_lookahead, 'true or false')
         require(isinstance(self.recoverable, bool), o, 'recoverable', self.recoverable,
                 'true or false')
+        require(isinstance(self.amplitude_compensation, bool), o, 'amplitude_compensation',
+                self.amplitude_compensation, 'true or false')
         require(isinstance(self.face_delay, FaceDelayParams), o, 'face_delay',
                 self.face_delay, 'a FaceDelayParams')
         if self.measured_lookahead:
@@ -140,13 +152,15 @@ class PreviewParams:
                 and self.swing_k > 0, o, 'swing_k', self.swing_k, 'a finite number > 0 K')
         for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s', 'duty_smoothing_s',
                      'duty_reference_smoothing_s', 'feedforward_ramp_s', 'swing_hold_s',
-                     'swing_ramp_s', 'delay_settle_s'):
+                     'swing_ramp_s', 'delay_settle_s', 'curvature_spacing_s',
+                     'curvature_smoothing_s'):
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, o, name, v,
                     'a finite number >= 0 s')
         require(math.isfinite(self.dt_s) and self.dt_s > 0, o, 'dt_s', self.dt_s,
                 'a finite number > 0 s')
-        for name in ('smoothing_s', 'duty_smoothing_s', 'duty_reference_smoothing_s'):
+        for name in ('smoothing_s', 'duty_smoothing_s', 'duty_reference_smoothing_s',
+                     'curvature_spacing_s', 'curvature_smoothing_s'):
             require(getattr(self, name) >= self.dt_s, o, name, getattr(self, name),
                     f'at least one sample ({self.dt_s} s)')
         require(math.isfinite(self.face_min_c) and math.isfinite(self.face_max_c)
@@ -184,11 +198,11 @@ class PreviewParams:
     def default_trial(cls, cascade: CascadeParams) -> 'PreviewParams':
         """The preview of the default trial (``--preview``, on by default): both feedforwards,
         the tuned windows (:meth:`from_cascade` with ``duty_feedforward=True``), the
-        measured look-ahead (``measured_lookahead``) and the recoverable reference
-        (``recoverable``); the offline engine and both loop nodes build it here, so they run
-        the same one."""
+        measured look-ahead (``measured_lookahead``) with the measured amplitude
+        (``amplitude_compensation``) and the recoverable reference (``recoverable``); the
+        offline engine and both loop nodes build it here, so they run the same one."""
         return cls.from_cascade(cascade, duty_feedforward=True, measured_lookahead=True,
-                                recoverable=True)
+                                recoverable=True, amplitude_compensation=True)
 
     @property
     def horizon_s(self) -> float:
@@ -236,6 +250,12 @@ class PreviewFeedforward:
         self._swing_t = -math.inf
         self.schedule_weight = 1.0      # 1: the lags, 0: the far look-ahead
         self.far_scale = 1.0            # set by the air loop from the measured delay
+        self.far_tau_s = 0.0            # the measured loop's tau (amplitude_compensation)
+        self._curvature = None          # f* with the curvature's slope window
+        if p.amplitude_compensation:
+            self._curvature = PreviewFeedforward(replace(
+                p, smoothing_s=p.curvature_smoothing_s, amplitude_compensation=False,
+                measured_lookahead=False), ambient_c)
         self._growth = None             # e^(t / tau_T) over the reference ahead (recoverable)
         self.set_ambient(ambient_c)
 
@@ -246,6 +266,8 @@ class PreviewFeedforward:
             self._amb = ambient_c
             self._lo = max(p.face_min_c, ambient_c - p.cooling_model.gain * p.duty_max)
             self._hi = min(p.face_max_c, ambient_c + p.heating_model.gain * p.duty_max)
+            if getattr(self, '_curvature', None) is not None:
+                self._curvature.set_ambient(ambient_c)
 
     def reset(self) -> None:
         """Restart the nominal trajectory from the next sample's measurements."""
@@ -356,8 +378,20 @@ class PreviewFeedforward:
         face_nom = self._face(ahead, 0.0)
         lag_h, lag_c = self.lookahead_s(t_s, ahead)
         ff = self._face(ahead, lag_h)
-        if ff < amb:
+        heating = ff >= amb
+        if not heating:
             ff = self._face(ahead, lag_c)
+        tau = self.far_tau_s
+        if (heating and self._curvature is not None and tau > 0.0
+                and self.schedule_weight == 0.0):
+            # the measured loop's attenuation, inverted without phase (the look-ahead has
+            # it): 1 + (w tau)^2 / 2 on a sine of f*, from its second difference ahead; in
+            # the heating branch only (in cooling it cost the model up to 2 %, docs)
+            lag = lag_h
+            c, d = self._curvature, min(p.curvature_spacing_s, lag)
+            curv = (c._face(ahead, lag + d) - 2.0 * c._face(ahead, lag)
+                    + c._face(ahead, lag - d)) / (d * d)
+            ff = min(max(ff - 0.5 * tau * tau * curv, self._lo), self._hi)
         if p.anticipation != 1.0:
             static = min(max(amb + (ahead[0] - amb) / p.air_model.gain, self._lo), self._hi)
             ff = static + p.anticipation * (ff - static)
@@ -486,6 +520,8 @@ class PreviewAirLoop:
         usable = not off_linear and t_s >= self._settle_until and ff.schedule_weight == 0.0
         est = self.delay.step(out, face_c, usable)
         ff.far_scale = 1.0 if est is None else min(est / p.cooling_lag_s, 1.0)
+        tau = self.delay.tau_s
+        ff.far_tau_s = 0.0 if tau is None or not p.amplitude_compensation else tau
 
 
 def _padded(reference_ahead, need: int) -> np.ndarray | None:

@@ -43,6 +43,7 @@ def test_it_finds_the_candidate_of_the_loop_it_watches():
     y = fopdt_response(u, 60.0, 20.0, y0=u[0])
     est = FaceDelayEstimator()
     assert feed(est, u, y) == 80.0
+    assert est.tau_s == 60.0                    # the fit's time constant, smoothed alike
 
 
 def test_sensor_noise_does_not_pull_it_to_a_short_lag():

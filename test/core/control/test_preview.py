@@ -465,6 +465,41 @@ def test_measured_lookahead_schedule_by_hand():
     assert plain.lookahead_s(1600.0, flat) == (DUTY_FF.heating_lag_s, DUTY_FF.cooling_lag_s)
 
 
+def test_the_measured_amplitude_by_hand():
+    """On a quiet part of the heating branch, with the measured loop's tau given, the face
+    reference's feedforward is f*(t + lag) - (tau^2 / 2) f*''(t + lag). On a parabola r = 25 +
+    a (t - 300)^2 (a = 4e-6 K/s^2, 0.36 K over the 900 s ahead: quiet) f* = T_amb + (r +
+    tau_T r' - T_amb) / Gamma has f*'' = 2 a / Gamma exactly, so with tau 200 s the face
+    reference is lowered by tau^2 a / Gamma = 0.2941 degC (the heating look-ahead 300 s,
+    far_scale 1). Without a tau (no estimate yet), near a swing, or in cooling (the same
+    parabola at 4 degC) it is the feedforward without it, bit for bit."""
+    pp = replace(DEFAULT_TRIAL, curvature_smoothing_s=120.0, curvature_spacing_s=60.0)
+    assert DEFAULT_TRIAL.amplitude_compensation
+    plain_pp = replace(pp, amplitude_compensation=False)
+    n = pp.horizon_samples + 1
+    a = 4e-6
+    parabola = 25.0 + a * (np.arange(n) - 300.0) ** 2
+    comp, plain = PreviewFeedforward(pp), PreviewFeedforward(plain_pp)
+    comp.far_tau_s = 200.0
+    got, want = comp.step(0.0, parabola), plain.step(0.0, parabola)
+    assert comp.schedule_weight == 0.0 and want.face_ff_c > 20.0      # quiet, heating
+    shift = 200.0 ** 2 * a / GAMMA
+    assert shift == pytest.approx(0.2941, abs=1e-4)
+    assert got.face_ff_c == pytest.approx(want.face_ff_c - shift, abs=1e-5)
+    assert got.face_nominal_c == want.face_nominal_c        # the nominal face is the model's
+    comp.far_tau_s = 0.0
+    assert comp.step(1.0, parabola).face_ff_c == plain.step(1.0, parabola).face_ff_c
+    swing = parabola + np.linspace(0.0, 2.5, n)              # 2.5 K ahead: the model's lag
+    comp.far_tau_s = 200.0
+    assert comp.step(2.0, swing).face_ff_c == plain.step(2.0, swing).face_ff_c
+    assert comp.schedule_weight == 1.0
+    cold = parabola - 21.0                                   # 4 degC: cooling
+    comp, plain = PreviewFeedforward(pp), PreviewFeedforward(plain_pp)
+    comp.far_tau_s = 200.0
+    got, want = comp.step(0.0, cold), plain.step(0.0, cold)
+    assert want.face_ff_c < 20.0 and got.face_ff_c == want.face_ff_c
+
+
 def test_until_there_is_an_estimate_the_default_trial_is_the_model_look_ahead_bit_for_bit():
     """The first 40 min of the trace (the estimate needs an hour of usable samples): the
     default trial gives the samples of the same preview with measured_lookahead off."""
@@ -609,25 +644,30 @@ def test_a_door_opening_at_the_cooling_floor_is_not_followed():
 
 def test_the_measured_look_ahead_measures_the_heating_loop_too():
     """A ripple in heating (+-0.5 K every 30 min at 25 degC in a 20 degC lab, 8 h,
-    pre-conditioned, sensors with noise): on the model (the fopdt plant) the face loop with
-    the duty feedforward closes faster than the model's heating lag (300 s with the tuned
-    factor), and the estimate, scored in either branch, says so: the last 4 h are followed
-    with MAE 0.048 degC against 0.317 with the model's look-ahead (measured); the physical
-    chamber's heating loop is as slow as the lag, and its figures stay the same."""
+    pre-conditioned, sensors with noise), last 4 h: on the model (the fopdt plant) the face
+    loop with the duty feedforward closes faster than the model's heating lag (300 s with the
+    tuned factor), and the estimate, scored in either branch, says so (MAE 0.062 degC against
+    0.317 with the model's look-ahead; 0.058 with the measured amplitude); the physical
+    chamber's heating loop is as slow as the lag (the measured look-ahead alone changes
+    nothing there) but short of amplitude, and the measured amplitude (the default) brings
+    its error down by more than half (0.310 -> 0.132, measured)."""
     from peltier_chamber.core.engine import TrialConfig, simulate
     from peltier_chamber.core.profiles import Profile
     t = np.arange(0.0, 8 * 3600 + 1, 60.0)
     prof = Profile(t, np.round(25 + 0.5 * np.sin(2 * np.pi * t / 1800), 1), 'warm ripple')
+    variants = {'model': replace(DEFAULT_TRIAL, measured_lookahead=False),
+                'delay': replace(DEFAULT_TRIAL, amplitude_compensation=False),
+                'default': DEFAULT_TRIAL}
     out = {}
     for plant in ('fopdt', 'physical'):
-        for measured in (True, False):
-            r = simulate(TrialConfig(prof, plant=plant, ambient_c=20.0, seed=0,
-                                     preview=replace(DEFAULT_TRIAL,
-                                                     measured_lookahead=measured),
+        for name, pp in variants.items():
+            r = simulate(TrialConfig(prof, plant=plant, ambient_c=20.0, seed=0, preview=pp,
                                      precondition=True))
             part = r.t_s >= r.profile_start_s
             late = r.t_s[part] - r.profile_start_s >= 4 * 3600
-            out[plant, measured] = np.abs(r.air_true_c[part] - r.reference_c[part])[late].mean()
+            out[plant, name] = np.abs(r.air_true_c[part] - r.reference_c[part])[late].mean()
     print(out)
-    assert out['fopdt', True] < 0.25 * out['fopdt', False]
-    assert out['physical', True] <= 1.02 * out['physical', False]
+    assert out['fopdt', 'delay'] < 0.25 * out['fopdt', 'model']
+    assert out['fopdt', 'default'] < 0.25 * out['fopdt', 'model']
+    assert out['physical', 'delay'] <= 1.02 * out['physical', 'model']
+    assert out['physical', 'default'] < 0.5 * out['physical', 'delay']
