@@ -21,19 +21,21 @@ graph):
   preview) against ours: the ratio of the measured-air MAE.
 
 ``--sweep``: the physical plant with each main constant at -20 % and +20 % (as
-``bench_robustness.py``, 4 kg load not added: the default plant), the 24-h trace, the three
-controllers: preview must not be worse than the pure cascade by more than a small margin, and
-must not oscillate (bench_robustness's detector on the flat windows).
+``bench_robustness.py``, 4 kg load not added: the default plant), the 24-h trace (or
+``--sweep-trace``), the three controllers (or ``--sweep-modes``): preview must not be worse
+than the pure cascade by more than a small margin, and must not oscillate
+(bench_robustness's detector on the flat windows).
 
 Usage: python bench/bench_tracking.py [--seeds 4:24,7:24,11:48,13:72] [--hours-36d 72]
                                       [--plants fopdt,physical] [--sweep] [--no-traces]
                                       [--sweep-modes off,preview,preview+duty]
+                                      [--sweep-trace cold_chain_24h]
 About 20 s of CPU per simulated day and controller on an idle core.
 """
 import argparse
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
@@ -54,6 +56,8 @@ PARAMS = cascade_params()
 MODES = {'off': False,
          'preview': PreviewParams.from_cascade(PARAMS),
          'preview+duty': PreviewParams.default_trial(PARAMS)}
+# for --sweep-modes only: the default without the measured amplitude
+EXTRA_MODES = {'no-amplitude': replace(MODES['preview+duty'], amplitude_compensation=False)}
 
 
 @dataclass
@@ -140,7 +144,8 @@ def run(profile, plant, mode, *, controller_set='optimized', overrides=None,
     profile clock starts: the start the bound assumes; ``precondition=False``: from rest),
     figures over the profile part."""
     cfg = TrialConfig(profile, controller_set=controller_set, plant=plant, ambient_c=20.0,
-                      seed=0, preview=MODES[mode], plant_overrides=overrides or {},
+                      seed=0, preview={**MODES, **EXTRA_MODES}[mode],
+                      plant_overrides=overrides or {},
                       precondition=precondition)
     r = simulate(cfg)
     part = r.t_s >= r.profile_start_s
@@ -186,11 +191,18 @@ def trace_table(seeds, hours_36d, plants, chilled=True, precondition=True, beyon
         print(f'{"":24s} ({time.process_time() - t0:.0f} s CPU for this trace)', flush=True)
 
 
-def sweep(delta, modes, precondition=True):
+def sweep(delta, modes, precondition=True, trace='cold_chain_24h'):
     from peltier_chamber.core.plant.physical_plant import load_plant_params
-    prof = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+    if trace == 'cold_chain_24h':
+        prof = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+    else:
+        shapes = dict(beyond_traces() + chilled_room_traces())
+        if trace not in shapes:
+            raise SystemExit(f'--sweep-trace: {trace!r} is none of cold_chain_24h, '
+                             + ', '.join(shapes))
+        prof = shapes[trace]
     nominal = load_plant_params()
-    print(f'\nSweep: physical plant, each main constant at -+{delta:.0%}, cold_chain_24h; MAE '
+    print(f'\nSweep: physical plant, each main constant at -+{delta:.0%}, {trace}; MAE '
           'of the true air (degC) and sigma(d duty) on holds; oscillating flat windows',
           flush=True)
     print(f'{"variant":26s} ' + '  '.join(f'{m:>22s}' for m in modes)
@@ -224,7 +236,12 @@ def main(argv=None):
                     help='seven more shapes: heating, across the ambient, diurnal, drift, '
                     'defrost, doors, 2-h steps')
     ap.add_argument('--delta', type=float, default=0.2)
-    ap.add_argument('--sweep-modes', default='off,preview,preview+duty')
+    ap.add_argument('--sweep-modes', default='off,preview,preview+duty',
+                    help='controllers of the sweep: off, preview, preview+duty (the default '
+                    'trial), no-amplitude (the default without the measured amplitude)')
+    ap.add_argument('--sweep-trace', default='cold_chain_24h',
+                    help='the sweep\'s trace: cold_chain_24h or the name of a --beyond or '
+                    'chilled-room shape (e.g. "ripple at 25 C")')
     args = ap.parse_args(argv)
     seeds = [(int(a), float(b)) for a, b in (s.split(':') for s in args.seeds.split(',') if s)]
     if not args.no_traces:
@@ -232,7 +249,7 @@ def main(argv=None):
                     precondition=not args.from_rest, beyond=args.beyond)
     if args.sweep:
         sweep(args.delta, ['off'] + [m for m in args.sweep_modes.split(',') if m != 'off'],
-              precondition=not args.from_rest)
+              precondition=not args.from_rest, trace=args.sweep_trace)
     return 0
 
 

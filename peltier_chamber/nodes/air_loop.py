@@ -119,6 +119,10 @@ class AirLoopNode(LoopNode):
         if self.outer is not None and self.outer.delay is not None:
             d = self.outer.measured_delay_s     # the face loop's, for the look-ahead
             extra['face_loop_delay_s'] = 'model' if d is None else round(d, 1)
+            if self.outer.preview.params.amplitude_compensation:
+                # the fitted loop's time constant, whose attenuation the feedforward inverts
+                tau = self.outer.delay.tau_s
+                extra['face_loop_tau_s'] = 'none' if tau is None else round(tau, 1)
         if self.outer is not None and self.outer.preview.params.recoverable:
             # how far the recoverable reference lowered this sample's (0: not lowered)
             extra['reference_lowered_c'] = round(self.outer.lowered_c, 3)
