@@ -209,8 +209,8 @@ class FaceDelayEstimator:
         return self._estimate
 
     def _early(self, i: int, best: float) -> bool:
-        """The early estimate's test: the best candidate shorter than the prior, and the
-        prior's neighbourhood scoring at least early_contrast times it."""
+        """The early estimate's test: the best candidate shorter than the prior and outside
+        its neighbourhood, which scores more than early_contrast times it."""
         near = self._near_prior
         if self._prior is None or best >= self._prior or near.flat[i] or not near.any():
             return False

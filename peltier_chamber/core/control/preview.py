@@ -123,8 +123,9 @@ class PreviewParams:
     # the face loop's measured attenuation (zero phase, from the preview):
     # f*(t + lag) - (tau^2 / 2) f*''(t + lag), tau the fitted loop's time constant
     # (FaceDelayEstimator.tau_s), f*'' the second difference at +-curvature_spacing_s of f*
-    # with its reference slope over curvature_smoothing_s (docs/tracking.md, "The measured
-    # amplitude")
+    # (less where the lag is shorter, or where the reference ahead would end first) with its
+    # reference slope over curvature_smoothing_s, weighted as the far look-ahead is
+    # (docs/tracking.md, "The measured amplitude")
     amplitude_compensation: bool = False
     curvature_spacing_s: float = 300.0
     curvature_smoothing_s: float = 600.0
@@ -252,7 +253,7 @@ class PreviewFeedforward:
         self.far_scale = 1.0            # set by the air loop from the measured delay
         self.far_tau_s = 0.0            # the measured loop's tau (amplitude_compensation)
         self._curvature = None          # f* with the curvature's slope window
-        if p.amplitude_compensation:
+        if p.amplitude_compensation and p.measured_lookahead:
             self._curvature = PreviewFeedforward(replace(
                 p, smoothing_s=p.curvature_smoothing_s, amplitude_compensation=False,
                 measured_lookahead=False), ambient_c)
@@ -382,16 +383,20 @@ class PreviewFeedforward:
         if not heating:
             ff = self._face(ahead, lag_c)
         tau = self.far_tau_s
-        if (heating and self._curvature is not None and tau > 0.0
-                and self.schedule_weight == 0.0):
+        quiet = 1.0 - self.schedule_weight
+        if heating and self._curvature is not None and tau > 0.0 and quiet > 0.0:
             # the measured loop's attenuation, inverted without phase (the look-ahead has
-            # it): 1 + (w tau)^2 / 2 on a sine of f*, from its second difference ahead; in
-            # the heating branch only (in cooling it cost the model up to 2 %, docs)
-            lag = lag_h
-            c, d = self._curvature, min(p.curvature_spacing_s, lag)
-            curv = (c._face(ahead, lag + d) - 2.0 * c._face(ahead, lag)
-                    + c._face(ahead, lag - d)) / (d * d)
-            ff = min(max(ff - 0.5 * tau * tau * curv, self._lo), self._hi)
+            # it): 1 + (w tau)^2 / 2 on a sine of f*, from its second difference ahead, blended
+            # in as the far look-ahead is; in the heating branch only (in cooling it cost the
+            # model up to 2 %, docs). The spacing shrinks where the lag is short, or where the
+            # +d point's slope window would end past the reference ahead.
+            c = self._curvature
+            room = p.horizon_s - lag_h - p.air_model.dead_time_s - 0.5 * p.curvature_smoothing_s
+            d = min(p.curvature_spacing_s, lag_h, room)
+            if d >= p.dt_s:
+                curv = (c._face(ahead, lag_h + d) - 2.0 * c._face(ahead, lag_h)
+                        + c._face(ahead, lag_h - d)) / (d * d)
+                ff = min(max(ff - quiet * 0.5 * tau * tau * curv, self._lo), self._hi)
         if p.anticipation != 1.0:
             static = min(max(amb + (ahead[0] - amb) / p.air_model.gain, self._lo), self._hi)
             ff = static + p.anticipation * (ff - static)

@@ -96,6 +96,30 @@ def test_with_the_models_lag_a_clear_disagreement_is_estimated_after_twenty_minu
     assert feed(plain, u, y) is None
 
 
+def test_the_early_estimate_needs_the_contrast():
+    """With sensor noise the scores are finite and their ratio is what decides: a loop of
+    180 s (tau 160 s, L 20 s; 0.05 degC of noise on the face) against the prior 242.35 s,
+    after 1200 scored samples, scores its best candidate 2.4 times below the prior's
+    neighbourhood (measured). early_contrast 1.5 gives the estimate then; 3.0 does not, and
+    the estimate waits for the hour."""
+    window = 120 + 100 + 1
+    u = ripple(window + 3700, seed=5)
+    y = fopdt_response(u, 160.0, 20.0, y0=u[0]) + np.random.default_rng(7).normal(
+        0.0, 0.05, u.size)
+    got = {}
+    for contrast in (1.5, 3.0):
+        est = FaceDelayEstimator(FaceDelayParams(min_spread_c=0.0, early_contrast=contrast),
+                                 prior_s=242.35)
+        early = feed(est, u[:window + 1201], y[:window + 1201])
+        ratio = float(est._cost[est._near_prior].min() / est._cost.min())
+        got[contrast] = (early, ratio, feed(est, u[window + 1201:], y[window + 1201:]))
+    early, ratio, _ = got[1.5]
+    assert 1.5 < ratio < 3.0
+    assert early is not None and 160.0 <= early <= 200.0
+    early, _, late = got[3.0]
+    assert early is None and late is not None and 160.0 <= late <= 200.0
+
+
 def test_no_early_estimate_where_the_data_agree_with_the_model_or_say_slower():
     """The early estimate needs the best candidate shorter than the prior *and* outside its
     15 % neighbourhood's score by 1.5: a loop of 220 s (tau 160 s, L 60 s) against a prior of

@@ -501,8 +501,10 @@ def test_the_measured_amplitude_by_hand():
 
 
 def test_until_there_is_an_estimate_the_default_trial_is_the_model_look_ahead_bit_for_bit():
-    """The first 40 min of the trace (the estimate needs an hour of usable samples): the
-    default trial gives the samples of the same preview with measured_lookahead off."""
+    """The first 40 min of the trace (the estimate needs an hour of usable samples, or 20 min
+    of them that disagree clearly with the model's lag, which this trace's first samples do
+    not): the default trial gives the samples of the same preview with measured_lookahead
+    off."""
     ref = trace(19.0, 40 / 60)
     loops = {}
     air_m, duty_m = run(ref, preview=True, duty_ff=True, pp=DEFAULT_TRIAL, ideal=False,
