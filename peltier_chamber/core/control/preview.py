@@ -252,11 +252,6 @@ class PreviewFeedforward:
         self.schedule_weight = 1.0      # 1: the lags, 0: the far look-ahead
         self.far_scale = 1.0            # set by the air loop from the measured delay
         self.far_tau_s = 0.0            # the measured loop's tau (amplitude_compensation)
-        self._curvature = None          # f* with the curvature's slope window
-        if p.amplitude_compensation and p.measured_lookahead:
-            self._curvature = PreviewFeedforward(replace(
-                p, smoothing_s=p.curvature_smoothing_s, amplitude_compensation=False,
-                measured_lookahead=False), ambient_c)
         self._growth = None             # e^(t / tau_T) over the reference ahead (recoverable)
         self.set_ambient(ambient_c)
 
@@ -267,8 +262,6 @@ class PreviewFeedforward:
             self._amb = ambient_c
             self._lo = max(p.face_min_c, ambient_c - p.cooling_model.gain * p.duty_max)
             self._hi = min(p.face_max_c, ambient_c + p.heating_model.gain * p.duty_max)
-            if getattr(self, '_curvature', None) is not None:
-                self._curvature.set_ambient(ambient_c)
 
     def reset(self) -> None:
         """Restart the nominal trajectory from the next sample's measurements."""
@@ -310,14 +303,16 @@ class PreviewFeedforward:
             return ahead
         return np.where(lowered, floor + z / growth, ahead)
 
-    def _face(self, ahead: np.ndarray, offset_s: float) -> float:
-        """f*(t + offset_s): the model-inverse face, clamped to the reachable face."""
+    def _face(self, ahead: np.ndarray, offset_s: float, smoothing_s: float | None = None) -> float:
+        """f*(t + offset_s): the model-inverse face, clamped to the reachable face, with the
+        reference slope over ``smoothing_s`` (default the params')."""
         p = self.params
         g = p.air_model
         h = p.dt_s
+        w = p.smoothing_s if smoothing_s is None else smoothing_s
         c = offset_s + g.dead_time_s
-        a = max(c - 0.5 * p.smoothing_s, 0.0)
-        b = a + p.smoothing_s
+        a = max(c - 0.5 * w, 0.0)
+        b = a + w
         last = ahead.size - 1
 
         def at(x_s: float) -> float:          # linear between the samples, held at the end
@@ -384,18 +379,19 @@ class PreviewFeedforward:
             ff = self._face(ahead, lag_c)
         tau = self.far_tau_s
         quiet = 1.0 - self.schedule_weight
-        if heating and self._curvature is not None and tau > 0.0 and quiet > 0.0:
+        if (heating and p.amplitude_compensation and p.measured_lookahead and tau > 0.0
+                and quiet > 0.0):
             # the measured loop's attenuation, inverted without phase (the look-ahead has
             # it): 1 + (w tau)^2 / 2 on a sine of f*, from its second difference ahead, blended
             # in as the far look-ahead is; in the heating branch only (in cooling it cost the
             # model up to 2 %, docs). The spacing shrinks where the lag is short, or where the
             # +d point's slope window would end past the reference ahead.
-            c = self._curvature
-            room = p.horizon_s - lag_h - p.air_model.dead_time_s - 0.5 * p.curvature_smoothing_s
+            w = p.curvature_smoothing_s
+            room = p.horizon_s - lag_h - p.air_model.dead_time_s - 0.5 * w
             d = min(p.curvature_spacing_s, lag_h, room)
             if d >= p.dt_s:
-                curv = (c._face(ahead, lag_h + d) - 2.0 * c._face(ahead, lag_h)
-                        + c._face(ahead, lag_h - d)) / (d * d)
+                curv = (self._face(ahead, lag_h + d, w) - 2.0 * self._face(ahead, lag_h, w)
+                        + self._face(ahead, lag_h - d, w)) / (d * d)
                 ff = min(max(ff - quiet * 0.5 * tau * tau * curv, self._lo), self._hi)
         if p.anticipation != 1.0:
             static = min(max(amb + (ahead[0] - amb) / p.air_model.gain, self._lo), self._hi)
