@@ -2,7 +2,7 @@
 
 For each trace (the bundled 24-h trace, the first ``--hours-36d`` hours of the bundled 36-day
 trace, three 12-h chilled-room traces without warm events (``chilled_room_traces``; off with
-``--no-chilled``), with ``--beyond`` seven more shapes (``beyond_traces``), and seeded traces
+``--no-chilled``), with ``--beyond`` eight more shapes (``beyond_traces``), and seeded traces
 of ``generate_cold_chain``: compressor cycling, defrosts, door openings, a loading
 excursion), on the fopdt and the physical plant at 20 degC ambient, Table 8
 gains, sensors with noise (seed 0), pre-conditioned (the profile starts with the chamber settled
@@ -57,7 +57,8 @@ MODES = {'off': False,
          'preview': PreviewParams.from_cascade(PARAMS),
          'preview+duty': PreviewParams.default_trial(PARAMS)}
 # for --sweep-modes only: the default without the measured amplitude
-EXTRA_MODES = {'no-amplitude': replace(MODES['preview+duty'], amplitude_compensation=False)}
+EXTRA_MODES = {'no-amplitude': replace(MODES['preview+duty'], amplitude_compensation=False),
+               'lowered': replace(MODES['preview+duty'], recoverable_balanced=False)}
 
 
 @dataclass
@@ -84,13 +85,20 @@ def chilled_room_traces(hours=12.0):
 
 
 def beyond_traces(hours=12.0):
-    """Seven 12-h shapes outside the bench's cold chain (docs/tracking.md, "Traces beyond the
+    """Eight 12-h shapes outside the bench's cold chain (docs/tracking.md, "Traces beyond the
     bench"): a ripple in heating at 25 degC, a ripple across the 20 degC ambient, a diurnal
     swing 12-28 degC, a slow drift around 14 degC (seed 3), a 2 degC reefer with a +6-K
     defrost of 30 min every 6 h, a 3 degC dairy room (27-min ripple) with a +4-K door opening
-    of 10 min every 4 h, 2-h steps between 2 and 30.9 degC (a parcel-lane test profile)."""
+    of 10 min every 4 h, 2-h steps between 2 and 30.9 degC (a parcel-lane test profile), and
+    a freezer log shifted into the chilled band (a 27-min compressor sawtooth of +-1 K: 20 min
+    warming, 7 min pulling down, on a 9-h swing of +-0.3 K around 4 degC, and a +18-K warm
+    event at 6 h: 40 min up, 20 min there, back with the reefer's 40-min time constant)."""
     t = np.arange(0.0, hours * 3600 + 1, 60.0)
     rng = np.random.default_rng(3)
+    ph = (t % 1620.0) / 1620.0
+    since = t - 6 * 3600.0                      # the freezer log's warm event
+    event = 18.0 * np.where(since < 0, 0, np.where(since < 2400, since / 2400, np.where(
+        since < 3600, 1.0, np.exp(-(since - 3600) / 2400))))
     shapes = {
         'ripple at 25 C': 25 + 0.5 * np.sin(2 * np.pi * t / 1800) + 0.3 * np.sin(
             2 * np.pi * t / 21600),
@@ -105,7 +113,10 @@ def beyond_traces(hours=12.0):
         # a parcel-lane test profile (ISTA 7E-like): 2-h levels between 2 and 30.9 degC, each
         # change a one-minute step
         'steps 2-31 C (ISTA-like)': np.array([10.0, 25.0, 18.0, 30.9, 22.0, 2.0])[
-            np.minimum((t // 7200).astype(int), 5)]}
+            np.minimum((t // 7200).astype(int), 5)],
+        'freezer log, chilled band': 4 + np.where(ph < 0.75, -1 + 2 * ph / 0.75,
+                                                  1 - 2 * (ph - 0.75) / 0.25)
+        + 0.3 * np.sin(2 * np.pi * t / 32400) + event}
     return [(k, Profile(t, np.round(v, 1), k)) for k, v in shapes.items()]
 
 
@@ -233,12 +244,13 @@ def main(argv=None):
     ap.add_argument('--no-traces', action='store_true')
     ap.add_argument('--no-chilled', action='store_true', help='no chilled-room traces')
     ap.add_argument('--beyond', action='store_true',
-                    help='seven more shapes: heating, across the ambient, diurnal, drift, '
-                    'defrost, doors, 2-h steps')
+                    help='eight more shapes: heating, across the ambient, diurnal, drift, '
+                    'defrost, doors, 2-h steps, a freezer log in the chilled band')
     ap.add_argument('--delta', type=float, default=0.2)
     ap.add_argument('--sweep-modes', default='off,preview,preview+duty',
                     help='controllers of the sweep: off, preview, preview+duty (the default '
-                    'trial), no-amplitude (the default without the measured amplitude)')
+                    'trial), no-amplitude (the default without the measured amplitude), '
+                    'lowered (the default with the lowered recoverable reference)')
     ap.add_argument('--sweep-trace', default='cold_chain_24h',
                     help='the sweep\'s trace: cold_chain_24h or the name of a --beyond or '
                     'chilled-room shape (e.g. "ripple at 25 C")')

@@ -124,7 +124,8 @@ class AirLoopNode(LoopNode):
                 tau = self.outer.delay.tau_s
                 extra['face_loop_tau_s'] = 'none' if tau is None else round(tau, 1)
         if self.outer is not None and self.outer.preview.params.recoverable:
-            # how far the recoverable reference lowered this sample's (0: not lowered)
+            # how far the recoverable reference lowered this sample's (0: not lowered;
+            # negative: raised, where the balanced form lags a fall)
             extra['reference_lowered_c'] = round(self.outer.lowered_c, 3)
         self.report(t_s, snap, face_reference_c=out, **extra)
         # from the next sample on, await the inner loop's state of this one if it is on the graph

@@ -47,9 +47,11 @@ K. J. Astrom, T. Hagglund, Advanced PID Control, ISA 2006, sec. 5.4 (feedforward
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.optimize import isotonic_regression
 
 from ..errors import require
 from ..fopdt import FopdtModel, zoh_coefficients
@@ -118,6 +120,23 @@ class PreviewParams:
     # the reference lowered where full cooling could not bring the air back down to it in
     # time (a warm event at the chamber's cooling floor); elsewhere the reference as it is
     recoverable: bool = False
+    # with recoverable: the *balanced* recoverable reference (docs/tracking.md, "The balanced
+    # recoverable reference"): where the fall cannot be followed, the least-squares reference
+    # the pull-down allows (an isotonic regression), which follows part of the rise and lags
+    # the fall, instead of the reference lowered before the fall alone. The lowered form
+    # stays where following the trace would need the face above its neutral temperature
+    # (heating, or a trace above the ambient: the pull-down after it is slower than the
+    # model's), judged on the trace over the pooled stretch and its last
+    # recoverable_heat_lookback_s, with the slope over recoverable_rise_slope_window_s. The
+    # pull-down's time constant is tau_T times recoverable_pulldown_scale (a reference at the
+    # exact fastest pull-down asks for the face at its limit, outside the loops' linear
+    # range). The reference of the last recoverable_past_s is kept, to see a rise already
+    # behind.
+    recoverable_balanced: bool = False
+    recoverable_pulldown_scale: float = 1.1
+    recoverable_past_s: float = 1200.0
+    recoverable_heat_lookback_s: float = 600.0
+    recoverable_rise_slope_window_s: float = 120.0
     # with measured_lookahead (without it there is no measured loop, and it does nothing), on
     # the quiet parts of the heating branch the face reference's feedforward also inverts
     # the face loop's measured attenuation (zero phase, from the preview):
@@ -140,6 +159,13 @@ class PreviewParams:
                 self.measured_lookahead, 'true or false')
         require(isinstance(self.recoverable, bool), o, 'recoverable', self.recoverable,
                 'true or false')
+        require(isinstance(self.recoverable_balanced, bool), o, 'recoverable_balanced',
+                self.recoverable_balanced, 'true or false')
+        require(isinstance(self.recoverable_pulldown_scale, (int, float))
+                and not isinstance(self.recoverable_pulldown_scale, bool)
+                and math.isfinite(self.recoverable_pulldown_scale)
+                and self.recoverable_pulldown_scale >= 1.0, o, 'recoverable_pulldown_scale',
+                self.recoverable_pulldown_scale, 'a finite number >= 1 (never faster than G_T)')
         require(isinstance(self.amplitude_compensation, bool), o, 'amplitude_compensation',
                 self.amplitude_compensation, 'true or false')
         require(isinstance(self.face_delay, FaceDelayParams), o, 'face_delay',
@@ -154,14 +180,16 @@ class PreviewParams:
         for name in ('heating_lag_s', 'cooling_lag_s', 'smoothing_s', 'duty_smoothing_s',
                      'duty_reference_smoothing_s', 'feedforward_ramp_s', 'swing_hold_s',
                      'swing_ramp_s', 'delay_settle_s', 'curvature_spacing_s',
-                     'curvature_smoothing_s'):
+                     'curvature_smoothing_s', 'recoverable_past_s',
+                     'recoverable_heat_lookback_s', 'recoverable_rise_slope_window_s'):
             v = getattr(self, name)
             require(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, o, name, v,
                     'a finite number >= 0 s')
         require(math.isfinite(self.dt_s) and self.dt_s > 0, o, 'dt_s', self.dt_s,
                 'a finite number > 0 s')
         for name in ('smoothing_s', 'duty_smoothing_s', 'duty_reference_smoothing_s',
-                     'curvature_spacing_s', 'curvature_smoothing_s'):
+                     'curvature_spacing_s', 'curvature_smoothing_s',
+                     'recoverable_rise_slope_window_s'):
             require(getattr(self, name) >= self.dt_s, o, name, getattr(self, name),
                     f'at least one sample ({self.dt_s} s)')
         require(math.isfinite(self.face_min_c) and math.isfinite(self.face_max_c)
@@ -200,10 +228,12 @@ class PreviewParams:
         """The preview of the default trial (``--preview``, on by default): both feedforwards,
         the tuned windows (:meth:`from_cascade` with ``duty_feedforward=True``), the
         measured look-ahead (``measured_lookahead``) with the measured amplitude
-        (``amplitude_compensation``) and the recoverable reference (``recoverable``); the
-        offline engine and both loop nodes build it here, so they run the same one."""
+        (``amplitude_compensation``) and the balanced recoverable reference
+        (``recoverable``, ``recoverable_balanced``); the offline engine and both loop nodes
+        build it here, so they run the same one."""
         return cls.from_cascade(cascade, duty_feedforward=True, measured_lookahead=True,
-                                recoverable=True, amplitude_compensation=True)
+                                recoverable=True, recoverable_balanced=True,
+                                amplitude_compensation=True)
 
     @property
     def horizon_s(self) -> float:
@@ -252,7 +282,11 @@ class PreviewFeedforward:
         self.schedule_weight = 1.0      # 1: the lags, 0: the far look-ahead
         self.far_scale = 1.0            # set by the air loop from the measured delay
         self.far_tau_s = 0.0            # the measured loop's tau (amplitude_compensation)
-        self._growth = None             # e^(t / tau_T) over the reference ahead (recoverable)
+        self._growth: dict = {}         # e^(t / tau) over the reference (recoverable)
+        # the reference of the last recoverable_past_s (recoverable_balanced), and its time
+        self._past: deque = deque(maxlen=int(round(p.recoverable_past_s / p.dt_s)))
+        self._past_t: float | None = None
+        self._gated_until_s = -math.inf     # the end of the last event given the lowered form
         self.set_ambient(ambient_c)
 
     def set_ambient(self, ambient_c: float) -> None:
@@ -274,34 +308,130 @@ class PreviewFeedforward:
         amb, g = self._amb, self.params.air_model.gain
         return amb + g * (self._lo - amb), amb + g * (self._hi - amb)
 
-    def recoverable(self, ahead: np.ndarray) -> np.ndarray:
-        """The reference ahead lowered to what full cooling can still bring back down to it:
-        backwards from the end, ``E[i] = min(r[i], A + (max(E[i+1], A) - A) e^(h / tau_T))``,
-        with A the air that holds at the coldest reachable face, A = T_amb + Gamma (face_lo -
-        T_amb), and G_T's time constant. That is the fastest pull-down the model allows (no
-        dead time, the face at its limit at once), so the reference is lowered only where no
-        controller on the model could come back in time. A reference at or below A is left as
-        it is (nothing reaches it), but what comes before it within the reference ahead is
-        lowered to A: the air approaches A only asymptotically, so the best the chamber can do
-        for such a sample is full cooling before it. (Leaving those samples out of the
-        recursion instead would make E jump where the reference crosses A; measured in a 25 degC
-        lab, where A is 6.14 degC, it gained 5 % on a 3 degC trace.) With z = (max(r, A) - A)
-        e^(t / tau_T) the recursion is a reverse running minimum. The same array where nothing
-        is lowered, and where it is not finite (the loops fault on it as before)."""
-        if not self.params.recoverable or ahead.size < 2 or not np.all(np.isfinite(ahead)):
+    def recoverable(self, ahead: np.ndarray, t_s: float | None = None) -> np.ndarray:
+        """The reference ahead as the chamber can follow it where it falls faster than full
+        cooling can bring the air down (``recoverable``; the same array where nothing changes,
+        and where it is not finite: the loops fault on it as before).
+
+        The *lowered* form: backwards from the end, ``E[i] = min(r[i], A + (max(E[i+1], A) -
+        A) e^(h / tau_T))``, with A the air that holds at the coldest reachable face, A = T_amb
+        + Gamma (face_lo - T_amb), and G_T's time constant. That is the fastest pull-down the
+        model allows (no dead time, the face at its limit at once), so the reference is lowered
+        only where no controller on the model could come back in time. A reference at or
+        below A is left as it is (nothing reaches it), but what comes before it within the
+        reference ahead is lowered to A: the air approaches A only asymptotically, so the best
+        the chamber can do for such a sample is full cooling before it. (Leaving those samples
+        out of the recursion instead would make E jump where the reference crosses A; measured
+        in a 25 degC lab, where A is 6.14 degC, it gained 5 % on a 3 degC trace.) With z =
+        (max(r, A) - A) e^(t / tau_T) the recursion is a reverse running minimum.
+
+        The *balanced* form (``recoverable_balanced``): in the same z the pull-down is "z
+        non-decreasing", so the reference nearest to r in least squares that the pull-down can
+        follow is the isotonic regression of z with weights e^(-2 t / tau) (scipy's, O(n));
+        it follows part of a rise and lags the fall where the lowered form gives up the whole
+        rise. It is kept only where following the trace stays in cooling: a pooled stretch of
+        it where the trace (over the stretch and the last ``recoverable_heat_lookback_s``
+        before it) would need the face above neutral, r + tau_T rdot > T_amb (G_T's inverse),
+        is the lowered form (after heating, or from above the ambient, the face must first
+        cool back: slower than the model's pull-down).
+        ``t_s`` (the loops give it) keeps the reference of the last ``recoverable_past_s``,
+        so a rise already behind is still seen; without it only the reference ahead. With
+        ``t_s`` the feedforward remembers: call it once per sample, with increasing times (a
+        repeated or earlier time, or a gap of more than two samples, forgets the past)."""
+        p = self.params
+        if not p.recoverable or ahead.size < 2 or not np.all(np.isfinite(ahead)):
             return ahead
-        g = self.params.air_model
         floor = self.air_range_c[0]
-        growth = self._growth
-        if growth is None or growth.size != ahead.size:
-            growth = self._growth = np.exp((self.params.dt_s / g.tau_s)
-                                           * np.arange(ahead.size))
-        w = (np.maximum(ahead, floor) - floor) * growth
+        if not p.recoverable_balanced:
+            out = self._lowered(ahead, floor)
+            return ahead if out is None else out
+        past = self._remember(t_s, float(ahead[0]))
+        r = np.concatenate((past, ahead)) if past.size else ahead
+        lowered = self._lowered(r, floor)
+        t_first = None if t_s is None else t_s - past.size * p.dt_s
+        out = self._balanced(r, floor, lowered, t_first)
+        out = out[past.size:]
+        return ahead if np.array_equal(out, ahead) else out
+
+    def _growth_over(self, n: int, tau_s: float) -> np.ndarray:
+        """e^(t / tau) over n samples (one array per tau, sliced: the same values)."""
+        g = self._growth.get(tau_s)
+        if g is None or g.size < n:
+            size = max(n, self._past.maxlen + self.params.horizon_samples + 1)
+            g = self._growth[tau_s] = np.exp((self.params.dt_s / tau_s) * np.arange(size))
+        return g[:n]
+
+    def _lowered(self, r: np.ndarray, floor: float) -> np.ndarray | None:
+        """The lowered recoverable reference of r (None where nothing is lowered)."""
+        growth = self._growth_over(r.size, self.params.air_model.tau_s)
+        w = (np.maximum(r, floor) - floor) * growth
         z = np.minimum.accumulate(w[::-1])[::-1]
-        lowered = z < w
-        if not lowered.any():
-            return ahead
-        return np.where(lowered, floor + z / growth, ahead)
+        low = z < w
+        if not low.any():
+            return None
+        return np.where(low, floor + z / growth, r)
+
+    def _balanced(self, r: np.ndarray, floor: float, lowered: np.ndarray | None,
+                  t_first_s: float | None) -> np.ndarray:
+        """The balanced recoverable reference of r (the lowered one where it needs heating);
+        ``t_first_s``: the time of r[0] (None: no memory of earlier decisions)."""
+        p = self.params
+        h = p.dt_s
+        growth = self._growth_over(r.size, p.air_model.tau_s * p.recoverable_pulldown_scale)
+        w = (r - floor) * growth        # below A too: lower is better there, A the best
+        if np.all(w[1:] >= w[:-1]):
+            return r if lowered is None else lowered
+        fit = isotonic_regression(w, weights=growth ** -2.0)
+        blocks = np.asarray(fit.blocks)
+        size = np.diff(blocks)
+        pooled = np.repeat(size > 1, size)
+        out = np.where(pooled & (r >= floor), np.maximum(floor + fit.x / growth, floor), r)
+        # where following the reference needs the face above neutral (the G_T inverse,
+        # static and dynamic, of the reference as it is)
+        k = max(1, int(round(0.5 * p.recoverable_rise_slope_window_s / h)))
+        slope = np.zeros_like(r)
+        if r.size > 2 * k:
+            slope[k:-k] = (r[2 * k:] - r[:-2 * k]) / (2 * k * h)
+            slope[:k], slope[-k:] = slope[k], slope[-k - 1]
+        heat = r + p.air_model.tau_s * slope > self._amb
+        base = r if lowered is None else lowered
+        # the choice is made per event: a maximal run where either form differs from the
+        # reference, so both forms are the reference itself where one event ends and the next
+        # begins (no step in the reference ahead between them)
+        changed = np.concatenate(([False], (base != r) | (out != r), [False]))
+        edge = np.flatnonzero(changed[1:] != changed[:-1])
+        starts, ends = edge[0::2], edge[1::2]
+        count = np.concatenate(([0], np.cumsum(heat)))
+        a0 = np.maximum(starts - int(round(p.recoverable_heat_lookback_s / h)), 0)
+        gated = count[ends] - count[a0] > 0
+        if t_first_s is not None:
+            # an event once judged to need heating keeps the lowered form until it ends,
+            # also when its rise has left the past kept (a long warm event)
+            start_s = t_first_s + starts * h
+            gated |= start_s <= self._gated_until_s
+            if gated.any():
+                end_s = t_first_s + (ends[gated] - 1) * h
+                self._gated_until_s = max(self._gated_until_s, float(end_s.max()))
+        if not gated.any():
+            return out
+        edges = np.zeros(r.size + 1, dtype=np.int64)
+        np.add.at(edges, starts[gated], 1)
+        np.add.at(edges, ends[gated], -1)
+        return np.where(np.cumsum(edges[:-1]) > 0, base, out)
+
+    def _remember(self, t_s: float | None, r_now: float) -> np.ndarray:
+        """The reference of the last ``recoverable_past_s`` before this sample (oldest first);
+        a gap (more than two samples) or no time forgets it."""
+        p = self.params
+        if t_s is None:
+            return np.empty(0)
+        if self._past_t is not None and not (0.0 < t_s - self._past_t <= 2.0 * p.dt_s):
+            self._past.clear()
+            self._gated_until_s = -math.inf
+        past = np.fromiter(self._past, dtype=float, count=len(self._past))
+        self._past.append(r_now)
+        self._past_t = t_s
+        return past
 
     def _face(self, ahead: np.ndarray, offset_s: float, smoothing_s: float | None = None) -> float:
         """f*(t + offset_s): the model-inverse face, clamped to the reachable face, with the
@@ -424,7 +554,8 @@ class PreviewAirLoop:
         self._output = math.nan
         self._fault = ''
         self.last: PreviewSample | None = None
-        # how far the recoverable reference lowered this sample's reference (K; 0: not)
+        # how far the recoverable reference lowered this sample's reference (K; 0: not;
+        # negative: the balanced form raised it, lagging a fall)
         self.lowered_c = 0.0
         # the face loop's measured delay (PreviewParams.measured_lookahead)
         self.delay: FaceDelayEstimator | None = None
@@ -460,12 +591,13 @@ class PreviewAirLoop:
             return self.air.step(t_s, r, air_c, face_c=face_c,
                                  inner_saturated=inner_saturated, air_stamp_s=air_stamp_s)
         if self.preview.params.recoverable:
-            # the feedback tracks the recoverable reference too (lowered by as much)
+            # the feedback tracks the recoverable reference too (lowered, or with the
+            # balanced form raised, by as much)
             raw = np.asarray(reference_ahead, dtype=float).ravel()
-            reference_ahead = self.preview.recoverable(raw)
+            reference_ahead = self.preview.recoverable(raw, t_s)
             d = float(raw[0] - reference_ahead[0]) if raw.size else 0.0
             self.lowered_c = d if math.isfinite(d) else 0.0     # a bad preview faults below
-            if self.lowered_c > 0.0:
+            if self.lowered_c != 0.0:
                 r -= self.lowered_c
         pv = self.preview.step(t_s, reference_ahead, air_c, face_c)
         self.last = pv
@@ -653,7 +785,7 @@ class PreviewFaceLoop:
         self._t = t_s
         ahead = _padded(reference_ahead, p.horizon_samples + 1)
         if ahead is not None:
-            ahead = self.preview.recoverable(ahead)
+            ahead = self.preview.recoverable(ahead, t_s)
         if ahead is None:
             self._fault = 'reference preview is not finite'
             self._x = None

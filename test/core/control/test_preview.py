@@ -565,17 +565,24 @@ def test_a_gap_restarts_the_delay_data_and_settles():
     assert outer.delay._k <= 1 and outer._settle_until == 600.0 + 600.0
 
 
+LOWERED = replace(DEFAULT_TRIAL, recoverable_balanced=False)   # the lowered form alone
+FLOOR = 20.0 + GAMMA * (20.0 - 34.67 - 20.0)     # A: the air at the coldest reachable face
+
+
 def test_the_recoverable_reference_by_hand():
     """A 4-K step up for 300 s at 3 degC: backwards from its end, the reference is lowered to
     what full cooling brings back to 3 degC in time, E = A + (3 - A) e^(x / tau_T) at x s
     before the step down, A = 20 + 0.5441 (-14.67 - 20) = 1.136 degC (the air at the coldest
-    reachable face); a flat reference and one below A are the very same array."""
-    ff = PreviewFeedforward(DEFAULT_TRIAL, ambient_c=20.0)
-    floor = 20.0 + GAMMA * (20.0 - 34.67 - 20.0)
+    reachable face); a flat reference and one below A are the very same array. The default
+    trial's balanced form gives the same for the step (following it would need heating)."""
+    ff = PreviewFeedforward(LOWERED, ambient_c=20.0)
+    floor = FLOOR
     assert DEFAULT_TRIAL.recoverable and not DUTY_FF.recoverable
+    assert DEFAULT_TRIAL.recoverable_balanced and not LOWERED.recoverable_balanced
     r = np.full(901, 3.0)
     r[300:600] = 7.0
     e = ff.recoverable(r)
+    assert np.array_equal(PreviewFeedforward(DEFAULT_TRIAL).recoverable(r), e)
     for x in (1, 100, 300):
         assert e[600 - x] == pytest.approx(floor + (3.0 - floor) * math.exp(x / TAU_T), abs=1e-9)
     assert e[600 - 300] == pytest.approx(3.3815, abs=1e-4)      # instead of 7 degC
@@ -600,7 +607,7 @@ def test_a_door_opening_at_the_cooling_floor_is_not_followed():
     noise): full cooling needs about 40 min to bring the air back from 7 degC, so following
     the opening costs more than it gains. With the recoverable reference (the default trial)
     the air stays below 4 degC and the MAE over the 3 h is less than half (measured: fopdt
-    0.913 -> 0.189, physical 0.419 -> 0.156 degC); before the opening is in the reference
+    0.913 -> 0.190, physical 0.419 -> 0.157 degC); before the opening is in the reference
     ahead the samples are the same bit for bit, and the air loop says by how much it lowered
     the reference."""
     from peltier_chamber.core.engine import TrialConfig, simulate
@@ -625,7 +632,7 @@ def test_a_door_opening_at_the_cooling_floor_is_not_followed():
         assert air.max() < 4.0 and air0.max() > 5.5
         early = tt < 3600 - DEFAULT_TRIAL.horizon_s - 60.0
         assert np.array_equal(duty[early], duty0[early])
-    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(DEFAULT_TRIAL))
+    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(LOWERED))
     ahead = np.full(DEFAULT_TRIAL.horizon_samples + 1, 3.0)
     ahead[:600] = 7.0                          # at 7 degC now, back at 3 degC in 600 s
     out = outer.step(0.0, ahead, 7.0, face_c=-14.0)
@@ -635,13 +642,139 @@ def test_a_door_opening_at_the_cooling_floor_is_not_followed():
     # the feedback tracks the lowered reference: the same as a loop without the envelope
     # given the lowered reference ahead and the lowered reference
     twin = PreviewAirLoop(AirLoop(PARAMS.air),
-                          PreviewFeedforward(replace(DEFAULT_TRIAL, recoverable=False)))
+                          PreviewFeedforward(replace(LOWERED, recoverable=False)))
     low = outer.preview.recoverable(ahead)
     assert twin.step(0.0, low, 7.0, face_c=-14.0, reference_c=float(low[0])) == out
     assert twin.step(1.0, low, 7.0, face_c=-14.0, reference_c=7.0) != \
         outer.step(1.0, ahead, 7.0, face_c=-14.0)
     outer.step(2.0, np.full(3, math.nan), 7.0, face_c=-14.0)      # a bad preview
     assert outer.lowered_c == 0.0 and outer.fault == 'reference preview is not finite'
+
+
+def _isotonic_by_min_max(w, v):
+    """The weighted least-squares non-decreasing fit of w (weights v) by its min-max formula,
+    z_i = max_{s <= i} min_{t >= i} mean_v(w[s..t]): O(n^3), independent of scipy's PAV."""
+    n = w.size
+    cw, cv = np.concatenate(([0.0], np.cumsum(w * v))), np.concatenate(([0.0], np.cumsum(v)))
+    s, t = np.meshgrid(np.arange(n), np.arange(n), indexing='ij')
+    with np.errstate(divide='ignore', invalid='ignore'):
+        m = np.where(t >= s, (cw[t + 1] - cw[s]) / (cv[t + 1] - cv[s]), np.inf)
+    c = np.minimum.accumulate(m[:, ::-1], axis=1)[:, ::-1]     # min over t >= i, per s
+    return np.where(s <= t, c, -np.inf).max(axis=0)             # max over s <= i
+
+
+def test_the_balanced_recoverable_reference_by_hand():
+    """A plain fall: 4.5 degC for 40 s, then 3 degC. Full cooling cannot fall 1.5 K in a
+    sample, so the balanced form is the
+    least-squares reference the pull-down allows: in z = (r - A) e^(t / (1.1 tau_T)), the
+    isotonic regression with weights e^(-2 t / (1.1 tau_T)), checked against its min-max
+    formula; it lowers the level before the fall less than the lowered form does and lags
+    the fall (above 3 degC after it), its squared error is the smaller, and the pull-down
+    can follow it (z non-decreasing)."""
+    ff = PreviewFeedforward(DEFAULT_TRIAL, ambient_c=20.0)
+    assert ff.air_range_c[0] == pytest.approx(FLOOR, abs=1e-9)
+    r = np.full(80, 3.0)
+    r[:40] = 4.5
+    e = ff.recoverable(r)
+    low = PreviewFeedforward(LOWERED, ambient_c=20.0).recoverable(r)
+    g = np.exp(np.arange(r.size) / (1.1 * TAU_T))
+    z = _isotonic_by_min_max((r - FLOOR) * g, g ** -2.0)
+    pooled = np.abs(z - (r - FLOOR) * g) > 1e-12
+    assert pooled[39] and pooled[40]
+    assert e == pytest.approx(np.where(pooled, FLOOR + z / g, r), abs=1e-9)
+    assert np.all(np.diff((e - FLOOR) * g) >= -1e-12)           # the pull-down follows it
+    assert e[39] > low[39] and e[40] > 3.0 and low[40] == 3.0
+    assert np.sum((e - r) ** 2) < np.sum((low - r) ** 2)
+    print('before / after the fall:', e[39], e[40], 'lowered', low[39])
+    # a trace below the floor ahead: never asked below A where the trace is above it
+    dip = np.full(80, 3.0)
+    dip[40:] = 0.5
+    e = ff.recoverable(dip)
+    assert np.all(e[:40] >= FLOOR) and np.array_equal(e[40:], dip[40:]) and e[39] < 3.0
+
+
+def test_the_balanced_form_keeps_the_lowered_one_where_the_rise_needs_heating():
+    """A door at 3 degC: +4 K in 2 min, 5 min open, back at once. Following that rise needs the
+    face far above neutral (r + tau_T rdot = 5 + 1611 * 4 / 120 = 59 degC of air-equivalent
+    face against the 20 degC ambient), after which the chamber cannot pull down as fast as the
+    model says: the default trial gives the lowered form exactly, also when the rise is
+    already behind (the loops give the time, and the feedforward keeps 1200 s of the
+    reference); without that past, or after a gap, the same window gives the balanced form.
+    A slow rise (+1 K over 10 min, in cooling) then a fall gets the balanced form."""
+    t = np.arange(0.0, 3600.0)
+    door = 3.0 + 4.0 * np.clip((t - 600) / 120, 0, 1) * (t < 1020)
+    n = DEFAULT_TRIAL.horizon_samples + 1
+    ff = PreviewFeedforward(DEFAULT_TRIAL, ambient_c=20.0)
+    ref = PreviewFeedforward(LOWERED, ambient_c=20.0)
+    for k in range(0, 1001):                   # at 1000 s the rise is 280-400 s behind
+        win = door[k:k + n]
+        e = ff.recoverable(win, float(k))
+        # (the same to rounding: the past shifts where e^(t / tau_T) starts)
+        assert np.max(np.abs(e - ref.recoverable(win))) < 1e-12, k
+    alone = PreviewFeedforward(DEFAULT_TRIAL).recoverable(win)
+    assert np.max(np.abs(alone - ref.recoverable(win))) > 0.4      # 3.456 against 3.023
+    gap = PreviewFeedforward(DEFAULT_TRIAL, ambient_c=20.0)
+    for k in (0, 1, 2, 10):                     # a gap at 10 s: the past is forgotten
+        gap.recoverable(door[990 + k:990 + k + n], float(k))
+    fresh = PreviewFeedforward(DEFAULT_TRIAL, ambient_c=20.0)
+    fresh.recoverable(door[1000:1000 + n], 10.0)
+    assert np.array_equal(gap.recoverable(win, 11.0), fresh.recoverable(win, 11.0))
+    slow = np.full(n, 4.0)
+    slow[:600] = 4.0 + np.arange(600) / 600.0     # 1 K over 10 min ahead, then back at once
+    e = PreviewFeedforward(DEFAULT_TRIAL).recoverable(slow)
+    low = ref.recoverable(slow)
+    assert e[599] > low[599] + 0.2 and e[600] > 4.0 and low[600] == 4.0
+
+
+def test_a_long_door_keeps_the_lowered_form_without_a_step():
+    """A door held 20 min (+4 K in 2 min at 3 degC): its rise leaves the 1200 s of past kept
+    before the fall has passed, but an event once given the lowered form keeps it until it
+    ends, so the reference the loops track is the lowered one at every sample (no step of
+    the set-point when the evidence leaves the past: 3.37 K on the first version). And where
+    a door and a slow sawtooth fall share the reference ahead, the two forms meet without a
+    step: no jump larger than the trace's own or the lowered form's."""
+    n = DEFAULT_TRIAL.horizon_samples + 1
+    t = np.arange(0.0, 6000.0)
+    door = 3.0 + 4.0 * np.clip((t - 600) / 120, 0, 1) * (t < 1920)
+    ff = PreviewFeedforward(DEFAULT_TRIAL, ambient_c=20.0)
+    ref = PreviewFeedforward(LOWERED, ambient_c=20.0)
+    now = np.array([ff.recoverable(door[k:k + n], float(k))[0] for k in range(4000)])
+    low = np.array([ref.recoverable(door[k:k + n])[0] for k in range(4000)])
+    assert np.max(np.abs(now - low)) < 1e-12
+    mixed = np.full(n, 3.0)
+    mixed[100:200] = 3.0 + 0.5 * np.arange(100) / 100    # a slow rise (in cooling), a fall
+    mixed[650:700] = 3.0 + 3.0 * np.arange(50) / 50      # then a door, its rise needing heat
+    mixed[700:800] = 6.0
+    e = PreviewFeedforward(DEFAULT_TRIAL).recoverable(mixed)
+    lo = ref.recoverable(mixed)
+    assert np.max(np.abs(e[:640] - lo[:640])) > 0.1 and np.array_equal(e[640:], lo[640:])
+    assert np.max(np.abs(np.diff(e))) <= max(np.max(np.abs(np.diff(mixed))),
+                                             np.max(np.abs(np.diff(lo)))) + 1e-12
+
+
+def test_the_feedback_tracks_the_raised_reference():
+    """After a fall the balanced form lags it: the air loop's reference is raised by as much
+    (lowered_c < 0), and its output is the output of a loop without the envelope given the
+    balanced reference ahead and the balanced reference now."""
+    n = DEFAULT_TRIAL.horizon_samples + 1
+    r = np.full(2000 + n, 3.0)
+    r[:1000] = 4.5                              # a 1.5-K fall at 1000 s, no rise before it
+    outer = PreviewAirLoop(AirLoop(PARAMS.air), PreviewFeedforward(DEFAULT_TRIAL))
+    shadow = PreviewFeedforward(DEFAULT_TRIAL)   # the same envelope, fed the same windows
+    twin = PreviewAirLoop(AirLoop(PARAMS.air),
+                          PreviewFeedforward(replace(DEFAULT_TRIAL, recoverable=False)))
+    raised = []
+    for k in range(1200):
+        win = r[k:k + n]
+        bal = shadow.recoverable(win, float(k))
+        air = 4.0 + 0.01 * math.sin(0.1 * k)       # (a constant reading would be 'stuck')
+        out = outer.step(float(k), win, air, face_c=-8.0 + air)
+        assert math.isfinite(out)
+        assert twin.step(float(k), bal, air, face_c=-8.0 + air,
+                         reference_c=float(bal[0])) == out
+        assert outer.lowered_c == pytest.approx(float(win[0] - bal[0]), abs=0.0)
+        raised.append(outer.lowered_c)
+    assert min(raised[1000:]) < -0.1 and max(raised[:1000]) > 0.1
 
 
 def test_the_measured_look_ahead_measures_the_heating_loop_too():
