@@ -704,7 +704,8 @@ class CascadeController:
                                        air_stamp_s=air_stamp_s, reference_c=reference_c)
         if self.inner is not None:
             return self.inner.step(t_s, reference_ahead, face_ref, face_c,
-                                   face_stamp_s=face_stamp_s)
+                                   face_stamp_s=face_stamp_s,
+                                   recovered_ahead=self.outer.recovered)
         return self.face.step(t_s, face_ref, face_c, face_stamp_s=face_stamp_s)
 
     @property

@@ -47,7 +47,6 @@ K. J. Astrom, T. Hagglund, Advanced PID Control, ISA 2006, sec. 5.4 (feedforward
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -284,7 +283,11 @@ class PreviewFeedforward:
         self.far_tau_s = 0.0            # the measured loop's tau (amplitude_compensation)
         self._growth: dict = {}         # e^(t / tau) over the reference (recoverable)
         # the reference of the last recoverable_past_s (recoverable_balanced), and its time
-        self._past: deque = deque(maxlen=int(round(p.recoverable_past_s / p.dt_s)))
+        # (a ring written twice over, so the last n samples are one slice)
+        self._past_max = int(round(p.recoverable_past_s / p.dt_s))
+        self._ring = np.empty(2 * self._past_max)
+        self._ring_i = 0                # where the next sample goes (0 .. _past_max - 1)
+        self._past_n = 0                # how many are kept
         self._past_t: float | None = None
         self._gated_until_s = -math.inf     # the end of the last event given the lowered form
         self.set_ambient(ambient_c)
@@ -353,17 +356,19 @@ class PreviewFeedforward:
         out = out[past.size:]
         return ahead if np.array_equal(out, ahead) else out
 
-    def _growth_over(self, n: int, tau_s: float) -> np.ndarray:
-        """e^(t / tau) over n samples (one array per tau, sliced: the same values)."""
-        g = self._growth.get(tau_s)
-        if g is None or g.size < n:
-            size = max(n, self._past.maxlen + self.params.horizon_samples + 1)
-            g = self._growth[tau_s] = np.exp((self.params.dt_s / tau_s) * np.arange(size))
-        return g[:n]
+    def _growth_and_weights(self, n: int, tau_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """e^(t / tau) and its inverse square (the isotonic fit's weights) over n samples
+        (computed once per tau and sliced: the same values at every call)."""
+        gw = self._growth.get(tau_s)
+        if gw is None or gw[0].size < n:
+            size = max(n, self._past_max + self.params.horizon_samples + 1)
+            g = np.exp((self.params.dt_s / tau_s) * np.arange(size))
+            gw = self._growth[tau_s] = (g, g ** -2.0)
+        return gw[0][:n], gw[1][:n]
 
     def _lowered(self, r: np.ndarray, floor: float) -> np.ndarray | None:
         """The lowered recoverable reference of r (None where nothing is lowered)."""
-        growth = self._growth_over(r.size, self.params.air_model.tau_s)
+        growth = self._growth_and_weights(r.size, self.params.air_model.tau_s)[0]
         w = (np.maximum(r, floor) - floor) * growth
         z = np.minimum.accumulate(w[::-1])[::-1]
         low = z < w
@@ -377,15 +382,16 @@ class PreviewFeedforward:
         ``t_first_s``: the time of r[0] (None: no memory of earlier decisions)."""
         p = self.params
         h = p.dt_s
-        growth = self._growth_over(r.size, p.air_model.tau_s * p.recoverable_pulldown_scale)
+        growth, weight = self._growth_and_weights(
+            r.size, p.air_model.tau_s * p.recoverable_pulldown_scale)
         w = (r - floor) * growth        # below A too: lower is better there, A the best
         if np.all(w[1:] >= w[:-1]):
             return r if lowered is None else lowered
-        fit = isotonic_regression(w, weights=growth ** -2.0)
-        blocks = np.asarray(fit.blocks)
-        size = np.diff(blocks)
+        fit = isotonic_regression(w, weights=weight)
+        size = np.diff(fit.blocks)
         pooled = np.repeat(size > 1, size)
-        out = np.where(pooled & (r >= floor), np.maximum(floor + fit.x / growth, floor), r)
+        pooled &= r >= floor
+        out = np.where(pooled, np.maximum(floor + fit.x / growth, floor), r)
         # where following the reference needs the face above neutral (the G_T inverse,
         # static and dynamic, of the reference as it is)
         k = max(1, int(round(0.5 * p.recoverable_rise_slope_window_s / h)))
@@ -398,7 +404,10 @@ class PreviewFeedforward:
         # the choice is made per event: a maximal run where either form differs from the
         # reference, so both forms are the reference itself where one event ends and the next
         # begins (no step in the reference ahead between them)
-        changed = np.concatenate(([False], (base != r) | (out != r), [False]))
+        changed = out != r
+        if lowered is not None:
+            changed |= lowered != r
+        changed = np.concatenate(([False], changed, [False]))
         edge = np.flatnonzero(changed[1:] != changed[:-1])
         starts, ends = edge[0::2], edge[1::2]
         count = np.concatenate(([0], np.cumsum(heat)))
@@ -412,12 +421,9 @@ class PreviewFeedforward:
             if gated.any():
                 end_s = t_first_s + (ends[gated] - 1) * h
                 self._gated_until_s = max(self._gated_until_s, float(end_s.max()))
-        if not gated.any():
-            return out
-        edges = np.zeros(r.size + 1, dtype=np.int64)
-        np.add.at(edges, starts[gated], 1)
-        np.add.at(edges, ends[gated], -1)
-        return np.where(np.cumsum(edges[:-1]) > 0, base, out)
+        for a, b in zip(starts[gated].tolist(), ends[gated].tolist()):
+            out[a:b] = base[a:b]        # out is this call's own array
+        return out
 
     def _remember(self, t_s: float | None, r_now: float) -> np.ndarray:
         """The reference of the last ``recoverable_past_s`` before this sample (oldest first);
@@ -426,10 +432,14 @@ class PreviewFeedforward:
         if t_s is None:
             return np.empty(0)
         if self._past_t is not None and not (0.0 < t_s - self._past_t <= 2.0 * p.dt_s):
-            self._past.clear()
+            self._past_n = 0
             self._gated_until_s = -math.inf
-        past = np.fromiter(self._past, dtype=float, count=len(self._past))
-        self._past.append(r_now)
+        m, i, n = self._past_max, self._ring_i, self._past_n
+        past = self._ring[i + m - n:i + m].copy()
+        if m:
+            self._ring[i] = self._ring[i + m] = r_now
+            self._ring_i = (i + 1) % m
+            self._past_n = min(n + 1, m)
         self._past_t = t_s
         return past
 
@@ -557,6 +567,9 @@ class PreviewAirLoop:
         # how far the recoverable reference lowered this sample's reference (K; 0: not;
         # negative: the balanced form raised it, lagging a fall)
         self.lowered_c = 0.0
+        # this sample's recoverable reference ahead (None without recoverable or on a bad
+        # preview): the face loop of the same cascade reuses it (PreviewFaceLoop.step)
+        self.recovered: np.ndarray | None = None
         # the face loop's measured delay (PreviewParams.measured_lookahead)
         self.delay: FaceDelayEstimator | None = None
         if preview is not None and preview.params.measured_lookahead:
@@ -590,6 +603,7 @@ class PreviewAirLoop:
         if self.preview is None:
             return self.air.step(t_s, r, air_c, face_c=face_c,
                                  inner_saturated=inner_saturated, air_stamp_s=air_stamp_s)
+        self.recovered = None
         if self.preview.params.recoverable:
             # the feedback tracks the recoverable reference too (lowered, or with the
             # balanced form raised, by as much)
@@ -599,6 +613,7 @@ class PreviewAirLoop:
             self.lowered_c = d if math.isfinite(d) else 0.0     # a bad preview faults below
             if self.lowered_c != 0.0:
                 r -= self.lowered_c
+            self.recovered = reference_ahead
         pv = self.preview.step(t_s, reference_ahead, air_c, face_c)
         self.last = pv
         if not math.isfinite(pv.face_ff_c):
@@ -774,8 +789,15 @@ class PreviewFaceLoop:
                 + min(excess + p.cooling_model.tau_s * sc, 0.0))
 
     def step(self, t_s: float, reference_ahead, face_ref_c: float, face_c: float, *,
-             face_stamp_s: float | None = None, ref_stamp_s: float | None = None) -> float:
-        """Signed duty for this sample (zero with :attr:`fault` on a bad sample)."""
+             face_stamp_s: float | None = None, ref_stamp_s: float | None = None,
+             recovered_ahead: np.ndarray | None = None) -> float:
+        """Signed duty for this sample (zero with :attr:`fault` on a bad sample).
+
+        ``recovered_ahead``: the air loop's recoverable reference of the same
+        ``reference_ahead`` at this sample (:attr:`PreviewAirLoop.recovered`; the
+        :class:`CascadeController` passes it so it is computed once). It is what this loop's
+        own would be (the same parameters, ambient and samples), and this loop's own is then
+        not advanced: give it at every sample or at none."""
         face = self.face
         if self.preview is None:
             return face.step(t_s, face_ref_c, face_c, face_stamp_s=face_stamp_s,
@@ -785,7 +807,10 @@ class PreviewFaceLoop:
         self._t = t_s
         ahead = _padded(reference_ahead, p.horizon_samples + 1)
         if ahead is not None:
-            ahead = self.preview.recoverable(ahead, t_s)
+            if recovered_ahead is not None and recovered_ahead.size == ahead.size:
+                ahead = recovered_ahead
+            else:
+                ahead = self.preview.recoverable(ahead, t_s)
         if ahead is None:
             self._fault = 'reference preview is not finite'
             self._x = None
