@@ -454,15 +454,7 @@ class PreviewFeedforward:
         a = max(c - 0.5 * w, 0.0)
         b = a + w
         last = ahead.size - 1
-
-        def at(x_s: float) -> float:          # linear between the samples, held at the end
-            i = x_s / h
-            k = min(int(i), last)
-            if k >= last:
-                return float(ahead[last])
-            w = i - k
-            return float(ahead[k] * (1.0 - w) + ahead[k + 1] * w)
-        ra, rb, rc = at(a), at(b), at(c)
+        ra, rb, rc = _at(ahead, a / h, last), _at(ahead, b / h, last), _at(ahead, c / h, last)
         f = self._amb + (rc + g.tau_s * (rb - ra) / (b - a) - self._amb) / g.gain
         return min(max(f, self._lo), self._hi)
 
@@ -670,6 +662,15 @@ class PreviewAirLoop:
         ff.far_scale = 1.0 if est is None else min(est / p.cooling_lag_s, 1.0)
         tau = self.delay.tau_s
         ff.far_tau_s = 0.0 if tau is None or not p.amplitude_compensation else tau
+
+
+def _at(ahead: np.ndarray, i: float, last: int) -> float:
+    """ahead at the fractional index i: linear between the samples, held at the end."""
+    k = min(int(i), last)
+    if k >= last:
+        return ahead.item(last)
+    w = i - k
+    return ahead.item(k) * (1.0 - w) + ahead.item(k + 1) * w
 
 
 def _padded(reference_ahead, need: int) -> np.ndarray | None:
