@@ -680,6 +680,11 @@ class CascadeController:
             if preview.duty_feedforward:
                 self.inner = PreviewFaceLoop(self.face, PreviewFeedforward(
                     preview, params.face.neutral_face_c))
+        # the face loop reuses the air loop's recoverable reference where both pad the
+        # reference ahead to the same length (always with the default settings; decided once,
+        # so the face loop's own is either always or never used)
+        self._share_recovered = (self.inner is not None and self.inner.preview.params
+                                 .horizon_samples == self.outer.preview.params.horizon_samples)
 
     def set_ambient(self, ambient_c: float) -> None:
         self.face.set_neutral(ambient_c)
@@ -705,7 +710,8 @@ class CascadeController:
         if self.inner is not None:
             return self.inner.step(t_s, reference_ahead, face_ref, face_c,
                                    face_stamp_s=face_stamp_s,
-                                   recovered_ahead=self.outer.recovered)
+                                   recovered_ahead=(self.outer.recovered
+                                                    if self._share_recovered else None))
         return self.face.step(t_s, face_ref, face_c, face_stamp_s=face_stamp_s)
 
     @property

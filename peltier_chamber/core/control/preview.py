@@ -596,16 +596,16 @@ class PreviewAirLoop:
             return self.air.step(t_s, r, air_c, face_c=face_c,
                                  inner_saturated=inner_saturated, air_stamp_s=air_stamp_s)
         self.recovered = None
-        if self.preview.params.recoverable:
+        self.lowered_c = 0.0
+        pp = self.preview.params
+        padded = _padded(reference_ahead, pp.horizon_samples + 1) if pp.recoverable else None
+        if padded is not None:          # (None: a bad preview, which faults below)
             # the feedback tracks the recoverable reference too (lowered, or with the
-            # balanced form raised, by as much)
-            raw = np.asarray(reference_ahead, dtype=float).ravel()
-            reference_ahead = self.preview.recoverable(raw, t_s)
-            d = float(raw[0] - reference_ahead[0]) if raw.size else 0.0
-            self.lowered_c = d if math.isfinite(d) else 0.0     # a bad preview faults below
-            if self.lowered_c != 0.0:
-                r -= self.lowered_c
-            self.recovered = reference_ahead
+            # balanced form raised, by as much); of the padded reference ahead, as the face
+            # loop's, so that the face loop can reuse it
+            reference_ahead = self.recovered = self.preview.recoverable(padded, t_s)
+            self.lowered_c = float(padded[0] - reference_ahead[0])
+            r -= self.lowered_c
         pv = self.preview.step(t_s, reference_ahead, air_c, face_c)
         self.last = pv
         if not math.isfinite(pv.face_ff_c):
@@ -796,9 +796,10 @@ class PreviewFaceLoop:
 
         ``recovered_ahead``: the air loop's recoverable reference of the same
         ``reference_ahead`` at this sample (:attr:`PreviewAirLoop.recovered`; the
-        :class:`CascadeController` passes it so it is computed once). It is what this loop's
-        own would be (the same parameters, ambient and samples), and this loop's own is then
-        not advanced: give it at every sample or at none."""
+        :class:`CascadeController` passes it so it is computed once, where both loops pad to
+        the same horizon). It is what this loop's own would be (the same parameters, ambient,
+        padded samples and times), and this loop's own is then not advanced: give it at every
+        sample or at none."""
         face = self.face
         if self.preview is None:
             return face.step(t_s, face_ref_c, face_c, face_stamp_s=face_stamp_s,
@@ -808,7 +809,7 @@ class PreviewFaceLoop:
         self._t = t_s
         ahead = _padded(reference_ahead, p.horizon_samples + 1)
         if ahead is not None:
-            if recovered_ahead is not None and recovered_ahead.size == ahead.size:
+            if recovered_ahead is not None:
                 ahead = recovered_ahead
             else:
                 ahead = self.preview.recoverable(ahead, t_s)

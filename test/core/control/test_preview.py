@@ -777,6 +777,52 @@ def test_the_feedback_tracks_the_raised_reference():
     assert min(raised[1000:]) < -0.1 and max(raised[:1000]) > 0.1
 
 
+@pytest.mark.parametrize('pp', [DEFAULT_TRIAL, replace(DEFAULT_TRIAL, smoothing_s=1200.0)],
+                         ids=['default', 'longer-air-horizon'])
+def test_the_cascade_computes_the_recoverable_reference_once_with_the_same_duties(pp, monkeypatch):
+    """The cascade hands the air loop's recoverable reference to the face loop; the face loop's
+    own, fed the same samples, gives the same duties bit for bit. Doors at the cooling floor
+    and a fast sawtooth (the balanced form and the lowered one both at work), one window one
+    sample short, one of a single sample, a non-finite one and a gap; with a longer air-loop
+    horizon than the face loop's (smoothing_s over the duty inverse's window) nothing is
+    shared (its windows are then short of its horizon, as the face loop's is long: padded,
+    they differ)."""
+    from peltier_chamber.core.control import CascadeController
+    t = np.arange(0.0, 7200.0)
+    saw = 4.0 + np.where((t % 1620) < 1200, (t % 1620) / 600 - 1.0, 1.0 - ((t % 1620) - 1200) / 210)
+    door = 4.0 * np.clip((t - 3000) / 120, 0, 1) * (t < 3600)
+    n = DEFAULT_TRIAL.horizon_samples + 1
+    ref = np.concatenate((saw + door, np.full(n, 4.0)))
+
+    def duties(share):
+        ctrl = CascadeController(PARAMS, pp)
+        ctrl.set_ambient(20.0)
+        assert ctrl._share_recovered == (pp is DEFAULT_TRIAL)
+        if not share:
+            inner_step = ctrl.inner.step
+            monkeypatch.setattr(ctrl.inner, 'step', lambda *a, recovered_ahead=None, **k:
+                                inner_step(*a, **k))
+        sim = ChamberSim('physical', dt_s=1.0, ambient_c=20.0, initial_air_c=4.0, **IDEAL)
+        out, tk = [], 0.0
+        for k in range(5000):
+            tk += 30.0 if k == 4000 else 1.0                 # a gap
+            win = ref[k:k + n]
+            if k == 1500:
+                win = win[:-1]
+            elif k == 2500:
+                win = win[:1]
+            elif k == 3500:
+                win = np.where(np.arange(n) == 7, math.nan, win)
+            s = sim.sample()
+            d = ctrl.step(tk, float(win[0]), s.air_c, s.face_c, reference_ahead=win)
+            out.append((d, ctrl.face_reference_c, ctrl.outer.lowered_c))
+            sim.apply(d)
+        return np.array(out)
+    shared, own = duties(True), duties(False)
+    assert np.array_equal(shared, own, equal_nan=True)
+    assert np.abs(shared[:, 2]).max() > 0.5 and shared[:, 2].min() < -0.1   # both forms
+
+
 def test_the_measured_look_ahead_measures_the_heating_loop_too():
     """A ripple in heating (+-0.5 K every 30 min at 25 degC in a 20 degC lab, 8 h,
     pre-conditioned, sensors with noise), last 4 h: on the model (the fopdt plant) the face
