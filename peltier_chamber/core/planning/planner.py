@@ -366,12 +366,17 @@ def default_models() -> dict[str, FopdtModel]:
 
 
 SEGMENT_LIMIT_S = 600.0        # the time up to a segment's worst point that says its limit
+HEAT_USED = 0.1                # a heating duty that says the optimum heats there (_segments)
 
 
-def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, duty: np.ndarray) -> tuple:
-    """The runs of |err| > threshold; ``duty`` (the plan's signed duty per grid point): each
-    segment's limit is the sign of its mean over the SEGMENT_LIMIT_S up to the worst point
-    (the optimum cooling hard while below the reference is cooling ahead of a fall)."""
+def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, air: np.ndarray,
+              duty_heat: np.ndarray, duty_cool: np.ndarray) -> tuple:
+    """The runs of |err| > threshold, with the plan's air and duties per grid point. Each
+    segment's limit, over the SEGMENT_LIMIT_S up to its worst point: heating where the optimum
+    warms the air there with the heating chain (a step up: held above the reference before
+    it, below after it), else the sign of the mean signed duty (the optimum cooling hard while
+    below the reference is cooling ahead of a fall; in the chilled band a warm-up without
+    heating is less cooling, not a lack of heating)."""
     bad = np.abs(err) > threshold
     if not bad.any():
         return ()
@@ -379,10 +384,13 @@ def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, duty: np.ndarr
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     out = []
     steps = max(int(round(SEGMENT_LIMIT_S / (t_s[1] - t_s[0]))), 1) if t_s.size > 1 else 1
+    duty = duty_heat - duty_cool
     for a, b in zip(starts, ends):
         w = a + int(np.argmax(np.abs(err[a:b + 1])))
-        push = float(np.mean(duty[max(w - steps, 0):w + 1]))
-        limit = 'cooling' if push < 0 else 'heating' if push > 0 else ''
+        w0 = max(w - steps, 0)
+        warming = air[w] > air[w0] + threshold and duty_heat[w0:w + 1].max() >= HEAT_USED
+        push = float(np.mean(duty[w0:w + 1]))
+        limit = ('heating' if warming or push > 0 else 'cooling' if push < 0 else '')
         out.append(InfeasibleSegment(float(t_s[a]), float(t_s[b]), float(err[w]), limit))
     return tuple(out)
 
@@ -501,7 +509,7 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
     d_h = np.append(u_all[:, 0], u_all[-1, 0]).clip(0.0, params.duty_max)
     d_c = np.append(u_all[:, 1], u_all[-1, 1]).clip(0.0, params.duty_max)
     return Plan(t_s, ref, air, face, d_h, d_c, params, windows, solve_s,
-                _segments(t_s, air - ref, params.threshold_c, d_h - d_c))
+                _segments(t_s, air - ref, params.threshold_c, air, d_h, d_c))
 
 
 def plan_profile(profile, models: Mapping[str, FopdtModel] | None = None,

@@ -114,6 +114,25 @@ def test_dip_below_the_floor_is_one_segment_and_the_duty_saturates():
     assert plan.duty_cool.max() == pytest.approx(1.0, abs=1e-9)
 
 
+def test_a_step_up_in_the_chilled_band_is_a_heating_shortfall():
+    # 1-K steps (held, not ramped) 4 -> 5 degC at 1 h and back at 2.5 h: the optimum warms the
+    # air ahead of the step up with pulses of the heating chain (its mean duty there is still
+    # cooling: holding 4-5 degC needs it), is above the reference before the step and below
+    # it after; what it lacks is heating in time (the mean-duty rule alone said cooling).
+    # The step down is a cooling shortfall: held below the reference ahead of the fall.
+    t = grid(4)
+    ref = np.where((t >= 3600) & (t < 2.5 * 3600), 5.0, 4.0)
+    plan = plan_reference(t, ref, MODELS, PlanParams())
+    up, down = plan.infeasible
+    assert up.start_s < 3600 < up.end_s and down.start_s < 2.5 * 3600 < down.end_s
+    assert up.worst_error_c < -0.4 and down.worst_error_c < -0.4
+    assert (up.limit, up.shortfall) == ('heating', 'cannot heat enough')
+    assert (down.limit, down.shortfall) == (
+        'cooling', 'cannot cool enough (held below the reference ahead of a fall)')
+    k = int(np.flatnonzero(t == 3600)[0])
+    assert np.mean(plan.duty[k - 10:k + 1]) < 0 < plan.duty_heat[k - 10:k + 1].max()
+
+
 def test_a_warm_event_held_below_is_a_cooling_shortfall():
     # 4 degC, a +8 K door event (10-min linear rise, 10-min fall) at 2 h: the optimum keeps
     # cooling through it (the fall could not be followed from the top), so the air is below
