@@ -372,11 +372,12 @@ HEAT_USED = 0.1                # a heating duty that says the optimum heats ther
 def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, air: np.ndarray,
               duty_heat: np.ndarray, duty_cool: np.ndarray) -> tuple:
     """The runs of |err| > threshold, with the plan's air and duties per grid point. Each
-    segment's limit, over the SEGMENT_LIMIT_S up to its worst point: heating where the optimum
-    warms the air there with the heating chain (a step up: held above the reference before
-    it, below after it), else the sign of the mean signed duty (the optimum cooling hard while
-    below the reference is cooling ahead of a fall; in the chilled band a warm-up without
-    heating is less cooling, not a lack of heating)."""
+    segment's limit, read at its worst point w: cooling where the air is below the reference
+    and the reference falls within SEGMENT_LIMIT_S after w by more than that (held below ahead
+    of a fall); else heating where the optimum warmed the air over the SEGMENT_LIMIT_S up to w
+    with the heating chain (a step up: held above the reference before it, below after it);
+    else the sign of the mean signed duty there (in the chilled band a warm-up is mostly less
+    cooling, so the mean alone would call a step up a lack of cooling)."""
     bad = np.abs(err) > threshold
     if not bad.any():
         return ()
@@ -385,12 +386,15 @@ def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, air: np.ndarra
     out = []
     steps = max(int(round(SEGMENT_LIMIT_S / (t_s[1] - t_s[0]))), 1) if t_s.size > 1 else 1
     duty = duty_heat - duty_cool
+    ref = air - err
     for a, b in zip(starts, ends):
         w = a + int(np.argmax(np.abs(err[a:b + 1])))
         w0 = max(w - steps, 0)
+        held_below = err[w] < 0 and ref[w:w + steps + 1].min() < ref[w] + err[w]
         warming = air[w] > air[w0] + threshold and duty_heat[w0:w + 1].max() >= HEAT_USED
         push = float(np.mean(duty[w0:w + 1]))
-        limit = ('heating' if warming or push > 0 else 'cooling' if push < 0 else '')
+        limit = ('cooling' if held_below else 'heating' if warming or push > 0 else
+                 'cooling' if push < 0 else '')
         out.append(InfeasibleSegment(float(t_s[a]), float(t_s[b]), float(err[w]), limit))
     return tuple(out)
 

@@ -133,6 +133,24 @@ def test_a_step_up_in_the_chilled_band_is_a_heating_shortfall():
     assert np.mean(plan.duty[k - 10:k + 1]) < 0 < plan.duty_heat[k - 10:k + 1].max()
 
 
+def test_the_bundled_trace_names_its_rises_heating_and_its_spikes_cooling():
+    # cold_chain_24h: at 3.25 h the trace jumps 4.1 -> 10.9 degC in 5 min and then eases to
+    # 9.2: the optimum warms ahead of the jump (above before it, 1.89 K below after it), and
+    # what it lacks is heating; at 11.4 h a 15-min spike 6.1 -> 12.6 -> 10.1 degC: the
+    # optimum stops 2.41 K below the top because the fall after it (2.5 K in 10 min) could
+    # not be followed from there: cooling, though it warmed with the heating chain up to it
+    prof = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
+    t = grid(24)
+    plan = plan_reference(t, prof.at(t), MODELS, PlanParams())
+
+    def at(hour):
+        (seg,) = [s for s in plan.infeasible if s.start_s <= hour * 3600 <= s.end_s]
+        return round(seg.worst_error_c, 2), seg.shortfall
+    assert at(3.15) == (1.66, 'cannot heat enough (held above the reference ahead of a rise)')
+    assert at(3.3) == (-1.89, 'cannot heat enough')
+    assert at(11.4) == (-2.41, 'cannot cool enough (held below the reference ahead of a fall)')
+
+
 def test_a_warm_event_held_below_is_a_cooling_shortfall():
     # 4 degC, a +8 K door event (10-min linear rise, 10-min fall) at 2 h: the optimum keeps
     # cooling through it (the fall could not be followed from the top), so the air is below
