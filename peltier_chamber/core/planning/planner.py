@@ -125,6 +125,13 @@ class InfeasibleSegment:
     # duty over the SEGMENT_LIMIT_S up to the worst point); '' (no duty known): read from the
     # error's sign
     limit: str = ''
+    # where the error is against the limit (below the reference while cooling is short, above
+    # while heating is): 'ahead' where the reference passes the air within SEGMENT_LIMIT_S
+    # after the worst point (held back ahead of a move full duty could not follow), 'on' where
+    # it does not (held back on a move it could not brake: a step up in the chilled band is
+    # made with one short heating pulse, and what limits it is the cooling that stops the
+    # warm-up); '' (not known): 'ahead'
+    held: str = ''
 
     def __post_init__(self) -> None:
         if not self.limit:
@@ -133,25 +140,32 @@ class InfeasibleSegment:
 
     @property
     def shortfall(self) -> str:
-        """What the chamber lacks here: cooling when the optimum cools (too warm, or held below
-        the reference ahead of a fall full cooling cannot follow later), heating when it heats
-        (too cold, or held above ahead of a rise)."""
+        """What the chamber lacks here: cooling when the optimum cools (too warm; held below
+        the reference ahead of a fall full cooling cannot follow later, or on a rise whose
+        warm-up it must brake), heating when it heats (too cold; held above ahead of a rise,
+        or on a fall whose pull-down it must brake)."""
         if self.limit == 'cooling':
-            return ('cannot cool enough' if self.worst_error_c > 0 else
+            if self.worst_error_c > 0:
+                return 'cannot cool enough'
+            return ('cannot cool enough (held below the reference on a rise: braking the '
+                    'warm-up needs cooling)' if self.held == 'on' else
                     'cannot cool enough (held below the reference ahead of a fall)')
-        return ('cannot heat enough' if self.worst_error_c <= 0 else
+        if self.worst_error_c <= 0:
+            return 'cannot heat enough'
+        return ('cannot heat enough (held above the reference on a fall: braking the '
+                'pull-down needs heating)' if self.held == 'on' else
                 'cannot heat enough (held above the reference ahead of a rise)')
 
     def to_dict(self) -> dict:
         return {'start_s': self.start_s, 'end_s': self.end_s,
-                'worst_error_c': self.worst_error_c, 'limit': self.limit,
+                'worst_error_c': self.worst_error_c, 'limit': self.limit, 'held': self.held,
                 'shortfall': self.shortfall}
 
     @classmethod
     def from_dict(cls, d: dict) -> 'InfeasibleSegment':
         """The segment of :meth:`to_dict` (a file without ``limit``: the error's sign)."""
         return cls(float(d['start_s']), float(d['end_s']), float(d['worst_error_c']),
-                   str(d.get('limit', '')))
+                   str(d.get('limit', '')), str(d.get('held', '')))
 
 
 class InfeasibleAhead:
@@ -366,18 +380,16 @@ def default_models() -> dict[str, FopdtModel]:
 
 
 SEGMENT_LIMIT_S = 600.0        # the time up to a segment's worst point that says its limit
-HEAT_USED = 0.1                # a heating duty that says the optimum heats there (_segments)
 
 
 def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, air: np.ndarray,
-              duty_heat: np.ndarray, duty_cool: np.ndarray) -> tuple:
-    """The runs of |err| > threshold, with the plan's air and duties per grid point. Each
-    segment's limit, read at its worst point w: cooling where the air is below the reference
-    and the reference falls within SEGMENT_LIMIT_S after w by more than that (held below ahead
-    of a fall); else heating where the optimum warmed the air over the SEGMENT_LIMIT_S up to w
-    with the heating chain (a step up: held above the reference before it, below after it);
-    else the sign of the mean signed duty there (in the chilled band a warm-up is mostly less
-    cooling, so the mean alone would call a step up a lack of cooling)."""
+              duty: np.ndarray) -> tuple:
+    """The runs of |err| > threshold, with the plan's air and signed duty per grid point: each
+    segment's limit is the sign of the mean duty over the SEGMENT_LIMIT_S up to the worst
+    point (the optimum cooling hard while below the reference is cooling ahead of a fall;
+    checked against re-plans with one chain's gain raised, docs/tracking.md), and where the
+    error is against the limit, whether the reference passes the air within SEGMENT_LIMIT_S
+    after it (``held``)."""
     bad = np.abs(err) > threshold
     if not bad.any():
         return ()
@@ -385,17 +397,18 @@ def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, air: np.ndarra
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     out = []
     steps = max(int(round(SEGMENT_LIMIT_S / (t_s[1] - t_s[0]))), 1) if t_s.size > 1 else 1
-    duty = duty_heat - duty_cool
     ref = air - err
     for a, b in zip(starts, ends):
         w = a + int(np.argmax(np.abs(err[a:b + 1])))
-        w0 = max(w - steps, 0)
-        held_below = err[w] < 0 and ref[w:w + steps + 1].min() < ref[w] + err[w]
-        warming = air[w] > air[w0] + threshold and duty_heat[w0:w + 1].max() >= HEAT_USED
-        push = float(np.mean(duty[w0:w + 1]))
-        limit = ('cooling' if held_below else 'heating' if warming or push > 0 else
-                 'cooling' if push < 0 else '')
-        out.append(InfeasibleSegment(float(t_s[a]), float(t_s[b]), float(err[w]), limit))
+        push = float(np.mean(duty[max(w - steps, 0):w + 1]))
+        limit = 'cooling' if push < 0 else 'heating' if push > 0 else ''
+        after = ref[w:w + steps + 1]
+        held = ''
+        if limit == 'cooling' and err[w] < 0:
+            held = 'ahead' if after.min() < air[w] else 'on'
+        elif limit == 'heating' and err[w] > 0:
+            held = 'ahead' if after.max() > air[w] else 'on'
+        out.append(InfeasibleSegment(float(t_s[a]), float(t_s[b]), float(err[w]), limit, held))
     return tuple(out)
 
 
@@ -513,7 +526,7 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
     d_h = np.append(u_all[:, 0], u_all[-1, 0]).clip(0.0, params.duty_max)
     d_c = np.append(u_all[:, 1], u_all[-1, 1]).clip(0.0, params.duty_max)
     return Plan(t_s, ref, air, face, d_h, d_c, params, windows, solve_s,
-                _segments(t_s, air - ref, params.threshold_c, air, d_h, d_c))
+                _segments(t_s, air - ref, params.threshold_c, air, d_h - d_c))
 
 
 def plan_profile(profile, models: Mapping[str, FopdtModel] | None = None,

@@ -6,6 +6,7 @@ G_Dc 34.67 / 18.17 / 1.00. At 20 degC ambient the lowest holdable air is the coo
 20 - 0.5441 * 34.67 = 1.136053 degC (full cooling duty), the highest 20 + 0.5441 * 144.93.
 """
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -114,41 +115,59 @@ def test_dip_below_the_floor_is_one_segment_and_the_duty_saturates():
     assert plan.duty_cool.max() == pytest.approx(1.0, abs=1e-9)
 
 
-def test_a_step_up_in_the_chilled_band_is_a_heating_shortfall():
-    # 1-K steps (held, not ramped) 4 -> 5 degC at 1 h and back at 2.5 h: the optimum warms the
-    # air ahead of the step up with pulses of the heating chain (its mean duty there is still
-    # cooling: holding 4-5 degC needs it), is above the reference before the step and below
-    # it after; what it lacks is heating in time (the mean-duty rule alone said cooling).
-    # The step down is a cooling shortfall: held below the reference ahead of the fall.
+def _error_near(plan, seg):
+    """The sum of |error| (K per grid point) of a plan within 10 min of a segment."""
+    near = (plan.t_s >= seg.start_s - 600) & (plan.t_s <= seg.end_s + 600)
+    return float(np.abs(plan.error_c[near]).sum())
+
+
+def test_a_step_up_in_the_chilled_band_is_a_cooling_shortfall_on_the_rise():
+    # 1-K steps (held, not ramped) 4 -> 5 degC at 1 h and back at 2.5 h. The optimum makes the
+    # step up with one short heating pulse (heating is 4x stronger than cooling and twice as
+    # fast) and then cools at full to stop the warm-up; the air is 0.46 K below the new level
+    # after the step, and what limits it is cooling: with the cooling chain's gain 1.5x the
+    # error around the step falls by a third (1.671 -> 1.076 K per grid point summed), with
+    # the heating chain's by 2 % (1.637; face limits lifted for both).
+    # No fall follows, so it is held below on the rise, not ahead of a fall; the step down
+    # is held below ahead of the fall.
     t = grid(4)
     ref = np.where((t >= 3600) & (t < 2.5 * 3600), 5.0, 4.0)
     plan = plan_reference(t, ref, MODELS, PlanParams())
     up, down = plan.infeasible
     assert up.start_s < 3600 < up.end_s and down.start_s < 2.5 * 3600 < down.end_s
-    assert up.worst_error_c < -0.4 and down.worst_error_c < -0.4
-    assert (up.limit, up.shortfall) == ('heating', 'cannot heat enough')
-    assert (down.limit, down.shortfall) == (
-        'cooling', 'cannot cool enough (held below the reference ahead of a fall)')
+    assert (round(up.worst_error_c, 2), up.limit, up.held) == (-0.46, 'cooling', 'on')
+    assert up.shortfall == ('cannot cool enough (held below the reference on a rise: braking '
+                            'the warm-up needs cooling)')
+    assert (down.limit, down.held) == ('cooling', 'ahead')
+    assert down.shortfall == 'cannot cool enough (held below the reference ahead of a fall)'
     k = int(np.flatnonzero(t == 3600)[0])
     assert np.mean(plan.duty[k - 10:k + 1]) < 0 < plan.duty_heat[k - 10:k + 1].max()
+    wide = PlanParams(face_min_c=-1e4, face_max_c=1e4)
+    stronger = {b: {**MODELS, b: replace(MODELS[b], gain=1.5 * MODELS[b].gain)}
+                for b in ('G_Dh', 'G_Dc')}
+    base = _error_near(plan, up)
+    heat = _error_near(plan_reference(t, ref, stronger['G_Dh'], wide), up)
+    cool = _error_near(plan_reference(t, ref, stronger['G_Dc'], wide), up)
+    assert base - cool > 0.3 and base - cool > 10 * (base - heat) > 0, (base, heat, cool)
+    # the segment reads back from its dict
+    assert InfeasibleSegment.from_dict(up.to_dict()) == up
 
 
-def test_the_bundled_trace_names_its_rises_heating_and_its_spikes_cooling():
-    # cold_chain_24h: at 3.25 h the trace jumps 4.1 -> 10.9 degC in 5 min and then eases to
-    # 9.2: the optimum warms ahead of the jump (above before it, 1.89 K below after it), and
-    # what it lacks is heating; at 11.4 h a 15-min spike 6.1 -> 12.6 -> 10.1 degC: the
-    # optimum stops 2.41 K below the top because the fall after it (2.5 K in 10 min) could
-    # not be followed from there: cooling, though it warmed with the heating chain up to it
+def test_the_bundled_trace_names_its_jumps_and_spikes():
+    # cold_chain_24h: at 3.25 h the trace jumps 4.1 -> 10.9 degC in 5 min and eases to 9.2
+    # (too warm before the jump, 1.89 K below after it, held on the rise: cooling limits
+    # both); at 11.4 h a 15-min spike 6.1 -> 12.6 -> 10.1 degC, held 2.41 K below its top
+    # ahead of the fall
     prof = load_profile(config_dir() / 'profiles' / 'cold_chain_24h.csv')
     t = grid(24)
     plan = plan_reference(t, prof.at(t), MODELS, PlanParams())
 
     def at(hour):
         (seg,) = [s for s in plan.infeasible if s.start_s <= hour * 3600 <= s.end_s]
-        return round(seg.worst_error_c, 2), seg.shortfall
-    assert at(3.15) == (1.66, 'cannot heat enough (held above the reference ahead of a rise)')
-    assert at(3.3) == (-1.89, 'cannot heat enough')
-    assert at(11.4) == (-2.41, 'cannot cool enough (held below the reference ahead of a fall)')
+        return round(seg.worst_error_c, 2), seg.limit, seg.held
+    assert at(3.15) == (1.66, 'cooling', '')
+    assert at(3.3) == (-1.89, 'cooling', 'on')
+    assert at(11.4) == (-2.41, 'cooling', 'ahead')
 
 
 def test_a_warm_event_held_below_is_a_cooling_shortfall():
