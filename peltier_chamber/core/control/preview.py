@@ -332,11 +332,12 @@ class PreviewFeedforward:
         non-decreasing", so the reference nearest to r in least squares that the pull-down can
         follow is the isotonic regression of z with weights e^(-2 t / tau) (scipy's, O(n));
         it follows part of a rise and lags the fall where the lowered form gives up the whole
-        rise. It is kept only where following the trace stays in cooling: a pooled stretch of
-        it where the trace (over the stretch and the last ``recoverable_heat_lookback_s``
-        before it) would need the face above neutral, r + tau_T rdot > T_amb (G_T's inverse),
-        is the lowered form (after heating, or from above the ambient, the face must first
-        cool back: slower than the model's pull-down).
+        rise. It is kept only where following the trace stays in cooling: an event (a maximal
+        run where either form differs from r) where the trace (over the event and the last
+        ``recoverable_heat_lookback_s`` before it) would need the face above neutral, r +
+        tau_T rdot > T_amb (G_T's inverse), is the lowered form, and stays so until it ends
+        (after heating, or from above the ambient, the face must first cool back: slower than
+        the model's pull-down).
         ``t_s`` (the loops give it) keeps the reference of the last ``recoverable_past_s``,
         so a rise already behind is still seen; without it only the reference ahead. With
         ``t_s`` the feedforward remembers: call it once per sample, with increasing times (a

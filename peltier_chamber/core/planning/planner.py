@@ -382,14 +382,15 @@ def default_models() -> dict[str, FopdtModel]:
 SEGMENT_LIMIT_S = 600.0        # the time up to a segment's worst point that says its limit
 
 
-def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, air: np.ndarray,
+def _segments(t_s: np.ndarray, air: np.ndarray, ref: np.ndarray, threshold: float,
               duty: np.ndarray) -> tuple:
-    """The runs of |err| > threshold, with the plan's air and signed duty per grid point: each
+    """The runs of |air - ref| > threshold, with the plan's signed duty per grid point: each
     segment's limit is the sign of the mean duty over the SEGMENT_LIMIT_S up to the worst
     point (the optimum cooling hard while below the reference is cooling ahead of a fall;
     checked against re-plans with one chain's gain raised, docs/tracking.md), and where the
     error is against the limit, whether the reference passes the air within SEGMENT_LIMIT_S
     after it (``held``)."""
+    err = air - ref
     bad = np.abs(err) > threshold
     if not bad.any():
         return ()
@@ -397,7 +398,6 @@ def _segments(t_s: np.ndarray, err: np.ndarray, threshold: float, air: np.ndarra
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     out = []
     steps = max(int(round(SEGMENT_LIMIT_S / (t_s[1] - t_s[0]))), 1) if t_s.size > 1 else 1
-    ref = air - err
     for a, b in zip(starts, ends):
         w = a + int(np.argmax(np.abs(err[a:b + 1])))
         push = float(np.mean(duty[max(w - steps, 0):w + 1]))
@@ -526,7 +526,7 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
     d_h = np.append(u_all[:, 0], u_all[-1, 0]).clip(0.0, params.duty_max)
     d_c = np.append(u_all[:, 1], u_all[-1, 1]).clip(0.0, params.duty_max)
     return Plan(t_s, ref, air, face, d_h, d_c, params, windows, solve_s,
-                _segments(t_s, air - ref, params.threshold_c, air, d_h - d_c))
+                _segments(t_s, air, ref, params.threshold_c, d_h - d_c))
 
 
 def plan_profile(profile, models: Mapping[str, FopdtModel] | None = None,
