@@ -10,11 +10,15 @@ on its first reference, the start of the bound; ``--from-rest`` for the engine's
 figures over the profile part, through the offline engine (``simulate``, the same samples as the
 graph):
 
-* the plan's bound (``plan_profile``: LP on the Table 5 model, 6-h windows, shared bridge);
+* the plan's bound (``plan_profile``: LP on the Table 5 model, 6-h windows, shared bridge),
+  settled with no warning of the start (the figure the issue's targets are stated against),
+  and ``warned``: the bound when the start is announced ``PreconditionParams.lead_s`` ahead, as
+  a pre-conditioned trial announces it (``PlanParams.lead_s``; the bound with ``--from-rest``);
 * MAE of the true and of the measured air without preview (the paper's cascade), with the
   face-reference feedforward (``preview``) and with the duty feedforward of the face loop too
   (``preview+duty``, ``PreviewParams(duty_feedforward=True)``, the default);
-* the ratio of the true-air MAE to the bound and the issue's target 1.5 x bound + 0.02;
+* the ratio of the true-air MAE to the bound and to the warned bound, and the issue's target
+  1.5 x bound + 0.02;
 * sigma(delta duty) on holds: the samples whose reference stays within +-0.3 degC over the
   30 min either side (the issue's duty chatter);
 * on the 24-h trace, the ZN baseline of Table 6 (``controller_set='baseline-zn'``, no
@@ -44,6 +48,7 @@ from peltier_chamber.core.config import cascade_params, config_dir, load_models
 from peltier_chamber.core.control.preview import PreviewParams
 from peltier_chamber.core.engine import TrialConfig, simulate
 from peltier_chamber.core.planning import PlanParams, plan_profile
+from peltier_chamber.core.playback import PreconditionParams
 from peltier_chamber.core.profiles import Profile, generate_cold_chain, load_profile
 
 sys.path.insert(0, str(__import__('pathlib').Path(__file__).resolve().parent))
@@ -171,23 +176,28 @@ def run(profile, plant, mode, *, controller_set='optimized', overrides=None,
 def trace_table(seeds, hours_36d, plants, chilled=True, precondition=True, beyond=False):
     models = load_models()
     print('Tracking on traces (20 degC ambient, Table 8, sensors with noise, seed 0). MAE true '
-          '/ measured air (degC), ratio true MAE / bound, target 1.5 x bound + 0.02, '
-          'sigma(d duty) on holds, oscillating flat windows', flush=True)
-    print(f'{"trace":24s} {"bound":>6s} {"target":>6s}  {"plant":8s} {"mode":12s} '
-          f'{"true":>6s} {"meas":>6s} {"ratio":>6s} {"ok":>3s} {"chatter":>7s} {"osc":>5s} '
-          f'{"s/run":>6s}')
+          '/ measured air (degC), ratio true MAE / bound and / the warned bound (the start '
+          'announced), target 1.5 x bound + 0.02, sigma(d duty) on holds, oscillating flat '
+          'windows', flush=True)
+    print(f'{"trace":24s} {"bound":>6s} {"warned":>6s} {"target":>6s}  {"plant":8s} '
+          f'{"mode":12s} {"true":>6s} {"meas":>6s} {"ratio":>6s} {"r/warn":>6s} {"ok":>3s} '
+          f'{"chatter":>7s} {"osc":>5s} {"s/run":>6s}')
+    lead_s = PreconditionParams().lead_s if precondition else 0.0
     for name, prof in traces(seeds, hours_36d, chilled, beyond):
         t0 = time.process_time()
         plan = plan_profile(prof, models, PlanParams())
         bound = plan.bound_mae_c
+        warned = (plan_profile(prof, models, PlanParams(lead_s=lead_s)).bound_mae_c
+                  if lead_s else bound)
         target = 1.5 * bound + 0.02
         rows = {}
         for plant in plants:
             for mode in MODES:
                 c0 = time.process_time()
                 row = rows[plant, mode] = run(prof, plant, mode, precondition=precondition)
-                print(f'{name:24s} {bound:6.3f} {target:6.3f}  {plant:8s} {mode:12s} '
-                      f'{row.mae_true:6.3f} {row.mae_meas:6.3f} {row.mae_true / bound:6.2f} '
+                print(f'{name:24s} {bound:6.3f} {warned:6.3f} {target:6.3f}  {plant:8s} '
+                      f'{mode:12s} {row.mae_true:6.3f} {row.mae_meas:6.3f} '
+                      f'{row.mae_true / bound:6.2f} {row.mae_true / max(warned, 1e-9):6.2f} '
                       f'{"yes" if row.mae_true <= target else "no":>3s} {row.chatter:7.4f} '
                       f'{row.osc:>5s} {time.process_time() - c0:6.1f}', flush=True)
         if name == 'cold_chain_24h':

@@ -25,6 +25,10 @@ def add_arguments(p) -> None:
                    help='|error| above which a segment is infeasible, degC')
     p.add_argument('--start', choices=('settled', 'rest'), default='settled',
                    help='settled at the first reference (pre-conditioned) or from rest')
+    p.add_argument('--lead-s', type=float, default=0.0,
+                   help='warning of the start, s: the plan may move the air this long before '
+                   'the trace (held at its first value, not scored), as a pre-conditioned '
+                   'trial announces its start (1200 s); 0: no warning, the bound as quoted')
     p.add_argument('--polarity', choices=('shared', 'exclusive'), default='shared',
                    help='shared: heating and cooling share the H-bridge within a step '
                    '(the bound); exclusive: one polarity per step')
@@ -79,7 +83,7 @@ def run(args) -> int:
                         threshold_c=args.threshold,
                         window_s=args.window_h * 3600.0 if args.window_h > 0 else math.inf,
                         overlap_s=args.overlap_h * 3600.0 if args.window_h > 0 else 0.0,
-                        start=args.start, polarity=args.polarity)
+                        start=args.start, polarity=args.polarity, lead_s=args.lead_s)
     plan = plan_profile(profile, models, params, args.interpolation)
     if args.png:
         _png(plan, args.png)
@@ -89,7 +93,8 @@ def run(args) -> int:
             return 0
     print(f'{args.profile}: bound MAE {plan.bound_mae_c:.4f} °C, max {plan.bound_max_c:.3f} °C '
           f'({profile.duration_s / 3600:.2f} h on a {args.step_s:g}-s grid, {plan.windows} '
-          f'window(s), {plan.solve_s:.1f} s)')
+          f'window(s), {plan.solve_s:.1f} s'
+          + (f', the start announced {args.lead_s:g} s ahead' if args.lead_s else '') + ')')
     if plan.infeasible:
         print(f'  {len(plan.infeasible)} segment(s) where |error| > {args.threshold} °C even at '
               'the optimum:')

@@ -6,7 +6,9 @@ sample's reference. Its modes:
 
 * ``PRECONDITION``: before the profile starts, the first reference is held until the measured
   air has stayed within ``tolerance_c`` of it for ``hold_s`` (``docs/node_graph.md``,
-  "Pre-conditioning"); the profile clock then starts at 0.
+  "Pre-conditioning"); the start is then announced ``lead_s`` ahead (:meth:`Playback.preview`
+  shows the profile from that time on, so the loops' preview sees its first moves come in from
+  the far end of their window, as during the profile) and the profile clock starts at 0 then.
 * ``PROFILE``: the profile at the profile clock (time since the profile started, minus holds).
 * ``MANUAL``: a value set by an operator (``setpoint``), held; the profile clock stands still.
 * ``PAUSED``: the current value held; the profile clock stands still, so ``resume`` continues
@@ -77,19 +79,32 @@ class PreconditionParams:
     ``hold_s`` of chamber time, at most ``timeout_s`` (then the profile starts anyway and the
     playback says so in :attr:`Playback.precondition_timed_out`). The air is judged through a
     first-order filter of ``filter_s``: the sensor's own noise (about 0.1 °C) would otherwise
-    break a ±0.2 °C hold every few minutes and the chamber would never count as settled."""
+    break a ±0.2 °C hold every few minutes and the chamber would never count as settled.
+
+    ``lead_s``: once settled (or timed out), the profile starts this much later, and the
+    preview shows it from then on: the first reference is still held, but a preview loop sees
+    the profile's first moves enter its window from the far end, as it sees every later move,
+    instead of the whole window changing at once at the start (a jolt of the feedforward: the
+    face reference stepped 2.5 K and the duty dropped to zero for 16 s on a trace that moves
+    from its first sample). It should be at least the horizon the loops read ahead (the
+    reference_player publishes 1200 s, ``preview_horizon_s``; the default trial's air loop reads
+    about 900 s); 0 starts the profile on the settled sample. The
+    hold is not judged again during the lead: the start, once announced, is kept."""
 
     enabled: bool = False
     tolerance_c: float = 0.2
     hold_s: float = 600.0
     timeout_s: float = 12 * 3600.0
     filter_s: float = 60.0
+    lead_s: float = 1200.0
 
     def __post_init__(self) -> None:
         for name in ('tolerance_c', 'hold_s', 'timeout_s', 'filter_s'):
             v = getattr(self, name)
             require(is_finite_number(v) and v > 0,
                     'PreconditionParams', name, v, 'a finite number > 0')
+        require(is_finite_number(self.lead_s) and self.lead_s >= 0,
+                'PreconditionParams', 'lead_s', self.lead_s, 'a finite number >= 0')
 
 
 class Playback:
@@ -111,6 +126,7 @@ class Playback:
         self.precondition_timed_out = False
         self._offset_s: float | None = None            # chamber time of profile time 0, moved on by holds
         self._settled_since: float | None = None
+        self.start_at_s: float | None = None           # the announced start (chamber time)
         self._air_f = math.nan                          # the filtered air, pre-conditioning
         self.completed_now = False                     # True on the sample the profile ended
 
@@ -133,7 +149,7 @@ class Playback:
         if self._offset_s is None and self.mode is not Mode.PRECONDITION:
             self._offset_s = t_s - self.profile_time_s
             if self.profile_start_s is None:
-                self.profile_start_s = t_s
+                self.profile_start_s = self._offset_s
         elif (self.mode is not Mode.PROFILE and self._offset_s is not None
               and self.last_t_s is not None):
             self._offset_s += t_s - self.last_t_s       # the profile clock stands still
@@ -157,6 +173,15 @@ class Playback:
         p = self.precondition
         if self.precondition_start_s is None:
             self.precondition_start_s = t_s
+        if self.start_at_s is None:
+            self._judge(t_s, air_c)
+        if self.start_at_s is not None and t_s >= self.start_at_s:
+            self.mode = Mode.PROFILE
+            self.profile_time_s = t_s - self.start_at_s    # 0 on the announced sample
+
+    def _judge(self, t_s: float, air_c: float) -> None:
+        """Settled (or timed out): announce the start, ``lead_s`` from now."""
+        p = self.precondition
         first = float(self.profile.at(0.0, self.interpolation))
         if math.isfinite(air_c):
             if math.isfinite(self._air_f) and self.last_t_s is not None:
@@ -173,16 +198,20 @@ class Playback:
         timed_out = t_s - self.precondition_start_s >= p.timeout_s
         if settled or timed_out:
             self.precondition_timed_out = timed_out and not settled
-            self.mode = Mode.PROFILE
-            self.profile_time_s = 0.0
+            self.start_at_s = t_s + p.lead_s
 
     def preview(self, n: int, step_s: float) -> np.ndarray:
         """The references this playback will give at the current sample's time + i ``step_s``,
         i = 0 .. n - 1, if no command intervenes (call after :meth:`advance`): the profile ahead
         (held after its end), or the held value in a manual hold, a pause or pre-conditioning
-        (the profile's start is not known before the air has settled)."""
+        (the profile's start is not known before the air has settled; once announced, the
+        first value until the start and the profile from it)."""
         if self.mode is Mode.PROFILE:
             pt = np.minimum(self.profile_time_s + _grid(n, step_s), self.profile.duration_s)
+            return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
+        if self.mode is Mode.PRECONDITION and self.start_at_s is not None:
+            pt = np.clip(self.last_t_s - self.start_at_s + _grid(n, step_s), 0.0,
+                         self.profile.duration_s)
             return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
         return np.full(n, self.value)
 
@@ -307,6 +336,9 @@ class Playback:
             text = f'paused at {self.profile_time_s / 3600:.2f} h'
         elif m is Mode.COMPLETE:
             text = 'profile complete, holding the last value'
+        elif m is Mode.PRECONDITION and self.start_at_s is not None:
+            text = (f'pre-conditioning: settled, the profile starts at t = {self.start_at_s:.0f} s '
+                    f'(the first reference {self.value:.2f} °C held until then)')
         elif m is Mode.PRECONDITION:
             text = (f'pre-conditioning: holding the first reference {self.value:.2f} °C until '
                     f'settled (±{self.precondition.tolerance_c} °C for '

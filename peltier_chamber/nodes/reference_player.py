@@ -104,6 +104,9 @@ PARAMS = [
           1.0, 1e6, read_only=True),
     Param('precondition_filter_s', 60.0, 'first-order filter of the air judged, s', 0.001,
           3600.0, read_only=True),
+    Param('precondition_lead_s', 1200.0, 'settled: the profile starts this much later, shown '
+          'in reference_preview from then on (at least preview_horizon_s: no jolt of the '
+          'feedforward at the start), s', 0.0, 86400.0, read_only=True),
     Param('start_profile_time_s', math.nan, 'resume: the profile time at start_chamber_time_s '
           '(NaN: a fresh start at the profile\'s beginning; docs/resume.md)', read_only=True),
     Param('start_chamber_time_s', math.nan, 'resume: the chamber time at which the profile '
@@ -139,7 +142,7 @@ class ReferencePlayer(Node):
         profile = given = load_profile(p['profile'] or default_profile_path(), self._limits)
         pc = PreconditionParams(p['precondition'], p['precondition_tolerance_c'],
                                 p['precondition_hold_s'], p['precondition_timeout_s'],
-                                p['precondition_filter_s'])
+                                p['precondition_filter_s'], p['precondition_lead_s'])
         interpolation = p['interpolation']
         self._fresh = (given, interpolation, pc)     # what a fresh start plays
         self._state_file = p['state_file']

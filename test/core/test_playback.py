@@ -67,7 +67,8 @@ def test_series_equals_advance_sample_by_sample():
 
 def test_precondition_holds_the_first_reference_until_settled():
     pc = PreconditionParams(enabled=True, tolerance_c=0.2, hold_s=30.0, timeout_s=1e6,
-                            filter_s=1e-9)      # no filter: the raw air decides
+                            filter_s=1e-9,      # no filter: the raw air decides
+                            lead_s=0.0)         # the profile starts on the settled sample
     pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)
     air = [9.0] * 10 + [4.1] * 40                 # within 0.2 °C from t = 10 s
     values = [pb.advance(float(t), a) for t, a in enumerate(air)]
@@ -78,11 +79,43 @@ def test_precondition_holds_the_first_reference_until_settled():
 
 
 def test_precondition_gives_up_at_its_timeout_and_says_so():
-    pc = PreconditionParams(enabled=True, hold_s=30.0, timeout_s=50.0)
+    pc = PreconditionParams(enabled=True, hold_s=30.0, timeout_s=50.0, lead_s=0.0)
     pb = Playback(RAMP, precondition=pc)
     for t in range(0, 60):
         pb.advance(float(t), math.nan)            # no finite air: never settled
     assert pb.profile_start_s == 50.0 and pb.precondition_timed_out
+
+
+def test_a_settled_chamber_announces_the_start_lead_s_ahead_in_the_preview():
+    """Settled at 40 s, the start is announced for 40 + 25 = 65 s: the first reference is held
+    until then whatever the air does, the preview shows the profile from 65 s on, and the
+    profile clock reads 0 at 65 s even between samples (10-s samples: 5 s at 70 s)."""
+    pc = PreconditionParams(enabled=True, tolerance_c=0.2, hold_s=30.0, timeout_s=1e6,
+                            filter_s=1e-9, lead_s=25.0)
+    pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)
+    for t in (0.0, 10.0, 20.0, 30.0, 40.0):      # in the band from 10 s: settled at 40 s
+        assert pb.advance(t, 4.1 if t else 9.0) == 4.0
+    assert pb.mode is Mode.PRECONDITION and pb.start_at_s == 65.0
+    assert pb.profile_start_s is None               # announced, not started
+    # the preview from 40 s, 10-s spacing: held to 60 s, then profile times 5, 15, 25 s
+    np.testing.assert_allclose(pb.preview(6, 10.0), [4.0, 4.0, 4.0, 4.5, 5.5, 6.5])
+    assert 'starts at t = 65 s' in pb.status()[0]
+    assert pb.advance(50.0, 9.0) == 4.0             # out of the band: the start is kept
+    assert pb.advance(60.0, 9.0) == 4.0
+    assert pb.start_at_s == 65.0
+    assert pb.advance(70.0, 9.0) == pytest.approx(4.5)   # profile time 5 s
+    assert pb.mode is Mode.PROFILE and pb.profile_start_s == 65.0
+    assert pb.profile_time_s == pytest.approx(5.0)
+    assert pb.advance(80.0) == pytest.approx(5.5)
+
+
+def test_a_timed_out_preconditioning_announces_its_start_too():
+    pc = PreconditionParams(enabled=True, hold_s=30.0, timeout_s=50.0, lead_s=20.0)
+    pb = Playback(RAMP, precondition=pc)
+    for t in range(0, 80):
+        pb.advance(float(t), math.nan)
+    assert pb.profile_start_s == 70.0 and pb.precondition_timed_out
+    assert pb.profile_time_s == 9.0
 
 
 def test_precondition_judges_the_filtered_air():
@@ -92,10 +125,10 @@ def test_precondition_judges_the_filtered_air():
     # 10-s filter's swing is 0.3 * (1 - a)/(1 + a) = 0.015 °C (a = exp(-0.1)), well inside
     for t in range(0, 400):
         pb.advance(float(t), 4.0 + (0.3 if t % 2 else -0.3))
-    assert pb.profile_start_s is not None and pb.profile_start_s < 200.0
+    assert pb.start_at_s is not None and pb.start_at_s < 200.0 + pc.lead_s
 
 
-@pytest.mark.parametrize('field', ['tolerance_c', 'hold_s', 'timeout_s', 'filter_s'])
+@pytest.mark.parametrize('field', ['tolerance_c', 'hold_s', 'timeout_s', 'filter_s', 'lead_s'])
 def test_precondition_params_are_validated(field):
     with pytest.raises(PeltierChamberError, match=field):
         PreconditionParams(**{field: -1.0})

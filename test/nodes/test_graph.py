@@ -112,7 +112,9 @@ def test_preconditioning_over_the_graph_equals_the_offline_engine(tmp_path):
     eng = simulate(TrialConfig(load_profile(prof), plant='fopdt', initial_air_c=11.0,
                                precondition=PreconditionParams(True, hold_s=300.0),
                                preview=True))         # both on, as the trial's defaults
-    assert 300.0 < eng.profile_start_s < 3600.0
+    # settled after 300 s at the least, the start announced 1200 s ahead (its preview shown
+    # from then on, so the graph and the engine also agree through the announced lead)
+    assert 300.0 + 1200.0 < eng.profile_start_s < 3600.0 + 1200.0
     assert trial.samples == eng.t_s.size
     for topic, field in SERIES.items():
         got, want = trial.series[topic], getattr(eng, field)

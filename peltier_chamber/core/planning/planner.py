@@ -61,6 +61,14 @@ class PlanParams:
     (clipped to the chamber's authority: what a pre-conditioned trial starts from); ``'rest'`` from zero duty, the face at
     ambient and the air at ``initial_air_c`` (default: the first reference), as the offline
     engine starts a trial.
+
+    ``lead_s``: the chamber knows the start this long before it (a pre-conditioned trial
+    announces its start ``PreconditionParams.lead_s`` ahead, 1200 s): the plan begins that much
+    earlier, from the same start, with the first reference held and its error not counted, so
+    the optimum may move the air before the trace's first moves (a pull-down at the start, a
+    rise in the first minutes). The plan and its bound cover the trace from its time 0. 0 (the
+    default): the bound of a trace from a settled chamber with no warning, the figure quoted
+    since the plan was built.
     """
 
     step_s: float = 60.0
@@ -75,6 +83,7 @@ class PlanParams:
     start: str = 'settled'
     polarity: str = 'shared'
     initial_air_c: float | None = None
+    lead_s: float = 0.0
     max_lp_steps: int = 20_000          # one LP larger than this is refused (memory, time)
     time_limit_s: float = 600.0         # per LP, passed to HiGHS
 
@@ -110,6 +119,8 @@ class PlanParams:
                 f'one of {POLARITIES}')
         require(self.initial_air_c is None or math.isfinite(self.initial_air_c), o,
                 'initial_air_c', self.initial_air_c, 'None or a finite temperature')
+        require(isinstance(self.lead_s, (int, float)) and math.isfinite(self.lead_s)
+                and self.lead_s >= 0, o, 'lead_s', self.lead_s, 'a finite number >= 0 s')
         require(isinstance(self.max_lp_steps, int) and self.max_lp_steps >= 10, o,
                 'max_lp_steps', self.max_lp_steps, 'an integer >= 10')
 
@@ -233,7 +244,7 @@ class Plan:
         d = {'bound_mae': self.bound_mae_c, 'bound_max': self.bound_max_c,
              'infeasible': [s.to_dict() for s in self.infeasible],
              'step_s': self.params.step_s, 'ambient_c': self.params.ambient_c,
-             'start': self.params.start, 'windows': self.windows, 'solve_s': self.solve_s,
+             'start': self.params.start, 'lead_s': self.params.lead_s, 'windows': self.windows, 'solve_s': self.solve_s,
              'threshold_c': self.params.threshold_c, 'profile_sha256': self.profile_sha256,
              'interpolation': self.interpolation}
         if trajectories:
@@ -447,7 +458,10 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
     reach_hi = amb + models['G_Dh'].gain * params.duty_max
     face_in_lp = reach_lo < params.face_min_c or reach_hi > params.face_max_c
     model = _Model(models, h, face_in_lp)
-    n_total = t_s.size - 1
+    n_lead = int(round(params.lead_s / h))        # steps before the trace, error not counted
+    if n_lead:
+        ref = np.concatenate((np.full(n_lead, ref[0]), ref))
+    n_total = ref.size - 1
     if math.isfinite(params.window_s):
         n_win = max(int(round(params.window_s / h)), 1)
         n_commit = max(int(round((params.window_s - params.overlap_s) / h)), 1)
@@ -487,8 +501,11 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
         lb[:model.m] = ub[:model.m] = x0
         lb[n_x:n_x + 2 * model.past] = ub[n_x:n_x + 2 * model.past] = past_u.ravel()
         cost = np.concatenate((np.zeros(n_x), np.full(n_u, params.duty_penalty), np.ones(n_e)))
+        if k0 < n_lead:
+            cost[n_x + n_u:n_x + n_u + n_lead - k0] = 0.0    # the lead: not scored
         cost[n_x:n_x + 2 * model.past] = 0.0
-        where = (f'window {windows + 1} ({k0 * h / 3600:.2f}-{(k0 + n) * h / 3600:.2f} h)')
+        where = (f'window {windows + 1} ({(k0 - n_lead) * h / 3600:.2f}-'
+                 f'{(k0 + n - n_lead) * h / 3600:.2f} h)')
         res = _checked(_solve(cost, a_ub, b_ub, a_eq, lb, ub, params.time_limit_s), where)
         if params.polarity == 'exclusive':
             # pass 2: each step keeps the polarity pass 1 used more, the other is held at 0
@@ -525,6 +542,7 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
                          for ch, inp in zip(model.face_chains, (0, 1)))
     d_h = np.append(u_all[:, 0], u_all[-1, 0]).clip(0.0, params.duty_max)
     d_c = np.append(u_all[:, 1], u_all[-1, 1]).clip(0.0, params.duty_max)
+    ref, air, face, d_h, d_c = (a[n_lead:] for a in (ref, air, face, d_h, d_c))
     return Plan(t_s, ref, air, face, d_h, d_c, params, windows, solve_s,
                 _segments(t_s, air, ref, params.threshold_c, d_h - d_c))
 

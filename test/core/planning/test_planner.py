@@ -268,6 +268,27 @@ def test_bundled_24h_trace_against_the_issue_figure():
     assert {'bound_mae', 'bound_max', 'infeasible', 'trajectories'} <= set(d)
 
 
+def test_a_start_announced_ahead_lets_the_plan_move_before_the_trace():
+    """A 2-K/h ramp from the first sample (1/30 K per 60-s step). With no warning the air
+    cannot move for the dead times of air and heating face, 1.17 + 0.83 = 2.0 min: it is still
+    at 8 degC at 60 and 120 s (errors 1/30 and 2/30 K). Warned 300 s ahead (more than the 2 min)
+    the plan heats before the trace starts and is on the ramp at every grid point; the lead's
+    own samples are neither scored nor returned."""
+    t = grid(2)
+    ref = 8.0 + 2.0 * t / 3600.0
+    cold = plan_reference(t, ref, MODELS, PlanParams())
+    np.testing.assert_allclose(cold.air_c[:3], [8.0, 8.0, 8.0], atol=1e-9)
+    assert cold.bound_max_c == pytest.approx(2 / 30, abs=1e-9)
+    assert cold.bound_mae_c > (1 / 30 + 2 / 30) / t.size
+    warned = plan_reference(t, ref, MODELS, PlanParams(lead_s=300.0))
+    assert warned.t_s.size == warned.air_c.size == warned.duty.size == t.size
+    np.testing.assert_array_equal(warned.reference_c, ref)
+    assert warned.bound_max_c < 1e-6
+    assert warned.to_dict()['lead_s'] == 300.0
+    with pytest.raises(ConfigError, match='PlanParams.lead_s'):
+        PlanParams(lead_s=-1.0)
+
+
 def test_refusals_name_the_cause():
     t = grid(1)
     ref = np.full(t.size, 5.0)
