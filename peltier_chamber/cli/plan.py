@@ -94,7 +94,8 @@ def run(args) -> int:
     print(f'{args.profile}: bound MAE {plan.bound_mae_c:.4f} °C, max {plan.bound_max_c:.3f} °C '
           f'({profile.duration_s / 3600:.2f} h on a {args.step_s:g}-s grid, {plan.windows} '
           f'window(s), {plan.solve_s:.1f} s'
-          + (f', the start announced {args.lead_s:g} s ahead' if args.lead_s else '') + ')')
+          + (f', the start announced {params.lead_steps * params.step_s:g} s ahead'
+             if params.lead_steps else '') + ')')
     if plan.infeasible:
         print(f'  {len(plan.infeasible)} segment(s) where |error| > {args.threshold} °C even at '
               'the optimum:')

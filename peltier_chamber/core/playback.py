@@ -76,13 +76,14 @@ class Mode(Enum):
 @dataclass(frozen=True)
 class PreconditionParams:
     """Pre-conditioning: hold the first reference until |air - reference| <= ``tolerance_c`` for
-    ``hold_s`` of chamber time, at most ``timeout_s`` (then the profile starts anyway and the
-    playback says so in :attr:`Playback.precondition_timed_out`). The air is judged through a
+    ``hold_s`` of chamber time, at most ``timeout_s`` (then the start is announced anyway and
+    the playback says so in :attr:`Playback.precondition_timed_out`), and ``lead_s`` more. The air is judged through a
     first-order filter of ``filter_s``: the sensor's own noise (about 0.1 °C) would otherwise
     break a ±0.2 °C hold every few minutes and the chamber would never count as settled.
 
     ``lead_s``: once settled (or timed out), the profile starts this much later, and the
-    preview shows it from then on: the first reference is still held, but a preview loop sees
+    preview shows it from then on (rounded up to whole sample times, so that the start is a
+    sample): the first reference is still held, but a preview loop sees
     the profile's first moves enter its window from the far end, as it sees every later move,
     instead of the whole window changing at once at the start (a jolt of the feedforward: the
     face reference stepped 2.5 K and the duty dropped to zero for 16 s on a trace that moves
@@ -127,6 +128,7 @@ class Playback:
         self._offset_s: float | None = None            # chamber time of profile time 0, moved on by holds
         self._settled_since: float | None = None
         self.start_at_s: float | None = None           # the announced start (chamber time)
+        self._start_tol_s = 0.0
         self._air_f = math.nan                          # the filtered air, pre-conditioning
         self.completed_now = False                     # True on the sample the profile ended
 
@@ -175,9 +177,12 @@ class Playback:
             self.precondition_start_s = t_s
         if self.start_at_s is None:
             self._judge(t_s, air_c)
-        if self.start_at_s is not None and t_s >= self.start_at_s:
+        if self.start_at_s is not None and t_s >= self.start_at_s - self._start_tol_s:
+            # the profile starts on this sample, at profile time 0 (a sample time, as the
+            # consumers of profile_start count samples); the announced time is on the
+            # samples' grid (_judge), so with a steady sample time this is that time
             self.mode = Mode.PROFILE
-            self.profile_time_s = t_s - self.start_at_s    # 0 on the announced sample
+            self.profile_time_s = 0.0
 
     def _judge(self, t_s: float, air_c: float) -> None:
         """Settled (or timed out): announce the start, ``lead_s`` from now."""
@@ -198,7 +203,12 @@ class Playback:
         timed_out = t_s - self.precondition_start_s >= p.timeout_s
         if settled or timed_out:
             self.precondition_timed_out = timed_out and not settled
-            self.start_at_s = t_s + p.lead_s
+            # lead_s rounded up to whole sample times (the last step's), so that the announced
+            # start is a sample and the preview shown is what will be played
+            dt = t_s - self.last_t_s if self.last_t_s is not None else 0.0
+            lead = math.ceil(p.lead_s / dt - 1e-3) * dt if dt > 0 else p.lead_s
+            self.start_at_s = t_s + lead
+            self._start_tol_s = 1e-3 * dt         # sample times off the grid by rounding
 
     def preview(self, n: int, step_s: float) -> np.ndarray:
         """The references this playback will give at the current sample's time + i ``step_s``,

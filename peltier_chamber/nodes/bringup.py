@@ -825,7 +825,8 @@ class ChamberWatch:
         state = 'complete' if self.complete[ns] else f'ETA {format_duration(eta)}'
         if (s.precondition and not self.complete[ns]
                 and not math.isfinite(self.profile_time_s[ns])):
-            state = 'pre-conditioning (the profile starts once the air has settled)'
+            state = ('pre-conditioning (the profile starts 20 min after the air has settled: '
+                     'precondition_lead_s)')
         return (f'{ns}: {min(100.0, 100.0 * t / total):5.1f} %  t = {format_duration(t)} of '
                 f'{format_duration(total)}  {rate:,.0f} samples/s  {state}')
 

@@ -95,12 +95,13 @@ PARAMS = [
     Param('preview_horizon_s', 1200.0, 'how far ahead reference_preview reaches, s', 10.0,
           86400.0, read_only=True),
     Param('precondition', False, 'hold the first reference until the air has settled, then '
-          'start the profile clock (docs/node_graph.md, "Pre-conditioning")', read_only=True),
+          'start the profile clock precondition_lead_s later (docs/node_graph.md, '
+          '"Pre-conditioning")', read_only=True),
     Param('precondition_tolerance_c', 0.2, 'settled: |air - first reference| within this, °C',
           0.01, 10.0, read_only=True),
     Param('precondition_hold_s', 600.0, 'settled: for this long, s', 1.0, 86400.0,
           read_only=True),
-    Param('precondition_timeout_s', 12 * 3600.0, 'start the profile anyway after this, s',
+    Param('precondition_timeout_s', 12 * 3600.0, 'announce the start anyway after this, s',
           1.0, 1e6, read_only=True),
     Param('precondition_filter_s', 60.0, 'first-order filter of the air judged, s', 0.001,
           3600.0, read_only=True),
@@ -197,7 +198,11 @@ class ReferencePlayer(Node):
                 self.get_logger().info(f'plan {p["plan_file"]}: '
                                        f'{len(self._plan.segments)} infeasible segment(s)')
             else:
-                self._start_plan(profile, interpolation)
+                # a fresh pre-conditioned start is announced lead_s ahead: the plan knows it
+                # as early (a restart or a resume continues a profile that has started)
+                fresh = self._restore is None and math.isnan(self._start[0])
+                self._start_plan(profile, interpolation,
+                                 pc.lead_s if pc.enabled and fresh else 0.0)
         self.create_subscription(Float64, 'setpoint', self._on_setpoint, DATA_QOS)
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
@@ -400,7 +405,7 @@ class ReferencePlayer(Node):
             self._warn(text)
 
     # --- the plan: infeasible_ahead ---------------------------------------------------------
-    def _start_plan(self, profile, interpolation: str) -> None:
+    def _start_plan(self, profile, interpolation: str, lead_s: float = 0.0) -> None:
         """Plan ``profile`` (its file) in a child process (``peltier-chamber plan``, module
         docstring): it runs on another core, never holds this process's GIL, and is ended at
         once when the node stops or another profile is loaded. Its result is read as a plan
@@ -417,7 +422,8 @@ class ReferencePlayer(Node):
         self._plan_proc = subprocess.Popen(
             [sys.executable, '-m', 'peltier_chamber', 'plan', path,
              '--ambient', repr(self._plan_ambient_c), '--interpolation', interpolation,
-             '--json', '-', '--no-trajectories'], stdin=subprocess.DEVNULL,
+             '--json', '-', '--no-trajectories', '--lead-s', repr(lead_s)],
+            stdin=subprocess.DEVNULL,
             stdout=self._plan_out, stderr=self._plan_err)
         try:        # background work: the control processes of the chamber come first
             os.setpriority(os.PRIO_PROCESS, self._plan_proc.pid, 19)

@@ -107,7 +107,8 @@ class Progress:
             if self.mode == 'tty' and now - self._last >= self.period_s:
                 self._last = now
                 self.stream.write('\r' + f'run: pre-conditioning (holding the first '
-                                  f'reference until the air settles), '
+                                  f'reference until the air settles and for the '
+                                  f'announced lead), '
                                   f'{format_duration(now - self._created)} of wall time'
                                   + '\x1b[K')
                 self.stream.flush()

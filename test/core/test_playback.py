@@ -87,26 +87,33 @@ def test_precondition_gives_up_at_its_timeout_and_says_so():
 
 
 def test_a_settled_chamber_announces_the_start_lead_s_ahead_in_the_preview():
-    """Settled at 40 s, the start is announced for 40 + 25 = 65 s: the first reference is held
-    until then whatever the air does, the preview shows the profile from 65 s on, and the
-    profile clock reads 0 at 65 s even between samples (10-s samples: 5 s at 70 s)."""
+    """Settled at 40 s with 10-s samples, the 25-s lead is rounded up to 30 s (whole samples:
+    the start is a sample) and the start announced for 70 s: the first reference is held until
+    then whatever the air does, the preview shows the profile from 70 s on, and the profile
+    clock reads 0 at 70 s."""
     pc = PreconditionParams(enabled=True, tolerance_c=0.2, hold_s=30.0, timeout_s=1e6,
                             filter_s=1e-9, lead_s=25.0)
     pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)
     for t in (0.0, 10.0, 20.0, 30.0, 40.0):      # in the band from 10 s: settled at 40 s
         assert pb.advance(t, 4.1 if t else 9.0) == 4.0
-    assert pb.mode is Mode.PRECONDITION and pb.start_at_s == 65.0
+    assert pb.mode is Mode.PRECONDITION and pb.start_at_s == 70.0
     assert pb.profile_start_s is None               # announced, not started
-    # the preview from 40 s, 10-s spacing: held to 60 s, then profile times 5, 15, 25 s
-    np.testing.assert_allclose(pb.preview(6, 10.0), [4.0, 4.0, 4.0, 4.5, 5.5, 6.5])
-    assert 'starts at t = 65 s' in pb.status()[0]
+    # the preview from 40 s, 10-s spacing: held to 70 s, then profile times 10, 20 s
+    np.testing.assert_allclose(pb.preview(6, 10.0), [4.0, 4.0, 4.0, 4.0, 5.0, 6.0])
+    assert 'starts at t = 70 s' in pb.status()[0]
     assert pb.advance(50.0, 9.0) == 4.0             # out of the band: the start is kept
     assert pb.advance(60.0, 9.0) == 4.0
-    assert pb.start_at_s == 65.0
-    assert pb.advance(70.0, 9.0) == pytest.approx(4.5)   # profile time 5 s
-    assert pb.mode is Mode.PROFILE and pb.profile_start_s == 65.0
-    assert pb.profile_time_s == pytest.approx(5.0)
-    assert pb.advance(80.0) == pytest.approx(5.5)
+    assert pb.start_at_s == 70.0
+    assert pb.advance(70.0, 9.0) == 4.0             # profile time 0
+    assert pb.mode is Mode.PROFILE and pb.profile_start_s == 70.0
+    assert pb.advance(80.0) == pytest.approx(5.0)
+    assert pb.profile_time_s == pytest.approx(10.0)
+    # a sample time that jitters: the profile starts on the first sample at or after the
+    # announced time, at profile time 0 (profile_start_s is always a sample's time)
+    pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)
+    for t in (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 69.0, 73.0):
+        pb.advance(t, 4.1 if t else 9.0)
+    assert pb.start_at_s == 70.0 and pb.profile_start_s == 73.0 and pb.profile_time_s == 0.0
 
 
 def test_a_timed_out_preconditioning_announces_its_start_too():
@@ -204,3 +211,15 @@ def test_a_snapshot_keeps_a_pause_or_a_manual_hold_and_the_end():
     assert pb.mode is Mode.COMPLETE
     new, _ = restarted(pb, 300.0)
     assert new.advance(300.0) == 10.0 and new.mode is Mode.COMPLETE and new.completed_now
+
+
+def test_the_announced_start_is_a_sample_with_a_sample_time_that_is_not_exact():
+    """0.1-s samples as floats (k * 0.1 is not exact): settled at 0.5 s, 1.5 s of lead is 15
+    samples, and the profile starts on the sample at 2.0 s, at profile time 0."""
+    pc = PreconditionParams(enabled=True, tolerance_c=0.2, hold_s=0.5, timeout_s=1e6,
+                            filter_s=1e-9, lead_s=1.5)
+    pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)
+    times = [k * 0.1 for k in range(60)]
+    for t in times:
+        pb.advance(t, 4.0)
+    assert pb.profile_start_s == times[20] and pb.profile_time_s == pytest.approx(3.9, abs=1e-9)

@@ -66,7 +66,8 @@ class PlanParams:
     announces its start ``PreconditionParams.lead_s`` ahead, 1200 s): the plan begins that much
     earlier, from the same start, with the first reference held and its error not counted, so
     the optimum may move the air before the trace's first moves (a pull-down at the start, a
-    rise in the first minutes). The plan and its bound cover the trace from its time 0. 0 (the
+    rise in the first minutes), rounded up to whole steps. The plan and its bound cover the
+    trace from its time 0. 0 (the
     default): the bound of a trace from a settled chamber with no warning, the figure quoted
     since the plan was built.
     """
@@ -86,6 +87,12 @@ class PlanParams:
     lead_s: float = 0.0
     max_lp_steps: int = 20_000          # one LP larger than this is refused (memory, time)
     time_limit_s: float = 600.0         # per LP, passed to HiGHS
+
+    @property
+    def lead_steps(self) -> int:
+        """``lead_s`` in grid steps, rounded up (a longer warning can only lower the optimum,
+        so the figure stays a bound for the lead asked)."""
+        return int(math.ceil(self.lead_s / self.step_s - 1e-9))
 
     def __post_init__(self) -> None:
         o = 'PlanParams'
@@ -244,7 +251,8 @@ class Plan:
         d = {'bound_mae': self.bound_mae_c, 'bound_max': self.bound_max_c,
              'infeasible': [s.to_dict() for s in self.infeasible],
              'step_s': self.params.step_s, 'ambient_c': self.params.ambient_c,
-             'start': self.params.start, 'lead_s': self.params.lead_s, 'windows': self.windows, 'solve_s': self.solve_s,
+             'start': self.params.start, 'lead_s': self.params.lead_steps * self.params.step_s,
+             'windows': self.windows, 'solve_s': self.solve_s,
              'threshold_c': self.params.threshold_c, 'profile_sha256': self.profile_sha256,
              'interpolation': self.interpolation}
         if trajectories:
@@ -458,7 +466,7 @@ def plan_reference(t_s, reference_c, models: Mapping[str, FopdtModel] | None = N
     reach_hi = amb + models['G_Dh'].gain * params.duty_max
     face_in_lp = reach_lo < params.face_min_c or reach_hi > params.face_max_c
     model = _Model(models, h, face_in_lp)
-    n_lead = int(round(params.lead_s / h))        # steps before the trace, error not counted
+    n_lead = params.lead_steps                    # steps before the trace, not scored
     if n_lead:
         ref = np.concatenate((np.full(n_lead, ref[0]), ref))
     n_total = ref.size - 1

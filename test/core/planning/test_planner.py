@@ -285,6 +285,9 @@ def test_a_start_announced_ahead_lets_the_plan_move_before_the_trace():
     np.testing.assert_array_equal(warned.reference_c, ref)
     assert warned.bound_max_c < 1e-6
     assert warned.to_dict()['lead_s'] == 300.0
+    # a lead is rounded up to whole steps: never less warning than asked, so still a bound
+    assert PlanParams(lead_s=30.0).lead_steps == 1 and PlanParams(lead_s=120.0).lead_steps == 2
+    assert plan_reference(t, ref, MODELS, PlanParams(lead_s=30.0)).to_dict()['lead_s'] == 60.0
     with pytest.raises(ConfigError, match='PlanParams.lead_s'):
         PlanParams(lead_s=-1.0)
 
