@@ -46,6 +46,21 @@ def test_simulate_json_metrics(tmp_path, capsys):
     assert pre['true_air']['mae'] == trial_metrics(r.air_true_c[part], r.reference_c[part])['mae']
 
 
+def test_json_is_strict_a_metric_without_a_value_is_null(tmp_path, capsys):
+    """A flat reference has no R² (its variance is 0): the JSON says null, not NaN, which a
+    strict parser refuses."""
+    prof = tmp_path / 'flat.csv'
+    prof.write_text('time_s,temperature_c\n0,6\n600,6\n')
+    assert main(['simulate', '--profile', str(prof), '--json', '--no-precondition']) == 0
+    text = capsys.readouterr().out
+
+    def refuse(name):
+        raise ValueError(name)
+    out = json.loads(text, parse_constant=refuse)
+    assert out['r2'] is None and out['true_air']['r2'] is None
+    assert out['samples'] == 601 and out['mae'] >= 0.0
+
+
 def test_bad_profile_is_refused_with_line_and_exit_2(tmp_path):
     prof = tmp_path / 'bad.csv'
     prof.write_text('time_s,temperature_c\n0,4\n60,x\n')

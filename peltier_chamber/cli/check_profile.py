@@ -70,10 +70,17 @@ def run(args) -> int:
     bound = None
     if not args.no_bound:        # the best tracking the identified chamber can do (the plan)
         from ..core.planning.planner import PlanParams, plan_profile
+        from ..core.playback import PreconditionParams
         plan = plan_profile(p, params=PlanParams(ambient_c=args.ambient),
                             interpolation=args.interpolation)
+        # and with the start announced, as a pre-conditioned trial (the default) announces it
+        lead_s = PreconditionParams().lead_s
+        warned = plan_profile(p, params=PlanParams(ambient_c=args.ambient, lead_s=lead_s),
+                              interpolation=args.interpolation)
         bound = {'bound_mae': plan.bound_mae_c, 'bound_max': plan.bound_max_c,
-                 'infeasible_segments': len(plan.infeasible)}
+                 'infeasible_segments': len(plan.infeasible),
+                 'warned_lead_s': lead_s, 'warned_mae': warned.bound_mae_c,
+                 'warned_max': warned.bound_max_c}
     if args.json:
         from .common import write_json
         write_json({
@@ -117,8 +124,11 @@ def run(args) -> int:
         if bound is not None:
             print(f'  tracking bound on the identified model (Table 5, the plan): MAE '
                   f'{bound["bound_mae"]:.3f} °C, max {bound["bound_max"]:.2f} °C, '
-                  f'{bound["infeasible_segments"]} segment(s) no controller can follow '
-                  '(peltier-chamber plan for the trajectories)')
+                  f'{bound["infeasible_segments"]} segment(s) no controller can follow, with '
+                  f'no warning of the start; MAE {bound["warned_mae"]:.3f} °C, max '
+                  f'{bound["warned_max"]:.2f} °C with the start announced '
+                  f'{bound["warned_lead_s"] / 60:g} min ahead, as a pre-conditioned trial '
+                  'announces it (peltier-chamber plan [--lead-s S] for the trajectories)')
             print('  (the authority and the parts beyond it are the physical plant\'s; the bound '
                   'is the identified FOPDT model\'s, linear in the duty and with its dead '
                   'times: the two can differ on what a chamber can follow)')

@@ -85,8 +85,10 @@ def default_profile() -> Path:
 
 
 def write_json(obj, target) -> None:
-    """Print ``obj`` as JSON (``target`` None or ``-``) or write it to the file ``target``."""
-    text = json.dumps(obj, indent=2, sort_keys=False)
+    """Print ``obj`` as JSON (``target`` None or ``-``) or write it to the file ``target``:
+    strict JSON, a non-finite number written ``null`` (:func:`~..core.arrays.jsonable`)."""
+    from ..core.arrays import jsonable
+    text = json.dumps(jsonable(obj), indent=2, sort_keys=False, allow_nan=False)
     if target in (None, '-'):
         print(text)
     else:

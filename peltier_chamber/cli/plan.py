@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+from ..core.errors import ConfigError
+
 NAME = 'plan'
 HELP = ('the best tracking the identified chamber can do on a profile (the bound), its planned '
         'trajectories and the infeasible segments')
@@ -71,6 +73,11 @@ def _png(plan, path: str) -> None:
     plt.close(fig)
 
 
+_OPTIONS = {'step_s': '--step-s', 'ambient_c': '--ambient', 'face_min_c': '--face-min',
+            'face_max_c': '--face-max', 'threshold_c': '--threshold', 'window_s': '--window-h',
+            'overlap_s': '--overlap-h', 'lead_s': '--lead-s'}
+
+
 def run(args) -> int:
     from ..core.config import load_models
     from ..core.planning import PlanParams, plan_profile
@@ -78,12 +85,18 @@ def run(args) -> int:
     from .common import write_json
     profile = load_profile(args.profile)
     models = load_models(args.models)
-    params = PlanParams(step_s=args.step_s, ambient_c=args.ambient,
-                        face_min_c=args.face_min, face_max_c=args.face_max,
-                        threshold_c=args.threshold,
-                        window_s=args.window_h * 3600.0 if args.window_h > 0 else math.inf,
-                        overlap_s=args.overlap_h * 3600.0 if args.window_h > 0 else 0.0,
-                        start=args.start, polarity=args.polarity, lead_s=args.lead_s)
+    try:
+        params = PlanParams(step_s=args.step_s, ambient_c=args.ambient,
+                            face_min_c=args.face_min, face_max_c=args.face_max,
+                            threshold_c=args.threshold,
+                            window_s=args.window_h * 3600.0 if args.window_h > 0 else math.inf,
+                            overlap_s=args.overlap_h * 3600.0 if args.window_h > 0 else 0.0,
+                            start=args.start, polarity=args.polarity, lead_s=args.lead_s)
+    except ConfigError as exc:       # name the option, not the field it fills
+        text = str(exc)
+        for field, option in _OPTIONS.items():
+            text = text.replace(f'PlanParams.{field} =', f'{option}: PlanParams.{field} =')
+        raise ConfigError(text) from None
     plan = plan_profile(profile, models, params, args.interpolation)
     if args.png:
         _png(plan, args.png)

@@ -74,3 +74,20 @@ def log(x):
 def finite(x):
     """A bool, or a boolean array for a batch."""
     return math.isfinite(x) if isinstance(x, (float, int)) else np.isfinite(x)
+
+
+def jsonable(v):
+    """``v`` (dicts, lists, tuples, numpy scalars) with every non-finite number as None: strict
+    JSON (``json.dumps(..., allow_nan=False)``) has no NaN or Infinity, and a metric that has
+    no value (the R² of a flat reference) is written ``null``."""
+    if isinstance(v, dict):
+        return {k: jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v

@@ -210,6 +210,19 @@ class Playback:
             self.start_at_s = t_s + lead
             self._start_tol_s = 1e-3 * dt         # sample times off the grid by rounding
 
+    @property
+    def ahead_clock_s(self) -> float | None:
+        """The profile time of this sample on the clock the profile will be played by, for what
+        looks ahead on the trace (``infeasible_ahead``): the profile time while playing; during
+        an announced pre-conditioning lead the time to the start, negative (the trace is that
+        far ahead); None where the trace's future is not on a running clock (before the start
+        is announced, a manual hold, a pause, after the end)."""
+        if self.mode is Mode.PROFILE:
+            return self.profile_time_s
+        if self.mode is Mode.PRECONDITION and self.start_at_s is not None:
+            return self.last_t_s - self.start_at_s
+        return None
+
     def preview(self, n: int, step_s: float) -> np.ndarray:
         """The references this playback will give at the current sample's time + i ``step_s``,
         i = 0 .. n - 1, if no command intervenes (call after :meth:`advance`): the profile ahead

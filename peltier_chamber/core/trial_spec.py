@@ -207,7 +207,8 @@ def add_trial_arguments(ap: argparse.ArgumentParser, plants=SIM_PLANTS) -> None:
                     help="the paper's pure cascade, without the feedforward")
     ap.add_argument('--precondition', action='store_true',
                     help='bring the chamber to the first reference and hold it until settled '
-                    '(±0.2 °C for 10 min) before the profile clock starts (the default)')
+                    '(±0.2 °C for 10 min), then announce the start 20 min ahead to the '
+                    'preview before the profile clock starts (the default)')
     ap.add_argument('--no-precondition', action='store_true',
                     help='start the profile clock at once, from the chamber as it is')
 

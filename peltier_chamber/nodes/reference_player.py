@@ -475,9 +475,11 @@ class ReferencePlayer(Node):
         if self._plan_status not in ('ready', 'file'):
             self._plan_status = 'ready'
             self.get_logger().info(f'plan ready: {len(result.segments)} infeasible segment(s)')
-        pb = self.playback
-        flag = (pb.mode in (Mode.PROFILE, Mode.PRECONDITION)
-                and result(pb.profile_time_s))
+        # on the profile's clock, and during an announced lead by the time to the start; not
+        # before the start is announced (it was raised from the first sample of a
+        # pre-conditioning for a segment 30 min into the profile, 98 min away)
+        clock = self.playback.ahead_clock_s
+        flag = clock is not None and result(clock)
         if flag != self._infeasible_last:
             self._infeasible_last = flag
             self._infeasible_pub.publish(Bool(data=flag))

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.arrays import jsonable
 from ..core.errors import ConfigError, DataError
 from .gaps import cut_times, gap_line, trial_gaps
 from .load import COLUMNS, NEEDED, OPTIONAL, BagScan, load_series, read_events, scan_bag
@@ -208,7 +209,7 @@ def write_report(bag: str | os.PathLike, out: str | os.PathLike, title: str = ''
     figs, notes = draw_all(out, rec, zooms, transients, m, title, acc.record.bin_s,
                            acc.track.hist.counts, acc.track.hist.bin_c)
     _alarms(out, scan, m, rec, figs, notes)
-    (out / 'metrics.json').write_text(json.dumps(_jsonable(m), indent=2) + '\n')
+    (out / 'metrics.json').write_text(json.dumps(jsonable(m), indent=2, allow_nan=False) + '\n')
     write_page(out, bag, scan, m, title, figs, notes, csv=csv)
     return m
 
@@ -240,16 +241,3 @@ def _alarms(out: Path, scan: BagScan, m: dict, rec: dict, figs: list, notes: lis
     plt.close(fig)
     figs.append(('alarms.png', f'{m["alarms"]["raised"]} alarm(s) raised, on the chamber\'s '
                  'clock'))
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, (np.floating, float)):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
-

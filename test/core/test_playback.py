@@ -96,8 +96,10 @@ def test_a_settled_chamber_announces_the_start_lead_s_ahead_in_the_preview():
     pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)
     for t in (0.0, 10.0, 20.0, 30.0, 40.0):      # in the band from 10 s: settled at 40 s
         assert pb.advance(t, 4.1 if t else 9.0) == 4.0
+        assert pb.ahead_clock_s is None or t == 40.0    # not known before the announcement
     assert pb.mode is Mode.PRECONDITION and pb.start_at_s == 70.0
     assert pb.profile_start_s is None               # announced, not started
+    assert pb.ahead_clock_s == -30.0                # the trace is 30 s ahead
     # the preview from 40 s, 10-s spacing: held to 70 s, then profile times 10, 20 s
     np.testing.assert_allclose(pb.preview(6, 10.0), [4.0, 4.0, 4.0, 4.0, 5.0, 6.0])
     assert 'starts at t = 70 s' in pb.status()[0]
@@ -108,6 +110,7 @@ def test_a_settled_chamber_announces_the_start_lead_s_ahead_in_the_preview():
     assert pb.mode is Mode.PROFILE and pb.profile_start_s == 70.0
     assert pb.advance(80.0) == pytest.approx(5.0)
     assert pb.profile_time_s == pytest.approx(10.0)
+    assert pb.ahead_clock_s == pytest.approx(10.0)
     # a sample time that jitters: the profile starts on the first sample at or after the
     # announced time, at profile time 0 (profile_start_s is always a sample's time)
     pb = Playback(Profile(np.array([0.0, 100.0]), np.array([4.0, 14.0])), precondition=pc)

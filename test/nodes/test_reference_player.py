@@ -142,6 +142,42 @@ def test_the_planning_child_then_a_new_profile(ctx, dip, tmp_path):
         node.destroy_node()
 
 
+def test_a_pre_conditioned_player_flags_on_the_announced_clock(ctx, dip):
+    """Pre-conditioning (settled after 60 s, the start announced 600 s ahead): the plan is made
+    with that lead, the flag is false while the chamber settles (it was true from the first
+    sample, for a segment 30 min into a profile not yet started), and from the announcement on
+    it is the plan's flag on the clock of the announced start (negative during the lead)."""
+    from peltier_chamber.core.planning import PlanParams
+    node = make_player(ctx, dip, precondition=True, precondition_hold_s=60.0,
+                       precondition_filter_s=0.001, precondition_lead_s=600.0)
+    try:
+        child = node._plan_proc
+        assert child.args[-2:] == ['--lead-s', '600.0']
+        assert child.wait(timeout=300) == 0
+        got = {}
+        for t in range(0, 1500):
+            before = len(node._infeasible_pub.values)
+            node._on_clock(Clock(clock=Time(sec=t)))
+            node._air_of(t * 10**9, 8.0)                  # at the first reference: settles
+            new = node._infeasible_pub.values[before:]
+            if new:
+                got[t] = new[-1]
+        start = node.playback.start_at_s
+        assert start is not None and 600.0 < start < 700.0
+        announced = start - 600.0
+        flag = InfeasibleAhead(plan_profile(load_profile(dip), params=PlanParams(
+            lead_s=600.0)).infeasible, AHEAD_S)
+        assert got[0] is False and all(v is False for t, v in got.items() if t < announced)
+        want, last = {}, False
+        for t in range(int(announced), 1500):
+            v = flag(t - start)
+            if v != last:
+                want[t] = last = v
+        assert {t: v for t, v in got.items() if t >= announced} == want and True in want.values()
+    finally:
+        node.destroy_node()
+
+
 def test_a_child_that_fails_is_a_warn_and_no_flag(ctx, dip, monkeypatch):
     monkeypatch.setattr(sys, 'executable', '/bin/false')     # the child exits 1, says nothing
     node = make_player(ctx, dip)

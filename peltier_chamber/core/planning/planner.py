@@ -127,7 +127,9 @@ class PlanParams:
         require(self.initial_air_c is None or math.isfinite(self.initial_air_c), o,
                 'initial_air_c', self.initial_air_c, 'None or a finite temperature')
         require(isinstance(self.lead_s, (int, float)) and math.isfinite(self.lead_s)
-                and self.lead_s >= 0, o, 'lead_s', self.lead_s, 'a finite number >= 0 s')
+                and 0 <= self.lead_s <= 86400.0, o, 'lead_s', self.lead_s,
+                'in [0, 86400] s (a pre-conditioned trial announces its start at most a day '
+                'ahead, reference_player precondition_lead_s)')
         require(isinstance(self.max_lp_steps, int) and self.max_lp_steps >= 10, o,
                 'max_lp_steps', self.max_lp_steps, 'an integer >= 10')
 

@@ -63,6 +63,11 @@ def test_plan_refusals_are_one_line(profile, tmp_path, capsys):
     bad.write_text('time_s,temperature_c\n0,4\n60,x\n')
     assert main(['plan', str(bad)]) == 2
     assert 'bad.csv:3' in capsys.readouterr().err
+    for value in ('-5', '1e9'):                    # the option named, the range given
+        assert main(['plan', str(profile), '--lead-s', value]) == 2
+        err = capsys.readouterr().err
+        assert '--lead-s: PlanParams.lead_s' in err and 'in [0, 86400] s' in err
+        assert err.count('\n') == 1
 
 
 def test_a_plan_file_is_read_for_its_trace_only(profile, tmp_path, capsys):

@@ -135,6 +135,7 @@ def test_check_profile_command_reports_the_authority_and_the_excursions(tmp_path
     out = capsys.readouterr().out
     assert 'holdable air 0.6' in out and '41.66 °C' in out and 'its 60 °C limit' in out
     assert "the bound is the identified FOPDT model's" in out
+    assert 'with no warning of the start; MAE' in out and 'announced 20 min ahead' in out
     assert out.startswith(f'{f}: a valid profile, 5 samples over 6.00 h')
     assert ('verdict at 20 °C ambient: the chamber cannot follow 2 part(s) of this profile (the '
             'plan finds 1 segment(s)') in out and out.rstrip().endswith('--strict makes that exit 1')
