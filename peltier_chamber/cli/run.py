@@ -246,8 +246,10 @@ def run(args) -> int:
               f'({tr.steps_per_s:,.0f} steps/s, {tr.samples * s.dt_s / tr.wall_s:,.0f}x real '
               'time)' + (f'; metrics over the whole trial ({tr.metrics["samples"]} samples)'
                          if plan else '')
-              + (f'; the first {tr.metrics["precondition"]["samples"]} pre-conditioning '
-                 f'({tr.metrics["precondition"]["duration_s"] / 3600:.2f} h), not in the '
+              + ((f'; {tr.metrics["precondition"]["samples"]} pre-conditioning samples '
+                  f'over the whole trial' if plan else
+                  f'; the first {tr.metrics["precondition"]["samples"]} pre-conditioning')
+                 + f' ({tr.metrics["precondition"]["duration_s"] / 3600:.2f} h), not in the '
                  'metrics' if tr.metrics.get('precondition') else ''))
         for key, label, unit in METRIC_LABELS:
             print(f'  {label:6s} {tr.metrics[key]:10.4f} {unit}')

@@ -79,6 +79,7 @@ class Progress:
         self._created = self.start
         self._last = -math.inf
         self._decile = int(10 * first / self.total)
+        self._pre_next_s = 0.0          # the next pre-conditioning line (lines mode), chamber s
         self.lines = 0
 
     def line(self, done: int, mae_c: float, now: float) -> str:
@@ -99,18 +100,25 @@ class Progress:
         self.start = self.clock()
         self._decile = int(10 * first / self.total)
 
-    def update(self, done: int, mae_c: float, preconditioning: bool = False) -> None:
-        """``preconditioning``: a chamber has not started its profile (the tty line says so;
-        the 10-% lines count the profile only)."""
+    def update(self, done: int, mae_c: float, preconditioning: bool = False,
+               chamber_samples: int = 0) -> None:
+        """``preconditioning``: a chamber has not started its profile (the tty line says so
+        with the chamber time, ``chamber_samples`` of ``dt_s``; the lines mode writes that line
+        once an hour of chamber time; the 10-% lines count the profile only)."""
         now = self.clock()
         if preconditioning:
+            t_s = max(chamber_samples - 1, 0) * self.dt_s
+            text = (f'run: pre-conditioning, t = {format_duration(t_s)} of chamber time '
+                    '(the first reference held until the air has settled, then for the '
+                    f'announced lead), {format_duration(now - self._created)} of wall time')
             if self.mode == 'tty' and now - self._last >= self.period_s:
                 self._last = now
-                self.stream.write('\r' + f'run: pre-conditioning (holding the first '
-                                  f'reference until the air settles and for the '
-                                  f'announced lead), '
-                                  f'{format_duration(now - self._created)} of wall time'
-                                  + '\x1b[K')
+                self.stream.write('\r' + text + '\x1b[K')
+                self.stream.flush()
+                self.lines += 1
+            elif self.mode == 'lines' and t_s >= self._pre_next_s:
+                self._pre_next_s = (t_s // 3600.0 + 1.0) * 3600.0
+                self.stream.write(text + '\n')
                 self.stream.flush()
                 self.lines += 1
             return
@@ -318,7 +326,8 @@ def run_graph(specs: list[ChamberSpec], *, processes: bool = False, progress=Fal
                     # the profile's first sample of this run: the rate counts from there
                     prog.restart_at(done)
                     started = not pre
-                prog.update(done, _trial_mae_c(monitors[0], plans[0]), preconditioning=pre)
+                prog.update(done, _trial_mae_c(monitors[0], plans[0]), preconditioning=pre,
+                            chamber_samples=monitors[0].count())
         wall = time.perf_counter() - start
         if recorders:                # let the recorder take the messages still queued
             quiet_until = time.perf_counter() + 0.3

@@ -185,6 +185,7 @@ def write_report(bag: str | os.PathLike, out: str | os.PathLike, title: str = ''
     from .figures import draw_all
     from .page import write_page
     scan = scan_bag(bag, namespace)
+    created = not Path(out).exists()
     out = prepare_out(out)
     csv_dir = out / '.rows' if csv else None
     if not csv:
@@ -196,6 +197,12 @@ def write_report(bag: str | os.PathLike, out: str | os.PathLike, title: str = ''
         acc, plan, m = compute(scan, jobs=jobs, csv_dir=csv_dir)
         if csv_dir is not None:
             _write_csv(out, csv_dir, len(scan.parts))
+    except BaseException:
+        if csv_dir is not None:
+            shutil.rmtree(csv_dir, ignore_errors=True)
+        if created and not any(out.iterdir()):
+            out.rmdir()             # a refused bag leaves no empty directory behind
+        raise
     finally:
         if csv_dir is not None:
             shutil.rmtree(csv_dir, ignore_errors=True)

@@ -93,10 +93,14 @@ def draw_all(out, rec: dict, zooms: list, transients: list, m: dict, title: str,
     # a pre-conditioned trial: the metrics are the profile's (chamber time: a device's clock
     # need not start at 0)
     start_h = pc['profile_start_s'] / 3600.0 if pc.get('duration_s', 0) > 0 else 0.0
-    if start_h > 0 and t_h.size:
-        ax.axvspan(float(t_h[0]), start_h, color='0.85', lw=0,
-                   label='pre-conditioning (not in the metrics)')
-        ax.axvline(start_h, color='k', ls=':', lw=0.8)
+
+    def mark_pre(ax, label=True):
+        """The pre-conditioning shaded grey up to the profile's start (dotted)."""
+        if start_h > 0 and t_h.size:
+            ax.axvspan(float(t_h[0]), start_h, color='0.85', lw=0,
+                       label='pre-conditioning (not in the metrics)' if label else None)
+            ax.axvline(start_h, color='k', ls=':', lw=0.8)
+    mark_pre(ax)
     ax.set(xlabel='chamber time (h)', ylabel='temperature (°C)',
            title=f'Reference and chamber air: {title}')
     ax.legend(loc='best')
@@ -113,7 +117,7 @@ def draw_all(out, rec: dict, zooms: list, transients: list, m: dict, title: str,
             ax.plot(z['t_s'] / 3600, z['reference'], color='k', lw=1.0, label='reference')
             ax.plot(z['t_s'] / 3600, z['air'], color='tab:blue', lw=0.8, label='air')
             err = np.nanmax(np.abs(z['air'] - z['reference'])) if z['t_s'].size else math.nan
-            ax.set(xlabel='time (h)', ylabel='temperature (°C)')
+            ax.set(xlabel='chamber time (h)', ylabel='temperature (°C)')
             ax.set_title(f'{describe_transient(c, z)}\nlargest |air − reference| {err:.2f} °C',
                          fontsize=8)
             ax.grid(alpha=0.3)
@@ -124,12 +128,14 @@ def draw_all(out, rec: dict, zooms: list, transients: list, m: dict, title: str,
     _band(a1, t_h, rec, 'face_reference', 'tab:orange', 'face reference')
     _band(a1, t_h, rec, 'face', 'tab:red', 'face (measured)', 0.6)
     a1.set(ylabel='face temperature (°C)', title='Module face and duty')
+    mark_pre(a1)
+    mark_pre(a2, label=False)
     a1.legend(loc='best')
     a1.grid(alpha=0.3)
     a2.fill_between(t_h, 100 * rec['duty_min'], 100 * rec['duty_max'], color='tab:green',
                     alpha=0.3, lw=0, step='mid')
     a2.plot(t_h, 100 * rec['duty_mean'], color='tab:green', lw=0.6)
-    a2.set(xlabel='time (h)', ylabel='duty (%), + heats')
+    a2.set(xlabel='chamber time (h)', ylabel='duty (%), + heats')
     a2.grid(alpha=0.3)
     save(fig, 'face_duty.png', f'Face temperature, its reference from the air loop, and the '
          f'duty ({per_bin})')
@@ -158,8 +164,12 @@ def draw_all(out, rec: dict, zooms: list, transients: list, m: dict, title: str,
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={'width_ratios': [3, 2]})
     _band(a1, t_h, rec, 'error', 'tab:purple', 'air − reference', 0.6)
     a1.axhline(0, color='k', lw=0.8)
-    a1.set(xlabel='time (h)', ylabel='air − reference (°C)',
-           title=f'Residuals: MAE {m["mae"]:.3f} °C, bias {m["bias"]:+.3f} °C')
+    mark_pre(a1)
+    a1.set(xlabel='chamber time (h)', ylabel='air − reference (°C)',
+           title=f'Residuals: MAE {m["mae"]:.3f} °C, bias {m["bias"]:+.3f} °C'
+           + (' (the profile part)' if start_h > 0 else ''))
+    if start_h > 0:
+        a1.legend(loc='best', fontsize=8)
     a1.grid(alpha=0.3)
     counts, width = abs_error_counts, abs_error_bin_c
     if counts.sum():

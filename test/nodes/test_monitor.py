@@ -130,28 +130,34 @@ def test_progress_lines_on_a_terminal_and_off_it():
 
 
 def test_progress_of_a_pre_conditioned_trial_counts_the_profile():
-    """While pre-conditioning the 10-% lines wait and a terminal says so; from the profile's
-    first sample the lines count the profile (never past 100 %) and the rate counts from
-    there: 1,000 profile samples in 10 s after 30 s of pre-conditioning, 100 steps/s."""
+    """While pre-conditioning the 10-% lines wait, and a line with the chamber time says so
+    (once an hour of chamber time in a log, at 0, 1 and 2 h of 2.5 h; on a terminal at every
+    refresh); from the profile's first sample the lines count the profile (never past 100 %)
+    and the rate counts from there: 1,000 profile samples in 10 s after 30 s of
+    pre-conditioning, 100 steps/s."""
     now = [0.0]
     out = io.StringIO()
     p = Progress('lines', total=1000, dt_s=1.0, stream=out, clock=lambda: now[0])
-    for _ in range(300):                    # 30 s of pre-conditioning
+    for k in range(300):                    # 30 s of wall time, 9000 s of chamber time
         now[0] += 0.1
-        p.update(0, math.nan, preconditioning=True)
-    assert out.getvalue() == ''
+        p.update(0, math.nan, preconditioning=True, chamber_samples=30 * k + 1)
+    pre = out.getvalue().splitlines()
+    assert [x.split(' of chamber')[0] for x in pre] == [
+        f'run: pre-conditioning, t = 0{h}:00:00' for h in (0, 1, 2)]
+    assert pre[1].endswith('then for the announced lead), 00:00:12 of wall time')
     p.restart_at(0)
     for k in range(1, 1001):
         now[0] += 0.01
         p.update(k, 0.2)
     p.close(1000, 0.2)
-    lines = out.getvalue().splitlines()
+    lines = out.getvalue().splitlines()[3:]
     assert len(lines) == 10 and lines[-1].startswith('run: 100.0 %  t = 00:16:39  100 steps/s')
     tty = io.StringIO()
     p = Progress('tty', total=1000, dt_s=1.0, stream=tty, clock=lambda: now[0])
     now[0] += 1.0
-    p.update(0, math.nan, preconditioning=True)
-    assert 'run: pre-conditioning (holding the first reference' in tty.getvalue()
+    p.update(0, math.nan, preconditioning=True, chamber_samples=1501)
+    assert 'run: pre-conditioning, t = 00:25:00 of chamber time (the first reference held' \
+        in tty.getvalue()
 
 
 class Tracker:

@@ -333,6 +333,10 @@ def test_a_trial_killed_while_pre_conditioning_pre_conditions_again_on_resume(tm
     from peltier_chamber.report import write_report
     with pytest.raises(DataError, match='its profile never started'):
         write_report(bag, tmp_path / 'early', csv=False)
+    assert not (tmp_path / 'early').exists()       # and it leaves no empty directory
+    with pytest.raises(DataError, match='its profile never started'):
+        write_report(bag, tmp_path / 'early')       # with series.csv's rows: the same
+    assert not (tmp_path / 'early').exists()
     plan = plan_resume(bag)
     assert plan.preconditioning and plan.samples_left == 7201
     assert plan.first_sample > 0 and plan.precondition_samples == plan.first_sample
