@@ -114,7 +114,7 @@ def run(args) -> int:
               'the optimum:')
         for s in plan.infeasible:
             print(f'    {s.start_s / 3600:7.2f} h - {s.end_s / 3600:7.2f} h  worst '
-                  f'{s.worst_error_c:+.2f} °C ({s.shortfall})')
+                  f'{s.worst_error_c:+.2f} °C: {s.shortfall}')
     else:
         print(f'  feasible: |error| <= {args.threshold} °C everywhere')
     if args.png:

@@ -52,7 +52,7 @@ def test_plan_json_without_trajectories_keeps_the_segments(profile, tmp_path, ca
 def test_plan_text(profile, capsys):
     assert main(['plan', str(profile), '--window-h', '0']) == 0
     out = capsys.readouterr().out
-    assert 'bound MAE' in out and '1 window(s)' in out and 'cannot cool enough' in out
+    assert 'bound MAE' in out and '1 window(s)' in out and ' °C: cannot cool enough' in out
 
 
 def test_plan_refusals_are_one_line(profile, tmp_path, capsys):
