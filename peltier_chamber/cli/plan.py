@@ -58,8 +58,10 @@ def _png(plan, path: str) -> None:
         ax1.axvspan(s.start_s / 3600, max(s.end_s, s.start_s + plan.params.step_s) / 3600,
                     color='C3', alpha=0.2, lw=0)
     ax1.set_ylabel('air (°C)')
+    lead = plan.params.lead_steps * plan.params.step_s
     ax1.set_title(f'plan: bound MAE {plan.bound_mae_c:.3f} °C, max {plan.bound_max_c:.2f} °C, '
-                  f'{len(plan.infeasible)} infeasible segment(s) (shaded)')
+                  f'{len(plan.infeasible)} infeasible segment(s) (shaded)'
+                  + (f'; the start announced {lead / 60:g} min ahead' if lead else ''))
     ax1.legend(loc='upper right')
     ax2.plot(h, plan.face_c, 'C1-', lw=1.0)
     ax2.set_ylabel('planned face (°C)')

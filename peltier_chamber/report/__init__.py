@@ -242,7 +242,14 @@ def _alarms(out: Path, scan: BagScan, m: dict, rec: dict, figs: list, notes: lis
     plot_alarm_timeline(ax, events, end_s=end_s)
     if len(rec['t_s']):          # the whole trial, as tracking.png (not the alarms' span)
         ax.set_xlim(float(rec['t_s'][0]) / 3600.0, end_s / 3600.0)
-    ax.set(title='Alarms of the trial (raise to clear; hatched: still active at the end)')
+        pc = m.get('precondition') or {}
+        if pc.get('duration_s', 0) > 0:     # the pre-conditioning, grey as in tracking.png
+            ax.axvspan(float(rec['t_s'][0]) / 3600.0, pc['profile_start_s'] / 3600.0,
+                       color='0.85', lw=0, zorder=0)
+            ax.axvline(pc['profile_start_s'] / 3600.0, color='k', ls=':', lw=0.8)
+    ax.set(title='Alarms of the trial (raise to clear; hatched: still active at the end'
+           + ('; grey: pre-conditioning)' if (m.get('precondition') or {}).get('duration_s', 0)
+              > 0 else ')'))
     fig.tight_layout()
     fig.savefig(out / 'alarms.png', dpi=110)
     plt.close(fig)
