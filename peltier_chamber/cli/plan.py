@@ -58,7 +58,7 @@ def _png(plan, path: str) -> None:
         ax1.axvspan(s.start_s / 3600, max(s.end_s, s.start_s + plan.params.step_s) / 3600,
                     color='C3', alpha=0.2, lw=0)
     ax1.set_ylabel('air (°C)')
-    lead = plan.params.lead_steps * plan.params.step_s
+    lead = plan.params.lead_planned_s
     ax1.set_title(f'plan: bound MAE {plan.bound_mae_c:.3f} °C, max {plan.bound_max_c:.2f} °C, '
                   f'{len(plan.infeasible)} infeasible segment(s) (shaded)'
                   + (f'; the start announced {lead / 60:g} min ahead' if lead else ''))
@@ -109,7 +109,7 @@ def run(args) -> int:
     print(f'{args.profile}: bound MAE {plan.bound_mae_c:.4f} °C, max {plan.bound_max_c:.3f} °C '
           f'({profile.duration_s / 3600:.2f} h on a {args.step_s:g}-s grid, {plan.windows} '
           f'window(s), {plan.solve_s:.1f} s'
-          + (f', the start announced {params.lead_steps * params.step_s:g} s ahead'
+          + (f', the start announced {params.lead_planned_s:g} s ahead'
              if params.lead_steps else '') + ')')
     if plan.infeasible:
         print(f'  {len(plan.infeasible)} segment(s) where |error| > {args.threshold} °C even at '

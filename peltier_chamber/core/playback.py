@@ -77,20 +77,21 @@ class Mode(Enum):
 class PreconditionParams:
     """Pre-conditioning: hold the first reference until |air - reference| <= ``tolerance_c`` for
     ``hold_s`` of chamber time, at most ``timeout_s`` (then the start is announced anyway and
-    the playback says so in :attr:`Playback.precondition_timed_out`), and ``lead_s`` more. The air is judged through a
-    first-order filter of ``filter_s``: the sensor's own noise (about 0.1 °C) would otherwise
-    break a ±0.2 °C hold every few minutes and the chamber would never count as settled.
+    the playback says so in :attr:`Playback.precondition_timed_out`), and ``lead_s`` more. The
+    air is judged through a first-order filter of ``filter_s``: the sensor's own noise (about
+    0.1 °C) would otherwise break a ±0.2 °C hold every few minutes and the chamber would never
+    count as settled.
 
     ``lead_s``: once settled (or timed out), the profile starts this much later, and the
     preview shows it from then on (rounded up to whole sample times, so that the start is a
-    sample): the first reference is still held, but a preview loop sees
-    the profile's first moves enter its window from the far end, as it sees every later move,
-    instead of the whole window changing at once at the start (a jolt of the feedforward: the
-    face reference stepped 2.5 K and the duty dropped to zero for 16 s on a trace that moves
-    from its first sample). It should be at least the horizon the loops read ahead (the
-    reference_player publishes 1200 s, ``preview_horizon_s``; the default trial's air loop reads
-    about 900 s); 0 starts the profile on the settled sample. The
-    hold is not judged again during the lead: the start, once announced, is kept."""
+    sample): the first reference is still held, but a preview loop sees the profile's first
+    moves enter its window from the far end, as it sees every later move, instead of the whole
+    window changing at once at the start (a jolt of the feedforward: the face reference stepped
+    2.5 K and the duty dropped to zero for 16 s on a trace that moves from its first sample).
+    It should be at least the horizon the loops read ahead (the reference_player publishes
+    1200 s, ``preview_horizon_s``; the default trial's air loop reads about 900 s); 0 starts the
+    profile on the settled sample. The hold is not judged again during the lead: the start,
+    once announced, is kept."""
 
     enabled: bool = False
     tolerance_c: float = 0.2
@@ -172,7 +173,6 @@ class Playback:
         return value
 
     def _precondition(self, t_s: float, air_c: float) -> None:
-        p = self.precondition
         if self.precondition_start_s is None:
             self.precondition_start_s = t_s
         if self.start_at_s is None:
@@ -229,14 +229,13 @@ class Playback:
         (held after its end), or the held value in a manual hold, a pause or pre-conditioning
         (the profile's start is not known before the air has settled; once announced, the
         first value until the start and the profile from it)."""
-        if self.mode is Mode.PROFILE:
-            pt = np.minimum(self.profile_time_s + _grid(n, step_s), self.profile.duration_s)
-            return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
-        if self.mode is Mode.PRECONDITION and self.start_at_s is not None:
-            pt = np.clip(self.last_t_s - self.start_at_s + _grid(n, step_s), 0.0,
-                         self.profile.duration_s)
-            return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
-        return np.full(n, self.value)
+        clock = self.ahead_clock_s
+        if clock is None:
+            return np.full(n, self.value)
+        pt = np.minimum(clock + _grid(n, step_s), self.profile.duration_s)
+        if clock < 0.0:             # the announced lead: the first value until the start
+            np.maximum(pt, 0.0, out=pt)
+        return np.asarray(self.profile.at(pt, self.interpolation), dtype=float)
 
     def series(self, t_s: np.ndarray) -> np.ndarray:
         """The references of the samples ``t_s`` when nothing intervenes (no command, no
@@ -360,8 +359,9 @@ class Playback:
         elif m is Mode.COMPLETE:
             text = 'profile complete, holding the last value'
         elif m is Mode.PRECONDITION and self.start_at_s is not None:
-            text = (f'pre-conditioning: settled, the profile starts at t = {self.start_at_s:.0f} s '
-                    f'(the first reference {self.value:.2f} °C held until then)')
+            text = (f'pre-conditioning: settled, the profile starts at t = '
+                    f'{self.start_at_s:.0f} s (the first reference {self.value:.2f} °C held '
+                    'until then)')
         elif m is Mode.PRECONDITION:
             text = (f'pre-conditioning: holding the first reference {self.value:.2f} °C until '
                     f'settled (±{self.precondition.tolerance_c} °C for '

@@ -79,6 +79,7 @@ def default_profile_path() -> str:
     return str(config_dir() / 'profiles' / 'cold_chain_24h.csv')
 
 
+_PC = PreconditionParams()      # the engine's defaults, so both run the same trial
 PARAMS = [
     Param('profile', '', 'profile CSV (empty: the bundled 24-h cold-chain trace)'),
     Param('interpolation', 'linear', 'between logger samples: linear or hold'),
@@ -97,16 +98,16 @@ PARAMS = [
     Param('precondition', False, 'hold the first reference until the air has settled, then '
           'start the profile clock precondition_lead_s later (docs/node_graph.md, '
           '"Pre-conditioning")', read_only=True),
-    Param('precondition_tolerance_c', 0.2, 'settled: |air - first reference| within this, °C',
-          0.01, 10.0, read_only=True),
-    Param('precondition_hold_s', 600.0, 'settled: for this long, s', 1.0, 86400.0,
+    Param('precondition_tolerance_c', _PC.tolerance_c,
+          'settled: |air - first reference| within this, °C', 0.01, 10.0, read_only=True),
+    Param('precondition_hold_s', _PC.hold_s, 'settled: for this long, s', 1.0, 86400.0,
           read_only=True),
-    Param('precondition_timeout_s', 12 * 3600.0, 'announce the start anyway after this, s',
-          1.0, 1e6, read_only=True),
-    Param('precondition_filter_s', 60.0, 'first-order filter of the air judged, s', 0.001,
-          3600.0, read_only=True),
-    Param('precondition_lead_s', 1200.0, 'settled: the profile starts this much later, shown '
-          'in reference_preview from then on (at least preview_horizon_s: no jolt of the '
+    Param('precondition_timeout_s', _PC.timeout_s,
+          'announce the start anyway after this, s', 1.0, 1e6, read_only=True),
+    Param('precondition_filter_s', _PC.filter_s, 'first-order filter of the air judged, s',
+          0.001, 3600.0, read_only=True),
+    Param('precondition_lead_s', _PC.lead_s, 'settled: the profile starts this much later, '
+          'shown in reference_preview from then on (at least preview_horizon_s: no jolt of the '
           'feedforward at the start), s', 0.0, 86400.0, read_only=True),
     Param('start_profile_time_s', math.nan, 'resume: the profile time at start_chamber_time_s '
           '(NaN: a fresh start at the profile\'s beginning; docs/resume.md)', read_only=True),

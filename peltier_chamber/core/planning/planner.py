@@ -66,10 +66,9 @@ class PlanParams:
     announces its start ``PreconditionParams.lead_s`` ahead, 1200 s): the plan begins that much
     earlier, from the same start, with the first reference held and its error not counted, so
     the optimum may move the air before the trace's first moves (a pull-down at the start, a
-    rise in the first minutes), rounded up to whole steps. The plan and its bound cover the
-    trace from its time 0. 0 (the
-    default): the bound of a trace from a settled chamber with no warning, the figure quoted
-    since the plan was built.
+    rise in the first minutes), rounded up to whole steps (:attr:`lead_planned_s`). The plan
+    and its bound cover the trace from its time 0. 0 (the default): the bound of a trace from a
+    settled chamber with no warning, the figure quoted since the plan was built.
     """
 
     step_s: float = 60.0
@@ -93,6 +92,11 @@ class PlanParams:
         """``lead_s`` in grid steps, rounded up (a longer warning can only lower the optimum,
         so the figure stays a bound for the lead asked)."""
         return int(math.ceil(self.lead_s / self.step_s - 1e-9))
+
+    @property
+    def lead_planned_s(self) -> float:
+        """The warning the plan had: :attr:`lead_steps` grid steps (s)."""
+        return self.lead_steps * self.step_s
 
     def __post_init__(self) -> None:
         o = 'PlanParams'
@@ -253,7 +257,7 @@ class Plan:
         d = {'bound_mae': self.bound_mae_c, 'bound_max': self.bound_max_c,
              'infeasible': [s.to_dict() for s in self.infeasible],
              'step_s': self.params.step_s, 'ambient_c': self.params.ambient_c,
-             'start': self.params.start, 'lead_s': self.params.lead_steps * self.params.step_s,
+             'start': self.params.start, 'lead_s': self.params.lead_planned_s,
              'windows': self.windows, 'solve_s': self.solve_s,
              'threshold_c': self.params.threshold_c, 'profile_sha256': self.profile_sha256,
              'interpolation': self.interpolation}
